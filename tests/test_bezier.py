@@ -1,0 +1,143 @@
+"""Shoemake's Bezier of SLERPs, made production-safe."""
+
+import numpy as np
+import pytest
+
+import warpquat as wq
+from warpquat import reference as R
+
+from .conftest import random_unit_quats
+
+
+def constant_speed_motion(rng, key_times, joints=5):
+    """q(t) = q0 exp(t w / 2): exactly constant angular velocity w (body frame)."""
+    q0 = random_unit_quats(rng, (joints,))
+    w = rng.normal(size=(joints, 3))
+    w *= rng.uniform(0.3, 1.0, size=(joints, 1)) / np.linalg.norm(w, axis=-1, keepdims=True)  # < pi per key step
+    def at(times):
+        times = np.asarray(times, float)
+        half = np.concatenate([0.5 * times[:, None, None] * w[None], np.zeros((times.size, joints, 1))], -1)
+        return R.multiply(q0[None], R.exp(half))
+    return at
+
+
+@pytest.mark.parametrize("spacing", ["even", "uneven"])
+@pytest.mark.parametrize("dtype, tol", [(np.float32, 1e-5), (np.float64, 1e-10)])
+def test_reproduces_constant_angular_speed(rng, spacing, dtype, tol):
+    key_times = np.arange(8.0) if spacing == "even" else np.cumsum(rng.uniform(0.2, 2.5, size=8))
+    motion = constant_speed_motion(rng, key_times)
+    keys = motion(key_times)
+    times = np.linspace(key_times[0], key_times[-1], 997)
+    out = wq.sample(keys.astype(dtype), key_times, times, method="bezier", device="cpu")
+    assert R.rotation_angle(out, motion(times)).max() < tol
+
+
+def test_literal_shoemake_handles_stutter():
+    """The trap MATH.md names: literal handles overshoot and stop mid-interval."""
+    rng = np.random.default_rng(7)
+    key_times = np.arange(6.0)
+    motion = constant_speed_motion(rng, key_times, joints=1)
+    times = np.linspace(1, 2, 201)
+    literal = wq.sample(motion(key_times), key_times, times, method="bezier", handles="shoemake", handle_fraction=1.0)
+    speed = R.rotation_angle(literal[:-1, 0], literal[1:, 0])
+    assert speed[95:105].mean() < 0.2 * speed[:5].mean()
+    third = wq.sample(motion(key_times), key_times, times, method="bezier", handles="shoemake")
+    assert R.rotation_angle(third, motion(times)).max() < 1e-10
+
+
+def angular_velocity(q_a, q_b, dt):
+    """World-frame angular velocity from q_a to q_b over dt (float64)."""
+    rel = R.multiply(R.hemisphere(q_a, q_b), R.conjugate(q_a))
+    return 2.0 * R.log(rel)[..., :3] / dt
+
+
+def velocity_jumps(keys, key_times, **options):
+    h = 1e-6
+    jumps = []
+    for t in key_times[1:-1]:
+        q = wq.sample(keys, key_times, [t - h, t, t + h], method="bezier", device="cpu", **options)
+        left = angular_velocity(q[0], q[1], h)
+        right = angular_velocity(q[1], q[2], h)
+        scale = np.linalg.norm(left + right, axis=-1) / 2
+        jumps.append(np.linalg.norm(left - right, axis=-1) / scale)
+    return np.array(jumps)
+
+
+def test_angular_velocity_continuous_in_time_with_uneven_keys(rng):
+    keys = random_unit_quats(rng, (10, 6))
+    keys = R.align_hemispheres(keys) * 0.3 + random_unit_quats(rng, (1, 6)) * 0.7  # moderate steps
+    keys = R.normalize(keys)
+    key_times = np.cumsum(rng.uniform(0.3, 3.0, size=10))
+    assert velocity_jumps(keys, key_times).max() < 1e-4
+    # and the check can fail: time-blind Shoemake handles jump at uneven keys
+    assert velocity_jumps(keys, key_times, handles="shoemake").max() > 1e-2
+
+
+def test_sign_flips_give_the_same_rotation(rng):
+    keys = random_unit_quats(rng, (12, 8))
+    key_times = np.cumsum(rng.uniform(0.5, 1.5, size=12))
+    flips = np.where(rng.random((12, 8, 1)) < 0.5, -1.0, 1.0)
+    times = rng.uniform(key_times[0], key_times[-1], size=500)
+    a = wq.sample(keys, key_times, times, method="bezier", device="cpu")
+    b = wq.sample(keys * flips, key_times, times, method="bezier", device="cpu")
+    assert R.rotation_angle(a, b).max() < 1e-10
+    assert (flips < 0).any()
+
+
+def test_two_keys_give_slerp(rng):
+    keys = random_unit_quats(rng, (2, 20))
+    times = rng.uniform(-0.2, 2.2, size=300)
+    for handles in wq.HANDLE_RULES:
+        bez = wq.sample(keys, [0.0, 2.0], times, method="bezier", handles=handles, device="cpu")
+        sl = wq.sample(keys, [0.0, 2.0], times, method="slerp", device="cpu")
+        assert R.rotation_angle(bez, sl).max() < 1e-10
+
+
+def test_hits_keys_and_matches_reference_float32(rng):
+    keys = random_unit_quats(rng, (15, 32))
+    key_times = np.cumsum(rng.uniform(0.1, 2, size=15))
+    times = np.concatenate([key_times, rng.uniform(key_times[0], key_times[-1], 2000)])
+    out = wq.sample(keys.astype(np.float32), key_times, times, method="bezier", device="cpu")
+    ref = R.sample(keys, key_times, times, method="bezier")
+    assert R.rotation_angle(out, ref).max() < 1e-5
+    assert R.rotation_angle(out[:15], keys).max() < 1e-6
+    np.testing.assert_allclose(np.linalg.norm(out, axis=-1), 1, atol=2e-6)
+
+
+def test_control_points_are_exposed(rng):
+    keys = random_unit_quats(rng, (6, 3))
+    key_times = np.arange(6.0)
+    aligned, a, b = wq.bezier_handles(keys, key_times)
+    ref = R.bezier_handles(keys, key_times)
+    for got, want in zip((aligned, a, b), ref):
+        assert got.shape == (6, 3, 4)
+        assert R.rotation_angle(got, want).max() < 1e-12
+    # segment n evaluated from the exposed points equals the sampler
+    u = 0.37
+    p = wq.bezier_point(aligned[2], a[2], b[3], aligned[3], np.full(3, u))
+    s = wq.sample(keys, key_times, [2 + u], method="bezier", device="cpu")[0]
+    assert R.rotation_angle(p, s).max() < 1e-12
+
+
+def test_values_linear_matches_numpy_interp_and_cubic_is_c1(rng):
+    key_times = np.cumsum(rng.uniform(0.3, 2.0, size=9))
+    values = rng.normal(size=(9, 4, 3))
+    times = rng.uniform(key_times[0] - 1, key_times[-1] + 1, size=400)
+    lin = wq.sample_values(values, key_times, times, method="linear", device="cpu")
+    flat = values.reshape(9, -1)
+    expected = np.stack([np.interp(times, key_times, flat[:, m]) for m in range(flat.shape[1])], -1)
+    np.testing.assert_allclose(lin.reshape(400, -1), expected, atol=1e-12)
+    held = wq.sample_values(values, key_times, times, method="held", device="cpu")
+    idx = np.clip(np.searchsorted(key_times, times, side="right") - 1, 0, 8)
+    np.testing.assert_array_equal(held, values[idx])
+    # cubic: hits keys, reproduces a straight line at constant speed, C1 at uneven keys
+    cub = wq.sample_values(values, key_times, key_times, method="cubic", device="cpu")
+    np.testing.assert_allclose(cub, values, atol=1e-12)
+    line = 2.0 + 3.0 * key_times
+    np.testing.assert_allclose(wq.sample_values(line, key_times, times, method="cubic", device="cpu"),
+                               2.0 + 3.0 * np.clip(times, key_times[0], key_times[-1]), atol=1e-10)
+    h = 1e-6
+    for t in key_times[1:-1]:
+        v = wq.sample_values(values, key_times, [t - h, t, t + h], method="cubic", device="cpu")
+        left, right = (v[1] - v[0]) / h, (v[2] - v[1]) / h
+        assert np.abs(left - right).max() < 1e-4 * max(1.0, np.abs(left).max())

@@ -1,0 +1,119 @@
+"""Bad input raises ValueError saying what was expected and what was got."""
+
+import numpy as np
+import pytest
+import warp as wp
+
+import warpquat as wq
+from warpquat import reference as R
+
+from .conftest import random_unit_quats
+
+
+@pytest.fixture
+def good(rng):
+    return random_unit_quats(rng, (4, 3)), np.array([0.0, 1.0, 2.5, 3.0])
+
+
+def test_wrong_shapes(good):
+    keys, kt = good
+    with pytest.raises(ValueError, match=r"keys must have shape \(K, J, 4\).*got shape \(4, 3, 3\)"):
+        wq.sample(keys[..., :3], kt, [0.5])
+    with pytest.raises(ValueError, match=r"keys must have shape \(K, J, 4\).*got shape \(4, 4\)"):
+        wq.sample(keys[:, 0], kt, [0.5])
+    with pytest.raises(ValueError, match=r"key_times must have one entry per key \(4\); got 3"):
+        wq.sample(keys, kt[:3], [0.5])
+    with pytest.raises(ValueError, match=r"sample_times must be one-dimensional; got shape \(2, 2\)"):
+        wq.sample(keys, kt, np.zeros((2, 2)))
+    with pytest.raises(ValueError, match=r"key_times must be one-dimensional"):
+        wq.sample(keys, kt[:, None], [0.5])
+
+
+def test_no_keys():
+    with pytest.raises(ValueError, match=r"at least one key; got shape \(0, J, 4\)"):
+        wq.sample(np.zeros((0, 3, 4)), [], [0.5])
+
+
+def test_key_times_not_strictly_increasing(good):
+    keys, _ = good
+    with pytest.raises(ValueError, match=r"strictly increasing; got key_times\[2\] = 1.0 after key_times\[1\] = 1.0"):
+        wq.sample(keys, [0.0, 1.0, 1.0, 2.0], [0.5])
+    with pytest.raises(ValueError, match=r"key_times\[3\] = 0.5 after key_times\[2\] = 2.0"):
+        wq.sample(keys, [0.0, 1.0, 2.0, 0.5], [0.5])
+
+
+def test_nan_inf_and_zero_keys_name_key_and_joint(good):
+    keys, kt = good
+    for bad_value, word in ((np.nan, "finite"), (np.inf, "finite")):
+        k = keys.copy()
+        k[2, 1, 0] = bad_value
+        with pytest.raises(ValueError, match=rf"keys\[2, 1\] must be a {word} quaternion.*got \((nan|inf), "):
+            wq.sample(k, kt, [0.5])
+    k = keys.copy()
+    k[3, 2] = 0.0
+    with pytest.raises(ValueError, match=r"keys\[3, 2\] must be a non-zero quaternion.*got \(0, 0, 0, 0\)"):
+        wq.sample(k, kt, [0.5])
+
+
+def test_non_finite_times(good):
+    keys, kt = good
+    with pytest.raises(ValueError, match=r"key_times\[1\] must be finite; got nan"):
+        wq.sample(keys, [0.0, np.nan, 2.0, 3.0], [0.5])
+    with pytest.raises(ValueError, match=r"sample_times\[2\] must be finite; got inf"):
+        wq.sample(keys, kt, [0.5, 1.0, np.inf])
+
+
+def test_bad_options(good):
+    keys, kt = good
+    with pytest.raises(ValueError, match=r"method must be one of held, lerp, nlerp, slerp, bezier; got 'cubic'"):
+        wq.sample(keys, kt, [0.5], method="cubic")
+    with pytest.raises(ValueError, match=r"handle_fraction must be a number in \(0, 1\]; got 2"):
+        wq.sample(keys, kt, [0.5], method="bezier", handle_fraction=2)
+    with pytest.raises(ValueError, match=r"unknown device 'tpu'"):
+        wq.sample(keys, kt, [0.5], device="tpu")
+    with pytest.raises(TypeError, match="real numbers"):
+        wq.sample(keys.astype(complex), kt, [0.5])
+
+
+def test_slightly_non_unit_keys_are_normalised(rng, good):
+    keys, kt = good
+    scaled = keys * rng.uniform(0.999, 1.001, size=(4, 3, 1))
+    times = rng.uniform(0, 3, 100)
+    out = wq.sample(scaled, kt, times, device="cpu")
+    np.testing.assert_allclose(np.linalg.norm(out, axis=-1), 1, atol=1e-12)
+    assert R.rotation_angle(out, wq.sample(keys, kt, times, device="cpu")).max() < 1e-12
+
+
+def test_wp_array_in_gives_wp_array_out_on_same_device(rng, good):
+    keys, kt = good
+    times = rng.uniform(-1, 4, 50)
+    for dtype, qtype in ((np.float32, wp.quatf), (np.float64, wp.quatd)):
+        wk = wp.array(keys.astype(dtype), dtype=qtype, device="cpu")
+        out = wq.sample(wk, wp.array(kt, dtype=wp.float64, device="cpu"), wp.array(times, dtype=wp.float64, device="cpu"),
+                        method="bezier")
+        assert isinstance(out, wp.array) and out.dtype == qtype and out.device == wk.device and out.shape == (50, 3)
+        expected = wq.sample(keys.astype(dtype), kt, times, method="bezier", device="cpu")
+        assert R.rotation_angle(out.numpy(), expected).max() < (1e-6 if dtype == np.float32 else 1e-14)
+    # float32 wp time arrays are accepted; numpy times with wp keys too
+    wk = wp.array(keys, dtype=wp.quatd, device="cpu")
+    out = wq.sample(wk, wp.array(kt.astype(np.float32), dtype=wp.float32, device="cpu"), times)
+    assert isinstance(out, wp.array)
+
+
+def test_wp_array_validation_names_indices(good):
+    keys, kt = good
+    k = keys.copy()
+    k[1, 2, 3] = np.nan
+    with pytest.raises(ValueError, match=r"keys\[1, 2\] must be a finite quaternion"):
+        wq.sample(wp.array(k, dtype=wp.quatd, device="cpu"), kt, [0.5])
+    k = keys.copy()
+    k[0, 1] = 0
+    with pytest.raises(ValueError, match=r"keys\[0, 1\] must be a non-zero quaternion"):
+        wq.sample(wp.array(k, dtype=wp.quatd, device="cpu"), kt, [0.5])
+    wk = wp.array(keys, dtype=wp.quatd, device="cpu")
+    with pytest.raises(ValueError, match=r"key_times\[2\] = 0.5 after key_times\[1\] = 1.0"):
+        wq.sample(wk, wp.array([0.0, 1.0, 0.5, 3.0], dtype=wp.float64, device="cpu"), [0.5])
+    with pytest.raises(ValueError, match=r"sample_times\[1\] must be finite"):
+        wq.sample(wk, kt, wp.array([0.0, np.nan], dtype=wp.float64, device="cpu"))
+    with pytest.raises(TypeError, match=r"dtype wp.quatf or wp.quatd; got vec4f"):
+        wq.sample(wp.array(keys.astype(np.float32), dtype=wp.vec4f, device="cpu"), kt, [0.5])

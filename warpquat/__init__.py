@@ -1,0 +1,64 @@
+"""warpquat: quaternion keyframes to dense, smooth joint rotations, as NVIDIA Warp kernels.
+
+Quaternions are (x, y, z, w) everywhere.
+"""
+
+import warp as _wp
+
+_wp.config.quiet = True  # no banner on import; errors and warnings still show
+
+from . import reference  # noqa: E402
+from .algebra import (  # noqa: E402
+    bezier_point,
+    bisect,
+    conjugate,
+    dot,
+    double,
+    exp,
+    from_axis_angle,
+    inverse,
+    lerp,
+    log,
+    multiply,
+    nlerp,
+    norm,
+    normalize,
+    power,
+    rotate_vectors,
+    slerp,
+    to_axis_angle,
+)
+from .sampling import HANDLE_RULES, METHODS, VALUE_METHOD_FOR, VALUE_METHODS, Sampler, bezier_handles, sample, sample_values
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "HANDLE_RULES",
+    "METHODS",
+    "VALUE_METHODS",
+    "VALUE_METHOD_FOR",
+    "Sampler",
+    "bezier_handles",
+    "bezier_point",
+    "bisect",
+    "conjugate",
+    "dot",
+    "double",
+    "exp",
+    "from_axis_angle",
+    "inverse",
+    "lerp",
+    "log",
+    "multiply",
+    "nlerp",
+    "norm",
+    "normalize",
+    "power",
+    "reference",
+    "rotate_vectors",
+    "sample",
+    "sample_values",
+    "slerp",
+    "to_axis_angle",
+    "__version__",
+]

@@ -1,0 +1,91 @@
+"""Host helpers shared by the public API: devices, dtypes, validation of NumPy input."""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+wp.config.quiet = True
+
+#: Quaternions whose squared norm is at or below this are rejected as zero.
+ZERO_NORM2 = 1.0e-12
+
+QUAT_OF = {np.dtype(np.float32): wp.quatf, np.dtype(np.float64): wp.quatd}
+VEC3_OF = {np.dtype(np.float32): wp.vec3f, np.dtype(np.float64): wp.vec3d}
+SCALAR_OF = {np.dtype(np.float32): wp.float32, np.dtype(np.float64): wp.float64}
+NP_OF_QUAT = {wp.quatf: np.dtype(np.float32), wp.quatd: np.dtype(np.float64)}
+
+
+def resolve_device(device=None) -> wp.Device:
+    """``None`` or ``"auto"``: CUDA when available, else CPU; otherwise Warp's own name."""
+    if device is None or device == "auto":
+        return wp.get_device("cuda" if wp.is_cuda_available() else "cpu")
+    if isinstance(device, wp.Device):
+        return device
+    try:
+        return wp.get_device(device)
+    except Exception as exc:  # Warp raises plain RuntimeError/ValueError variants
+        available = ", ".join(d.alias for d in wp.get_devices())
+        raise ValueError(f"unknown device {device!r}; available: auto, {available}") from exc
+
+
+def float_array(value, name: str) -> np.ndarray:
+    """``value`` as a float32 array if it is one, else as float64 (lists, ints, float16)."""
+    try:
+        arr = np.asarray(value)
+    except Exception as exc:
+        raise TypeError(f"{name} must be array_like of numbers; got {type(value).__name__}") from exc
+    if arr.dtype == np.float32:
+        return arr
+    if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
+        raise TypeError(f"{name} must hold real numbers; got dtype {arr.dtype}")
+    return arr.astype(np.float64)
+
+
+def check_quat_shape(arr: np.ndarray, name: str, layout: str) -> None:
+    if arr.ndim < 1 or arr.shape[-1] != 4:
+        raise ValueError(f"{name} must have shape {layout} with (x, y, z, w) last; got shape {arr.shape}")
+
+
+def check_times(times: np.ndarray, name: str, *, strictly_increasing: bool, offset: int = 0) -> None:
+    """Finite entries, and strictly increasing ones where asked; messages name the index
+    (`offset` is the index of times[0] when times is a slice of a longer array)."""
+    bad = np.flatnonzero(~np.isfinite(times))
+    if bad.size:
+        i = int(bad[0])
+        raise ValueError(f"{name}[{i + offset}] must be finite; got {times[i]}")
+    if strictly_increasing and times.size > 1:
+        steps = np.flatnonzero(np.diff(times) <= 0)
+        if steps.size:
+            i = int(steps[0]) + 1
+            n = i + offset
+            raise ValueError(
+                f"{name} must be strictly increasing; got {name}[{n}] = {times[i]} after {name}[{n - 1}] = {times[i - 1]}"
+            )
+
+
+def bad_quaternions(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Masks over q[..., 0] of non-finite and of (near) zero quaternions."""
+    n2 = np.einsum("...i,...i->...", q.astype(np.float64), q.astype(np.float64))
+    nonfinite = ~np.isfinite(q).all(axis=-1)
+    zero = ~nonfinite & (n2 <= ZERO_NORM2)
+    return nonfinite, zero
+
+
+def describe_bad_key(name: str, index: tuple[int, ...], value, *, nonfinite: bool) -> str:
+    where = ", ".join(str(i) for i in index)
+    got = "(" + ", ".join(f"{float(c):.6g}" for c in value) + ")"
+    if nonfinite:
+        return f"{name}[{where}] must be a finite quaternion (x, y, z, w); got {got}"
+    return f"{name}[{where}] must be a non-zero quaternion (x, y, z, w); got {got}"
+
+
+def normalized_quaternions(q: np.ndarray, name: str, index_names: str) -> np.ndarray:
+    """Unit copies of q (..., 4); NaN, inf and zero quaternions raise ValueError with their index."""
+    nonfinite, zero = bad_quaternions(q)
+    for mask, is_nonfinite in ((nonfinite, True), (zero, False)):
+        if mask.any():
+            idx = tuple(int(i) for i in np.argwhere(mask)[0])
+            raise ValueError(describe_bad_key(name, idx, q[idx], nonfinite=is_nonfinite) + f" (index: {index_names})")
+    norms = np.sqrt(np.einsum("...i,...i->...", q, q))
+    return q / norms[..., None]

@@ -1,0 +1,423 @@
+"""Kernels: sampling many joints at many times, Bezier handles, validation, algebra.
+
+Pure device code. Every kernel is generic over float32 / float64 and both overloads are
+declared here, so that the module compiles once per device with both instantiated.
+Sampling kernels run one thread per (frame, joint), joint fastest, so that the 16-byte
+quaternion stores of neighbouring threads are contiguous.
+"""
+
+from typing import Any
+
+import warp as wp
+
+from ._math import (
+    q_bezier,
+    q_bisect,
+    q_conj,
+    q_dot,
+    q_double,
+    q_exp,
+    q_from_axis_angle,
+    q_hemisphere,
+    q_inv,
+    q_lerp,
+    q_log,
+    q_mul,
+    q_nlerp,
+    q_norm,
+    q_pow,
+    q_rotate,
+    q_slerp,
+    q_slerp_power,
+    q_to_axis_angle,
+    q_unit,
+)
+
+# op codes of the element-wise kernels (host: warpquat.algebra)
+OP_CONJ, OP_INV, OP_UNIT, OP_LOG, OP_EXP = 0, 1, 2, 3, 4
+OP_MUL, OP_BISECT, OP_DOUBLE = 0, 1, 2
+OP_LERP, OP_NLERP, OP_SLERP, OP_SLERP_POWER, OP_POW = 0, 1, 2, 3, 4
+
+
+# ---------------------------------------------------------------- segment lookup
+@wp.kernel
+def segments(
+    key_times: wp.array(dtype=wp.float64),
+    sample_times: wp.array(dtype=wp.float64),
+    seg: wp.array(dtype=wp.int32),
+    frac: wp.array(dtype=Any),
+):
+    """For each sample time: the key at or before it (clamped) and the fraction to the next.
+
+    Before the first key: key 0, fraction 0; at or after the last: key K-1, fraction 0.
+    """
+    f = wp.tid()
+    t = sample_times[f]
+    last = key_times.shape[0] - 1
+    i = int(0)
+    u = wp.float64(0.0)
+    if t >= key_times[last]:
+        i = last
+    elif t > key_times[0]:
+        lo = int(0)
+        hi = last
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if key_times[mid] <= t:
+                lo = mid
+            else:
+                hi = mid
+        i = lo
+        u = (t - key_times[i]) / (key_times[i + 1] - key_times[i])
+    seg[f] = i
+    frac[f] = frac.dtype(u)
+
+
+# ---------------------------------------------------------------- sampling
+@wp.kernel
+def sample_held(keys: wp.array2d(dtype=Any), seg: wp.array(dtype=wp.int32), out: wp.array2d(dtype=Any)):
+    f, j = wp.tid()
+    out[f, j] = keys[seg[f], j]
+
+
+@wp.kernel
+def sample_lerp(
+    keys: wp.array2d(dtype=Any), seg: wp.array(dtype=wp.int32), frac: wp.array(dtype=Any), out: wp.array2d(dtype=Any)
+):
+    f, j = wp.tid()
+    i = seg[f]
+    i1 = wp.min(i + 1, keys.shape[0] - 1)
+    out[f, j] = q_lerp(keys[i, j], keys[i1, j], frac[f])
+
+
+@wp.kernel
+def sample_nlerp(
+    keys: wp.array2d(dtype=Any), seg: wp.array(dtype=wp.int32), frac: wp.array(dtype=Any), out: wp.array2d(dtype=Any)
+):
+    f, j = wp.tid()
+    i = seg[f]
+    i1 = wp.min(i + 1, keys.shape[0] - 1)
+    out[f, j] = q_nlerp(keys[i, j], keys[i1, j], frac[f])
+
+
+@wp.kernel
+def sample_slerp(
+    keys: wp.array2d(dtype=Any), seg: wp.array(dtype=wp.int32), frac: wp.array(dtype=Any), out: wp.array2d(dtype=Any)
+):
+    f, j = wp.tid()
+    i = seg[f]
+    i1 = wp.min(i + 1, keys.shape[0] - 1)
+    out[f, j] = q_slerp(keys[i, j], keys[i1, j], frac[f])
+
+
+@wp.kernel
+def sample_bezier(
+    keys: wp.array2d(dtype=Any),
+    handle_out: wp.array2d(dtype=Any),
+    handle_in: wp.array2d(dtype=Any),
+    seg: wp.array(dtype=wp.int32),
+    frac: wp.array(dtype=Any),
+    out: wp.array2d(dtype=Any),
+):
+    """Segment i runs q_i, a_i, b_{i+1}, q_{i+1} (keys already hemisphere-aligned)."""
+    f, j = wp.tid()
+    i = seg[f]
+    i1 = wp.min(i + 1, keys.shape[0] - 1)
+    out[f, j] = q_bezier(keys[i, j], handle_out[i, j], handle_in[i1, j], keys[i1, j], frac[f])
+
+
+# ---------------------------------------------------------------- key preparation
+@wp.kernel
+def normalize_keys(keys_in: wp.array2d(dtype=Any), keys_out: wp.array2d(dtype=Any), first_bad: wp.array(dtype=wp.int32)):
+    """Unit keys out; the smallest flat index of a NaN, inf or (near) zero key goes to first_bad."""
+    k, j = wp.tid()
+    q = keys_in[k, j]
+    n2 = q_dot(q, q)
+    if wp.isfinite(n2) and n2 > type(n2)(1.0e-12):
+        keys_out[k, j] = q * (type(n2)(1.0) / wp.sqrt(n2))
+    else:
+        keys_out[k, j] = q
+        wp.atomic_min(first_bad, 0, k * keys_in.shape[1] + j)
+
+
+@wp.kernel
+def check_times(times: wp.array(dtype=wp.float64), strictly_increasing: int, first_bad: wp.array(dtype=wp.int32)):
+    i = wp.tid()
+    t = times[i]
+    bad = not wp.isfinite(t)
+    if strictly_increasing != 0 and i > 0:
+        if not (t > times[i - 1]):
+            bad = True
+    if bad:
+        wp.atomic_min(first_bad, 0, i)
+
+
+@wp.kernel
+def to_float64(src: wp.array(dtype=Any), dst: wp.array(dtype=wp.float64)):
+    i = wp.tid()
+    dst[i] = wp.float64(src[i])
+
+
+@wp.kernel
+def align_hemispheres(keys: wp.array2d(dtype=Any), aligned: wp.array2d(dtype=Any)):
+    """Per joint, flip each key into the hemisphere of the (aligned) key before it."""
+    j = wp.tid()
+    prev = keys[0, j]
+    aligned[0, j] = prev
+    for k in range(1, keys.shape[0]):
+        q = q_hemisphere(prev, keys[k, j])
+        aligned[k, j] = q
+        prev = q
+
+
+@wp.kernel
+def bezier_handles_time(
+    keys: wp.array2d(dtype=Any),
+    key_times: wp.array(dtype=wp.float64),
+    fraction: wp.float64,
+    handle_out: wp.array2d(dtype=Any),
+    handle_in: wp.array2d(dtype=Any),
+):
+    """Handles from one angular velocity per key, scaled by the neighbouring intervals.
+
+    In q_n's frame, v- = log(q_{n-1}^-1 q_n) / h_{n-1} and v+ = log(q_n^-1 q_{n+1}) / h_n;
+    w_n = (h_n v- + h_{n-1} v+) / (h_{n-1} + h_n) (the slope of the parabola through the
+    three keys; v+ or v- alone at the ends). a_n = q_n exp(fraction h_n w_n) and
+    b_n = q_n exp(-fraction h_{n-1} w_n): with fraction 1/3 the curve leaves and enters
+    every key with velocity w_n in time, on both sides.
+    """
+    n, j = wp.tid()
+    last = keys.shape[0] - 1
+    q = keys[n, j]
+    qc = q_conj(q)
+    s0 = q[3] - q[3]
+    vp = q * s0
+    vm = q * s0
+    hp = wp.float64(0.0)
+    hm = wp.float64(0.0)
+    if n < last:
+        hp = key_times[n + 1] - key_times[n]
+        vp = q_log(q_mul(qc, keys[n + 1, j])) * (type(s0)(1.0) / type(s0)(hp))
+    if n > 0:
+        hm = key_times[n] - key_times[n - 1]
+        vm = q_log(q_mul(qc, keys[n - 1, j])) * (type(s0)(-1.0) / type(s0)(hm))
+    w = vp + vm
+    if n > 0 and n < last:
+        w = (vm * type(s0)(hp) + vp * type(s0)(hm)) * (type(s0)(1.0) / type(s0)(hp + hm))
+    w = wp.quaternion(w[0], w[1], w[2], s0)
+    handle_out[n, j] = q_mul(q, q_exp(w * type(s0)(fraction * hp)))
+    handle_in[n, j] = q_mul(q, q_exp(w * type(s0)(-fraction * hm)))
+
+
+@wp.kernel
+def bezier_handles_shoemake(
+    keys: wp.array2d(dtype=Any),
+    fraction: wp.float64,
+    handle_out: wp.array2d(dtype=Any),
+    handle_in: wp.array2d(dtype=Any),
+):
+    """Shoemake's a_n = Bisect(Double(q_{n-1}, q_n), q_{n+1}), b_n = Double(a_n, q_n),
+    moved `fraction` of the way from q_n (1 is the literal construction). A missing
+    neighbour at an end is the other neighbour reflected through q_n."""
+    n, j = wp.tid()
+    last = keys.shape[0] - 1
+    q = keys[n, j]
+    a = q
+    b = q
+    if last > 0:
+        prev = q
+        nxt = q
+        if n > 0:
+            prev = keys[n - 1, j]
+        if n < last:
+            nxt = keys[n + 1, j]
+        if n == 0:
+            prev = q_double(nxt, q)
+        if n == last:
+            nxt = q_double(prev, q)
+        a = q_bisect(q_double(prev, q), nxt)
+        b = q_double(a, q)
+    t = type(q[3])(fraction)
+    handle_out[n, j] = q_slerp(q, a, t)
+    handle_in[n, j] = q_slerp(q, b, t)
+
+
+# ---------------------------------------------------------------- scalar channels
+# translations, scales and blend shape weights: (K, M) scalars, one column per channel
+VALUES_HELD, VALUES_LINEAR, VALUES_CUBIC = 0, 1, 2
+
+
+@wp.kernel
+def value_tangents(values: wp.array2d(dtype=Any), key_times: wp.array(dtype=wp.float64), tangents: wp.array2d(dtype=Any)):
+    """Slope per key in time, the same rule as the rotation handles: the parabola through
+    the key and its neighbours (the one neighbouring chord slope at an end)."""
+    n, m = wp.tid()
+    last = values.shape[0] - 1
+    x = values[n, m]
+    zero = x - x
+    sp = zero
+    sm = zero
+    hp = wp.float64(0.0)
+    hm = wp.float64(0.0)
+    if n < last:
+        hp = key_times[n + 1] - key_times[n]
+        sp = (values[n + 1, m] - x) / type(x)(hp)
+    if n > 0:
+        hm = key_times[n] - key_times[n - 1]
+        sm = (x - values[n - 1, m]) / type(x)(hm)
+    slope = sp + sm
+    if n > 0 and n < last:
+        slope = (sm * type(x)(hp) + sp * type(x)(hm)) / type(x)(hp + hm)
+    tangents[n, m] = slope
+
+
+@wp.kernel
+def sample_values(
+    mode: int,
+    values: wp.array2d(dtype=Any),
+    tangents: wp.array2d(dtype=Any),
+    key_times: wp.array(dtype=wp.float64),
+    seg: wp.array(dtype=wp.int32),
+    frac: wp.array(dtype=Any),
+    out: wp.array2d(dtype=Any),
+):
+    """Held, linear, or the C1 cubic Hermite with `tangents` (slopes per time unit)."""
+    f, m = wp.tid()
+    i = seg[f]
+    i1 = wp.min(i + 1, values.shape[0] - 1)
+    u = frac[f]
+    p0 = values[i, m]
+    p1 = values[i1, m]
+    one = type(u)(1.0)
+    if mode == VALUES_HELD:
+        out[f, m] = p0
+    elif mode == VALUES_LINEAR:
+        out[f, m] = p0 * (one - u) + p1 * u
+    else:
+        h = type(u)(key_times[i1] - key_times[i])
+        u2 = u * u
+        u3 = u2 * u
+        two = type(u)(2.0)
+        three = type(u)(3.0)
+        out[f, m] = (
+            p0 * (two * u3 - three * u2 + one)
+            + tangents[i, m] * h * (u3 - two * u2 + u)
+            + p1 * (three * u2 - two * u3)
+            + tangents[i1, m] * h * (u3 - u2)
+        )
+
+
+# ---------------------------------------------------------------- element-wise algebra
+@wp.kernel
+def unary_quat(op: int, q: wp.array(dtype=Any), out: wp.array(dtype=Any)):
+    i = wp.tid()
+    x = q[i]
+    if op == OP_CONJ:
+        out[i] = q_conj(x)
+    elif op == OP_INV:
+        out[i] = q_inv(x)
+    elif op == OP_UNIT:
+        out[i] = q_unit(x)
+    elif op == OP_LOG:
+        out[i] = q_log(x)
+    else:
+        out[i] = q_exp(x)
+
+
+@wp.kernel
+def binary_quat(op: int, a: wp.array(dtype=Any), b: wp.array(dtype=Any), out: wp.array(dtype=Any)):
+    i = wp.tid()
+    if op == OP_MUL:
+        out[i] = q_mul(a[i], b[i])
+    elif op == OP_BISECT:
+        out[i] = q_bisect(a[i], b[i])
+    else:
+        out[i] = q_double(a[i], b[i])
+
+
+@wp.kernel
+def interp_pair(op: int, q0: wp.array(dtype=Any), q1: wp.array(dtype=Any), t: wp.array(dtype=Any), out: wp.array(dtype=Any)):
+    """Two-key interpolation element-wise; OP_POW ignores q1 and returns q0^t."""
+    i = wp.tid()
+    if op == OP_LERP:
+        out[i] = q_lerp(q0[i], q1[i], t[i])
+    elif op == OP_NLERP:
+        out[i] = q_nlerp(q0[i], q1[i], t[i])
+    elif op == OP_SLERP:
+        out[i] = q_slerp(q0[i], q1[i], t[i])
+    elif op == OP_SLERP_POWER:
+        out[i] = q_slerp_power(q0[i], q1[i], t[i])
+    else:
+        out[i] = q_pow(q0[i], t[i])
+
+
+@wp.kernel
+def bezier_pair(
+    p0: wp.array(dtype=Any), p1: wp.array(dtype=Any), p2: wp.array(dtype=Any), p3: wp.array(dtype=Any),
+    t: wp.array(dtype=Any), out: wp.array(dtype=Any),
+):
+    i = wp.tid()
+    out[i] = q_bezier(p0[i], p1[i], p2[i], p3[i], t[i])
+
+
+@wp.kernel
+def quat_scalar(op: int, a: wp.array(dtype=Any), b: wp.array(dtype=Any), out: wp.array(dtype=Any)):
+    """op 0: |a|; op 1: a.b."""
+    i = wp.tid()
+    if op == 0:
+        out[i] = q_norm(a[i])
+    else:
+        out[i] = q_dot(a[i], b[i])
+
+
+@wp.kernel
+def rotate_vectors(q: wp.array(dtype=Any), v: wp.array(dtype=Any), out: wp.array(dtype=Any)):
+    i = wp.tid()
+    out[i] = q_rotate(q[i], v[i])
+
+
+@wp.kernel
+def axis_angle_to_quat(axis: wp.array(dtype=Any), angle: wp.array(dtype=Any), out: wp.array(dtype=Any)):
+    i = wp.tid()
+    out[i] = q_from_axis_angle(axis[i], angle[i])
+
+
+@wp.kernel
+def quat_to_axis_angle(q: wp.array(dtype=Any), axis: wp.array(dtype=Any), angle: wp.array(dtype=Any)):
+    i = wp.tid()
+    u, a = q_to_axis_angle(q[i])
+    axis[i] = u
+    angle[i] = a
+
+
+# ---------------------------------------------------------------- overloads
+def _declare_overloads():
+    A1, A2 = wp.array, wp.array2d
+    i32 = A1(dtype=wp.int32)
+    f64 = A1(dtype=wp.float64)
+    for s, q, v in ((wp.float32, wp.quatf, wp.vec3f), (wp.float64, wp.quatd, wp.vec3d)):
+        Q1, Q2, S1, V1 = A1(dtype=q), A2(dtype=q), A1(dtype=s), A1(dtype=v)
+        wp.overload(segments, [f64, f64, i32, S1])
+        wp.overload(sample_held, [Q2, i32, Q2])
+        for k in (sample_lerp, sample_nlerp, sample_slerp):
+            wp.overload(k, [Q2, i32, S1, Q2])
+        wp.overload(sample_bezier, [Q2, Q2, Q2, i32, S1, Q2])
+        wp.overload(normalize_keys, [Q2, Q2, i32])
+        wp.overload(to_float64, [S1, f64])
+        wp.overload(align_hemispheres, [Q2, Q2])
+        wp.overload(bezier_handles_time, [Q2, f64, wp.float64, Q2, Q2])
+        wp.overload(bezier_handles_shoemake, [Q2, wp.float64, Q2, Q2])
+        S2 = A2(dtype=s)
+        wp.overload(value_tangents, [S2, f64, S2])
+        wp.overload(sample_values, [int, S2, S2, f64, i32, S1, S2])
+        wp.overload(unary_quat, [int, Q1, Q1])
+        wp.overload(binary_quat, [int, Q1, Q1, Q1])
+        wp.overload(interp_pair, [int, Q1, Q1, S1, Q1])
+        wp.overload(bezier_pair, [Q1, Q1, Q1, Q1, S1, Q1])
+        wp.overload(quat_scalar, [int, Q1, Q1, S1])
+        wp.overload(rotate_vectors, [Q1, V1, V1])
+        wp.overload(axis_angle_to_quat, [V1, S1, Q1])
+        wp.overload(quat_to_axis_angle, [Q1, V1, S1])
+
+
+_declare_overloads()

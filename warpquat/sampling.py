@@ -1,0 +1,337 @@
+"""Host layer of the sampler: validate, allocate, launch."""
+
+from __future__ import annotations
+
+from typing import Literal, get_args
+
+import numpy as np
+import warp as wp
+
+from . import _kernels as K
+from ._host import (
+    NP_OF_QUAT,
+    QUAT_OF,
+    SCALAR_OF,
+    check_quat_shape,
+    check_times,
+    describe_bad_key,
+    float_array,
+    normalized_quaternions,
+    resolve_device,
+)
+
+Method = Literal["held", "lerp", "nlerp", "slerp", "bezier"]
+HandleRule = Literal["time", "shoemake"]
+METHODS: tuple[str, ...] = get_args(Method)
+HANDLE_RULES: tuple[str, ...] = get_args(HandleRule)
+
+_SAMPLE_KERNELS = {"lerp": K.sample_lerp, "nlerp": K.sample_nlerp, "slerp": K.sample_slerp}
+
+
+def _check_choice(value, name: str, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {', '.join(choices)}; got {value!r}")
+
+
+def _times_on_device(times, name: str, device, *, strictly_increasing: bool) -> wp.array:
+    """float64 times on `device`, validated (finite; strictly increasing where asked)."""
+    if isinstance(times, wp.array):
+        if times.ndim != 1:
+            raise ValueError(f"{name} must be one-dimensional; got shape {times.shape}")
+        if times.device != device:
+            raise ValueError(f"{name} is on {times.device}, the keys are on {device}")
+        if times.dtype not in (wp.float32, wp.float64):
+            raise TypeError(f"{name} must be float32 or float64; got {times.dtype.__name__}")
+        t64 = times
+        if times.dtype != wp.float64:
+            t64 = wp.empty(times.shape, dtype=wp.float64, device=device)
+            wp.launch(K.to_float64, dim=times.shape, inputs=[times, t64], device=device)
+        if t64.shape[0]:
+            first_bad = wp.full(1, np.iinfo(np.int32).max, dtype=wp.int32, device=device)
+            wp.launch(K.check_times, dim=t64.shape, inputs=[t64, int(strictly_increasing), first_bad], device=device)
+            i = int(first_bad.numpy()[0])
+            if i != np.iinfo(np.int32).max:
+                start = max(i - 1, 0)
+                window = t64[start : i + 1].numpy()
+                check_times(window, name, strictly_increasing=strictly_increasing, offset=start)
+                raise ValueError(f"{name}[{i}] is invalid")  # not reached: the slice above raises
+        return t64
+    arr = float_array(times, name).astype(np.float64)
+    if arr.ndim != 1:
+        raise ValueError(f"{name} must be one-dimensional; got shape {arr.shape}")
+    check_times(arr, name, strictly_increasing=strictly_increasing)
+    return wp.array(arr, dtype=wp.float64, device=device)
+
+
+class Sampler:
+    """Keyframed rotations of many joints, ready to be sampled at any times.
+
+    Validation, normalisation, hemisphere alignment and the Bezier handles happen once,
+    here; each call then runs two launches (segment lookup, sampling).
+
+    Parameters
+    ----------
+    keys : array_like, shape (K, J, 4), or wp.array2d of wp.quatf / wp.quatd, shape (K, J)
+        Rotation keys as (x, y, z, w) quaternions, key-major. float32 stays float32,
+        anything else becomes float64. Keys of any non-zero length are normalised.
+    key_times : array_like or wp.array, shape (K,)
+        Strictly increasing key times; uneven spacing is fine.
+    method : {"held", "lerp", "nlerp", "slerp", "bezier"}, keyword-only
+        "held" takes the key at or before the time; "lerp" is component-wise after the
+        hemisphere choice (not unit length); "nlerp" normalises it; "slerp" is the
+        shortest-path great arc at constant angular speed (what USD shows between two
+        quatf samples); "bezier" is Shoemake's Bezier of SLERPs, C1 in time.
+    device : str or wp.Device, optional
+        None or "auto": CUDA when available, else CPU. A wp.array's own device is used
+        when keys is one (a different `device` is an error).
+    handles : {"time", "shoemake"}, keyword-only
+        Bezier handle rule. "time" (default) derives one angular velocity per key from
+        both neighbouring intervals, weighted by their durations, so angular velocity is
+        continuous in time at every key, with uneven key times too. "shoemake" is the
+        paper's Bisect/Double construction, which ignores key times.
+    handle_fraction : float, keyword-only
+        How far the handles go: 1/3 (default) reproduces constant-speed motion exactly;
+        with handles="shoemake", 1.0 is the literal paper (which stutters).
+
+    Notes
+    -----
+    Outside [key_times[0], key_times[-1]] the first or last key is held (USD's rule). At a
+    key time every method returns that key (bezier: up to its hemisphere-aligned sign).
+    Zero joints or zero sample times give empty output; one key gives that key everywhere.
+    """
+
+    def __init__(
+        self,
+        keys,
+        key_times,
+        *,
+        method: Method = "slerp",
+        device=None,
+        handles: HandleRule = "time",
+        handle_fraction: float = 1.0 / 3.0,
+    ):
+        _check_choice(method, "method", METHODS)
+        _check_choice(handles, "handles", HANDLE_RULES)
+        if not (isinstance(handle_fraction, (int, float)) and 0.0 < float(handle_fraction) <= 1.0):
+            raise ValueError(f"handle_fraction must be a number in (0, 1]; got {handle_fraction!r}")
+        self.method = method
+        self._wp_in = isinstance(keys, wp.array)
+        if self._wp_in:
+            if device is not None and resolve_device(device) != keys.device:
+                raise ValueError(f"keys are on {keys.device} but device={device!r} was asked for")
+            self.device = keys.device
+            self._keys = self._normalized_wp_keys(keys)
+        else:
+            self.device = resolve_device(device)
+            arr = float_array(keys, "keys")
+            check_quat_shape(arr, "keys", "(K, J, 4)")
+            if arr.ndim != 3:
+                raise ValueError(f"keys must have shape (K, J, 4) (key, joint, xyzw); got shape {arr.shape}")
+            if arr.shape[0] == 0:
+                raise ValueError("keys must hold at least one key; got shape (0, J, 4)")
+            arr = normalized_quaternions(arr, "keys", "key, joint")
+            self._keys = wp.array(np.ascontiguousarray(arr), dtype=QUAT_OF[arr.dtype], device=self.device)
+        self.dtype = NP_OF_QUAT[self._keys.dtype]
+        self.key_count, self.joint_count = self._keys.shape
+        self._key_times = _times_on_device(key_times, "key_times", self.device, strictly_increasing=True)
+        if self._key_times.shape[0] != self.key_count:
+            raise ValueError(
+                f"key_times must have one entry per key ({self.key_count}); got {self._key_times.shape[0]}"
+            )
+        self.handles = None
+        if method == "bezier":
+            self.handles = self._bezier_handles(handles, float(handle_fraction))
+
+    def _normalized_wp_keys(self, keys: wp.array) -> wp.array:
+        if keys.dtype not in NP_OF_QUAT:
+            raise TypeError(f"keys as a wp.array must have dtype wp.quatf or wp.quatd; got {keys.dtype.__name__}")
+        if keys.ndim != 2:
+            raise ValueError(f"keys as a wp.array must have shape (K, J) of quaternions; got shape {keys.shape}")
+        if keys.shape[0] == 0:
+            raise ValueError("keys must hold at least one key; got shape (0, J)")
+        out = wp.empty_like(keys)
+        if keys.size:
+            first_bad = wp.full(1, np.iinfo(np.int32).max, dtype=wp.int32, device=keys.device)
+            wp.launch(K.normalize_keys, dim=keys.shape, inputs=[keys, out, first_bad], device=keys.device)
+            flat = int(first_bad.numpy()[0])
+            if flat != np.iinfo(np.int32).max:
+                k, j = divmod(flat, keys.shape[1])
+                value = keys[k : k + 1, j : j + 1].numpy().reshape(4)
+                nonfinite = not np.isfinite(value).all()
+                raise ValueError(describe_bad_key("keys", (k, j), value, nonfinite=nonfinite) + " (index: key, joint)")
+        return out
+
+    def _bezier_handles(self, rule: str, fraction: float):
+        aligned = wp.empty_like(self._keys)
+        handle_out = wp.empty_like(self._keys)
+        handle_in = wp.empty_like(self._keys)
+        if self._keys.size:
+            d = self.device
+            wp.launch(K.align_hemispheres, dim=self.joint_count, inputs=[self._keys, aligned], device=d)
+            if rule == "time":
+                wp.launch(
+                    K.bezier_handles_time,
+                    dim=self._keys.shape,
+                    inputs=[aligned, self._key_times, wp.float64(fraction), handle_out, handle_in],
+                    device=d,
+                )
+            else:
+                wp.launch(
+                    K.bezier_handles_shoemake,
+                    dim=self._keys.shape,
+                    inputs=[aligned, wp.float64(fraction), handle_out, handle_in],
+                    device=d,
+                )
+        return aligned, handle_out, handle_in
+
+    def bezier_control_points(self):
+        """(aligned keys, out-handles a_n, in-handles b_n), each like the keys given.
+
+        Segment n of the curve has control points keys[n], a[n], b[n+1], keys[n+1].
+        """
+        if self.handles is None:
+            raise ValueError(f"control points exist for method='bezier' only; this sampler uses {self.method!r}")
+        if self._wp_in:
+            return self.handles
+        return tuple(h.numpy().view(self.dtype).reshape(self.key_count, self.joint_count, 4) for h in self.handles)
+
+    def sample_device(self, sample_times: wp.array, out: wp.array | None = None) -> wp.array:
+        """Sample at float64 `sample_times` already on this device into `out` (F, J) quats.
+
+        The fast path (no validation of sample_times, no host copies), for benchmarks and
+        for callers that stream chunks.
+        """
+        frames = sample_times.shape[0]
+        if out is None:
+            out = wp.empty((frames, self.joint_count), dtype=self._keys.dtype, device=self.device)
+        if frames == 0 or self.joint_count == 0:
+            return out
+        d = self.device
+        seg = wp.empty(frames, dtype=wp.int32, device=d)
+        frac = wp.empty(frames, dtype=SCALAR_OF[self.dtype], device=d)
+        wp.launch(K.segments, dim=frames, inputs=[self._key_times, sample_times, seg, frac], device=d)
+        dim = (frames, self.joint_count)
+        if self.method == "held":
+            wp.launch(K.sample_held, dim=dim, inputs=[self._keys, seg, out], device=d)
+        elif self.method == "bezier":
+            aligned, handle_out, handle_in = self.handles
+            wp.launch(K.sample_bezier, dim=dim, inputs=[aligned, handle_out, handle_in, seg, frac, out], device=d)
+        else:
+            wp.launch(_SAMPLE_KERNELS[self.method], dim=dim, inputs=[self._keys, seg, frac, out], device=d)
+        return out
+
+    def __call__(self, sample_times):
+        """Rotations at `sample_times` (F,), any order: (F, J, 4) NumPy, or (F, J) wp.array
+        when the keys were a wp.array."""
+        times = _times_on_device(sample_times, "sample_times", self.device, strictly_increasing=False)
+        out = self.sample_device(times)
+        if self._wp_in:
+            return out
+        return out.numpy().view(self.dtype).reshape(times.shape[0], self.joint_count, 4)
+
+
+def sample(
+    keys,
+    key_times,
+    sample_times,
+    *,
+    method: Method = "slerp",
+    device=None,
+    handles: HandleRule = "time",
+    handle_fraction: float = 1.0 / 3.0,
+):
+    """Sample keyframed joint rotations at many times in one launch.
+
+    Parameters
+    ----------
+    keys : array_like, shape (K, J, 4), or wp.array2d of wp.quatf / wp.quatd, shape (K, J)
+        Keys as (x, y, z, w) quaternions.
+    key_times : array_like or wp.array, shape (K,)
+        Strictly increasing; uneven spacing allowed.
+    sample_times : array_like or wp.array, shape (F,)
+        Any order; outside the key range the first or last key is held.
+    method, device, handles, handle_fraction
+        As for :class:`Sampler`.
+
+    Returns
+    -------
+    out : ndarray, shape (F, J, 4), or wp.array, shape (F, J)
+        NumPy in gives NumPy out of the same dtype (float32 stays float32, else float64);
+        a wp.array in gives a wp.array on the same device, with no copy through the host.
+
+    Raises
+    ------
+    ValueError
+        Wrong shapes, no keys, key_times not strictly increasing, NaN or inf, a zero
+        quaternion; the message names the key and joint index.
+    """
+    sampler = Sampler(keys, key_times, method=method, device=device, handles=handles, handle_fraction=handle_fraction)
+    return sampler(sample_times)
+
+
+def bezier_handles(keys, key_times, *, handles: HandleRule = "time", handle_fraction: float = 1.0 / 3.0, device=None):
+    """The Bezier's control points: (aligned keys, a, b), each (K, J, 4) for NumPy keys.
+
+    Segment n has control points keys[n], a[n], b[n+1], keys[n+1]; see :class:`Sampler`.
+    """
+    sampler = Sampler(
+        keys, key_times, method="bezier", device=device, handles=handles, handle_fraction=handle_fraction
+    )
+    return sampler.bezier_control_points()
+
+
+ValueMethod = Literal["held", "linear", "cubic"]
+VALUE_METHODS: tuple[str, ...] = get_args(ValueMethod)
+#: the value method that goes with each rotation method (resampling a whole animation)
+VALUE_METHOD_FOR = {"held": "held", "lerp": "linear", "nlerp": "linear", "slerp": "linear", "bezier": "cubic"}
+
+
+def sample_values(values, key_times, sample_times, *, method: ValueMethod = "linear", device=None) -> np.ndarray:
+    """Sample keyed values (translations, scales, weights) at many times in one launch.
+
+    Parameters
+    ----------
+    values : array_like, shape (K, ...)
+        One entry per key; trailing axes are independent channels.
+    key_times : array_like, shape (K,)
+        Strictly increasing.
+    sample_times : array_like, shape (F,)
+        Any order; outside the key range the first or last value is held.
+    method : {"held", "linear", "cubic"}, keyword-only
+        "cubic" is a C1 Hermite whose slope at each key comes from both neighbouring
+        intervals weighted by their durations (the rotation Bezier's handle rule), so it
+        reproduces linear motion exactly and its velocity is continuous in time.
+
+    Returns
+    -------
+    ndarray, shape (F, ...), float32 for float32 input, else float64.
+    """
+    _check_choice(method, "method", VALUE_METHODS)
+    arr = float_array(values, "values")
+    if arr.ndim < 1 or arr.shape[0] == 0:
+        raise ValueError(f"values must have shape (K, ...) with at least one key; got shape {arr.shape}")
+    bad = np.argwhere(~np.isfinite(arr))
+    if bad.size:
+        idx = ", ".join(str(int(i)) for i in bad[0])
+        raise ValueError(f"values[{idx}] must be finite; got {arr[tuple(bad[0])]}")
+    dev = resolve_device(device)
+    kt = _times_on_device(key_times, "key_times", dev, strictly_increasing=True)
+    if kt.shape[0] != arr.shape[0]:
+        raise ValueError(f"key_times must have one entry per key ({arr.shape[0]}); got {kt.shape[0]}")
+    st = _times_on_device(sample_times, "sample_times", dev, strictly_increasing=False)
+    frames, tail = st.shape[0], arr.shape[1:]
+    flat = np.ascontiguousarray(arr.reshape(arr.shape[0], -1))
+    channels = flat.shape[1]
+    scalar = SCALAR_OF[arr.dtype]
+    out = wp.empty((frames, channels), dtype=scalar, device=dev)
+    if frames and channels:
+        vals = wp.array(flat, dtype=scalar, device=dev)
+        tangents = wp.zeros_like(vals)
+        if method == "cubic":
+            wp.launch(K.value_tangents, dim=vals.shape, inputs=[vals, kt, tangents], device=dev)
+        seg = wp.empty(frames, dtype=wp.int32, device=dev)
+        frac = wp.empty(frames, dtype=scalar, device=dev)
+        wp.launch(K.segments, dim=frames, inputs=[kt, st, seg, frac], device=dev)
+        mode = {"held": K.VALUES_HELD, "linear": K.VALUES_LINEAR, "cubic": K.VALUES_CUBIC}[method]
+        wp.launch(K.sample_values, dim=(frames, channels), inputs=[mode, vals, tangents, kt, seg, frac, out], device=dev)
+    return out.numpy().reshape((frames,) + tail)
