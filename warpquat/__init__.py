@@ -5,7 +5,8 @@ Quaternions are (x, y, z, w) everywhere.
 
 import warp as _wp
 
-_wp.config.quiet = True  # no banner on import; errors and warnings still show
+# no banner or per-module load lines; warnings and errors still show
+_wp.config.log_level = max(_wp.config.log_level, _wp.LOG_WARNING)
 
 from . import reference  # noqa: E402
 from .algebra import (  # noqa: E402

@@ -1,0 +1,192 @@
+"""Kernel benchmark suite: warpquat's methods against peers, on the same data, in one process.
+
+    python benchmarks/bench_kernels.py                  # CPU, and CUDA when present
+    python benchmarks/bench_kernels.py --full           # the issue's sizes on every device
+    python benchmarks/bench_kernels.py --device cuda --json out.json
+
+For each device it first measures copy bandwidth (read + write counted), whose half over
+16 bytes is the write-only floor in float32 samples/s; then every kernel's median time
+over repeats after a warm-up, its samples/s, bytes written per second, ratio to the
+floor, and accuracy (max angle against the float64 reference, on a subset). Ratios
+between peers come last. Needs no pxr (the USD peer is skipped without it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+wp.config.log_level = wp.LOG_WARNING
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import peers  # noqa: E402
+
+import warpquat as wq  # noqa: E402
+from warpquat import reference as R  # noqa: E402
+
+METHODS = ("held", "nlerp", "slerp", "bezier")
+GPU_SIZES = [(64, 10_000), (1_024, 100_000), (10_000, 10_000)]
+CPU_SIZES = [(64, 10_000), (1_024, 10_000)]
+KEYS = 1_000
+
+
+def median_time(run, sync, repeats: int) -> float:
+    run()
+    sync()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        run()
+        sync()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def copy_bandwidth(device, nbytes: int) -> float:
+    """Bytes per second moved by a device-to-device copy, read and write both counted."""
+    n = nbytes // 16
+    src = wp.zeros(n, dtype=wp.vec4f, device=device)
+    dst = wp.empty_like(src)
+    seconds = median_time(lambda: wp.copy(dst, src), lambda: wp.synchronize_device(device), 5)
+    return 2 * n * 16 / seconds
+
+
+def make_data(rng, joints: int, frames: int, keys: int = KEYS):
+    q = rng.normal(size=(keys, joints, 4)).astype(np.float32)
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    # smooth-ish motion: keys near each other (animation data), with some sign flips
+    q = R.normalize(np.cumsum(q * 0.3, axis=0) + q).astype(np.float32)
+    q *= np.where(rng.random((keys, joints, 1)) < 0.1, -1, 1).astype(np.float32)
+    key_times = np.cumsum(rng.uniform(0.5, 1.5, size=keys))
+    sample_times = np.linspace(key_times[0], key_times[-1], frames)
+    return q, key_times, sample_times
+
+
+def accuracy(sampler, keys, key_times, sample_times, method, dtype) -> float:
+    """Max angle against the float64 reference on up to 256 joints x 2048 frames."""
+    sub_t = sample_times[:: max(1, sample_times.size // 2048)]
+    out = sampler(sub_t) if sampler is not None else None
+    out = np.asarray(out, dtype=np.float64)[:, :256]
+    ref = R.sample(keys[:, :256].astype(np.float64), key_times, sub_t, method=method)
+    return float(R.rotation_angle(out, ref).max())
+
+
+def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log):
+    rows = []
+    is_cuda = device.is_cuda
+    sync = (lambda: wp.synchronize_device(device))
+    bw = copy_bandwidth(device, (1 << 30) if is_cuda else (1 << 28))
+    floor = bw / 2 / 16
+    log(f"[{device.alias}] {device.name}: copy {bw / 1e9:.1f} GB/s (read+write) -> write-only floor {floor / 1e9:.2f} G samples/s")
+    for joints, frames in sizes:
+        keys, key_times, sample_times = make_data(rng, joints, frames)
+        samples = joints * frames
+        st = wp.array(sample_times, dtype=wp.float64, device=device)
+
+        def add(impl, method, dtype, seconds, err):
+            rate = samples / seconds
+            row = dict(device=device.alias, card=device.name, impl=impl, method=method, dtype=dtype,
+                       joints=joints, frames=frames, keys=KEYS, seconds=seconds, samples_per_s=rate,
+                       bytes_per_s=rate * (16 if dtype == "float32" else 32), floor_ratio=rate / floor
+                       if dtype == "float32" else None, max_err_rad=err)
+            rows.append(row)
+            log(f"  {joints:>6} x {frames:<7} {impl:24s} {method:7s} {dtype:7s} {rate / 1e6:10.1f} M/s"
+                + (f"  {100 * row['floor_ratio']:5.1f}% of floor" if row["floor_ratio"] is not None else "")
+                + (f"  err {err:.2e} rad" if err is not None else ""))
+
+        for dtype in dtypes:
+            k = keys.astype(dtype)
+            for method in METHODS:
+                sampler = wq.Sampler(k, key_times, method=method, device=device)
+                out = wp.empty((frames, joints), dtype=wp.quatf if dtype == np.float32 else wp.quatd, device=device)
+                seconds = median_time(lambda: sampler.sample_device(st, out), sync, repeats)
+                err = accuracy(sampler, keys, key_times, sample_times, method, dtype) if method != "held" else 0.0
+                add("warpquat", method, np.dtype(dtype).name, seconds, err)
+                del out
+        if not with_peers:
+            continue
+        peer_list = [("wp.quat_slerp kernel", peers.warp_builtin_slerp)]
+        try:
+            import torch  # noqa: F401
+            peer_list.append(("torch vectorised", peers.torch_slerp))
+        except ImportError:
+            log("  (torch not importable: PyTorch peer skipped)")
+        if not is_cuda:
+            peer_list += list(peers.CPU_PEERS.items())
+        for name, make in peer_list:
+            # slow CPU peers run on a slice of the frames; rates are per sample
+            sub = sample_times
+            if name in ("scipy Slerp", "USD Attribute.Get", "numpy (vectorised, f64)", "numpy-quaternion", "torch vectorised") and not is_cuda:
+                sub = sample_times[: max(1, min(frames, 2_000_000 // joints))]
+            try:
+                run, fetch = make(keys, key_times, sub, device)
+            except ImportError as exc:
+                log(f"  ({name} skipped: {exc})")
+                continue
+            seconds = median_time(run, sync, repeats if name not in ("scipy Slerp", "USD Attribute.Get") else 1)
+            got = fetch()[:: max(1, sub.size // 2048), :256]
+            ref = R.sample(keys[:, :256].astype(np.float64), key_times, sub[:: max(1, sub.size // 2048)], method="slerp")
+            err = float(R.rotation_angle(got, ref).max())
+            add(name, "slerp", "float32", seconds * samples / (joints * sub.size), err)
+    return rows, dict(device=device.alias, card=device.name, copy_bytes_per_s=bw, floor_samples_per_s=floor)
+
+
+def ratio_lines(rows):
+    lines = []
+    by = {(r["device"], r["joints"], r["frames"], r["impl"], r["method"], r["dtype"]): r for r in rows}
+    for (dev, j, f, impl, method, dtype), r in sorted(by.items()):
+        if impl != "warpquat" or dtype != "float32":
+            continue
+        for peer in ("wp.quat_slerp kernel", "torch vectorised", "USD Attribute.Get", "numpy-quaternion", "scipy Slerp"):
+            p = by.get((dev, j, f, peer, "slerp", "float32"))
+            if p and method in ("slerp", "bezier", "nlerp"):
+                lines.append(f"{dev:6s} {j:>6} x {f:<7} warpquat {method:6s} / {peer:22s} = {r['samples_per_s'] / p['samples_per_s']:8.2f}x")
+        if r["floor_ratio"] is not None:
+            lines.append(f"{dev:6s} {j:>6} x {f:<7} warpquat {method:6s} / write-only floor       = {100 * r['floor_ratio']:7.1f}%")
+    return lines
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--device", choices=["all", "cpu", "cuda"], default="all")
+    parser.add_argument("--full", action="store_true", help="the issue's sizes on CPU too (slow)")
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--no-peers", action="store_true")
+    parser.add_argument("--json", type=Path, help="write every row here")
+    args = parser.parse_args(argv)
+    rng = np.random.default_rng(1)
+    devices = []
+    if args.device in ("all", "cpu"):
+        devices.append(wp.get_device("cpu"))
+    if args.device in ("all", "cuda") and wp.is_cuda_available():
+        devices.append(wp.get_device("cuda"))
+    stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    print(f"warpquat kernel benchmark, {stamp}; warp {wp.config.version}; {platform.processor() or platform.machine()}, "
+          f"{os.cpu_count()} cores; keys {KEYS}; command: {' '.join(sys.argv)}", flush=True)
+    all_rows, rooflines = [], []
+    for device in devices:
+        sizes = GPU_SIZES if (device.is_cuda or args.full) else CPU_SIZES
+        dtypes = (np.float32,) if device.is_cuda else (np.float32, np.float64)
+        rows, roof = bench_device(device, sizes, args.repeats, rng, dtypes=dtypes, with_peers=not args.no_peers,
+                                  log=lambda s: print(s, flush=True))
+        all_rows += rows
+        rooflines.append(roof)
+    print("\nratios (higher is better for warpquat)")
+    for line in ratio_lines(all_rows):
+        print(" ", line)
+    if args.json:
+        args.json.write_text(json.dumps(dict(date=stamp, rooflines=rooflines, rows=all_rows), indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

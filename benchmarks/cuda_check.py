@@ -1,0 +1,70 @@
+"""Compare CUDA with CPU results of every method on random data (and both with float64).
+
+    python benchmarks/cuda_check.py [--joints 256] [--keys 64] [--frames 4096]
+
+Needs no pxr. Prints one line per method and dtype: max angle CUDA vs CPU, and each
+against the float64 NumPy reference; exits 1 if CUDA differs from CPU beyond tolerance.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+import warp as wp
+
+import warpquat as wq
+from warpquat import reference as R
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--joints", type=int, default=256)
+    parser.add_argument("--keys", type=int, default=64)
+    parser.add_argument("--frames", type=int, default=4096)
+    parser.add_argument("--seed", type=int, default=2026)
+    args = parser.parse_args(argv)
+    if not wp.is_cuda_available():
+        print("cuda_check: no CUDA device; nothing to compare", file=sys.stderr)
+        return 2
+    rng = np.random.default_rng(args.seed)
+    keys = rng.normal(size=(args.keys, args.joints, 4))
+    keys /= np.linalg.norm(keys, axis=-1, keepdims=True)
+    key_times = np.cumsum(rng.uniform(0.2, 2.0, size=args.keys))
+    sample_times = rng.uniform(key_times[0] - 1, key_times[-1] + 1, size=args.frames)
+    cuda = wp.get_device("cuda")
+    print(f"device: {cuda.name} ({cuda.alias}); warp {wp.config.version}; "
+          f"{args.keys} keys x {args.joints} joints -> {args.frames} frames; {time.strftime('%Y-%m-%d %H:%M %Z')}")
+    tol = {np.float32: 2e-6, np.float64: 1e-12}
+    failed = False
+    for method in wq.METHODS:
+        ref = R.sample(keys, key_times, sample_times, method=method)
+        for dtype in (np.float32, np.float64):
+            k = keys.astype(dtype)
+            on_cpu = wq.sample(k, key_times, sample_times, method=method, device="cpu")
+            on_cuda = wq.sample(k, key_times, sample_times, method=method, device="cuda")
+            if method == "lerp":
+                diff = float(np.abs(on_cuda - on_cpu).max())
+                err = float(np.abs(on_cuda - ref).max())
+            else:
+                diff = float(R.rotation_angle(on_cuda, on_cpu).max())
+                err = float(R.rotation_angle(on_cuda, ref).max())
+            limit = tol[dtype] * (5 if method == "bezier" else 1)
+            ok = diff <= limit and err <= limit
+            failed |= not ok
+            unit = "abs" if method == "lerp" else "rad"
+            print(f"{method:7s} {np.dtype(dtype).name:8s} cuda-vs-cpu {diff:.3e} {unit}  cuda-vs-float64-ref {err:.3e} {unit}  {'ok' if ok else 'FAIL'}")
+    # a wp.array in stays on the GPU
+    wk = wp.array(keys.astype(np.float32), dtype=wp.quatf, device=cuda)
+    out = wq.sample(wk, wp.array(key_times, dtype=wp.float64, device=cuda),
+                    wp.array(sample_times, dtype=wp.float64, device=cuda), method="slerp")
+    same = float(R.rotation_angle(out.numpy(), wq.sample(keys.astype(np.float32), key_times, sample_times, device="cpu")).max())
+    print(f"wp.array path: out on {out.device}, dtype {out.dtype.__name__}, vs cpu {same:.3e} rad")
+    print("RESULT:", "FAIL" if failed else "all methods agree")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
