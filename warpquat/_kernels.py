@@ -10,7 +10,10 @@ from typing import Any
 
 import warp as wp
 
-from ._math import (
+# forward-only kernels: no adjoints to generate, so the module compiles in about half the time
+wp.set_module_options({"enable_backward": False})
+
+from ._math import (  # noqa: E402
     q_bezier,
     q_bisect,
     q_conj,

@@ -1,0 +1,199 @@
+"""`warpquat resample` and usd_io end to end: what USD shows, nothing lost, bad input."""
+
+import hashlib
+import json
+import shutil
+
+import numpy as np
+import pytest
+from pxr import Sdf, Usd, UsdSkel
+
+import usd_io
+from warpquat import cli
+from warpquat import reference as R
+
+from .conftest import random_unit_quats, shared_file
+from .test_usd_agreement import USD_FILES
+from .usd_helpers import max_non_unit, normalized_copy, usd_values, write_animation
+
+
+def run_cli(*args):
+    return cli.main([str(a) for a in args])
+
+
+def expected_times(stage, fps):
+    """The documented rule, from USD's own view of the input's key range."""
+    t0, t1 = np.inf, -np.inf
+    for prim in stage.Traverse():
+        if prim.IsA(UsdSkel.Animation):
+            for name in usd_io.TRACKS:
+                attr = prim.GetAttribute(name)
+                ts = attr.GetTimeSamples() if attr else []
+                if ts:
+                    t0, t1 = min(t0, ts[0]), max(t1, ts[-1])
+    step = stage.GetTimeCodesPerSecond() / fps
+    times = [t0]
+    while times[-1] + step <= t1 + 1e-9:
+        times.append(t0 + len(times) * step)
+    return np.array(times)
+
+
+@pytest.mark.parametrize("name", USD_FILES)
+def test_every_shared_file_every_method_and_rate(name, tmp_path):
+    src = shared_file("usd", name)
+    unit_src = normalized_copy(src, tmp_path / "unit_input.usdc")  # USD's GfSlerp does not normalise
+    eps = max_non_unit(src)
+    in_stage = Usd.Stage.Open(str(src))
+    for fps in (24, 30, 60, 7.5):
+        for method in ("held", "lerp", "nlerp", "slerp", "bezier"):
+            out = tmp_path / f"out_{fps}_{method}.usda"
+            assert run_cli("resample", src, out, "--fps", fps, "--method", method, "--device", "cpu", "-q") == 0
+            stage = Usd.Stage.Open(str(out))
+            assert stage.GetFramesPerSecond() == fps
+            assert stage.GetTimeCodesPerSecond() == in_stage.GetTimeCodesPerSecond()
+            times = expected_times(in_stage, fps)
+            for prim in in_stage.Traverse():
+                if not prim.IsA(UsdSkel.Animation):
+                    continue
+                path = prim.GetPath()
+                out_prim = stage.GetPrimAtPath(path)
+                assert list(UsdSkel.Animation(out_prim).GetJointsAttr().Get()) == list(UsdSkel.Animation(prim).GetJointsAttr().Get())
+                rot = out_prim.GetAttribute("rotations")
+                if len(prim.GetAttribute("rotations").GetTimeSamples()) < 2:
+                    continue
+                np.testing.assert_allclose(rot.GetTimeSamples(), times, rtol=0, atol=1e-9)
+                got = np.stack([np.asarray(rot.Get(t), dtype=np.float64) for t in times])
+                assert np.isfinite(got).all()
+                if method == "slerp":
+                    assert R.rotation_angle(got, usd_values(unit_src, path, "rotations", times)).max() < 2e-6
+                    assert R.rotation_angle(got, usd_values(src, path, "rotations", times)).max() < 2e-6 + 2 * eps
+                    tr = prim.GetAttribute("translations")
+                    if tr and len(tr.GetTimeSamples()) > 1:
+                        want = usd_values(src, path, "translations", times)
+                        have = np.stack([np.asarray(out_prim.GetAttribute("translations").Get(t)) for t in times])
+                        np.testing.assert_allclose(have, want, rtol=1e-6, atol=1e-6 * np.abs(want).max())
+                if method in ("slerp", "nlerp", "bezier", "held"):
+                    np.testing.assert_allclose(np.linalg.norm(got, axis=-1), 1, atol=2e-6)
+
+
+def test_resampling_at_the_source_key_times_gives_back_the_source(tmp_path):
+    src = shared_file("usd", "bake_skinning_lbs.usda")  # keys every time code at 24 tcps
+    out = tmp_path / "same.usdc"
+    assert run_cli("resample", src, out, "--fps", 24, "--device", "cpu", "-q") == 0
+    prim = "/Root/Skeleton/Animation"
+    in_stage, out_stage = Usd.Stage.Open(str(src)), Usd.Stage.Open(str(out))
+    times = in_stage.GetPrimAtPath(prim).GetAttribute("rotations").GetTimeSamples()
+    assert out_stage.GetPrimAtPath(prim).GetAttribute("rotations").GetTimeSamples() == times
+    a, b = usd_values(src, prim, "rotations", times), usd_values(out, prim, "rotations", times)
+    assert R.rotation_angle(a, b).max() < 1e-7
+
+
+def test_read_write_read_round_trip_is_exact(tmp_path, rng):
+    keys = random_unit_quats(rng, (6, 5), np.float32)
+    trans = rng.normal(size=(3, 5, 3)).astype(np.float32)
+    src = write_animation(tmp_path / "in.usda", keys, np.arange(6.0), translations=trans, translation_times=[0, 2, 5])
+    first = usd_io.read_animations(src)
+    results = usd_io.resample_file(first, fps=24, method="slerp", device="cpu")
+    out = usd_io.write_resampled(first, results, tmp_path / "out.usdc", fps=24)
+    again = usd_io.read_animations(out)
+    for name, values in results[0].tracks.items():
+        np.testing.assert_array_equal(again.animations[0].tracks[name].values, values.astype(np.float32))
+        np.testing.assert_array_equal(again.animations[0].tracks[name].times, results[0].sample_times)
+
+
+def layer_fields(layer):
+    """{(spec path, field): value} for every spec of a layer, time samples read per path."""
+    fields = {}
+
+    def visit(path):
+        spec = layer.GetObjectAtPath(path)
+        if spec is None:  # e.g. a relationship target path, which holds no fields of its own
+            return
+        for key in spec.ListInfoKeys():
+            if key == "timeSamples":
+                fields[(str(path), key)] = {t: layer.QueryTimeSample(path, t) for t in layer.ListTimeSamplesForPath(path)}
+            else:
+                fields[(str(path), key)] = spec.GetInfo(key)
+
+    layer.Traverse(Sdf.Path.absoluteRootPath, visit)
+    return fields
+
+
+@pytest.mark.parametrize("name", ["skel_skinning_uneven.usda", "skinned_arm.usda", "CesiumMan.usdz"])
+def test_diff_shows_only_resampled_attributes_and_timing(name, tmp_path):
+    src = shared_file("usd", name)
+    out = tmp_path / ("out" + src.suffix)
+    assert run_cli("resample", src, out, "--fps", 50, "--method", "bezier", "--device", "cpu", "-q") == 0
+    before = layer_fields(Sdf.Layer.FindOrOpen(str(src)))
+    after = layer_fields(Sdf.Layer.FindOrOpen(str(out)))
+    changed = {k for k in before.keys() | after.keys() if before.get(k) != after.get(k)}
+    animated = set()
+    for key in changed:
+        path, field = key
+        if path == "/":
+            assert field in ("framesPerSecond", "timeCodesPerSecond"), key
+        else:
+            assert field == "timeSamples" and path.rsplit(".", 1)[-1] in usd_io.TRACKS, key
+            animated.add(path)
+    assert animated  # something was resampled
+    assert ("/", "framesPerSecond") in changed
+
+
+def test_usdz_input_writes_a_new_package_and_leaves_the_input_untouched(tmp_path):
+    src = tmp_path / "CesiumMan.usdz"
+    shutil.copy(shared_file("usd", "CesiumMan.usdz"), src)
+    digest = hashlib.sha256(src.read_bytes()).hexdigest()
+    out = tmp_path / "resampled.usdz"
+    assert run_cli("resample", src, out, "--fps", 60, "--device", "cpu", "-q") == 0
+    assert hashlib.sha256(src.read_bytes()).hexdigest() == digest
+    names = Sdf.ZipFile.Open(str(out)).GetFileNames()
+    assert names == Sdf.ZipFile.Open(str(src)).GetFileNames()  # textures travel along
+    stage = Usd.Stage.Open(str(out))
+    rot = stage.GetPrimAtPath("/CesiumMan/Animations/skelAnim_0").GetAttribute("rotations")
+    assert len(rot.GetTimeSamples()) == len(expected_times(Usd.Stage.Open(str(src)), 60))
+    # a usdz to usda keeps the texture reachable inside the original package
+    flat = tmp_path / "flat.usda"
+    assert run_cli("resample", src, flat, "--fps", 60, "--device", "cpu", "-q") == 0
+    assert "CesiumMan.usdz[" in flat.read_text()
+
+
+def test_output_equal_to_input_is_refused_unless_in_place(tmp_path, rng, capsys):
+    src = write_animation(tmp_path / "a.usda", random_unit_quats(rng, (3, 2)), [0, 1, 2])
+    digest = src.read_bytes()
+    assert run_cli("resample", src, src, "--fps", 48) == 1
+    assert "OUTPUT is the INPUT; pass --in-place" in capsys.readouterr().err
+    assert src.read_bytes() == digest
+    assert run_cli("resample", src, src, "--fps", 48, "--in-place", "-q") == 0
+    assert len(Usd.Stage.Open(str(src)).GetPrimAtPath("/Root/Skel/Anim").GetAttribute("rotations").GetTimeSamples()) == 5
+
+
+def test_info_table_and_json(capsys):
+    src = shared_file("usd", "skel_skinning_uneven.usda")
+    assert run_cli("info", src, "--json") == 0
+    summary = json.loads(capsys.readouterr().out)
+    anim = summary["animations"][0]
+    rot = next(a for a in anim["attributes"] if a["attribute"] == "rotations")
+    tr = next(a for a in anim["attributes"] if a["attribute"] == "translations")
+    assert (anim["prim"], anim["joints"], rot["keys"], tr["keys"]) == ("/Root/Skeleton/Animation", 3, 5, 2)
+    assert rot["even"] is False and (rot["min_step"], rot["max_step"]) == (29.0, 30.0)
+    stage = Usd.Stage.Open(str(src))
+    attr = stage.GetPrimAtPath("/Root/Skeleton/Animation").GetAttribute("rotations")
+    q = np.stack([np.asarray(attr.Get(t), dtype=np.float64) for t in attr.GetTimeSamples()])
+    assert rot["largest_step_deg"] == pytest.approx(np.degrees(R.rotation_angle(q[:-1], q[1:]).max()), abs=1e-3)
+    assert rot["largest_step_deg"] > 170  # the file's near-180-degree step
+    assert summary["timeCodesPerSecond"] == 24
+    assert run_cli("info", shared_file("usd", "skinned_arm.usda")) == 0
+    table = capsys.readouterr().out
+    assert "/Model/Skel/Anim: 1 joints" in table and "rotations" in table
+    arm = usd_io.describe_file(usd_io.read_animations(shared_file("usd", "skinned_arm.usda")))
+    assert arm["animations"][0]["attributes"][0]["non_unit"] == 1
+
+
+def test_info_counts_sign_flips(tmp_path, rng):
+    keys = random_unit_quats(rng, (6, 3), np.float32)
+    keys = R.align_hemispheres(keys).astype(np.float32)
+    keys[2, 1] *= -1  # two flips: into and out of key 2
+    keys[4, 0] *= -1  # two more
+    src = write_animation(tmp_path / "f.usda", keys, np.arange(6.0))
+    rot = usd_io.describe_file(usd_io.read_animations(src))["animations"][0]["attributes"][0]
+    assert rot["sign_flips"] == 4

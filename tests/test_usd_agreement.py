@@ -1,0 +1,78 @@
+"""warpquat's SLERP and held against USD's own value resolution."""
+
+import numpy as np
+import pytest
+from pxr import Gf, Sdf, Usd, Vt
+
+import warpquat as wq
+from warpquat import reference as R
+
+from .conftest import SHARED_DATA, random_unit_quats, shared_file
+from .usd_helpers import max_non_unit, normalized_copy, skel_animations
+
+USD_FILES = ["CesiumMan.usdz", "RiggedFigure.usdz", "RiggedSimple.usdz", "bake_skinning_lbs.usda",
+             "skel_skinning_uneven.usda", "skeleton_66_joints.usda", "skinned_arm.usda"]
+
+
+def test_quaternion_layout_at_the_gf_boundary():
+    """Gf.Quatf takes w first; Vt.QuatfArray memory is (x, y, z, w) like wp.quat."""
+    arr = Vt.QuatfArray([Gf.Quatf(0.1, 0.2, 0.3, 0.4)])
+    np.testing.assert_allclose(np.asarray(arr), [[0.2, 0.3, 0.4, 0.1]], rtol=1e-6)
+    back = Vt.QuatfArray.FromNumpy(np.array([[0.2, 0.3, 0.4, 0.1]], dtype=np.float32))[0]
+    assert back.GetReal() == pytest.approx(0.1) and tuple(back.GetImaginary()) == pytest.approx((0.2, 0.3, 0.4))
+
+
+def in_memory_attr(keys, key_times):
+    stage = Usd.Stage.CreateInMemory()
+    attr = stage.DefinePrim("/A").CreateAttribute("rotations", Sdf.ValueTypeNames.QuatfArray)
+    for k, t in enumerate(key_times):
+        attr.Set(Vt.QuatfArray.FromNumpy(np.ascontiguousarray(keys[k], dtype=np.float32)), float(t))
+    return stage, attr
+
+
+def usd_get(attr, times):
+    return np.stack([np.asarray(attr.Get(Usd.TimeCode(float(t))), dtype=np.float64) for t in times])
+
+
+def test_slerp_and_held_match_usd_on_random_keys(rng):
+    keys = random_unit_quats(rng, (12, 40), np.float32)
+    keys[rng.random((12, 40)) < 0.3] *= -1  # sign flips: USD takes the shortest path too
+    key_times = np.cumsum(rng.uniform(0.3, 4.0, size=12))
+    times = np.concatenate([rng.uniform(key_times[0] - 3, key_times[-1] + 3, size=400), key_times])
+    stage, attr = in_memory_attr(keys, key_times)
+    ours = wq.sample(keys, key_times, times, method="slerp", device="cpu")
+    assert R.rotation_angle(ours, usd_get(attr, times)).max() < 2e-6
+    stage.SetInterpolationType(Usd.InterpolationTypeHeld)
+    held = wq.sample(keys, key_times, times, method="held", device="cpu")
+    assert R.rotation_angle(held, usd_get(attr, times)).max() < 1e-6
+
+
+@pytest.mark.parametrize("name", USD_FILES)
+def test_slerp_and_held_match_usd_on_shared_files(name, rng, tmp_path):
+    """Within 2e-6 rad of what USD shows, on unit keys; warpquat normalises keys, USD's
+    GfSlerp does not, so on the file as it is the bound grows by the keys' non-unit error."""
+    original = shared_file("usd", name)
+    eps = max_non_unit(original)
+    for path, tol in ((normalized_copy(original, tmp_path / "unit.usdc"), 2e-6), (original, 2e-6 + 2 * eps)):
+        check_file_against_usd(path, tol, rng)
+
+
+def check_file_against_usd(path, tol, rng):
+    stage, prims = skel_animations(path)
+    assert prims
+    for prim in prims:
+        attr = prim.GetAttribute("rotations")
+        key_times = np.array(attr.GetTimeSamples())
+        keys = np.stack([np.asarray(attr.Get(t)) for t in key_times])
+        times = np.concatenate([rng.uniform(key_times[0] - 2, key_times[-1] + 2, size=300), key_times])
+        ours = wq.sample(keys, key_times, times, method="slerp", device="cpu")
+        assert R.rotation_angle(ours, usd_get(attr, times)).max() < tol, prim.GetPath()
+        stage.SetInterpolationType(Usd.InterpolationTypeHeld)
+        held = wq.sample(keys, key_times, times, method="held", device="cpu")
+        assert R.rotation_angle(held, usd_get(attr, times)).max() < 1e-6
+        stage.SetInterpolationType(Usd.InterpolationTypeLinear)
+
+
+def test_shared_files_are_all_listed():
+    present = sorted(p.name for p in (SHARED_DATA / "usd").glob("*")) if (SHARED_DATA / "usd").exists() else USD_FILES
+    assert present == sorted(USD_FILES)

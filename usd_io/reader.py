@@ -1,0 +1,225 @@
+"""Reading UsdSkel SkelAnimations into NumPy arrays, validated, quaternions (x, y, z, w)."""
+
+from __future__ import annotations
+
+import collections
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pxr import Sdf, Tf, Usd, UsdSkel
+
+from .errors import InputError
+
+#: animated SkelAnimation attributes: name -> (channels per element, what one element is)
+TRACKS = {"rotations": 4, "translations": 3, "scales": 3, "blendShapeWeights": 1}
+#: |norm - 1| above this counts a quaternion as non-unit (float32 rounding stays under 6e-7)
+NON_UNIT_TOLERANCE = 1.0e-6
+USD_EXTENSIONS = (".usd", ".usda", ".usdc", ".usdz")
+
+
+@dataclass
+class Track:
+    """One animated attribute: its own key times and values.
+
+    values is (K, N, C): rotations (K, J, 4) xyzw float32, translations (K, J, 3) float32,
+    scales (K, J, 3) float32 (read from half3), blendShapeWeights (K, B, 1) float32.
+    """
+
+    name: str
+    type_name: Sdf.ValueTypeName
+    times: np.ndarray
+    values: np.ndarray
+    non_unit: int = 0
+    sign_flips: int = 0
+
+    @property
+    def key_count(self) -> int:
+        return int(self.times.size)
+
+
+@dataclass
+class Animation:
+    path: Sdf.Path
+    joints: list[str]
+    blend_shapes: list[str]
+    tracks: dict[str, Track] = field(default_factory=dict)
+
+    @property
+    def joint_count(self) -> int:
+        return len(self.joints)
+
+    def key_range(self) -> tuple[float, float] | None:
+        """[first, last] key time over every time-sampled attribute, None if none is."""
+        sampled = [t.times for t in self.tracks.values() if t.key_count]
+        if not sampled:
+            return None
+        return float(min(t[0] for t in sampled)), float(max(t[-1] for t in sampled))
+
+
+@dataclass
+class AnimationFile:
+    path: Path
+    stage: Usd.Stage
+    time_codes_per_second: float
+    frames_per_second: float
+    start_time_code: float
+    end_time_code: float
+    animations: list[Animation]
+
+
+def _check_crate(data_head: bytes, size: int, file, what: str = "file") -> None:
+    """USD aborts the whole process on some truncated crate (.usdc) files: check first.
+
+    A crate starts with b"PXR-USDC", an 8-byte version, and the table of contents'
+    little-endian int64 offset, which must lie inside the file.
+    """
+    if not data_head.startswith(b"PXR-USDC"):
+        return
+    if size < 88 or len(data_head) < 24:
+        raise InputError(f"truncated: the crate {what} is {size} bytes, shorter than its header", file=file)
+    toc = int.from_bytes(data_head[16:24], "little", signed=True)
+    if not 24 <= toc < size:
+        raise InputError(f"truncated: the crate {what} is {size} bytes but its table of contents starts at byte {toc}",
+                         file=file)
+
+
+def _precheck(path: Path) -> None:
+    size = path.stat().st_size
+    with open(path, "rb") as fh:
+        head = fh.read(24)
+    if path.suffix.lower() == ".usdz":
+        import zipfile
+
+        try:
+            with zipfile.ZipFile(path) as package:
+                infos = package.infolist()
+                if not infos:
+                    raise InputError("the USDZ package is empty", file=path)
+                with package.open(infos[0]) as root:
+                    _check_crate(root.read(24), infos[0].file_size, path, f"layer {infos[0].filename}")
+        except zipfile.BadZipFile as exc:
+            raise InputError(f"cannot be opened as USDZ (unreadable or truncated?): {exc}", file=path) from None
+        return
+    _check_crate(head, size, path)
+
+
+def open_stage(path) -> Usd.Stage:
+    """Open a .usd/.usda/.usdc/.usdz stage; a missing, unreadable or truncated file raises InputError."""
+    path = Path(path)
+    if not path.exists():
+        raise InputError("no such file", file=path)
+    if path.is_dir():
+        raise InputError("is a directory, not a USD file", file=path)
+    if path.suffix.lower() not in USD_EXTENSIONS:
+        raise InputError(f"not a USD file (expected one of {', '.join(USD_EXTENSIONS)})", file=path)
+    _precheck(path)
+    try:
+        stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
+    except Tf.ErrorException as exc:
+        detail = " ".join(str(exc).split())
+        raise InputError(f"cannot be opened as USD (unreadable or truncated?): {detail}", file=path) from None
+    if stage is None:
+        raise InputError("cannot be opened as USD (unreadable or truncated?)", file=path)
+    return stage
+
+
+def _describe_contents(stage: Usd.Stage) -> str:
+    counts = collections.Counter(p.GetTypeName() or "untyped" for p in stage.Traverse())
+    if not counts:
+        return "it holds no prims"
+    parts = ", ".join(f"{n} {t}" for t, n in counts.most_common(6))
+    return f"it holds {sum(counts.values())} prims: {parts}"
+
+
+def find_animations(stage: Usd.Stage, file, prim: str | None = None) -> list[Usd.Prim]:
+    if prim is not None:
+        p = stage.GetPrimAtPath(prim) if Sdf.Path.IsValidPathString(prim) else None
+        if not p:
+            raise InputError(f"no prim at --prim {prim}", file=file)
+        if not p.IsA(UsdSkel.Animation):
+            raise InputError(f"--prim {prim} is a {p.GetTypeName() or 'untyped prim'}, not a SkelAnimation", file=file)
+        return [p]
+    found = [p for p in stage.Traverse(Usd.TraverseInstanceProxies()) if p.IsA(UsdSkel.Animation)]
+    if not found:
+        raise InputError(f"no SkelAnimation in the file; {_describe_contents(stage)}", file=file)
+    return found
+
+
+def _read_track(attr: Usd.Attribute, name: str, elements: int, element_names: list[str], file) -> Track | None:
+    times = np.asarray(attr.GetTimeSamples(), dtype=np.float64)
+    if times.size == 0:
+        return None
+    prim = attr.GetPrim().GetPath()
+    channels = TRACKS[name]
+    values = np.empty((times.size, elements, channels), dtype=np.float32)
+    for k, t in enumerate(times):
+        raw = attr.Get(Usd.TimeCode(float(t)))
+        if raw is None:
+            raise InputError("the time sample is blocked or empty; expected an array", file=file, prim=prim,
+                             attribute=name, time=t)
+        arr = np.asarray(raw, dtype=np.float32).reshape(len(raw), -1) if len(raw) else np.zeros((0, channels), np.float32)
+        if arr.shape[0] != elements:
+            what = "blend shapes" if name == "blendShapeWeights" else "joints"
+            raise InputError(f"has {arr.shape[0]} entries; expected {elements} (one per entry of {what})",
+                             file=file, prim=prim, attribute=name, time=t)
+        values[k] = arr
+    bad = ~np.isfinite(values).all(axis=-1)
+    if bad.any():
+        k, j = (int(i) for i in np.argwhere(bad)[0])
+        raise InputError(f"value {tuple(float(x) for x in values[k, j])} is not finite (NaN or inf)", file=file,
+                         prim=prim, attribute=name, time=times[k], joint=j, joint_name=element_names[j])
+    track = Track(name=name, type_name=attr.GetTypeName(), times=times, values=values)
+    if name == "rotations":
+        norms = np.linalg.norm(values.astype(np.float64), axis=-1)
+        zero = norms <= 1e-6
+        if zero.any():
+            k, j = (int(i) for i in np.argwhere(zero)[0])
+            raise InputError("is a zero quaternion; expected a rotation (non-zero)", file=file, prim=prim,
+                             attribute=name, time=times[k], joint=j, joint_name=element_names[j])
+        off = np.abs(norms - 1.0) > NON_UNIT_TOLERANCE
+        track.non_unit = int(off.sum())
+        # only keys off unit length are rewritten, so unit keys read back bit for bit
+        values[off] = (values[off] / norms[off][:, None]).astype(np.float32)
+        track.sign_flips = int((np.sum(track.values[:-1] * track.values[1:], axis=-1) < 0).sum())
+    return track
+
+
+def read_animation(prim: Usd.Prim, file) -> Animation:
+    anim = UsdSkel.Animation(prim)
+    joints = [str(j) for j in (anim.GetJointsAttr().Get() or [])]
+    shapes = [str(b) for b in (anim.GetBlendShapesAttr().Get() or [])]
+    result = Animation(path=prim.GetPath(), joints=joints, blend_shapes=shapes)
+    for name in TRACKS:
+        attr = prim.GetAttribute(name)
+        if not attr:
+            continue
+        names = shapes if name == "blendShapeWeights" else joints
+        track = _read_track(attr, name, len(names), names, file)
+        if track is not None:
+            result.tracks[name] = track
+    return result
+
+
+def read_animations(path, *, prim: str | None = None, stage: Usd.Stage | None = None) -> AnimationFile:
+    """Every SkelAnimation of the file (or the one at `prim`), validated.
+
+    Raises
+    ------
+    InputError
+        The file cannot be opened, holds no SkelAnimation, or an attribute has the wrong
+        length at some time, a NaN or inf, or a zero quaternion; the message names the
+        file, prim, attribute, time code and joint.
+    """
+    path = Path(path)
+    stage = stage or open_stage(path)
+    animations = [read_animation(p, path) for p in find_animations(stage, path, prim)]
+    return AnimationFile(
+        path=path,
+        stage=stage,
+        time_codes_per_second=stage.GetTimeCodesPerSecond(),
+        frames_per_second=stage.GetFramesPerSecond(),
+        start_time_code=stage.GetStartTimeCode(),
+        end_time_code=stage.GetEndTimeCode(),
+        animations=animations,
+    )

@@ -1,0 +1,88 @@
+"""Resampling whole animations: the output time rule and batched kernel launches."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+import warpquat as wq
+
+from .reader import Animation, AnimationFile
+
+
+def output_sample_times(t0: float, t1: float, time_codes_per_second: float, fps: float) -> np.ndarray:
+    """t0 + k * (time_codes_per_second / fps) for k = 0, 1, ... up to the last not after t1."""
+    if not (math.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps must be a positive number; got {fps}")
+    step = time_codes_per_second / fps
+    steps = (t1 - t0) / step
+    # a relative slack of 1e-9 keeps t1 itself when `steps` is an integer up to rounding
+    count = int(math.floor(steps + 1e-9 * max(1.0, steps))) + 1
+    return t0 + step * np.arange(count, dtype=np.float64)
+
+
+@dataclass
+class ResampledAnimation:
+    animation: Animation
+    sample_times: np.ndarray
+    #: name -> (F, N, C) values for every track that was resampled (two keys or more)
+    tracks: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+def _group_key(times: np.ndarray, sample_times: np.ndarray) -> tuple[bytes, bytes]:
+    return times.tobytes(), sample_times.tobytes()
+
+
+def resample_file(
+    anim_file: AnimationFile,
+    *,
+    fps: float,
+    method: wq.sampling.Method = "slerp",
+    device=None,
+) -> list[ResampledAnimation]:
+    """Resample every animation of `anim_file` to `fps`.
+
+    Rotations use `method`; translations, scales and blend shape weights go linear for
+    lerp/nlerp/slerp, held for held, and C1 cubic for bezier. Tracks with fewer than two
+    keys are left as they are. Tracks that share key times and sample times (across
+    joints and animations) go through the kernels in one launch.
+    """
+    results = []
+    rotation_groups: dict[tuple[bytes, bytes], list[tuple[ResampledAnimation, np.ndarray, np.ndarray]]] = {}
+    value_groups: dict[tuple[bytes, bytes], list[tuple[ResampledAnimation, str, np.ndarray, np.ndarray]]] = {}
+    for anim in anim_file.animations:
+        span = anim.key_range()
+        if span is None:
+            results.append(ResampledAnimation(anim, np.empty(0)))
+            continue
+        times = output_sample_times(span[0], span[1], anim_file.time_codes_per_second, fps)
+        res = ResampledAnimation(anim, times)
+        results.append(res)
+        for name, track in anim.tracks.items():
+            if track.key_count < 2:
+                continue
+            key = _group_key(track.times, times)
+            if name == "rotations":
+                rotation_groups.setdefault(key, []).append((res, track.times, track.values))
+            else:
+                value_groups.setdefault(key, []).append((res, name, track.times, track.values))
+    for members in rotation_groups.values():
+        keys = np.concatenate([m[2] for m in members], axis=1)  # all joints side by side
+        out = wq.sample(keys, members[0][1], members[0][0].sample_times, method=method, device=device)
+        start = 0
+        for res, _, values in members:
+            width = values.shape[1]
+            res.tracks["rotations"] = out[:, start : start + width]
+            start += width
+    value_method = wq.VALUE_METHOD_FOR[method]
+    for members in value_groups.values():
+        flat = np.concatenate([m[3].reshape(m[3].shape[0], -1) for m in members], axis=1)
+        out = wq.sample_values(flat, members[0][2], members[0][0].sample_times, method=value_method, device=device)
+        start = 0
+        for res, name, _, values in members:
+            width = values.shape[1] * values.shape[2]
+            res.tracks[name] = out[:, start : start + width].reshape((out.shape[0],) + values.shape[1:])
+            start += width
+    return results

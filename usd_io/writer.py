@@ -1,0 +1,156 @@
+"""Writing resampled animations: the input stage's root layer, with only the resampled
+attributes' time samples replaced and framesPerSecond updated; atomic, never in place
+unless asked."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+from pxr import Sdf, Tf, UsdUtils, Vt
+
+from .errors import OutputError
+from .reader import USD_EXTENSIONS, AnimationFile
+from .resample import ResampledAnimation
+
+_VT_ARRAY = {
+    "quatf[]": lambda v: Vt.QuatfArray.FromNumpy(np.ascontiguousarray(v, dtype=np.float32)),
+    "quath[]": lambda v: Vt.QuathArray.FromNumpy(np.ascontiguousarray(v, dtype=np.float16)),
+    "quatd[]": lambda v: Vt.QuatdArray.FromNumpy(np.ascontiguousarray(v, dtype=np.float64)),
+    "float3[]": lambda v: Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(v, dtype=np.float32)),
+    "half3[]": lambda v: Vt.Vec3hArray.FromNumpy(np.ascontiguousarray(v, dtype=np.float16)),
+    "double3[]": lambda v: Vt.Vec3dArray.FromNumpy(np.ascontiguousarray(v, dtype=np.float64)),
+    "float[]": lambda v: Vt.FloatArray.FromNumpy(np.ascontiguousarray(v.reshape(v.shape[0]), dtype=np.float32)),
+}
+
+
+def check_output(input_path, output_path, *, in_place: bool = False, overwrite: bool = True) -> Path:
+    """Refuse, before any work, an output that cannot or must not be written."""
+    src, dst = Path(input_path), Path(output_path)
+    if dst.suffix.lower() not in USD_EXTENSIONS:
+        raise OutputError(f"{dst}: output must end in one of {', '.join(USD_EXTENSIONS)}")
+    if dst.exists() and src.exists() and os.path.samefile(src, dst) and not in_place:
+        raise OutputError(f"{dst}: OUTPUT is the INPUT; pass --in-place to overwrite it")
+    if dst.is_dir():
+        raise OutputError(f"{dst}: is a directory")
+    if dst.exists() and not overwrite:
+        raise OutputError(f"{dst}: exists")
+    parent = dst.parent if str(dst.parent) else Path(".")
+    if not parent.is_dir():
+        raise OutputError(f"{dst}: directory {parent} does not exist")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise OutputError(f"{dst}: directory {parent} is not writable")
+    return dst
+
+
+def _reanchor_asset_paths(layer: Sdf.Layer, source: Path, dst_dir: Path) -> None:
+    """Relative asset paths (sublayers, references, textures) keep pointing at the same files
+    from the output's directory; files inside a .usdz source become package paths into it."""
+    src_dir = source.parent
+    in_package = source.suffix.lower() == ".usdz"
+    if src_dir.resolve() == dst_dir.resolve() and not in_package:
+        return
+
+    def fix(asset: str) -> str:
+        if not asset or os.path.isabs(asset) or "://" in asset or "[" in asset:
+            return asset
+        if in_package:
+            return f"{os.path.relpath(source.resolve(), dst_dir.resolve())}[{asset}]"
+        if not (src_dir / asset).exists():
+            return asset  # a search path or a missing file: leave it for the resolver
+        return os.path.relpath((src_dir / asset).resolve(), dst_dir.resolve())
+
+    UsdUtils.ModifyAssetPaths(layer, fix)
+
+
+def edited_root_layer(anim_file: AnimationFile, results: list[ResampledAnimation], fps: float, fmt: str) -> Sdf.Layer:
+    """An anonymous copy of the root layer with the resampled time samples in place."""
+    source = anim_file.stage.GetRootLayer()
+    layer = Sdf.Layer.CreateAnonymous(f"warpquat.{fmt}")
+    layer.TransferContent(source)
+    # specs first (overs where the animation is authored in another layer), then one change block
+    paths = []
+    for res in results:
+        for name, values in res.tracks.items():
+            track = res.animation.tracks[name]
+            prim_spec = layer.GetPrimAtPath(res.animation.path) or Sdf.CreatePrimInLayer(layer, res.animation.path)
+            attr_path = res.animation.path.AppendProperty(name)
+            if not layer.GetAttributeAtPath(attr_path):
+                Sdf.AttributeSpec(prim_spec, name, track.type_name)
+            paths.append((attr_path, str(track.type_name), res.sample_times, values))
+    with Sdf.ChangeBlock():
+        for attr_path, type_name, times, values in paths:
+            to_vt = _VT_ARRAY.get(type_name)
+            if to_vt is None:
+                raise OutputError(f"{attr_path}: cannot write values of type {type_name}")
+            for t in layer.ListTimeSamplesForPath(attr_path):
+                layer.EraseTimeSample(attr_path, t)
+            for t, v in zip(times, values):
+                layer.SetTimeSample(attr_path, float(t), to_vt(v))
+        # USD falls back to framesPerSecond for an unauthored timeCodesPerSecond: pin it, or
+        # every time code would change meaning
+        if not layer.HasTimeCodesPerSecond():
+            layer.timeCodesPerSecond = float(anim_file.time_codes_per_second)
+        layer.framesPerSecond = float(fps)
+    return layer
+
+
+def _export(layer: Sdf.Layer, path: Path, fmt: str) -> None:
+    ok = layer.Export(str(path), args={"format": fmt}) if path.suffix == ".usd" else layer.Export(str(path))
+    if not ok:
+        raise OutputError(f"{path}: USD could not write the layer")
+
+
+def _write_usdz(layer: Sdf.Layer, anim_file: AnimationFile, tmp_dir: Path, tmp_out: Path) -> None:
+    """A package like the input's: the edited root layer first, then every other file as it was."""
+    src = anim_file.path
+    writer = Sdf.ZipFileWriter.CreateNew(str(tmp_out))
+    if src.suffix.lower() == ".usdz":
+        package = Sdf.ZipFile.Open(str(src))
+        names = package.GetFileNames()
+        root_name = names[0]
+        _export(layer, tmp_dir / root_name, Path(root_name).suffix.lstrip(".") or "usdc")
+        writer.AddFile(str(tmp_dir / root_name), root_name)
+        for name in names[1:]:
+            dest = tmp_dir / "files" / name
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            dest.write_bytes(bytes(package.GetFile(name)))
+            writer.AddFile(str(dest), name)
+        writer.Save()
+        return
+    writer.Discard()
+    root = tmp_dir / (src.stem + ".usdc")
+    _reanchor_asset_paths(layer, src, tmp_dir)
+    _export(layer, root, "usdc")
+    if not UsdUtils.CreateNewUsdzPackage(str(root), str(tmp_out)):
+        raise OutputError(f"{tmp_out}: USD could not build the package")
+
+
+def write_resampled(anim_file: AnimationFile, results: list[ResampledAnimation], output_path, *, fps: float) -> Path:
+    """Write the resampled stage to `output_path` atomically (temporary file, then rename).
+
+    The format follows the extension (.usda, .usdc, .usdz; .usd keeps the input's format).
+    """
+    dst = Path(output_path)
+    ext = dst.suffix.lower().lstrip(".")
+    source_fmt = anim_file.stage.GetRootLayer().GetFileFormat().formatId
+    fmt = ext if ext in ("usda", "usdc") else ("usda" if source_fmt == "usda" else "usdc")
+    tmp_dir = Path(tempfile.mkdtemp(prefix=".warpquat-", dir=dst.parent if str(dst.parent) else "."))
+    try:
+        layer = edited_root_layer(anim_file, results, fps, fmt)
+        tmp_out = tmp_dir / ("out." + (ext or "usdc"))
+        try:
+            if ext == "usdz":
+                _write_usdz(layer, anim_file, tmp_dir, tmp_out)
+            else:
+                _reanchor_asset_paths(layer, anim_file.path, dst.parent)
+                _export(layer, tmp_out, fmt)
+        except Tf.ErrorException as exc:
+            raise OutputError(f"{dst}: USD could not write: {' '.join(str(exc).split())}") from None
+        os.replace(tmp_out, dst)
+    finally:
+        shutil.rmtree(tmp_dir, ignore_errors=True)
+    return dst

@@ -1,0 +1,155 @@
+"""The ``warpquat`` command line: resample UsdSkel animations, inspect them.
+
+main() returns an exit code: 0 success, 1 bad input or a failed write, 2 bad usage.
+Errors go to stderr prefixed with the program's name, with no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+PROG = "warpquat"
+
+RESAMPLE_HELP = """\
+Resample every SkelAnimation of INPUT (or the one --prim names) to --fps and write OUTPUT.
+
+Output sample times, in the stage's time codes: t0 + k * timeCodesPerSecond / FPS for
+k = 0, 1, ... up to the last one not after t1, where [t0, t1] is the animation's key range
+over all its attributes. The duration in seconds is unchanged; framesPerSecond becomes FPS.
+
+Rotations use --method. The default, slerp, is the value USD itself shows between two
+quatf samples, so the bake matches what any USD viewer displays. Translations, scales
+and blend shape weights are linear for lerp/nlerp/slerp, held for held, and a C1 cubic
+for bezier. Attributes with a single sample or only a default are copied unchanged.
+
+OUTPUT is INPUT with only those time samples and framesPerSecond changed; everything
+else (prims, attributes, relationships, metadata, variants, sublayers) is kept. The
+format follows OUTPUT's extension (.usda, .usdc, .usdz; .usd keeps the input's). The
+write is atomic and the input is never modified (OUTPUT = INPUT needs --in-place).
+"""
+
+METHOD_HELP = {
+    "held": "the key at or before each time (stepped)",
+    "lerp": "component-wise, shortest path, not unit length",
+    "nlerp": "normalised lerp: cheap, speeds up mid-interval",
+    "slerp": "great arc at constant angular speed; what USD shows (default)",
+    "bezier": "Shoemake's Bezier of SLERPs: passes through the keys, C1 in time",
+}
+
+
+class _Formatter(argparse.RawDescriptionHelpFormatter):
+    pass
+
+
+def _add_device(parser):
+    parser.add_argument("--device", default="auto", metavar="auto|cpu|cuda[:i]",
+                        help="where the kernels run: auto (CUDA if present, else CPU; default), cpu, cuda, cuda:1 ...")
+
+
+def _add_method(parser):
+    methods = "; ".join(f"{k}: {v}" for k, v in METHOD_HELP.items())
+    parser.add_argument("--method", default="slerp", choices=list(METHOD_HELP), help=f"rotation interpolation ({methods})")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=PROG,
+        description="Quaternion keyframes to dense, smooth joint rotations (NVIDIA Warp kernels, UsdSkel I/O).",
+        formatter_class=_Formatter,
+    )
+    from . import __version__
+
+    parser.add_argument("--version", action="version", version=f"{PROG} {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser("resample", help="resample SkelAnimations to a frame rate", description=RESAMPLE_HELP,
+                       formatter_class=_Formatter)
+    p.add_argument("input", metavar="INPUT", help=".usd, .usda, .usdc or .usdz file")
+    p.add_argument("output", metavar="OUTPUT", help="file to write (format by extension)")
+    p.add_argument("--fps", type=float, required=True, help="output frame rate, frames per second (e.g. 24, 30, 60)")
+    _add_method(p)
+    _add_device(p)
+    p.add_argument("--prim", metavar="PATH", help="resample only this SkelAnimation prim")
+    p.add_argument("--in-place", action="store_true", help="allow OUTPUT to be INPUT (still written atomically)")
+    p.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
+
+    p = sub.add_parser("info", help="describe the SkelAnimations of a file",
+                       description="Per animation: prim path, joint count, and per attribute its key count, time range, "
+                                   "key spacing, sign flips between consecutive keys, non-unit quaternions and the "
+                                   "largest step angle; the stage's timeCodesPerSecond and framesPerSecond.",
+                       formatter_class=_Formatter)
+    p.add_argument("input", metavar="INPUT")
+    p.add_argument("--prim", metavar="PATH", help="describe only this SkelAnimation prim")
+    p.add_argument("--json", action="store_true", help="JSON instead of a table")
+    return parser
+
+
+def _error(message: str) -> int:
+    print(f"{PROG}: error: {message}", file=sys.stderr)
+    return 1
+
+
+def cmd_resample(args) -> int:
+    import usd_io
+
+    if not args.fps > 0:
+        return _error(f"--fps must be a positive number; got {args.fps:g}")
+    started = time.perf_counter()
+    usd_io.check_output(args.input, args.output, in_place=args.in_place)
+    anim_file = usd_io.read_animations(args.input, prim=args.prim)
+    read_s = time.perf_counter()
+    results = usd_io.resample_file(anim_file, fps=args.fps, method=args.method, device=args.device)
+    kernel_s = time.perf_counter()
+    usd_io.write_resampled(anim_file, results, args.output, fps=args.fps)
+    done = time.perf_counter()
+    if not args.quiet:
+        joints = sum(r.animation.joint_count for r in results)
+        frames = max((r.sample_times.size for r in results), default=0)
+        print(
+            f"{args.output}: {len(results)} animation(s), {joints} joints, {frames} samples at {args.fps:g} fps "
+            f"({args.method}, device {args.device}); read {read_s - started:.2f} s, resample {kernel_s - read_s:.2f} s, "
+            f"write {done - kernel_s:.2f} s"
+        )
+    return 0
+
+
+def cmd_info(args) -> int:
+    import usd_io
+    from usd_io.info import format_table
+
+    summary = usd_io.describe_file(usd_io.read_animations(args.input, prim=args.prim))
+    print(json.dumps(summary, indent=2) if args.json else format_table(summary))
+    return 0
+
+
+COMMANDS = {"resample": cmd_resample, "info": cmd_info}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse exits 2 on bad usage, 0 for --help
+        return int(exc.code or 0)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    try:
+        import usd_io
+    except ImportError as exc:
+        return _error(f"this command needs usd-core (pip install usd-core): {exc}")
+    try:
+        return COMMANDS[args.command](args)
+    except (usd_io.UsdIoError, ValueError, TypeError) as exc:
+        return _error(str(exc))
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
