@@ -146,3 +146,35 @@ def test_edge_cases_are_defined(rng):
         assert R.rotation_angle(out, np.broadcast_to(one_key, (3, 3, 4))).max() < 1e-12
     assert wq.sample(np.zeros((3, 0, 4)), [0, 1, 2], [0.5, 1.5], device="cpu").shape == (2, 0, 4)
     assert wq.sample(random_unit_quats(rng, (3, 2)), [0, 1, 2], [], device="cpu").shape == (0, 2, 4)
+
+
+@pytest.mark.parametrize("form", ["polynomial", "trigonometric"])
+def test_both_slerp_forms_within_2e6_rad_everywhere(rng, form):
+    """Random pairs at every angle up to 180 degrees, including nearly equal and opposite."""
+    q0 = random_unit_quats(rng, (3000,))
+    axis = rng.normal(size=(3000, 3))
+    angle = np.concatenate([rng.uniform(0, np.pi, 2000), rng.uniform(np.pi - 1e-3, np.pi, 500), 10.0 ** rng.uniform(-8, -2, 500)])
+    q1 = R.multiply(q0, R.from_axis_angle(axis, angle))
+    q1[::3] *= -1
+    keys = np.stack([q0, q1]).astype(np.float32)
+    times = np.linspace(0, 1, 41)
+    out = wq.sample(keys, [0.0, 1.0], times, method="slerp", slerp_form=form, device="cpu")
+    assert R.rotation_angle(out, R.sample(keys.astype(np.float64), [0.0, 1.0], times)).max() < 2e-6
+    np.testing.assert_allclose(np.linalg.norm(out, axis=-1), 1, atol=1e-6)
+    np.testing.assert_array_equal(out[0], keys[0])  # keys hit bit for bit
+    np.testing.assert_array_equal(np.abs(out[-1]), np.abs(keys[1]))
+
+
+def test_polynomial_form_is_float32_only(rng):
+    with pytest.raises(ValueError, match="float32 algorithm"):
+        wq.Sampler(random_unit_quats(rng, (2, 2)), [0, 1], slerp_form="polynomial")
+
+
+@pytest.mark.parametrize("method", ["held", "nlerp", "slerp", "bezier"])
+def test_threaded_cpu_launches_equal_one_thread(rng, method):
+    keys = random_unit_quats(rng, (30, 300), np.float32)
+    key_times = np.cumsum(rng.uniform(0.5, 2, 30))
+    times = rng.uniform(key_times[0], key_times[-1], 1500)  # 450,000 samples: split over threads
+    one = wq.sample(keys, key_times, times, method=method, device="cpu", threads=1)
+    many = wq.sample(keys, key_times, times, method=method, device="cpu", threads=3)
+    np.testing.assert_array_equal(one, many)

@@ -15,6 +15,7 @@ wp.set_module_options({"enable_backward": False})
 
 from ._math import (  # noqa: E402
     q_bezier,
+    q_bezier_poly,
     q_bisect,
     q_conj,
     q_dot,
@@ -31,6 +32,7 @@ from ._math import (  # noqa: E402
     q_pow,
     q_rotate,
     q_slerp,
+    q_slerp_poly,
     q_slerp_power,
     q_to_axis_angle,
     q_unit,
@@ -111,6 +113,31 @@ def sample_slerp(
     i = seg[f]
     i1 = wp.min(i + 1, keys.shape[0] - 1)
     out[f, j] = q_slerp(keys[i, j], keys[i1, j], frac[f])
+
+
+@wp.kernel
+def sample_slerp_poly(
+    keys: wp.array2d(dtype=Any), seg: wp.array(dtype=wp.int32), frac: wp.array(dtype=Any), out: wp.array2d(dtype=Any)
+):
+    f, j = wp.tid()
+    i = seg[f]
+    i1 = wp.min(i + 1, keys.shape[0] - 1)
+    out[f, j] = q_slerp_poly(keys[i, j], keys[i1, j], frac[f])
+
+
+@wp.kernel
+def sample_bezier_poly(
+    keys: wp.array2d(dtype=Any),
+    handle_out: wp.array2d(dtype=Any),
+    handle_in: wp.array2d(dtype=Any),
+    seg: wp.array(dtype=wp.int32),
+    frac: wp.array(dtype=Any),
+    out: wp.array2d(dtype=Any),
+):
+    f, j = wp.tid()
+    i = seg[f]
+    i1 = wp.min(i + 1, keys.shape[0] - 1)
+    out[f, j] = q_bezier_poly(keys[i, j], handle_out[i, j], handle_in[i1, j], keys[i1, j], frac[f])
 
 
 @wp.kernel
@@ -405,6 +432,9 @@ def _declare_overloads():
         for k in (sample_lerp, sample_nlerp, sample_slerp):
             wp.overload(k, [Q2, i32, S1, Q2])
         wp.overload(sample_bezier, [Q2, Q2, Q2, i32, S1, Q2])
+        if s is wp.float32:  # the polynomial SLERP is a float32 algorithm
+            wp.overload(sample_slerp_poly, [Q2, i32, S1, Q2])
+            wp.overload(sample_bezier_poly, [Q2, Q2, Q2, i32, S1, Q2])
         wp.overload(normalize_keys, [Q2, Q2, i32])
         wp.overload(to_float64, [S1, f64])
         wp.overload(align_hemispheres, [Q2, Q2])

@@ -172,6 +172,72 @@ def q_slerp(q0: Any, q1: Any, t: Any):
     return q0 * (wp.sin((one - t) * w) * inv_s) + q1s * (wp.sin(t * w) * inv_s)
 
 
+# Eberly, "A Fast and Accurate Algorithm for Computing SLERP" (2011): sin(t W) / sin W as
+# t prod-nested sum_i b_i(t) (cos W - 1)^i with b_i = (t^2 - i^2) / (i (2i + 1)), eight terms,
+# the last scaled by 1 + mu to balance the truncation error. No trigonometry, no branch.
+_EB_ONE_PLUS_MU = 1.90110745351730037
+EB_U = [wp.constant(1.0 / (i * (2 * i + 1)) * (_EB_ONE_PLUS_MU if i == 8 else 1.0)) for i in range(1, 9)]
+EB_V = [wp.constant(i / (2 * i + 1) * (_EB_ONE_PLUS_MU if i == 8 else 1.0)) for i in range(1, 9)]
+EB_U1, EB_U2, EB_U3, EB_U4, EB_U5, EB_U6, EB_U7, EB_U8 = EB_U
+EB_V1, EB_V2, EB_V3, EB_V4, EB_V5, EB_V6, EB_V7, EB_V8 = EB_V
+
+
+@wp.func
+def eberly_weight(t: Any, xm1: Any):
+    """sin(t W) / sin W from xm1 = cos W - 1, for cos W in [0, 1] (float32 precision)."""
+    t2 = t * t
+    one = type(t)(1.0)
+    c = one + (type(t)(EB_U8) * t2 - type(t)(EB_V8)) * xm1
+    c = one + (type(t)(EB_U7) * t2 - type(t)(EB_V7)) * xm1 * c
+    c = one + (type(t)(EB_U6) * t2 - type(t)(EB_V6)) * xm1 * c
+    c = one + (type(t)(EB_U5) * t2 - type(t)(EB_V5)) * xm1 * c
+    c = one + (type(t)(EB_U4) * t2 - type(t)(EB_V4)) * xm1 * c
+    c = one + (type(t)(EB_U3) * t2 - type(t)(EB_V3)) * xm1 * c
+    c = one + (type(t)(EB_U2) * t2 - type(t)(EB_V2)) * xm1 * c
+    c = one + (type(t)(EB_U1) * t2 - type(t)(EB_V1)) * xm1 * c
+    return t * c
+
+
+@wp.func
+def q_slerp_poly(q0: Any, q1: Any, t: Any):
+    """Shortest-path SLERP with Eberly's polynomial weights and no trigonometric calls.
+
+    Eight terms of the series reach float32 precision only for 4D angles well under 90
+    degrees, so the arc is split at its midpoint m = (q0 + q1)/|q0 + q1| and the half that
+    holds t is interpolated: the half-angle's cosine sqrt((1 + q0.q1) / 2) >= 0.707 puts
+    every term under 0.15^i. Selects, one rsqrt and about 40 multiply-adds.
+    """
+    d = q_dot(q0, q1)
+    zero = type(t)(0.0)
+    one = type(t)(1.0)
+    half = type(t)(0.5)
+    q1s = q1
+    if d < zero:
+        q1s = -q1
+    m = q0 + q1s
+    m = m * (one / wp.sqrt(q_dot(m, m)))
+    xm1 = wp.sqrt((one + wp.abs(d)) * half) - one
+    a = m
+    b = q1s
+    u = t + t - one
+    if t < half:
+        a = q0
+        b = m
+        u = t + t
+    return a * eberly_weight(one - u, xm1) + b * eberly_weight(u, xm1)
+
+
+@wp.func
+def q_bezier_poly(p0: Any, p1: Any, p2: Any, p3: Any, t: Any):
+    """q_bezier with polynomial SLERPs."""
+    p01 = q_slerp_poly(p0, p1, t)
+    p11 = q_slerp_poly(p1, p2, t)
+    p21 = q_slerp_poly(p2, p3, t)
+    p02 = q_slerp_poly(p01, p11, t)
+    p12 = q_slerp_poly(p11, p21, t)
+    return q_slerp_poly(p02, p12, t)
+
+
 @wp.func
 def q_slerp_power(q0: Any, q1: Any, t: Any):
     """Shortest-path SLERP in the power form q0 (q0^-1 q1)^t."""

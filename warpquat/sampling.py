@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import functools
+import os
+from concurrent.futures import ThreadPoolExecutor
 from typing import Literal, get_args
 
 import numpy as np
@@ -22,10 +25,27 @@ from ._host import (
 
 Method = Literal["held", "lerp", "nlerp", "slerp", "bezier"]
 HandleRule = Literal["time", "shoemake"]
+SlerpForm = Literal["auto", "polynomial", "trigonometric"]
 METHODS: tuple[str, ...] = get_args(Method)
 HANDLE_RULES: tuple[str, ...] = get_args(HandleRule)
+SLERP_FORMS: tuple[str, ...] = get_args(SlerpForm)
 
-_SAMPLE_KERNELS = {"lerp": K.sample_lerp, "nlerp": K.sample_nlerp, "slerp": K.sample_slerp}
+# (method, polynomial SLERP?) -> kernel; held and bezier take other arguments
+_SAMPLE_KERNELS = {
+    ("lerp", False): K.sample_lerp,
+    ("nlerp", False): K.sample_nlerp,
+    ("slerp", False): K.sample_slerp,
+    ("slerp", True): K.sample_slerp_poly,
+    ("bezier", False): K.sample_bezier,
+    ("bezier", True): K.sample_bezier_poly,
+}
+#: below this many samples a CPU launch is not split over threads
+_MIN_SAMPLES_PER_THREAD = 65_536
+
+
+@functools.lru_cache(maxsize=None)
+def _thread_pool(workers: int) -> ThreadPoolExecutor:
+    return ThreadPoolExecutor(max_workers=workers, thread_name_prefix="warpquat")
 
 
 def _check_choice(value, name: str, choices: tuple[str, ...]) -> None:
@@ -92,6 +112,13 @@ class Sampler:
     handle_fraction : float, keyword-only
         How far the handles go: 1/3 (default) reproduces constant-speed motion exactly;
         with handles="shoemake", 1.0 is the literal paper (which stutters).
+    slerp_form : {"auto", "polynomial", "trigonometric"}, keyword-only
+        How slerp and bezier evaluate SLERP. "polynomial" is Eberly's trig-free series on
+        half arcs (within 4e-7 rad, float32 only); "trigonometric" the sine form with an
+        atan2 angle. "auto" (default): polynomial for float32, trigonometric for float64.
+    threads : int, optional, keyword-only
+        CPU only: launches are split over this many threads by frame ranges (Warp's CPU
+        kernels run serially and release the GIL). Default: every core.
 
     Notes
     -----
@@ -109,9 +136,14 @@ class Sampler:
         device=None,
         handles: HandleRule = "time",
         handle_fraction: float = 1.0 / 3.0,
+        slerp_form: SlerpForm = "auto",
+        threads: int | None = None,
     ):
         _check_choice(method, "method", METHODS)
         _check_choice(handles, "handles", HANDLE_RULES)
+        _check_choice(slerp_form, "slerp_form", SLERP_FORMS)
+        if threads is not None and (not isinstance(threads, int) or threads < 1):
+            raise ValueError(f"threads must be a positive integer; got {threads!r}")
         if not (isinstance(handle_fraction, (int, float)) and 0.0 < float(handle_fraction) <= 1.0):
             raise ValueError(f"handle_fraction must be a number in (0, 1]; got {handle_fraction!r}")
         self.method = method
@@ -132,6 +164,10 @@ class Sampler:
             arr = normalized_quaternions(arr, "keys", "key, joint")
             self._keys = wp.array(np.ascontiguousarray(arr), dtype=QUAT_OF[arr.dtype], device=self.device)
         self.dtype = NP_OF_QUAT[self._keys.dtype]
+        if slerp_form == "polynomial" and self.dtype != np.float32:
+            raise ValueError("slerp_form='polynomial' is a float32 algorithm; got float64 keys")
+        self.slerp_form = ("polynomial" if self.dtype == np.float32 else "trigonometric") if slerp_form == "auto" else slerp_form
+        self.threads = 1 if self.device.is_cuda else (threads or os.cpu_count() or 1)
         self.key_count, self.joint_count = self._keys.shape
         self._key_times = _times_on_device(key_times, "key_times", self.device, strictly_increasing=True)
         if self._key_times.shape[0] != self.key_count:
@@ -206,19 +242,30 @@ class Sampler:
             out = wp.empty((frames, self.joint_count), dtype=self._keys.dtype, device=self.device)
         if frames == 0 or self.joint_count == 0:
             return out
+        parts = min(self.threads, max(1, frames * self.joint_count // _MIN_SAMPLES_PER_THREAD), frames)
+        if parts == 1:
+            self._launch(sample_times, out)
+            return out
+        bounds = np.linspace(0, frames, parts + 1).astype(int)
+        pool = _thread_pool(parts)
+        jobs = [pool.submit(self._launch, sample_times[a:b], out[a:b]) for a, b in zip(bounds[:-1], bounds[1:])]
+        for job in jobs:
+            job.result()
+        return out
+
+    def _launch(self, sample_times: wp.array, out: wp.array) -> None:
         d = self.device
+        frames = sample_times.shape[0]
         seg = wp.empty(frames, dtype=wp.int32, device=d)
         frac = wp.empty(frames, dtype=SCALAR_OF[self.dtype], device=d)
         wp.launch(K.segments, dim=frames, inputs=[self._key_times, sample_times, seg, frac], device=d)
         dim = (frames, self.joint_count)
         if self.method == "held":
             wp.launch(K.sample_held, dim=dim, inputs=[self._keys, seg, out], device=d)
-        elif self.method == "bezier":
-            aligned, handle_out, handle_in = self.handles
-            wp.launch(K.sample_bezier, dim=dim, inputs=[aligned, handle_out, handle_in, seg, frac, out], device=d)
-        else:
-            wp.launch(_SAMPLE_KERNELS[self.method], dim=dim, inputs=[self._keys, seg, frac, out], device=d)
-        return out
+            return
+        kernel = _SAMPLE_KERNELS[(self.method, self.slerp_form == "polynomial" and self.method in ("slerp", "bezier"))]
+        keys = list(self.handles) if self.method == "bezier" else [self._keys]
+        wp.launch(kernel, dim=dim, inputs=keys + [seg, frac, out], device=d)
 
     def __call__(self, sample_times):
         """Rotations at `sample_times` (F,), any order: (F, J, 4) NumPy, or (F, J) wp.array
@@ -239,6 +286,8 @@ def sample(
     device=None,
     handles: HandleRule = "time",
     handle_fraction: float = 1.0 / 3.0,
+    slerp_form: SlerpForm = "auto",
+    threads: int | None = None,
 ):
     """Sample keyframed joint rotations at many times in one launch.
 
@@ -250,7 +299,7 @@ def sample(
         Strictly increasing; uneven spacing allowed.
     sample_times : array_like or wp.array, shape (F,)
         Any order; outside the key range the first or last key is held.
-    method, device, handles, handle_fraction
+    method, device, handles, handle_fraction, slerp_form, threads
         As for :class:`Sampler`.
 
     Returns
@@ -265,7 +314,8 @@ def sample(
         Wrong shapes, no keys, key_times not strictly increasing, NaN or inf, a zero
         quaternion; the message names the key and joint index.
     """
-    sampler = Sampler(keys, key_times, method=method, device=device, handles=handles, handle_fraction=handle_fraction)
+    sampler = Sampler(keys, key_times, method=method, device=device, handles=handles,
+                      handle_fraction=handle_fraction, slerp_form=slerp_form, threads=threads)
     return sampler(sample_times)
 
 
