@@ -167,7 +167,8 @@ def q_slerp(q0: Any, q1: Any, t: Any):
     w = type(t)(2.0) * wp.atan2(q_norm(q1s - q0), q_norm(q1s + q0))
     one = type(t)(1.0)
     if w < type(t)(SMALL_ANGLE):
-        return q_unit(q0 * (one - t) + q1s * t)
+        # the chord is off the arc by under w^2/8 < 2e-9: no normalisation, so t = 0 gives q0
+        return q0 * (one - t) + q1s * t
     inv_s = one / wp.sin(w)
     return q0 * (wp.sin((one - t) * w) * inv_s) + q1s * (wp.sin(t * w) * inv_s)
 
