@@ -169,8 +169,8 @@ def q_slerp(q0: Any, q1: Any, t: Any):
     if w < type(t)(SMALL_ANGLE):
         # the chord is off the arc by under w^2/8 < 2e-9: no normalisation, so t = 0 gives q0
         return q0 * (one - t) + q1s * t
-    inv_s = one / wp.sin(w)
-    return q0 * (wp.sin((one - t) * w) * inv_s) + q1s * (wp.sin(t * w) * inv_s)
+    sin_w = wp.sin(w)  # divided, not multiplied by a reciprocal: sin(w) / sin(w) is exactly 1
+    return q0 * (wp.sin((one - t) * w) / sin_w) + q1s * (wp.sin(t * w) / sin_w)
 
 
 # Eberly, "A Fast and Accurate Algorithm for Computing SLERP" (2011): sin(t W) / sin W as
