@@ -148,7 +148,7 @@ def test_edge_cases_are_defined(rng):
     assert wq.sample(random_unit_quats(rng, (3, 2)), [0, 1, 2], [], device="cpu").shape == (0, 2, 4)
 
 
-@pytest.mark.parametrize("form", ["polynomial", "trigonometric"])
+@pytest.mark.parametrize("form", ["arc", "polynomial", "trigonometric"])
 def test_both_slerp_forms_within_2e6_rad_everywhere(rng, form):
     """Random pairs at every angle up to 180 degrees, including nearly equal and opposite."""
     q0 = random_unit_quats(rng, (3000,))
@@ -179,3 +179,19 @@ def test_threaded_cpu_launches_equal_one_thread(rng, method):
     one = wq.sample(keys, key_times, times, method=method, device="cpu", threads=1)
     many = wq.sample(keys, key_times, times, method=method, device="cpu", threads=3)
     np.testing.assert_array_equal(one, many)
+
+
+@pytest.mark.parametrize("method", ["slerp", "bezier"])
+def test_chunked_sampling_equals_one_launch(rng, method):
+    keys = random_unit_quats(rng, (20, 7), np.float32)
+    key_times = np.cumsum(rng.uniform(0.5, 2, 20))
+    times = rng.uniform(key_times[0] - 1, key_times[-1] + 1, 1001)
+    sampler = wq.Sampler(keys, key_times, method=method, device="cpu")
+    whole = sampler(times)
+    pieces, starts = [], []
+    for start, stop, block in sampler.iter_chunks(times, chunk_frames=128):
+        assert block.shape == (stop - start, 7, 4) and stop - start <= 128
+        starts.append(start)
+        pieces.append(block.copy())
+    assert starts == list(range(0, 1001, 128))
+    np.testing.assert_array_equal(np.concatenate(pieces), whole)

@@ -31,7 +31,9 @@ from ._math import (  # noqa: E402
     q_norm,
     q_pow,
     q_rotate,
+    arc_perpendicular,
     q_slerp,
+    q_slerp_arc,
     q_slerp_poly,
     q_slerp_power,
     q_to_axis_angle,
@@ -123,6 +125,33 @@ def sample_slerp_poly(
     i = seg[f]
     i1 = wp.min(i + 1, keys.shape[0] - 1)
     out[f, j] = q_slerp_poly(keys[i, j], keys[i1, j], frac[f])
+
+
+@wp.kernel
+def slerp_arcs(keys: wp.array2d(dtype=Any), perp: wp.array2d(dtype=Any), angle: wp.array2d(dtype=Any)):
+    """Per interval and joint, the constants of q_slerp_arc; the last key gets angle 0."""
+    k, j = wp.tid()
+    q0 = keys[k, j]
+    k1 = wp.min(k + 1, keys.shape[0] - 1)
+    p, w = arc_perpendicular(q0, keys[k1, j])
+    perp[k, j] = p
+    angle[k, j] = w
+    if k1 == k:
+        angle[k, j] = w - w
+
+
+@wp.kernel
+def sample_slerp_arc(
+    keys: wp.array2d(dtype=Any),
+    perp: wp.array2d(dtype=Any),
+    angle: wp.array2d(dtype=Any),
+    seg: wp.array(dtype=wp.int32),
+    frac: wp.array(dtype=Any),
+    out: wp.array2d(dtype=Any),
+):
+    f, j = wp.tid()
+    i = seg[f]
+    out[f, j] = q_slerp_arc(keys[i, j], perp[i, j], angle[i, j], frac[f])
 
 
 @wp.kernel
@@ -434,6 +463,8 @@ def _declare_overloads():
         wp.overload(sample_bezier, [Q2, Q2, Q2, i32, S1, Q2])
         if s is wp.float32:  # the polynomial SLERP is a float32 algorithm
             wp.overload(sample_slerp_poly, [Q2, i32, S1, Q2])
+            wp.overload(slerp_arcs, [Q2, Q2, A2(dtype=s)])
+            wp.overload(sample_slerp_arc, [Q2, Q2, A2(dtype=s), i32, S1, Q2])
             wp.overload(sample_bezier_poly, [Q2, Q2, Q2, i32, S1, Q2])
         wp.overload(normalize_keys, [Q2, Q2, i32])
         wp.overload(to_float64, [S1, f64])

@@ -203,10 +203,10 @@ def eberly_weight(t: Any, xm1: Any):
 def q_slerp_poly(q0: Any, q1: Any, t: Any):
     """Shortest-path SLERP with Eberly's polynomial weights and no trigonometric calls.
 
-    Eight terms of the series reach float32 precision only for 4D angles well under 90
-    degrees, so the arc is split at its midpoint m = (q0 + q1)/|q0 + q1| and the half that
-    holds t is interpolated: the half-angle's cosine sqrt((1 + q0.q1) / 2) >= 0.707 puts
-    every term under 0.15^i. Selects, one rsqrt and about 40 multiply-adds.
+    Eight terms of the series reach float32 precision for 4D angles up to 45 degrees
+    (cos W >= 0.707, rotations up to 90 degrees). Wider arcs are split at their midpoint
+    m = (q0 + q1)/|q0 + q1| and the half that holds t is interpolated: the half-angle's
+    cosine sqrt((1 + q0.q1) / 2) >= 0.707 puts every term under 0.15^i.
     """
     d = q_dot(q0, q1)
     zero = type(t)(0.0)
@@ -215,17 +215,59 @@ def q_slerp_poly(q0: Any, q1: Any, t: Any):
     q1s = q1
     if d < zero:
         q1s = -q1
-    m = q0 + q1s
-    m = m * (one / wp.sqrt(q_dot(m, m)))
-    xm1 = wp.sqrt((one + wp.abs(d)) * half) - one
-    a = m
+    x = wp.abs(d)
+    a = q0
     b = q1s
-    u = t + t - one
-    if t < half:
-        a = q0
-        b = m
-        u = t + t
+    u = t
+    if x < type(t)(0.70710678):
+        m = q0 + q1s
+        m = m * (one / wp.sqrt(q_dot(m, m)))
+        x = wp.sqrt((one + x) * half)
+        a = m
+        u = t + t - one
+        if t < half:
+            a = q0
+            b = m
+            u = t + t
+    xm1 = x - one
     return a * eberly_weight(one - u, xm1) + b * eberly_weight(u, xm1)
+
+
+@wp.func
+def sincos_quarter(a: Any):
+    """(sin a, cos a) for |a| <= pi/4 by Cephes' sinf/cosf polynomials (float32 precision)."""
+    z = a * a
+    s = a + a * z * (type(a)(-1.6666654611e-1) + z * (type(a)(8.3321608736e-3) + z * type(a)(-1.9515295891e-4)))
+    c = type(a)(1.0) - type(a)(0.5) * z + z * z * (
+        type(a)(4.166664568298827e-2) + z * (type(a)(-1.388731625493765e-3) + z * type(a)(2.443315711809948e-5))
+    )
+    return s, c
+
+
+@wp.func
+def arc_perpendicular(q0: Any, q1: Any):
+    """(q_perp, W) with slerp(q0, q1; t) = q0 cos(t W) + q_perp sin(t W) on the short arc.
+
+    W in [0, pi/2] comes from atan2 (exact near 0); q_perp is the unit direction of
+    q1 - (q0.q1) q0 (any unit vector orthogonal to q0 when the keys coincide: it is then
+    multiplied by sin(0) = 0)."""
+    q1s = q_hemisphere(q0, q1)
+    w = type(q0[3])(2.0) * wp.atan2(q_norm(q1s - q0), q_norm(q1s + q0))
+    p = q1s - q0 * q_dot(q0, q1s)
+    n2 = q_dot(p, p)
+    if n2 > type(n2)(0.0):
+        p = p * (type(n2)(1.0) / wp.sqrt(n2))
+    else:
+        p = wp.quaternion(-q0[1], q0[0], -q0[3], q0[2])  # orthogonal to q0
+    return p, w
+
+
+@wp.func
+def q_slerp_arc(q0: Any, perp: Any, w: Any, t: Any):
+    """q0 cos(t W) + perp sin(t W), with sin and cos of the half angle by polynomial:
+    sin 2a = 2 s c, cos 2a = 1 - 2 s^2. t = 0 gives q0 bit for bit."""
+    s, c = sincos_quarter(type(t)(0.5) * t * w)
+    return q0 * (type(t)(1.0) - type(t)(2.0) * s * s) + perp * (type(t)(2.0) * s * c)
 
 
 @wp.func

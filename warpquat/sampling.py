@@ -25,7 +25,7 @@ from ._host import (
 
 Method = Literal["held", "lerp", "nlerp", "slerp", "bezier"]
 HandleRule = Literal["time", "shoemake"]
-SlerpForm = Literal["auto", "polynomial", "trigonometric"]
+SlerpForm = Literal["auto", "arc", "polynomial", "trigonometric"]
 METHODS: tuple[str, ...] = get_args(Method)
 HANDLE_RULES: tuple[str, ...] = get_args(HandleRule)
 SLERP_FORMS: tuple[str, ...] = get_args(SlerpForm)
@@ -112,10 +112,14 @@ class Sampler:
     handle_fraction : float, keyword-only
         How far the handles go: 1/3 (default) reproduces constant-speed motion exactly;
         with handles="shoemake", 1.0 is the literal paper (which stutters).
-    slerp_form : {"auto", "polynomial", "trigonometric"}, keyword-only
-        How slerp and bezier evaluate SLERP. "polynomial" is Eberly's trig-free series on
-        half arcs (within 4e-7 rad, float32 only); "trigonometric" the sine form with an
-        atan2 angle. "auto" (default): polynomial for float32, trigonometric for float64.
+    slerp_form : {"auto", "arc", "polynomial", "trigonometric"}, keyword-only
+        How slerp and bezier evaluate SLERP. "arc" (slerp only) precomputes per interval
+        the arc's angle W and the unit quaternion q_perp orthogonal to its start, so that
+        each sample is q0 cos(tW) + q_perp sin(tW) with polynomial sine and cosine;
+        "polynomial" is Eberly's trig-free series (split at the midpoint for wide arcs);
+        both are float32 algorithms within 4e-7 rad. "trigonometric" is the sine form
+        with an atan2 angle. "auto" (default): float32 slerp "arc", float32 bezier
+        "polynomial", float64 "trigonometric".
     threads : int, optional, keyword-only
         CPU only: launches are split over this many threads by frame ranges (Warp's CPU
         kernels run serially and release the GIL). Default: every core.
@@ -164,9 +168,13 @@ class Sampler:
             arr = normalized_quaternions(arr, "keys", "key, joint")
             self._keys = wp.array(np.ascontiguousarray(arr), dtype=QUAT_OF[arr.dtype], device=self.device)
         self.dtype = NP_OF_QUAT[self._keys.dtype]
-        if slerp_form == "polynomial" and self.dtype != np.float32:
-            raise ValueError("slerp_form='polynomial' is a float32 algorithm; got float64 keys")
-        self.slerp_form = ("polynomial" if self.dtype == np.float32 else "trigonometric") if slerp_form == "auto" else slerp_form
+        if slerp_form in ("arc", "polynomial") and self.dtype != np.float32:
+            raise ValueError(f"slerp_form={slerp_form!r} is a float32 algorithm; got float64 keys")
+        if slerp_form == "arc" and method == "bezier":
+            raise ValueError("slerp_form='arc' applies to method='slerp'; bezier takes 'polynomial' or 'trigonometric'")
+        if slerp_form == "auto":
+            slerp_form = "trigonometric" if self.dtype != np.float32 else ("arc" if method == "slerp" else "polynomial")
+        self.slerp_form = slerp_form
         self.threads = 1 if self.device.is_cuda else (threads or os.cpu_count() or 1)
         self.key_count, self.joint_count = self._keys.shape
         self._key_times = _times_on_device(key_times, "key_times", self.device, strictly_increasing=True)
@@ -177,6 +185,13 @@ class Sampler:
         self.handles = None
         if method == "bezier":
             self.handles = self._bezier_handles(handles, float(handle_fraction))
+        self._arcs = None
+        if method == "slerp" and self.slerp_form == "arc":
+            perp = wp.empty_like(self._keys)
+            angle = wp.empty(self._keys.shape, dtype=wp.float32, device=self.device)
+            if self._keys.size:
+                wp.launch(K.slerp_arcs, dim=self._keys.shape, inputs=[self._keys, perp, angle], device=self.device)
+            self._arcs = (self._keys, perp, angle)
 
     def _normalized_wp_keys(self, keys: wp.array) -> wp.array:
         if keys.dtype not in NP_OF_QUAT:
@@ -263,9 +278,69 @@ class Sampler:
         if self.method == "held":
             wp.launch(K.sample_held, dim=dim, inputs=[self._keys, seg, out], device=d)
             return
+        if self._arcs is not None:
+            wp.launch(K.sample_slerp_arc, dim=dim, inputs=list(self._arcs) + [seg, frac, out], device=d)
+            return
         kernel = _SAMPLE_KERNELS[(self.method, self.slerp_form == "polynomial" and self.method in ("slerp", "bezier"))]
         keys = list(self.handles) if self.method == "bezier" else [self._keys]
         wp.launch(kernel, dim=dim, inputs=keys + [seg, frac, out], device=d)
+
+    def iter_chunks(self, sample_times, *, chunk_frames: int | None = None, chunk_bytes: int = 256 << 20):
+        """Sample in chunks of frames with bounded memory: yields (start, stop, block).
+
+        block is a NumPy (stop - start, J, 4) view, valid until the next step (copy what you
+        keep). On CUDA two device buffers and two pinned host buffers alternate: the copy
+        back of one chunk overlaps the computation of the next, so outputs far larger than
+        device memory stream through. On the CPU each chunk is computed in place.
+
+        Parameters
+        ----------
+        sample_times : array_like, shape (F,)
+        chunk_frames : int, optional
+            Frames per chunk; by default as many as fit in `chunk_bytes` of output.
+        """
+        times = _times_on_device(sample_times, "sample_times", wp.get_device("cpu"), strictly_increasing=False).numpy()
+        frames = times.size
+        row_bytes = max(1, self.joint_count * 4 * self.dtype.itemsize)
+        chunk = int(chunk_frames or max(1, chunk_bytes // row_bytes))
+        if chunk < 1:
+            raise ValueError(f"chunk_frames must be positive; got {chunk_frames}")
+        qtype = self._keys.dtype
+        bounds = [(a, min(a + chunk, frames)) for a in range(0, frames, chunk)]
+        if not self.device.is_cuda:
+            host = np.empty((min(chunk, frames), self.joint_count, 4), dtype=self.dtype)
+            buf = wp.array(host, dtype=qtype, device="cpu", copy=False)
+            for a, b in bounds:
+                self.sample_device(wp.array(times[a:b], dtype=wp.float64, device="cpu"), buf[: b - a])
+                yield a, b, host[: b - a]
+            return
+        d = self.device
+        compute, copier = wp.Stream(d), wp.Stream(d)
+        dev = [wp.empty((chunk, self.joint_count), dtype=qtype, device=d) for _ in range(2)]
+        pinned = [wp.empty((chunk, self.joint_count), dtype=qtype, device="cpu", pinned=True) for _ in range(2)]
+        copied = [None, None]
+        pending = None
+        for c, (a, b) in enumerate(bounds):
+            k = c % 2
+            with wp.ScopedStream(compute):
+                if copied[k] is not None:
+                    compute.wait_event(copied[k])  # that buffer's previous copy is done
+                st = wp.array(times[a:b], dtype=wp.float64, device=d)
+                self.sample_device(st, dev[k][: b - a])
+                done = compute.record_event()
+            copier.wait_event(done)
+            wp.copy(pinned[k], dev[k], count=(b - a) * self.joint_count, stream=copier)
+            copied[k] = copier.record_event()
+            if pending is not None:
+                yield self._finish(pending, pinned, copied)
+            pending = (c, a, b)
+        if pending is not None:
+            yield self._finish(pending, pinned, copied)
+
+    def _finish(self, pending, pinned, copied):
+        c, a, b = pending
+        wp.synchronize_event(copied[c % 2])
+        return a, b, pinned[c % 2].numpy()[: b - a].view(self.dtype).reshape(b - a, self.joint_count, 4)
 
     def __call__(self, sample_times):
         """Rotations at `sample_times` (F,), any order: (F, J, 4) NumPy, or (F, J) wp.array
