@@ -33,7 +33,9 @@ import peers  # noqa: E402
 import warpquat as wq  # noqa: E402
 from warpquat import reference as R  # noqa: E402
 
-METHODS = ("held", "nlerp", "slerp", "bezier")
+# (method, slerp_form): the default form first, then the forms it replaced, side by side
+VARIANTS = [("held", "auto"), ("nlerp", "auto"), ("slerp", "arc"), ("slerp", "polynomial"), ("slerp", "trigonometric"),
+            ("bezier", "polynomial"), ("bezier", "trigonometric")]
 GPU_SIZES = [(64, 10_000), (1_024, 100_000), (10_000, 10_000)]
 CPU_SIZES = [(64, 10_000), (1_024, 10_000)]
 KEYS = 1_000
@@ -105,13 +107,20 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log):
 
         for dtype in dtypes:
             k = keys.astype(dtype)
-            for method in METHODS:
-                sampler = wq.Sampler(k, key_times, method=method, device=device)
-                out = wp.empty((frames, joints), dtype=wp.quatf if dtype == np.float32 else wp.quatd, device=device)
-                seconds = median_time(lambda: sampler.sample_device(st, out), sync, repeats)
-                err = accuracy(sampler, keys, key_times, sample_times, method, dtype) if method != "held" else 0.0
-                add("warpquat", method, np.dtype(dtype).name, seconds, err)
-                del out
+            for method, form in VARIANTS:
+                if dtype == np.float64 and form in ("arc", "polynomial"):
+                    continue
+                thread_counts = [None] if is_cuda or method in ("held", "nlerp") or form not in ("arc", "polynomial") else [1, None]
+                for threads in thread_counts:
+                    sampler = wq.Sampler(k, key_times, method=method, device=device, slerp_form=form, threads=threads)
+                    out = wp.empty((frames, joints), dtype=wp.quatf if dtype == np.float32 else wp.quatd, device=device)
+                    seconds = median_time(lambda: sampler.sample_device(st, out), sync, repeats)
+                    err = accuracy(sampler, keys, key_times, sample_times, method, dtype) if method != "held" else 0.0
+                    label = "warpquat" if form == "auto" else f"warpquat {form}"
+                    if not is_cuda:
+                        label += f" x{sampler.threads}"
+                    add(label, method, np.dtype(dtype).name, seconds, err)
+                    del out
         if not with_peers:
             continue
         peer_list = [("wp.quat_slerp kernel", peers.warp_builtin_slerp)]
@@ -144,15 +153,38 @@ def ratio_lines(rows):
     lines = []
     by = {(r["device"], r["joints"], r["frames"], r["impl"], r["method"], r["dtype"]): r for r in rows}
     for (dev, j, f, impl, method, dtype), r in sorted(by.items()):
-        if impl != "warpquat" or dtype != "float32":
+        if not impl.startswith("warpquat") or dtype != "float32":
             continue
+        name = f"{impl} {method}"
         for peer in ("wp.quat_slerp kernel", "torch vectorised", "USD Attribute.Get", "numpy-quaternion", "scipy Slerp"):
             p = by.get((dev, j, f, peer, "slerp", "float32"))
             if p and method in ("slerp", "bezier", "nlerp"):
-                lines.append(f"{dev:6s} {j:>6} x {f:<7} warpquat {method:6s} / {peer:22s} = {r['samples_per_s'] / p['samples_per_s']:8.2f}x")
+                lines.append(f"{dev:6s} {j:>6} x {f:<7} {name:34s} / {peer:22s} = {r['samples_per_s'] / p['samples_per_s']:8.2f}x")
+        one = by.get((dev, j, f, impl.replace(f" x{os.cpu_count()}", " x1"), method, dtype))
+        if one is not None and one is not r:
+            lines.append(f"{dev:6s} {j:>6} x {f:<7} {name:34s} / same on 1 thread       = {r['samples_per_s'] / one['samples_per_s']:8.2f}x")
         if r["floor_ratio"] is not None:
-            lines.append(f"{dev:6s} {j:>6} x {f:<7} warpquat {method:6s} / write-only floor       = {100 * r['floor_ratio']:7.1f}%")
+            lines.append(f"{dev:6s} {j:>6} x {f:<7} {name:34s} / write-only floor       = {100 * r['floor_ratio']:7.1f}%")
     return lines
+
+
+def stream_benchmark(device, joints, frames, log):
+    """Output far larger than device memory, streamed in chunks (slerp, float32)."""
+    rng = np.random.default_rng(5)
+    keys, key_times, _ = make_data(rng, joints, 2)
+    sampler = wq.Sampler(keys, key_times, method="slerp", device=device)
+    times = np.linspace(key_times[0], key_times[-1], frames)
+    checksum, chunks = 0.0, 0
+    start = time.perf_counter()
+    for a, b, block in sampler.iter_chunks(times, chunk_bytes=1 << 30):
+        checksum += float(block[-1, 0, 3])  # touch each chunk, as a consumer would
+        chunks += 1
+    seconds = time.perf_counter() - start
+    out_bytes = joints * frames * 16
+    log(f"[{device.alias}] stream {joints} x {frames} slerp float32: {out_bytes / 1e9:.0f} GB out in {chunks} chunks, "
+        f"{seconds:.1f} s, {joints * frames / seconds / 1e9:.2f} G samples/s, {out_bytes / seconds / 1e9:.1f} GB/s to host")
+    return dict(device=device.alias, card=device.name, joints=joints, frames=frames, chunks=chunks, seconds=seconds,
+                samples_per_s=joints * frames / seconds, bytes_to_host_per_s=out_bytes / seconds)
 
 
 def main(argv=None) -> int:
@@ -162,6 +194,7 @@ def main(argv=None) -> int:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--no-peers", action="store_true")
     parser.add_argument("--json", type=Path, help="write every row here")
+    parser.add_argument("--stream", metavar="JxF", help="also stream J joints x F frames in chunks (e.g. 10000x1000000)")
     args = parser.parse_args(argv)
     rng = np.random.default_rng(1)
     devices = []
@@ -180,11 +213,17 @@ def main(argv=None) -> int:
                                   log=lambda s: print(s, flush=True))
         all_rows += rows
         rooflines.append(roof)
+    streams = []
+    if args.stream:
+        joints, frames = (int(x) for x in args.stream.lower().split("x"))
+        for device in devices:
+            streams.append(stream_benchmark(device, joints, frames if device.is_cuda else min(frames, 100_000),
+                                            lambda s: print(s, flush=True)))
     print("\nratios (higher is better for warpquat)")
     for line in ratio_lines(all_rows):
         print(" ", line)
     if args.json:
-        args.json.write_text(json.dumps(dict(date=stamp, rooflines=rooflines, rows=all_rows), indent=1))
+        args.json.write_text(json.dumps(dict(date=stamp, rooflines=rooflines, rows=all_rows, streams=streams), indent=1))
     return 0
 
 

@@ -62,6 +62,17 @@ def main(argv=None) -> int:
                     wp.array(sample_times, dtype=wp.float64, device=cuda), method="slerp")
     same = float(R.rotation_angle(out.numpy(), wq.sample(keys.astype(np.float32), key_times, sample_times, device="cpu")).max())
     print(f"wp.array path: out on {out.device}, dtype {out.dtype.__name__}, vs cpu {same:.3e} rad")
+    for form in ("arc", "polynomial", "trigonometric"):
+        got = wq.sample(keys.astype(np.float32), key_times, sample_times, slerp_form=form, device="cuda")
+        err = float(R.rotation_angle(got, R.sample(keys, key_times, sample_times)).max())
+        failed |= err > 2e-6
+        print(f"slerp_form={form:13s} cuda-vs-float64-ref {err:.3e} rad")
+    sampler = wq.Sampler(keys.astype(np.float32), key_times, method="bezier", device="cuda")
+    whole = sampler(sample_times)
+    chunks = np.concatenate([b.copy() for _, _, b in sampler.iter_chunks(sample_times, chunk_frames=1000)])
+    same = bool(np.array_equal(chunks, whole))
+    failed |= not same
+    print(f"iter_chunks on cuda (1000-frame chunks, overlapped copy-back) equals one launch: {same}")
     print("RESULT:", "FAIL" if failed else "all methods agree")
     return 1 if failed else 0
 

@@ -31,11 +31,16 @@ class Track:
     times: np.ndarray
     values: np.ndarray
     non_unit: int = 0
-    sign_flips: int = 0
 
     @property
     def key_count(self) -> int:
         return int(self.times.size)
+
+    @property
+    def sign_flips(self) -> int:
+        """Consecutive rotation keys of a joint in opposite hemispheres (q.q' < 0)."""
+        v = self.values
+        return int((np.einsum("kjc,kjc->kj", v[:-1], v[1:]) < 0).sum()) if self.name == "rotations" else 0
 
 
 @dataclass
@@ -152,26 +157,25 @@ def _read_track(attr: Usd.Attribute, name: str, elements: int, element_names: li
         return None
     prim = attr.GetPrim().GetPath()
     channels = TRACKS[name]
-    values = np.empty((times.size, elements, channels), dtype=np.float32)
-    for k, t in enumerate(times):
-        raw = attr.Get(Usd.TimeCode(float(t)))
-        if raw is None:
+    query = Usd.AttributeQuery(attr)  # value resolution cached once for the attribute
+    raw = [query.Get(float(t)) for t in times]
+    for k, value in enumerate(raw):
+        if value is None:
             raise InputError("the time sample is blocked or empty; expected an array", file=file, prim=prim,
-                             attribute=name, time=t)
-        arr = np.asarray(raw, dtype=np.float32).reshape(len(raw), -1) if len(raw) else np.zeros((0, channels), np.float32)
-        if arr.shape[0] != elements:
+                             attribute=name, time=times[k])
+        if len(value) != elements:
             what = "blend shapes" if name == "blendShapeWeights" else "joints"
-            raise InputError(f"has {arr.shape[0]} entries; expected {elements} (one per entry of {what})",
-                             file=file, prim=prim, attribute=name, time=t)
-        values[k] = arr
-    bad = ~np.isfinite(values).all(axis=-1)
-    if bad.any():
-        k, j = (int(i) for i in np.argwhere(bad)[0])
+            raise InputError(f"has {len(value)} entries; expected {elements} (one per entry of {what})",
+                             file=file, prim=prim, attribute=name, time=times[k])
+    values = np.stack([np.asarray(v) for v in raw]).astype(np.float32, copy=False)
+    values = values.reshape(times.size, elements, channels)
+    if not np.isfinite(values).all():
+        k, j = (int(i) for i in np.argwhere(~np.isfinite(values).all(axis=-1))[0])
         raise InputError(f"value {tuple(float(x) for x in values[k, j])} is not finite (NaN or inf)", file=file,
                          prim=prim, attribute=name, time=times[k], joint=j, joint_name=element_names[j])
     track = Track(name=name, type_name=attr.GetTypeName(), times=times, values=values)
     if name == "rotations":
-        norms = np.linalg.norm(values.astype(np.float64), axis=-1)
+        norms = np.sqrt(np.einsum("kjc,kjc->kj", values, values))
         zero = norms <= 1e-6
         if zero.any():
             k, j = (int(i) for i in np.argwhere(zero)[0])
@@ -181,7 +185,6 @@ def _read_track(attr: Usd.Attribute, name: str, elements: int, element_names: li
         track.non_unit = int(off.sum())
         # only keys off unit length are rewritten, so unit keys read back bit for bit
         values[off] = (values[off] / norms[off][:, None]).astype(np.float32)
-        track.sign_flips = int((np.sum(track.values[:-1] * track.values[1:], axis=-1) < 0).sum())
     return track
 
 

@@ -69,7 +69,8 @@ def resample_file(
             else:
                 value_groups.setdefault(key, []).append((res, name, track.times, track.values))
     for members in rotation_groups.values():
-        keys = np.concatenate([m[2] for m in members], axis=1)  # all joints side by side
+        # all joints side by side (one member, the usual case, needs no copy)
+        keys = members[0][2] if len(members) == 1 else np.concatenate([m[2] for m in members], axis=1)
         out = wq.sample(keys, members[0][1], members[0][0].sample_times, method=method, device=device)
         start = 0
         for res, _, values in members:

@@ -86,8 +86,7 @@ def edited_root_layer(anim_file: AnimationFile, results: list[ResampledAnimation
             to_vt = _VT_ARRAY.get(type_name)
             if to_vt is None:
                 raise OutputError(f"{attr_path}: cannot write values of type {type_name}")
-            for t in layer.ListTimeSamplesForPath(attr_path):
-                layer.EraseTimeSample(attr_path, t)
+            layer.GetAttributeAtPath(attr_path).ClearInfo("timeSamples")  # one call, not one per sample
             for t, v in zip(times, values):
                 layer.SetTimeSample(attr_path, float(t), to_vt(v))
         # USD falls back to framesPerSecond for an unauthored timeCodesPerSecond: pin it, or

@@ -82,10 +82,12 @@ def describe_bad_key(name: str, index: tuple[int, ...], value, *, nonfinite: boo
 
 def normalized_quaternions(q: np.ndarray, name: str, index_names: str) -> np.ndarray:
     """Unit copies of q (..., 4); NaN, inf and zero quaternions raise ValueError with their index."""
-    nonfinite, zero = bad_quaternions(q)
-    for mask, is_nonfinite in ((nonfinite, True), (zero, False)):
-        if mask.any():
-            idx = tuple(int(i) for i in np.argwhere(mask)[0])
-            raise ValueError(describe_bad_key(name, idx, q[idx], nonfinite=is_nonfinite) + f" (index: {index_names})")
-    norms = np.sqrt(np.einsum("...i,...i->...", q, q))
-    return q / norms[..., None]
+    n2 = np.einsum("...i,...i->...", q, q)  # in q's own dtype: NaN and inf propagate into it
+    if not (np.isfinite(n2) & (n2 > ZERO_NORM2)).all():
+        nonfinite, zero = bad_quaternions(q)  # the slow, exact classification, for the message
+        for mask, is_nonfinite in ((nonfinite, True), (zero, False)):
+            if mask.any():
+                idx = tuple(int(i) for i in np.argwhere(mask)[0])
+                raise ValueError(describe_bad_key(name, idx, q[idx], nonfinite=is_nonfinite) + f" (index: {index_names})")
+        n2 = np.einsum("...i,...i->...", q.astype(np.float64), q.astype(np.float64)).astype(q.dtype)  # huge but finite
+    return q / np.sqrt(n2)[..., None]

@@ -307,63 +307,68 @@ VALUES_HELD, VALUES_LINEAR, VALUES_CUBIC = 0, 1, 2
 
 
 @wp.kernel
-def value_tangents(values: wp.array2d(dtype=Any), key_times: wp.array(dtype=wp.float64), tangents: wp.array2d(dtype=Any)):
+def value_tangents(values: wp.array3d(dtype=Any), key_times: wp.array(dtype=wp.float64), tangents: wp.array3d(dtype=Any)):
     """Slope per key in time, the same rule as the rotation handles: the parabola through
     the key and its neighbours (the one neighbouring chord slope at an end)."""
-    n, m = wp.tid()
+    n, e = wp.tid()
     last = values.shape[0] - 1
-    x = values[n, m]
-    zero = x - x
-    sp = zero
-    sm = zero
     hp = wp.float64(0.0)
     hm = wp.float64(0.0)
     if n < last:
         hp = key_times[n + 1] - key_times[n]
-        sp = (values[n + 1, m] - x) / type(x)(hp)
     if n > 0:
         hm = key_times[n] - key_times[n - 1]
-        sm = (x - values[n - 1, m]) / type(x)(hm)
-    slope = sp + sm
-    if n > 0 and n < last:
-        slope = (sm * type(x)(hp) + sp * type(x)(hm)) / type(x)(hp + hm)
-    tangents[n, m] = slope
+    for c in range(values.shape[2]):
+        x = values[n, e, c]
+        zero = x - x
+        sp = zero
+        sm = zero
+        if n < last:
+            sp = (values[n + 1, e, c] - x) / type(x)(hp)
+        if n > 0:
+            sm = (x - values[n - 1, e, c]) / type(x)(hm)
+        slope = sp + sm
+        if n > 0 and n < last:
+            slope = (sm * type(x)(hp) + sp * type(x)(hm)) / type(x)(hp + hm)
+        tangents[n, e, c] = slope
 
 
 @wp.kernel
 def sample_values(
     mode: int,
-    values: wp.array2d(dtype=Any),
-    tangents: wp.array2d(dtype=Any),
+    values: wp.array3d(dtype=Any),
+    tangents: wp.array3d(dtype=Any),
     key_times: wp.array(dtype=wp.float64),
     seg: wp.array(dtype=wp.int32),
     frac: wp.array(dtype=Any),
-    out: wp.array2d(dtype=Any),
+    out: wp.array3d(dtype=Any),
 ):
-    """Held, linear, or the C1 cubic Hermite with `tangents` (slopes per time unit)."""
-    f, m = wp.tid()
+    """Held, linear, or the C1 cubic Hermite with `tangents` (slopes per time unit);
+    one thread per (frame, element), looping over the element's channels."""
+    f, e = wp.tid()
     i = seg[f]
     i1 = wp.min(i + 1, values.shape[0] - 1)
     u = frac[f]
-    p0 = values[i, m]
-    p1 = values[i1, m]
     one = type(u)(1.0)
-    if mode == VALUES_HELD:
-        out[f, m] = p0
-    elif mode == VALUES_LINEAR:
-        out[f, m] = p0 * (one - u) + p1 * u
-    else:
-        h = type(u)(key_times[i1] - key_times[i])
-        u2 = u * u
-        u3 = u2 * u
-        two = type(u)(2.0)
-        three = type(u)(3.0)
-        out[f, m] = (
-            p0 * (two * u3 - three * u2 + one)
-            + tangents[i, m] * h * (u3 - two * u2 + u)
-            + p1 * (three * u2 - two * u3)
-            + tangents[i1, m] * h * (u3 - u2)
-        )
+    two = type(u)(2.0)
+    three = type(u)(3.0)
+    u2 = u * u
+    u3 = u2 * u
+    h = type(u)(key_times[i1] - key_times[i])
+    for c in range(values.shape[2]):
+        p0 = values[i, e, c]
+        p1 = values[i1, e, c]
+        if mode == VALUES_HELD:
+            out[f, e, c] = p0
+        elif mode == VALUES_LINEAR:
+            out[f, e, c] = p0 * (one - u) + p1 * u
+        else:
+            out[f, e, c] = (
+                p0 * (two * u3 - three * u2 + one)
+                + tangents[i, e, c] * h * (u3 - two * u2 + u)
+                + p1 * (three * u2 - two * u3)
+                + tangents[i1, e, c] * h * (u3 - u2)
+            )
 
 
 # ---------------------------------------------------------------- element-wise algebra
@@ -471,9 +476,9 @@ def _declare_overloads():
         wp.overload(align_hemispheres, [Q2, Q2])
         wp.overload(bezier_handles_time, [Q2, f64, wp.float64, Q2, Q2])
         wp.overload(bezier_handles_shoemake, [Q2, wp.float64, Q2, Q2])
-        S2 = A2(dtype=s)
-        wp.overload(value_tangents, [S2, f64, S2])
-        wp.overload(sample_values, [int, S2, S2, f64, i32, S1, S2])
+        S3 = wp.array3d(dtype=s)
+        wp.overload(value_tangents, [S3, f64, S3])
+        wp.overload(sample_values, [int, S3, S3, f64, i32, S1, S3])
         wp.overload(unary_quat, [int, Q1, Q1])
         wp.overload(binary_quat, [int, Q1, Q1, Q1])
         wp.overload(interp_pair, [int, Q1, Q1, S1, Q1])

@@ -39,6 +39,8 @@ _SAMPLE_KERNELS = {
     ("bezier", False): K.sample_bezier,
     ("bezier", True): K.sample_bezier_poly,
 }
+#: frames per key from which "auto" float32 slerp switches to the arc tables
+ARC_DENSITY = 4
 #: below this many samples a CPU launch is not split over threads
 _MIN_SAMPLES_PER_THREAD = 65_536
 
@@ -46,6 +48,25 @@ _MIN_SAMPLES_PER_THREAD = 65_536
 @functools.lru_cache(maxsize=None)
 def _thread_pool(workers: int) -> ThreadPoolExecutor:
     return ThreadPoolExecutor(max_workers=workers, thread_name_prefix="warpquat")
+
+
+def _to_device(arr: np.ndarray, dtype, device) -> wp.array:
+    """A contiguous array of our own on `device`: aliased, not copied, on the CPU."""
+    return wp.array(arr, dtype=dtype, device=device, copy=not device.is_cpu)
+
+
+def _over_frame_ranges(launch, frames: int, width: int, threads: int, *arrays) -> None:
+    """launch(*slices) over `threads` frame ranges in parallel (Warp's CPU launches release
+    the GIL); a single call when the work is small or threads is 1."""
+    parts = min(threads, max(1, frames * width // _MIN_SAMPLES_PER_THREAD), frames)
+    if parts <= 1:
+        launch(*arrays)
+        return
+    bounds = np.linspace(0, frames, parts + 1).astype(int)
+    pool = _thread_pool(parts)
+    jobs = [pool.submit(launch, *(a[lo:hi] for a in arrays)) for lo, hi in zip(bounds[:-1], bounds[1:])]
+    for job in jobs:
+        job.result()
 
 
 def _check_choice(value, name: str, choices: tuple[str, ...]) -> None:
@@ -118,8 +139,9 @@ class Sampler:
         each sample is q0 cos(tW) + q_perp sin(tW) with polynomial sine and cosine;
         "polynomial" is Eberly's trig-free series (split at the midpoint for wide arcs);
         both are float32 algorithms within 4e-7 rad. "trigonometric" is the sine form
-        with an atan2 angle. "auto" (default): float32 slerp "arc", float32 bezier
-        "polynomial", float64 "trigonometric".
+        with an atan2 angle. "auto" (default): float32 slerp "arc" for calls of at least
+        4 frames per key and "polynomial" below, float32 bezier "polynomial", float64
+        "trigonometric".
     threads : int, optional, keyword-only
         CPU only: launches are split over this many threads by frame ranges (Warp's CPU
         kernels run serially and release the GIL). Default: every core.
@@ -166,14 +188,17 @@ class Sampler:
             if arr.shape[0] == 0:
                 raise ValueError("keys must hold at least one key; got shape (0, J, 4)")
             arr = normalized_quaternions(arr, "keys", "key, joint")
-            self._keys = wp.array(np.ascontiguousarray(arr), dtype=QUAT_OF[arr.dtype], device=self.device)
+            self._keys = _to_device(np.ascontiguousarray(arr), QUAT_OF[arr.dtype], self.device)
         self.dtype = NP_OF_QUAT[self._keys.dtype]
         if slerp_form in ("arc", "polynomial") and self.dtype != np.float32:
             raise ValueError(f"slerp_form={slerp_form!r} is a float32 algorithm; got float64 keys")
         if slerp_form == "arc" and method == "bezier":
             raise ValueError("slerp_form='arc' applies to method='slerp'; bezier takes 'polynomial' or 'trigonometric'")
+        # "auto" on float32 slerp: arc tables once a call samples at least ARC_DENSITY frames
+        # per key (their set-up costs about one sample per key), the polynomial form below that
+        self._arc_when_dense = slerp_form == "auto" and self.dtype == np.float32 and method == "slerp"
         if slerp_form == "auto":
-            slerp_form = "trigonometric" if self.dtype != np.float32 else ("arc" if method == "slerp" else "polynomial")
+            slerp_form = "trigonometric" if self.dtype != np.float32 else "polynomial"
         self.slerp_form = slerp_form
         self.threads = 1 if self.device.is_cuda else (threads or os.cpu_count() or 1)
         self.key_count, self.joint_count = self._keys.shape
@@ -186,12 +211,16 @@ class Sampler:
         if method == "bezier":
             self.handles = self._bezier_handles(handles, float(handle_fraction))
         self._arcs = None
-        if method == "slerp" and self.slerp_form == "arc":
+
+    def _arc_tables(self):
+        """(keys, q_perp, angle) per interval and joint, built on first use."""
+        if self._arcs is None:
             perp = wp.empty_like(self._keys)
             angle = wp.empty(self._keys.shape, dtype=wp.float32, device=self.device)
             if self._keys.size:
                 wp.launch(K.slerp_arcs, dim=self._keys.shape, inputs=[self._keys, perp, angle], device=self.device)
             self._arcs = (self._keys, perp, angle)
+        return self._arcs
 
     def _normalized_wp_keys(self, keys: wp.array) -> wp.array:
         if keys.dtype not in NP_OF_QUAT:
@@ -257,18 +286,13 @@ class Sampler:
             out = wp.empty((frames, self.joint_count), dtype=self._keys.dtype, device=self.device)
         if frames == 0 or self.joint_count == 0:
             return out
-        parts = min(self.threads, max(1, frames * self.joint_count // _MIN_SAMPLES_PER_THREAD), frames)
-        if parts == 1:
-            self._launch(sample_times, out)
-            return out
-        bounds = np.linspace(0, frames, parts + 1).astype(int)
-        pool = _thread_pool(parts)
-        jobs = [pool.submit(self._launch, sample_times[a:b], out[a:b]) for a, b in zip(bounds[:-1], bounds[1:])]
-        for job in jobs:
-            job.result()
+        use_arcs = self.slerp_form == "arc" or (self._arc_when_dense and frames >= ARC_DENSITY * self.key_count)
+        arcs = self._arc_tables() if use_arcs else None
+        _over_frame_ranges(functools.partial(self._launch, arcs=arcs), frames, self.joint_count, self.threads,
+                           sample_times, out)
         return out
 
-    def _launch(self, sample_times: wp.array, out: wp.array) -> None:
+    def _launch(self, sample_times: wp.array, out: wp.array, *, arcs=None) -> None:
         d = self.device
         frames = sample_times.shape[0]
         seg = wp.empty(frames, dtype=wp.int32, device=d)
@@ -278,8 +302,8 @@ class Sampler:
         if self.method == "held":
             wp.launch(K.sample_held, dim=dim, inputs=[self._keys, seg, out], device=d)
             return
-        if self._arcs is not None:
-            wp.launch(K.sample_slerp_arc, dim=dim, inputs=list(self._arcs) + [seg, frac, out], device=d)
+        if arcs is not None:
+            wp.launch(K.sample_slerp_arc, dim=dim, inputs=list(arcs) + [seg, frac, out], device=d)
             return
         kernel = _SAMPLE_KERNELS[(self.method, self.slerp_form == "polynomial" and self.method in ("slerp", "bezier"))]
         keys = list(self.handles) if self.method == "bezier" else [self._keys]
@@ -435,28 +459,35 @@ def sample_values(values, key_times, sample_times, *, method: ValueMethod = "lin
     arr = float_array(values, "values")
     if arr.ndim < 1 or arr.shape[0] == 0:
         raise ValueError(f"values must have shape (K, ...) with at least one key; got shape {arr.shape}")
-    bad = np.argwhere(~np.isfinite(arr))
-    if bad.size:
-        idx = ", ".join(str(int(i)) for i in bad[0])
-        raise ValueError(f"values[{idx}] must be finite; got {arr[tuple(bad[0])]}")
+    if not np.isfinite(arr).all():
+        bad = np.argwhere(~np.isfinite(arr))[0]
+        idx = ", ".join(str(int(i)) for i in bad)
+        raise ValueError(f"values[{idx}] must be finite; got {arr[tuple(bad)]}")
     dev = resolve_device(device)
     kt = _times_on_device(key_times, "key_times", dev, strictly_increasing=True)
     if kt.shape[0] != arr.shape[0]:
         raise ValueError(f"key_times must have one entry per key ({arr.shape[0]}); got {kt.shape[0]}")
     st = _times_on_device(sample_times, "sample_times", dev, strictly_increasing=False)
     frames, tail = st.shape[0], arr.shape[1:]
-    flat = np.ascontiguousarray(arr.reshape(arr.shape[0], -1))
-    channels = flat.shape[1]
+    # (K, elements, channels): one thread per element, looping over up to 4 channels
+    channels = tail[-1] if len(tail) >= 2 and tail[-1] <= 4 else 1
+    flat = np.ascontiguousarray(arr.reshape(arr.shape[0], -1, channels))
+    elements = flat.shape[1]
     scalar = SCALAR_OF[arr.dtype]
-    out = wp.empty((frames, channels), dtype=scalar, device=dev)
-    if frames and channels:
-        vals = wp.array(flat, dtype=scalar, device=dev)
-        tangents = wp.zeros_like(vals)
+    out = wp.empty((frames, elements, channels), dtype=scalar, device=dev)
+    if frames and elements:
+        vals = _to_device(flat, scalar, dev)
+        tangents = vals  # read by the cubic mode only
         if method == "cubic":
-            wp.launch(K.value_tangents, dim=vals.shape, inputs=[vals, kt, tangents], device=dev)
-        seg = wp.empty(frames, dtype=wp.int32, device=dev)
-        frac = wp.empty(frames, dtype=scalar, device=dev)
-        wp.launch(K.segments, dim=frames, inputs=[kt, st, seg, frac], device=dev)
+            tangents = wp.empty_like(vals)
+            wp.launch(K.value_tangents, dim=vals.shape[:2], inputs=[vals, kt, tangents], device=dev)
         mode = {"held": K.VALUES_HELD, "linear": K.VALUES_LINEAR, "cubic": K.VALUES_CUBIC}[method]
-        wp.launch(K.sample_values, dim=(frames, channels), inputs=[mode, vals, tangents, kt, seg, frac, out], device=dev)
+
+        def launch(times, block):
+            seg = wp.empty(times.shape[0], dtype=wp.int32, device=dev)
+            frac = wp.empty(times.shape[0], dtype=scalar, device=dev)
+            wp.launch(K.segments, dim=times.shape[0], inputs=[kt, times, seg, frac], device=dev)
+            wp.launch(K.sample_values, dim=block.shape[:2], inputs=[mode, vals, tangents, kt, seg, frac, block], device=dev)
+
+        _over_frame_ranges(launch, frames, elements * channels, 1 if dev.is_cuda else (os.cpu_count() or 1), st, out)
     return out.numpy().reshape((frames,) + tail)
