@@ -73,6 +73,15 @@ class AnimationFile:
     animations: list[Animation]
 
 
+def tf_reason(exc: Exception) -> str:
+    """The quoted reasons of a Tf error, without its C++ function names and source lines."""
+    import re
+
+    text = " ".join(str(exc).split())
+    reasons = re.findall(r" : '(.*?)'(?= Error in |$)", text)
+    return "; ".join(dict.fromkeys(reasons)) or text
+
+
 def _check_crate(data_head: bytes, size: int, file, what: str = "file") -> None:
     """USD aborts the whole process on some truncated crate (.usdc) files: check first.
 
@@ -122,8 +131,7 @@ def open_stage(path) -> Usd.Stage:
     try:
         stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
     except Tf.ErrorException as exc:
-        detail = " ".join(str(exc).split())
-        raise InputError(f"cannot be opened as USD (unreadable or truncated?): {detail}", file=path) from None
+        raise InputError(f"cannot be opened as USD (unreadable or truncated?): {tf_reason(exc)}", file=path) from None
     if stage is None:
         raise InputError("cannot be opened as USD (unreadable or truncated?)", file=path)
     return stage

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -77,6 +78,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--in-place", action="store_true", help="allow OUTPUT to be INPUT (still written atomically)")
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
 
+    p = sub.add_parser(
+        "batch", help="resample many files on Dask (local cluster or a farm's scheduler)", formatter_class=_Formatter,
+        description="Resample every USD file that INPUTS name (files, directories searched recursively, glob "
+                    "patterns) into DIR, mirroring the input tree. One Dask task per file; without --scheduler a "
+                    "local cluster of --jobs worker processes runs them. A bad file does not stop the batch: it is "
+                    "listed at the end with its reason and the exit code is 1. Outputs are atomic, so a rerun skips "
+                    "outputs that exist and are newer than their input (--force redoes them) and an interrupted "
+                    "batch resumes where it stopped. Where GPUs are present each local worker is pinned to one "
+                    "(worker i to GPU i mod count); a farm's workers use GPU 0 of what CUDA_VISIBLE_DEVICES shows.")
+    p.add_argument("inputs", nargs="+", metavar="INPUTS", help="files, directories or glob patterns ('clips/**/*.usd')")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory (created if missing)")
+    p.add_argument("--fps", type=float, required=True, help="output frame rate")
+    _add_method(p)
+    _add_device(p)
+    p.add_argument("--prim", metavar="PATH", help="resample only this SkelAnimation prim in every file")
+    p.add_argument("--format", choices=["usda", "usdc", "usdz"], help="output extension (default: the input's)")
+    p.add_argument("--jobs", type=int, metavar="N", help="local worker processes (default: one per core)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="submit to this Dask scheduler (tcp://host:8786) instead")
+    p.add_argument("--force", action="store_true", help="redo outputs that are already complete")
+    p.add_argument("--report", type=Path, metavar="FILE", help="also write the per-file results as JSON")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+
     p = sub.add_parser("info", help="describe the SkelAnimations of a file",
                        description="Per animation: prim path, joint count, and per attribute its key count, time range, "
                                    "key spacing, sign flips between consecutive keys, non-unit quaternions and the "
@@ -126,7 +149,71 @@ def cmd_info(args) -> int:
     return 0
 
 
-COMMANDS = {"resample": cmd_resample, "info": cmd_info}
+def cmd_batch(args) -> int:
+    from dataclasses import asdict
+
+    from usd_io import batch
+
+    if not args.fps > 0:
+        return _error(f"--fps must be a positive number; got {args.fps:g}")
+    if args.jobs is not None and args.jobs < 1:
+        return _error(f"--jobs must be at least 1; got {args.jobs}")
+    out = Path(args.out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / f".warpquat-write-test-{os.getpid()}"
+        probe.touch()
+        probe.unlink()
+    except OSError as exc:
+        return _error(f"output directory {out} is not writable: {exc.strerror or exc}")
+    work = batch.plan(args.inputs, out, fmt=args.format)
+    for missing in work.missing:
+        print(f"{PROG}: warning: {missing}", file=sys.stderr)
+    if not work.jobs:
+        return _error("no USD files to resample")
+    options = {"fps": args.fps, "method": args.method, "device": args.device, "prim": args.prim}
+    bar = None
+    if not args.quiet:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(work.jobs), unit="file", desc="resample", file=sys.stderr, dynamic_ncols=True)
+        skipped = sum(1 for s, d in work.jobs if not args.force and batch.is_complete(s, d))
+        bar.update(skipped)
+
+    def progress(done, failed, total):
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(failed=failed)
+
+    started = time.perf_counter()
+    results = batch.run_batch(work.jobs, options, workers=args.jobs, scheduler=args.scheduler, force=args.force,
+                              progress=progress)
+    elapsed = time.perf_counter() - started
+    if bar is not None:
+        bar.close()
+    print(batch_table(results, elapsed))
+    if args.report:
+        args.report.write_text(json.dumps({"seconds": elapsed, "options": options,
+                                           "files": [asdict(r) for r in results]}, indent=2))
+    return 1 if any(r.status == "failed" for r in results) else 0
+
+
+def batch_table(results, elapsed: float) -> str:
+    done = [r for r in results if r.status == "done"]
+    lines = [f"{'file':40s} {'status':8s} {'anims':>5s} {'joints':>7s} {'samples':>11s} {'seconds':>8s}  device"]
+    for r in results:
+        name = r.input if len(r.input) <= 40 else "..." + r.input[-37:]
+        lines.append(f"{name:40s} {r.status:8s} {r.animations:5d} {r.joints:7d} {r.samples:11d} {r.seconds:8.2f}  {r.device}")
+    failed = [r for r in results if r.status == "failed"]
+    skipped = sum(r.status == "skipped" for r in results)
+    lines.append(f"{len(done)} done, {skipped} skipped (already complete), {len(failed)} failed in {elapsed:.1f} s"
+                 + (f" ({len(done) / elapsed:.1f} files/s)" if done and elapsed > 0 else ""))
+    for r in failed:
+        lines.append(f"FAILED {r.error if r.error.startswith(r.input) else r.input + ': ' + r.error}")
+    return "\n".join(lines)
+
+
+COMMANDS = {"resample": cmd_resample, "batch": cmd_batch, "info": cmd_info}
 
 
 def main(argv: list[str] | None = None) -> int:

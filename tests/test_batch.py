@@ -1,0 +1,123 @@
+"""`warpquat batch` on a real Dask LocalCluster of two workers."""
+
+import json
+import os
+import time
+
+import numpy as np
+import pytest
+from pxr import Usd, Vt
+
+from usd_io import batch
+from warpquat import cli
+from warpquat import reference as R
+
+from .conftest import random_unit_quats
+from .usd_helpers import usd_values, write_animation
+
+distributed = pytest.importorskip("distributed")
+
+
+def make_library(root, rng, count=6, *, joints=4, keys=6):
+    """count good clips in a tree, plus one corrupt file and one with a NaN key."""
+    paths = []
+    for i in range(count):
+        sub = root / ("a" if i % 2 else "b") / ("deep" if i % 3 == 0 else "")
+        sub.mkdir(parents=True, exist_ok=True)
+        q = random_unit_quats(rng, (keys, joints), np.float32)
+        paths.append(write_animation(sub / f"clip{i}.usda", q, np.arange(keys) * 4.0, extra=False))
+    (root / "corrupt.usdc").write_bytes(b"PXR-USDC" + b"\x00" * 40)
+    q = random_unit_quats(rng, (keys, joints), np.float32)
+    q[2, 1, 0] = np.nan
+    write_animation(root / "a" / "nan.usda", q, np.arange(keys) * 4.0, extra=False)
+    return paths
+
+
+def check_output(src, dst):
+    """The output shows, at its own sample times, what USD shows for the input."""
+    stage, source = Usd.Stage.Open(str(dst)), Usd.Stage.Open(str(src))
+    attr = stage.GetPrimAtPath("/Root/Skel/Anim").GetAttribute("rotations")
+    times = attr.GetTimeSamples()
+    last_key = source.GetPrimAtPath("/Root/Skel/Anim").GetAttribute("rotations").GetTimeSamples()[-1]
+    assert len(times) == int(last_key * 30 / 24 + 1e-9) + 1  # keys from 0 at 24 tcps, sampled at 30 fps
+    got = np.stack([np.asarray(attr.Get(t), dtype=np.float64) for t in times])
+    assert R.rotation_angle(got, usd_values(src, "/Root/Skel/Anim", "rotations", times)).max() < 2e-6
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
+                                  silence_logs=40) as c:
+        yield c
+
+
+def test_directory_batch_with_failures_then_rerun_does_nothing(tmp_path, rng, cluster, capsys):
+    lib = tmp_path / "lib"
+    good = make_library(lib, rng)
+    out = tmp_path / "out"
+    report = tmp_path / "report.json"
+    args = ["batch", str(lib), "--out", str(out), "--fps", "30", "--device", "cpu", "-q",
+            "--scheduler", cluster.scheduler_address, "--report", str(report)]
+    assert cli.main(args) == 1  # two files failed
+    text = capsys.readouterr().out
+    assert "FAILED " in text and "corrupt.usdc: truncated" in text
+    assert "nan.usda: /Root/Skel/Anim.rotations at time code 8, joint 1 (j0/j1)" in text
+    for src in good:
+        dst = out / src.relative_to(lib)
+        check_output(src, dst)
+    files = json.loads(report.read_text())["files"]
+    assert sorted(f["status"] for f in files) == ["done"] * 6 + ["failed"] * 2
+    assert {f["worker"] for f in files if f["status"] == "done"} <= {str(w) for w in range(2)} | set(cluster.workers)
+    assert not (out / "corrupt.usdc").exists() and not (out / "a" / "nan.usda").exists()
+    mtimes = {p: p.stat().st_mtime for p in out.rglob("*.usda")}
+    assert cli.main(args) == 1
+    files = json.loads(report.read_text())["files"]
+    assert sorted(f["status"] for f in files) == ["failed"] * 2 + ["skipped"] * 6
+    assert {p: p.stat().st_mtime for p in out.rglob("*.usda")} == mtimes  # nothing rewritten
+    assert cli.main(args + ["--force"]) == 1
+    assert sorted(f["status"] for f in json.loads(report.read_text())["files"]) == ["done"] * 6 + ["failed"] * 2
+
+
+def test_worker_killed_mid_batch_still_finishes(tmp_path, rng):
+    lib = tmp_path / "lib"
+    good = make_library(lib, rng, count=16, joints=60, keys=40)
+    jobs = [(p, tmp_path / "out" / p.relative_to(lib)) for p in good]
+    killed = []
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
+                                  silence_logs=50) as cl:
+        def kill_one(result, client):
+            if not killed:
+                nanny = next(iter(cl.workers.values()))
+                killed.append(nanny.name)
+                os.kill(nanny.process.process.pid, 9)  # the worker process dies; its nanny restarts it
+
+        results = batch.run_batch(jobs, {"fps": 30, "device": "cpu"}, scheduler=cl.scheduler_address, on_result=kill_one)
+    assert killed
+    assert [r.status for r in results] == ["done"] * len(good)
+    for src, dst in jobs:
+        check_output(src, dst)
+
+
+def test_plan_globs_formats_and_missing(tmp_path, rng):
+    lib = tmp_path / "lib"
+    make_library(lib, rng, count=3)
+    work = batch.plan([str(lib / "**" / "clip*.usda"), str(tmp_path / "nope.usda")], tmp_path / "o", fmt="usdc")
+    assert sorted(d.relative_to(tmp_path / "o").as_posix() for _, d in work.jobs) == [
+        "a/clip1.usdc", "b/clip2.usdc", "b/deep/clip0.usdc"]
+    assert work.missing == [f"{tmp_path / 'nope.usda'} (no such file or directory)"]
+
+
+def test_unwritable_output_directory_is_a_clear_error(tmp_path, rng, capsys):
+    make_library(tmp_path / "lib", rng, count=1)
+    blocker = tmp_path / "file.txt"
+    blocker.write_text("not a directory")
+    assert cli.main(["batch", str(tmp_path / "lib"), "--out", str(blocker / "out"), "--fps", "30"]) == 1
+    assert f"output directory {blocker / 'out'} is not writable" in capsys.readouterr().err
+
+
+def test_gpu_pinning_for_simulated_device_lists():
+    assert batch.worker_device("auto", 0, 0) == "cpu"
+    assert [batch.worker_device("auto", w, 4) for w in range(6)] == ["cuda:0", "cuda:1", "cuda:2", "cuda:3", "cuda:0", "cuda:1"]
+    assert batch.worker_device("auto", "tcp://10.0.0.5:4242", 2) == "cuda:0"  # a farm worker: its visible GPU 0
+    assert batch.worker_device("cuda:1", 0, 4) == "cuda:1"  # an explicit device wins
+    assert batch.worker_device("cpu", 3, 8) == "cpu"

@@ -1,0 +1,207 @@
+"""Batch resampling of many files on Dask distributed: a local cluster or a farm's scheduler.
+
+One task per file (read, resample, write, return a summary). A bad file becomes a failed
+summary, not a failed batch; a worker that dies has its tasks rerun elsewhere; outputs are
+atomic, so an existing output is complete and a rerun skips it unless forced.
+"""
+
+from __future__ import annotations
+
+import glob
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from .reader import USD_EXTENSIONS
+
+FORMATS = ("usda", "usdc", "usdz")
+
+
+@dataclass
+class FileResult:
+    input: str
+    output: str
+    status: str  # "done", "skipped" or "failed"
+    animations: int = 0
+    joints: int = 0
+    samples: int = 0
+    seconds: float = 0.0
+    device: str = ""
+    worker: str = ""
+    error: str = ""
+
+
+@dataclass
+class BatchPlan:
+    jobs: list[tuple[Path, Path]] = field(default_factory=list)
+    missing: list[str] = field(default_factory=list)  # inputs that matched nothing
+
+
+def _is_usd(path: Path) -> bool:
+    return path.suffix.lower() in USD_EXTENSIONS and path.is_file()
+
+
+def _glob_root(pattern: str) -> Path:
+    """The folder before the first wildcard: outputs mirror the tree below it."""
+    parts = Path(pattern).parts
+    fixed = []
+    for part in parts:
+        if glob.has_magic(part):
+            break
+        fixed.append(part)
+    return Path(*fixed) if fixed else Path(".")
+
+
+def plan(inputs: list[str], out_dir, *, fmt: str | None = None) -> BatchPlan:
+    """Expand files, directories (recursively) and glob patterns into (input, output) pairs.
+
+    Outputs mirror each input's tree under `out_dir` with the same names, or the
+    extension of `fmt`. A file named twice is done once.
+    """
+    out_dir = Path(out_dir)
+    result, seen = BatchPlan(), set()
+
+    def add(src: Path, root: Path) -> None:
+        key = src.resolve()
+        if key in seen:
+            return
+        seen.add(key)
+        rel = src.relative_to(root) if root != src else Path(src.name)
+        dst = out_dir / rel
+        if fmt:
+            dst = dst.with_suffix("." + fmt)
+        result.jobs.append((src, dst))
+
+    for item in inputs:
+        path = Path(item)
+        if path.is_dir():
+            found = sorted(p for p in path.rglob("*") if _is_usd(p))
+            if not found:
+                result.missing.append(f"{item} (a directory with no {', '.join(USD_EXTENSIONS)} files)")
+            for p in found:
+                add(p, path)
+        elif path.is_file():
+            add(path, path)
+        elif glob.has_magic(item):
+            found = sorted(Path(p) for p in glob.glob(item, recursive=True) if _is_usd(Path(p)))
+            if not found:
+                result.missing.append(f"{item} (a pattern that matches no USD file)")
+            root = _glob_root(item)
+            for p in found:
+                add(p, root)
+        else:
+            result.missing.append(f"{item} (no such file or directory)")
+    return result
+
+
+def is_complete(src: Path, dst: Path) -> bool:
+    """Writes are atomic, so an output that exists and is not older than its input is done."""
+    return dst.exists() and dst.stat().st_mtime >= src.stat().st_mtime
+
+
+def pick_gpu(worker_name, gpu_count: int) -> int | None:
+    """The GPU a worker is pinned to: worker i of a local cluster gets GPU i mod count;
+    a farm's worker (any other name) takes GPU 0 of what CUDA_VISIBLE_DEVICES shows it."""
+    if gpu_count <= 0:
+        return None
+    try:
+        return int(worker_name) % gpu_count
+    except (TypeError, ValueError):
+        return 0
+
+
+def worker_device(requested: str, worker_name, gpu_count: int) -> str:
+    if requested not in (None, "", "auto"):
+        return requested
+    gpu = pick_gpu(worker_name, gpu_count)
+    return "cpu" if gpu is None else f"cuda:{gpu}"
+
+
+def resample_one(src: str, dst: str, options: dict) -> dict:
+    """The task: resample one file; failures come back as a summary with the reason."""
+    from . import InputError, OutputError, check_output, read_animations, resample_file, write_resampled
+
+    started = time.perf_counter()
+    worker, gpu_count = "", 0
+    try:
+        from distributed import get_worker
+
+        worker = get_worker().name
+    except (ImportError, ValueError):
+        pass
+    result = FileResult(input=src, output=dst, status="failed", worker=str(worker))
+    try:
+        if options.get("device", "auto") in ("auto", "", None):
+            import warp as wp
+
+            gpu_count = wp.get_cuda_device_count()
+        device = worker_device(options.get("device", "auto"), worker, gpu_count)
+        result.device = device
+        Path(dst).parent.mkdir(parents=True, exist_ok=True)
+        check_output(src, dst)
+        anim_file = read_animations(src, prim=options.get("prim"))
+        results = resample_file(anim_file, fps=options["fps"], method=options.get("method", "slerp"), device=device)
+        write_resampled(anim_file, results, dst, fps=options["fps"])
+        result.status = "done"
+        result.animations = len(results)
+        result.joints = sum(r.animation.joint_count for r in results)
+        result.samples = sum(r.sample_times.size * r.animation.joint_count for r in results)
+    except (InputError, OutputError, ValueError, TypeError, OSError) as exc:
+        result.error = str(exc)
+    result.seconds = time.perf_counter() - started
+    return asdict(result)
+
+
+def run_batch(jobs: list[tuple[Path, Path]], options: dict, *, workers: int | None = None, scheduler: str | None = None,
+              force: bool = False, progress=None, on_result=None) -> list[FileResult]:
+    """Submit one task per file that is not already complete; gather the summaries.
+
+    progress(done, failed, total) is called as results come in; on_result(result, client)
+    too (tests use it to kill a worker mid-batch). Tasks of a worker that dies are
+    retried on the others (up to 3 times).
+    """
+    from distributed import Client, LocalCluster, as_completed
+
+    results: list[FileResult] = []
+    todo = []
+    for src, dst in jobs:
+        if not force and is_complete(src, dst):
+            results.append(FileResult(input=str(src), output=str(dst), status="skipped"))
+        else:
+            todo.append((src, dst))
+    if not todo:
+        return results
+    cluster = None
+    if scheduler:
+        client = Client(scheduler, timeout="30s")
+    else:
+        count = workers or os.cpu_count() or 1
+        cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True, dashboard_address=":0",
+                               silence_logs=40)
+        client = Client(cluster)
+    try:
+        futures = [client.submit(resample_one, str(s), str(d), options, key=f"resample-{i}-{s.name}", retries=3, pure=False)
+                   for i, (s, d) in enumerate(todo)]
+        done = failed = 0
+        for future in as_completed(futures):
+            try:
+                summary = FileResult(**future.result())
+            except Exception as exc:  # the task itself could not run (worker lost too often, ...)
+                index = futures.index(future)
+                summary = FileResult(input=str(todo[index][0]), output=str(todo[index][1]), status="failed",
+                                     error=f"task failed: {type(exc).__name__}: {exc}")
+            results.append(summary)
+            done += 1
+            failed += summary.status == "failed"
+            if progress:
+                progress(done, failed, len(todo))
+            if on_result:
+                on_result(summary, client)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    order = {str(s): i for i, (s, _) in enumerate(jobs)}
+    results.sort(key=lambda r: order.get(r.input, 0))
+    return results
