@@ -100,6 +100,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--report", type=Path, metavar="FILE", help="also write the per-file results as JSON")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
+    p = sub.add_parser(
+        "plot", help="plot quaternion components and angular speed of joints", formatter_class=_Formatter,
+        description="For each --joint: its quaternion components and its angular speed (deg/s) over time, for the "
+                    "source keys (markers) and each of --methods resampled at --fps. Angular speed is where SLERP's "
+                    "constancy, NLERP's mid-interval peak and the Bezier's smoothness show, and where a sign flip or "
+                    "a stutter jumps out. PNG or SVG by OUTPUT's extension.")
+    p.add_argument("input", metavar="INPUT")
+    p.add_argument("--joint", action="append", required=True, metavar="NAME",
+                   help="joint path or its last element; repeat for several")
+    p.add_argument("--prim", metavar="PATH", help="the SkelAnimation to read (default: every one)")
+    p.add_argument("--methods", default="slerp,nlerp,bezier", help="comma-separated (default: slerp,nlerp,bezier)")
+    p.add_argument("--fps", type=float, help="resampling rate of the curves (default: 4x the stage's)")
+    p.add_argument("-o", "--output", required=True, metavar="OUT.png", help=".png or .svg")
+
+    p = sub.add_parser(
+        "report", help="compare a resampled OUTPUT with its INPUT", formatter_class=_Formatter,
+        description="Per animation and joint: the largest angle between OUTPUT and what USD shows for INPUT at the "
+                    "same times, the largest angle at the INPUT's own key times, the largest jump of OUTPUT's "
+                    "angular velocity at the input's keys, and the counts that `info` gives. Worst first. With "
+                    "--max-angle DEG the exit code is 3 when any joint exceeds it, so that a pipeline can gate on it.")
+    p.add_argument("input", metavar="INPUT")
+    p.add_argument("output", metavar="OUTPUT")
+    p.add_argument("--json", action="store_true", help="JSON instead of a table")
+    p.add_argument("--max-angle", type=float, metavar="DEG", help="fail (exit 3) above this many degrees")
+    p.add_argument("--top", type=int, default=20, help="joints shown in the table (default 20; JSON has all)")
+
     p = sub.add_parser("info", help="describe the SkelAnimations of a file",
                        description="Per animation: prim path, joint count, and per attribute its key count, time range, "
                                    "key spacing, sign flips between consecutive keys, non-unit quaternions and the "
@@ -213,7 +239,50 @@ def batch_table(results, elapsed: float) -> str:
     return "\n".join(lines)
 
 
-COMMANDS = {"resample": cmd_resample, "batch": cmd_batch, "info": cmd_info}
+def cmd_plot(args) -> int:
+    import usd_io
+    from usd_io import analysis, plot
+
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    from . import METHODS
+
+    for m in methods:
+        if m not in METHODS:
+            return _error(f"--methods: {m!r} is not one of {', '.join(METHODS)}")
+    out = Path(args.output)
+    if out.suffix.lower() not in (".png", ".svg"):
+        return _error(f"{out}: plot output must end in .png or .svg")
+    anim_file = usd_io.read_animations(args.input, prim=args.prim)
+    series = [analysis.joint_series(anim_file, j, methods=methods, fps=args.fps) for j in args.joint]
+    plot.save(series, out)
+    print(f"{out}: {len(series)} joint(s), methods {', '.join(methods)}")
+    return 0
+
+
+def cmd_report(args) -> int:
+    from usd_io import analysis
+
+    result = analysis.compare(args.input, args.output)
+    worst = max((r["max_angle_deg"] for r in result["joints"]), default=0.0)
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        print(f"{args.output} against {args.input} (what USD shows for it); worst first")
+        print(f"{'prim':32s} {'joint':30s} {'max angle':>11s} {'at keys':>11s} {'vel. jump':>12s}")
+        for r in result["joints"][: args.top]:
+            joint = r["joint"] if len(r["joint"]) <= 30 else "..." + r["joint"][-27:]
+            print(f"{r['prim']:32s} {joint:30s} {r['max_angle_deg']:9.2e} ° {r['max_key_angle_deg']:9.2e} ° "
+                  f"{r['max_velocity_jump_deg_s']:8.2f} °/s")
+        for prim, c in result["animations"].items():
+            spacing = "even" if c["even"] else f"uneven {c['min_step']:g}..{c['max_step']:g}"
+            print(f"{prim}: {c['keys']} keys, {spacing}, {c['sign_flips']} sign flips, {c['non_unit']} non-unit")
+    if args.max_angle is not None and worst > args.max_angle:
+        print(f"{PROG}: worst angle {worst:.3g} deg exceeds --max-angle {args.max_angle:g}", file=sys.stderr)
+        return 3
+    return 0
+
+
+COMMANDS = {"resample": cmd_resample, "batch": cmd_batch, "plot": cmd_plot, "report": cmd_report, "info": cmd_info}
 
 
 def main(argv: list[str] | None = None) -> int:
