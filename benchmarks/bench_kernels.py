@@ -35,7 +35,7 @@ from warpquat import reference as R  # noqa: E402
 
 # (method, slerp_form): the default form first, then the forms it replaced, side by side
 VARIANTS = [("held", "auto"), ("nlerp", "auto"), ("slerp", "arc"), ("slerp", "polynomial"), ("slerp", "trigonometric"),
-            ("bezier", "polynomial"), ("bezier", "trigonometric")]
+            ("bezier", "arc"), ("bezier", "polynomial"), ("bezier", "trigonometric")]
 GPU_SIZES = [(64, 10_000), (1_024, 100_000), (10_000, 10_000)]
 CPU_SIZES = [(64, 10_000), (1_024, 10_000)]
 KEYS = 1_000

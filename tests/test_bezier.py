@@ -93,11 +93,12 @@ def test_two_keys_give_slerp(rng):
         assert R.rotation_angle(bez, sl).max() < 1e-10
 
 
-def test_hits_keys_and_matches_reference_float32(rng):
+@pytest.mark.parametrize("form", ["arc", "polynomial", "trigonometric"])
+def test_hits_keys_and_matches_reference_float32(rng, form):
     keys = random_unit_quats(rng, (15, 32))
     key_times = np.cumsum(rng.uniform(0.1, 2, size=15))
     times = np.concatenate([key_times, rng.uniform(key_times[0], key_times[-1], 2000)])
-    out = wq.sample(keys.astype(np.float32), key_times, times, method="bezier", device="cpu")
+    out = wq.sample(keys.astype(np.float32), key_times, times, method="bezier", device="cpu", slerp_form=form)
     ref = R.sample(keys, key_times, times, method="bezier")
     assert R.rotation_angle(out, ref).max() < 1e-5
     assert R.rotation_angle(out[:15], keys).max() < 1e-6

@@ -15,6 +15,7 @@ wp.set_module_options({"enable_backward": False})
 
 from ._math import (  # noqa: E402
     q_bezier,
+    q_bezier_arcs,
     q_bezier_poly,
     q_bisect,
     q_conj,
@@ -152,6 +153,48 @@ def sample_slerp_arc(
     f, j = wp.tid()
     i = seg[f]
     out[f, j] = q_slerp_arc(keys[i, j], perp[i, j], angle[i, j], frac[f])
+
+
+@wp.kernel
+def bezier_arcs(
+    keys: wp.array2d(dtype=Any),
+    handle_out: wp.array2d(dtype=Any),
+    handle_in: wp.array2d(dtype=Any),
+    perp: wp.array3d(dtype=Any),
+    angle: wp.array2d(dtype=Any),
+):
+    """Per segment and joint: the arc constants of the three first-level SLERPs
+    (q_n, a_n), (a_n, b_n+1), (b_n+1, q_n+1); angle holds (W01, W12, W23)."""
+    k, j = wp.tid()
+    k1 = wp.min(k + 1, keys.shape[0] - 1)
+    q0 = keys[k, j]
+    a = handle_out[k, j]
+    b = handle_in[k1, j]
+    p01, w01 = arc_perpendicular(q0, a)
+    p12, w12 = arc_perpendicular(a, b)
+    p23, w23 = arc_perpendicular(b, keys[k1, j])
+    perp[k, j, 0] = p01
+    perp[k, j, 1] = p12
+    perp[k, j, 2] = p23
+    angle[k, j] = wp.vector(w01, w12, w23)
+
+
+@wp.kernel
+def sample_bezier_arcs(
+    keys: wp.array2d(dtype=Any),
+    handle_out: wp.array2d(dtype=Any),
+    handle_in: wp.array2d(dtype=Any),
+    perp: wp.array3d(dtype=Any),
+    angle: wp.array2d(dtype=Any),
+    seg: wp.array(dtype=wp.int32),
+    frac: wp.array(dtype=Any),
+    out: wp.array2d(dtype=Any),
+):
+    f, j = wp.tid()
+    i = seg[f]
+    i1 = wp.min(i + 1, keys.shape[0] - 1)
+    out[f, j] = q_bezier_arcs(keys[i, j], handle_out[i, j], handle_in[i1, j], perp[i, j, 0], perp[i, j, 1],
+                              perp[i, j, 2], angle[i, j], frac[f])
 
 
 @wp.kernel
@@ -470,6 +513,8 @@ def _declare_overloads():
             wp.overload(sample_slerp_poly, [Q2, i32, S1, Q2])
             wp.overload(slerp_arcs, [Q2, Q2, A2(dtype=s)])
             wp.overload(sample_slerp_arc, [Q2, Q2, A2(dtype=s), i32, S1, Q2])
+            wp.overload(bezier_arcs, [Q2, Q2, Q2, wp.array3d(dtype=q), A2(dtype=v)])
+            wp.overload(sample_bezier_arcs, [Q2, Q2, Q2, wp.array3d(dtype=q), A2(dtype=v), i32, S1, Q2])
             wp.overload(sample_bezier_poly, [Q2, Q2, Q2, i32, S1, Q2])
         wp.overload(normalize_keys, [Q2, Q2, i32])
         wp.overload(to_float64, [S1, f64])

@@ -200,6 +200,34 @@ def eberly_weight(t: Any, xm1: Any):
 
 
 @wp.func
+def eberly_weight_short(t: Any, xm1: Any):
+    """The first four terms of eberly_weight: float32 precision while cos W - 1 > -0.03
+    (the fifth term is then under 2e-9)."""
+    t2 = t * t
+    one = type(t)(1.0)
+    c = one + (type(t)(EB_U4) * t2 - type(t)(EB_V4)) * xm1
+    c = one + (type(t)(EB_U3) * t2 - type(t)(EB_V3)) * xm1 * c
+    c = one + (type(t)(EB_U2) * t2 - type(t)(EB_V2)) * xm1 * c
+    c = one + (type(t)(EB_U1) * t2 - type(t)(EB_V1)) * xm1 * c
+    return t * c
+
+
+@wp.func
+def q_slerp_near(q0: Any, q1: Any, t: Any):
+    """q_slerp_poly for the moving ends of the Bezier's inner levels, which lie close
+    together: four series terms when the 4D angle is under 14 degrees, else the full one."""
+    d = q_dot(q0, q1)
+    one = type(t)(1.0)
+    q1s = q1
+    if d < type(t)(0.0):
+        q1s = -q1
+    xm1 = wp.abs(d) - one
+    if xm1 > type(t)(-0.03):
+        return q0 * eberly_weight_short(one - t, xm1) + q1s * eberly_weight_short(t, xm1)
+    return q_slerp_poly(q0, q1, t)
+
+
+@wp.func
 def q_slerp_poly(q0: Any, q1: Any, t: Any):
     """Shortest-path SLERP with Eberly's polynomial weights and no trigonometric calls.
 
@@ -279,6 +307,18 @@ def q_bezier_poly(p0: Any, p1: Any, p2: Any, p3: Any, t: Any):
     p02 = q_slerp_poly(p01, p11, t)
     p12 = q_slerp_poly(p11, p21, t)
     return q_slerp_poly(p02, p12, t)
+
+
+@wp.func
+def q_bezier_arcs(p0: Any, p1: Any, p2: Any, perp01: Any, perp12: Any, perp23: Any, w: Any, t: Any):
+    """q_bezier with the first de Casteljau level from per-segment arc constants (its three
+    SLERPs have fixed ends) and polynomial SLERPs for the two levels whose ends move."""
+    p01 = q_slerp_arc(p0, perp01, w[0], t)
+    p11 = q_slerp_arc(p1, perp12, w[1], t)
+    p21 = q_slerp_arc(p2, perp23, w[2], t)
+    p02 = q_slerp_near(p01, p11, t)
+    p12 = q_slerp_near(p11, p21, t)
+    return q_slerp_near(p02, p12, t)
 
 
 @wp.func

@@ -134,14 +134,14 @@ class Sampler:
         How far the handles go: 1/3 (default) reproduces constant-speed motion exactly;
         with handles="shoemake", 1.0 is the literal paper (which stutters).
     slerp_form : {"auto", "arc", "polynomial", "trigonometric"}, keyword-only
-        How slerp and bezier evaluate SLERP. "arc" (slerp only) precomputes per interval
-        the arc's angle W and the unit quaternion q_perp orthogonal to its start, so that
-        each sample is q0 cos(tW) + q_perp sin(tW) with polynomial sine and cosine;
-        "polynomial" is Eberly's trig-free series (split at the midpoint for wide arcs);
-        both are float32 algorithms within 4e-7 rad. "trigonometric" is the sine form
-        with an atan2 angle. "auto" (default): float32 slerp "arc" for calls of at least
-        4 frames per key and "polynomial" below, float32 bezier "polynomial", float64
-        "trigonometric".
+        How slerp and bezier evaluate SLERP. "arc" precomputes per interval the arc's
+        angle W and the unit quaternion q_perp orthogonal to its start, so that a sample
+        is q0 cos(tW) + q_perp sin(tW) with polynomial sine and cosine (bezier: for its
+        first de Casteljau level, whose ends are fixed per interval); "polynomial" is
+        Eberly's trig-free series (split at the midpoint for wide arcs); both are float32
+        algorithms within 4e-7 rad. "trigonometric" is the sine form with an atan2 angle.
+        "auto" (default): on float32, "arc" for calls of at least 4 frames per key and
+        "polynomial" below; on float64, "trigonometric".
     threads : int, optional, keyword-only
         CPU only: launches are split over this many threads by frame ranges (Warp's CPU
         kernels run serially and release the GIL). Default: every core.
@@ -192,11 +192,10 @@ class Sampler:
         self.dtype = NP_OF_QUAT[self._keys.dtype]
         if slerp_form in ("arc", "polynomial") and self.dtype != np.float32:
             raise ValueError(f"slerp_form={slerp_form!r} is a float32 algorithm; got float64 keys")
-        if slerp_form == "arc" and method == "bezier":
-            raise ValueError("slerp_form='arc' applies to method='slerp'; bezier takes 'polynomial' or 'trigonometric'")
-        # "auto" on float32 slerp: arc tables once a call samples at least ARC_DENSITY frames
-        # per key (their set-up costs about one sample per key), the polynomial form below that
-        self._arc_when_dense = slerp_form == "auto" and self.dtype == np.float32 and method == "slerp"
+        # "auto" on float32 slerp and bezier: arc tables once a call samples at least
+        # ARC_DENSITY frames per key (their set-up costs about one sample per key), the
+        # polynomial form below that
+        self._arc_when_dense = slerp_form == "auto" and self.dtype == np.float32 and method in ("slerp", "bezier")
         if slerp_form == "auto":
             slerp_form = "trigonometric" if self.dtype != np.float32 else "polynomial"
         self.slerp_form = slerp_form
@@ -213,13 +212,23 @@ class Sampler:
         self._arcs = None
 
     def _arc_tables(self):
-        """(keys, q_perp, angle) per interval and joint, built on first use."""
+        """Per interval and joint, the constants of the arc SLERPs, built on first use:
+        slerp (keys, q_perp, W); bezier (keys, a, b, q_perp x 3, W x 3) for the curve's
+        first de Casteljau level, whose three SLERPs have fixed ends."""
         if self._arcs is None:
-            perp = wp.empty_like(self._keys)
-            angle = wp.empty(self._keys.shape, dtype=wp.float32, device=self.device)
-            if self._keys.size:
-                wp.launch(K.slerp_arcs, dim=self._keys.shape, inputs=[self._keys, perp, angle], device=self.device)
-            self._arcs = (self._keys, perp, angle)
+            shape, d = self._keys.shape, self.device
+            if self.method == "bezier":
+                perp = wp.empty(shape + (3,), dtype=wp.quatf, device=d)
+                angle = wp.empty(shape, dtype=wp.vec3f, device=d)
+                if self._keys.size:
+                    wp.launch(K.bezier_arcs, dim=shape, inputs=list(self.handles) + [perp, angle], device=d)
+                self._arcs = tuple(self.handles) + (perp, angle)
+            else:
+                perp = wp.empty_like(self._keys)
+                angle = wp.empty(shape, dtype=wp.float32, device=d)
+                if self._keys.size:
+                    wp.launch(K.slerp_arcs, dim=shape, inputs=[self._keys, perp, angle], device=d)
+                self._arcs = (self._keys, perp, angle)
         return self._arcs
 
     def _normalized_wp_keys(self, keys: wp.array) -> wp.array:
@@ -303,7 +312,8 @@ class Sampler:
             wp.launch(K.sample_held, dim=dim, inputs=[self._keys, seg, out], device=d)
             return
         if arcs is not None:
-            wp.launch(K.sample_slerp_arc, dim=dim, inputs=list(arcs) + [seg, frac, out], device=d)
+            kernel = K.sample_bezier_arcs if self.method == "bezier" else K.sample_slerp_arc
+            wp.launch(kernel, dim=dim, inputs=list(arcs) + [seg, frac, out], device=d)
             return
         kernel = _SAMPLE_KERNELS[(self.method, self.slerp_form == "polynomial" and self.method in ("slerp", "bezier"))]
         keys = list(self.handles) if self.method == "bezier" else [self._keys]
