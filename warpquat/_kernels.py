@@ -88,44 +88,46 @@ def sample_held(keys: wp.array2d(dtype=Any), seg: wp.array(dtype=wp.int32), out:
     out[f, j] = keys[seg[f], j]
 
 
-@wp.kernel
-def sample_lerp(
-    keys: wp.array2d(dtype=Any), seg: wp.array(dtype=wp.int32), frac: wp.array(dtype=Any), out: wp.array2d(dtype=Any)
-):
-    f, j = wp.tid()
-    i = seg[f]
-    i1 = wp.min(i + 1, keys.shape[0] - 1)
-    out[f, j] = q_lerp(keys[i, j], keys[i1, j], frac[f])
+def _two_key_kernel(interp):
+    """A sampling kernel for a two-key interpolation `interp(q0, q1, t)` (a closure: one
+    kernel per function, the body written once)."""
+
+    @wp.kernel
+    def sample_two_keys(
+        keys: wp.array2d(dtype=Any), seg: wp.array(dtype=wp.int32), frac: wp.array(dtype=Any),
+        out: wp.array2d(dtype=Any),
+    ):
+        f, j = wp.tid()
+        i = seg[f]
+        i1 = wp.min(i + 1, keys.shape[0] - 1)
+        out[f, j] = interp(keys[i, j], keys[i1, j], frac[f])
+
+    return sample_two_keys
 
 
-@wp.kernel
-def sample_nlerp(
-    keys: wp.array2d(dtype=Any), seg: wp.array(dtype=wp.int32), frac: wp.array(dtype=Any), out: wp.array2d(dtype=Any)
-):
-    f, j = wp.tid()
-    i = seg[f]
-    i1 = wp.min(i + 1, keys.shape[0] - 1)
-    out[f, j] = q_nlerp(keys[i, j], keys[i1, j], frac[f])
+def _bezier_kernel(bezier):
+    """A sampling kernel for a Bezier evaluation `bezier(p0, p1, p2, p3, t)`; segment i runs
+    q_i, a_i, b_{i+1}, q_{i+1} (keys already hemisphere-aligned)."""
+
+    @wp.kernel
+    def sample_bezier_segments(
+        keys: wp.array2d(dtype=Any), handle_out: wp.array2d(dtype=Any), handle_in: wp.array2d(dtype=Any),
+        seg: wp.array(dtype=wp.int32), frac: wp.array(dtype=Any), out: wp.array2d(dtype=Any),
+    ):
+        f, j = wp.tid()
+        i = seg[f]
+        i1 = wp.min(i + 1, keys.shape[0] - 1)
+        out[f, j] = bezier(keys[i, j], handle_out[i, j], handle_in[i1, j], keys[i1, j], frac[f])
+
+    return sample_bezier_segments
 
 
-@wp.kernel
-def sample_slerp(
-    keys: wp.array2d(dtype=Any), seg: wp.array(dtype=wp.int32), frac: wp.array(dtype=Any), out: wp.array2d(dtype=Any)
-):
-    f, j = wp.tid()
-    i = seg[f]
-    i1 = wp.min(i + 1, keys.shape[0] - 1)
-    out[f, j] = q_slerp(keys[i, j], keys[i1, j], frac[f])
-
-
-@wp.kernel
-def sample_slerp_poly(
-    keys: wp.array2d(dtype=Any), seg: wp.array(dtype=wp.int32), frac: wp.array(dtype=Any), out: wp.array2d(dtype=Any)
-):
-    f, j = wp.tid()
-    i = seg[f]
-    i1 = wp.min(i + 1, keys.shape[0] - 1)
-    out[f, j] = q_slerp_poly(keys[i, j], keys[i1, j], frac[f])
+sample_lerp = _two_key_kernel(q_lerp)
+sample_nlerp = _two_key_kernel(q_nlerp)
+sample_slerp = _two_key_kernel(q_slerp)
+sample_slerp_poly = _two_key_kernel(q_slerp_poly)
+sample_bezier = _bezier_kernel(q_bezier)
+sample_bezier_poly = _bezier_kernel(q_bezier_poly)
 
 
 @wp.kernel
@@ -195,37 +197,6 @@ def sample_bezier_arcs(
     i1 = wp.min(i + 1, keys.shape[0] - 1)
     out[f, j] = q_bezier_arcs(keys[i, j], handle_out[i, j], handle_in[i1, j], perp[i, j, 0], perp[i, j, 1],
                               perp[i, j, 2], angle[i, j], frac[f])
-
-
-@wp.kernel
-def sample_bezier_poly(
-    keys: wp.array2d(dtype=Any),
-    handle_out: wp.array2d(dtype=Any),
-    handle_in: wp.array2d(dtype=Any),
-    seg: wp.array(dtype=wp.int32),
-    frac: wp.array(dtype=Any),
-    out: wp.array2d(dtype=Any),
-):
-    f, j = wp.tid()
-    i = seg[f]
-    i1 = wp.min(i + 1, keys.shape[0] - 1)
-    out[f, j] = q_bezier_poly(keys[i, j], handle_out[i, j], handle_in[i1, j], keys[i1, j], frac[f])
-
-
-@wp.kernel
-def sample_bezier(
-    keys: wp.array2d(dtype=Any),
-    handle_out: wp.array2d(dtype=Any),
-    handle_in: wp.array2d(dtype=Any),
-    seg: wp.array(dtype=wp.int32),
-    frac: wp.array(dtype=Any),
-    out: wp.array2d(dtype=Any),
-):
-    """Segment i runs q_i, a_i, b_{i+1}, q_{i+1} (keys already hemisphere-aligned)."""
-    f, j = wp.tid()
-    i = seg[f]
-    i1 = wp.min(i + 1, keys.shape[0] - 1)
-    out[f, j] = q_bezier(keys[i, j], handle_out[i, j], handle_in[i1, j], keys[i1, j], frac[f])
 
 
 # ---------------------------------------------------------------- key preparation
