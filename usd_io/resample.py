@@ -31,7 +31,7 @@ class ResampledAnimation:
     tracks: dict[str, np.ndarray] = field(default_factory=dict)
 
 
-def _group_key(times: np.ndarray, sample_times: np.ndarray) -> tuple[bytes, bytes]:
+def _group_key(times: np.ndarray, sample_times: np.ndarray) -> tuple:
     return times.tobytes(), sample_times.tobytes()
 
 
@@ -66,8 +66,8 @@ def resample_file(
             key = _group_key(track.times, times)
             if name == "rotations":
                 rotation_groups.setdefault(key, []).append((res, track.times, track.values))
-            else:
-                value_groups.setdefault(key, []).append((res, name, track.times, track.values))
+            else:  # grouped by channel count too, so that the kernel loops over a vector's channels
+                value_groups.setdefault(key + (track.values.shape[2],), []).append((res, name, track.times, track.values))
     for members in rotation_groups.values():
         # all joints side by side (one member, the usual case, needs no copy)
         keys = members[0][2] if len(members) == 1 else np.concatenate([m[2] for m in members], axis=1)
@@ -79,11 +79,10 @@ def resample_file(
             start += width
     value_method = wq.VALUE_METHOD_FOR[method]
     for members in value_groups.values():
-        flat = np.concatenate([m[3].reshape(m[3].shape[0], -1) for m in members], axis=1)
-        out = wq.sample_values(flat, members[0][2], members[0][0].sample_times, method=value_method, device=device)
+        values = members[0][3] if len(members) == 1 else np.concatenate([m[3] for m in members], axis=1)
+        out = wq.sample_values(values, members[0][2], members[0][0].sample_times, method=value_method, device=device)
         start = 0
         for res, name, _, values in members:
-            width = values.shape[1] * values.shape[2]
-            res.tracks[name] = out[:, start : start + width].reshape((out.shape[0],) + values.shape[1:])
-            start += width
+            res.tracks[name] = out[:, start : start + values.shape[1]]
+            start += values.shape[1]
     return results
