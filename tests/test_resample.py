@@ -197,3 +197,29 @@ def test_info_counts_sign_flips(tmp_path, rng):
     src = write_animation(tmp_path / "f.usda", keys, np.arange(6.0))
     rot = usd_io.describe_file(usd_io.read_animations(src))["animations"][0]["attributes"][0]
     assert rot["sign_flips"] == 4
+
+
+def test_several_animations_with_shared_and_own_key_times(tmp_path, rng):
+    """Animations that share key times go through the kernels together; the others alone."""
+    from pxr import UsdSkel, Vt
+
+    src = tmp_path / "crowd.usda"
+    stage = Usd.Stage.CreateNew(str(src))
+    stage.SetTimeCodesPerSecond(24)
+    specs = {"/A": (np.arange(5.0) * 3, 3), "/B": (np.arange(5.0) * 3, 5), "/C": (np.array([0.0, 2.0, 7.0, 9.0]), 2)}
+    for path, (times, joints) in specs.items():
+        anim = UsdSkel.Animation.Define(stage, path)
+        anim.GetJointsAttr().Set([f"j{i}" for i in range(joints)])
+        for t in times:
+            anim.GetRotationsAttr().Set(Vt.QuatfArray.FromNumpy(random_unit_quats(rng, (joints,), np.float32)), float(t))
+            anim.GetTranslationsAttr().Set(Vt.Vec3fArray.FromNumpy(rng.normal(size=(joints, 3)).astype(np.float32)), float(t))
+    stage.GetRootLayer().Save()
+    out = tmp_path / "out.usda"
+    assert run_cli("resample", src, out, "--fps", 40, "--device", "cpu", "-q") == 0
+    for path, (times, joints) in specs.items():
+        sample_times = usd_io.output_sample_times(times[0], times[-1], 24, 40)
+        got = usd_values(out, path, "rotations", sample_times)
+        assert got.shape == (sample_times.size, joints, 4)
+        assert R.rotation_angle(got, usd_values(src, path, "rotations", sample_times)).max() < 2e-6
+        np.testing.assert_allclose(usd_values(out, path, "translations", sample_times),
+                                   usd_values(src, path, "translations", sample_times), atol=1e-5)
