@@ -223,3 +223,32 @@ def test_several_animations_with_shared_and_own_key_times(tmp_path, rng):
         assert R.rotation_angle(got, usd_values(src, path, "rotations", sample_times)).max() < 2e-6
         np.testing.assert_allclose(usd_values(out, path, "translations", sample_times),
                                    usd_values(src, path, "translations", sample_times), atol=1e-5)
+
+
+def test_blend_shape_weights_and_half_scales_are_resampled(tmp_path, rng):
+    from pxr import UsdSkel, Vt
+
+    src = tmp_path / "faces.usda"
+    stage = Usd.Stage.CreateNew(str(src))
+    stage.SetTimeCodesPerSecond(24)
+    anim = UsdSkel.Animation.Define(stage, "/Face")
+    anim.GetJointsAttr().Set(["jaw", "jaw/lip"])
+    anim.GetBlendShapesAttr().Set(["smile", "blink", "frown"])
+    weights = rng.uniform(0, 1, size=(4, 3)).astype(np.float32)
+    scales = rng.uniform(0.5, 2, size=(4, 2, 3)).astype(np.float16)
+    for k, t in enumerate([0.0, 4.0, 6.0, 12.0]):
+        anim.GetBlendShapeWeightsAttr().Set(Vt.FloatArray.FromNumpy(weights[k]), t)
+        anim.GetScalesAttr().Set(Vt.Vec3hArray.FromNumpy(scales[k]), t)
+        anim.GetRotationsAttr().Set(Vt.QuatfArray.FromNumpy(random_unit_quats(rng, (2,), np.float32)), t)
+    stage.GetRootLayer().Save()
+    out = tmp_path / "out.usdc"
+    assert run_cli("resample", src, out, "--fps", 48, "--device", "cpu", "-q") == 0
+    times = usd_io.output_sample_times(0, 12, 24, 48)
+    got_w = usd_values(out, "/Face", "blendShapeWeights", times)
+    np.testing.assert_allclose(got_w, usd_values(src, "/Face", "blendShapeWeights", times), atol=1e-6)
+    got_s = usd_values(out, "/Face", "scales", times)
+    assert Usd.Stage.Open(str(out)).GetPrimAtPath("/Face").GetAttribute("scales").GetTypeName() == "half3[]"
+    np.testing.assert_allclose(got_s, usd_values(src, "/Face", "scales", times), rtol=2e-3)  # half precision
+    assert run_cli("resample", src, tmp_path / "b.usda", "--fps", 48, "--method", "bezier", "--device", "cpu", "-q") == 0
+    keyed = usd_values(tmp_path / "b.usda", "/Face", "blendShapeWeights", [0.0, 4.0, 6.0, 12.0])
+    np.testing.assert_allclose(keyed, weights, atol=1e-6)  # the cubic passes through the keys

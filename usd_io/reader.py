@@ -166,7 +166,7 @@ def _read_track(attr: Usd.Attribute, name: str, elements: int, element_names: li
     prim = attr.GetPrim().GetPath()
     channels = TRACKS[name]
     query = Usd.AttributeQuery(attr)  # value resolution cached once for the attribute
-    raw = [query.Get(float(t)) for t in times]
+    raw = [query.Get(t) for t in times.tolist()]
     for k, value in enumerate(raw):
         if value is None:
             raise InputError("the time sample is blocked or empty; expected an array", file=file, prim=prim,
@@ -175,8 +175,10 @@ def _read_track(attr: Usd.Attribute, name: str, elements: int, element_names: li
             what = "blend shapes" if name == "blendShapeWeights" else "joints"
             raise InputError(f"has {len(value)} entries; expected {elements} (one per entry of {what})",
                              file=file, prim=prim, attribute=name, time=times[k])
-    values = np.stack([np.asarray(v) for v in raw]).astype(np.float32, copy=False)
-    values = values.reshape(times.size, elements, channels)
+    values = np.empty((times.size, elements, channels), dtype=np.float32)
+    rows = values[..., 0] if channels == 1 else values  # float[] samples are (B,), not (B, 1)
+    for k, value in enumerate(raw):
+        rows[k] = value  # straight from the Vt array's buffer (half3 widens to float32 here)
     if not np.isfinite(values).all():
         k, j = (int(i) for i in np.argwhere(~np.isfinite(values).all(axis=-1))[0])
         raise InputError(f"value {tuple(float(x) for x in values[k, j])} is not finite (NaN or inf)", file=file,

@@ -16,14 +16,15 @@ from .errors import OutputError
 from .reader import USD_EXTENSIONS, AnimationFile
 from .resample import ResampledAnimation
 
+# type name -> (Vt array class, NumPy dtype of its memory, element shape)
 _VT_ARRAY = {
-    "quatf[]": lambda v: Vt.QuatfArray.FromNumpy(np.ascontiguousarray(v, dtype=np.float32)),
-    "quath[]": lambda v: Vt.QuathArray.FromNumpy(np.ascontiguousarray(v, dtype=np.float16)),
-    "quatd[]": lambda v: Vt.QuatdArray.FromNumpy(np.ascontiguousarray(v, dtype=np.float64)),
-    "float3[]": lambda v: Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(v, dtype=np.float32)),
-    "half3[]": lambda v: Vt.Vec3hArray.FromNumpy(np.ascontiguousarray(v, dtype=np.float16)),
-    "double3[]": lambda v: Vt.Vec3dArray.FromNumpy(np.ascontiguousarray(v, dtype=np.float64)),
-    "float[]": lambda v: Vt.FloatArray.FromNumpy(np.ascontiguousarray(v.reshape(v.shape[0]), dtype=np.float32)),
+    "quatf[]": (Vt.QuatfArray, np.float32, (4,)),
+    "quath[]": (Vt.QuathArray, np.float16, (4,)),
+    "quatd[]": (Vt.QuatdArray, np.float64, (4,)),
+    "float3[]": (Vt.Vec3fArray, np.float32, (3,)),
+    "half3[]": (Vt.Vec3hArray, np.float16, (3,)),
+    "double3[]": (Vt.Vec3dArray, np.float64, (3,)),
+    "float[]": (Vt.FloatArray, np.float32, ()),
 }
 
 
@@ -83,12 +84,15 @@ def edited_root_layer(anim_file: AnimationFile, results: list[ResampledAnimation
             paths.append((attr_path, str(track.type_name), res.sample_times, values))
     with Sdf.ChangeBlock():
         for attr_path, type_name, times, values in paths:
-            to_vt = _VT_ARRAY.get(type_name)
-            if to_vt is None:
+            if type_name not in _VT_ARRAY:
                 raise OutputError(f"{attr_path}: cannot write values of type {type_name}")
+            vt_array, dtype, element = _VT_ARRAY[type_name]
+            # one conversion of the whole block, then one Vt array per time sample
+            block = np.ascontiguousarray(values, dtype=dtype).reshape((len(times), -1) + element)
             layer.GetAttributeAtPath(attr_path).ClearInfo("timeSamples")  # one call, not one per sample
-            for t, v in zip(times, values):
-                layer.SetTimeSample(attr_path, float(t), to_vt(v))
+            set_sample, from_numpy = layer.SetTimeSample, vt_array.FromNumpy
+            for t, v in zip(times.tolist(), block):
+                set_sample(attr_path, t, from_numpy(v))
         # USD falls back to framesPerSecond for an unauthored timeCodesPerSecond: pin it, or
         # every time code would change meaning
         if not layer.HasTimeCodesPerSecond():
