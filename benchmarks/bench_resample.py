@@ -104,12 +104,12 @@ def main(argv=None) -> int:
               f"device {args.device}; command: {' '.join(sys.argv)}")
         runs = {"warpquat": [], "USD Get/Set loop": []}
         for r in range(args.repeats + 1):  # the first round warms up (kernel load, file cache)
-            a = run_warpquat(src, tmp / "ours.usdc", fps, args.device)
+            a = run_warpquat(src, tmp / f"ours{r}.usdc", fps, args.device)  # new files on both sides
             b = run_usd_loop(src, tmp / f"usd{r}.usdc", fps)
             if r:
                 runs["warpquat"].append(a)
                 runs["USD Get/Set loop"].append(b)
-        ours_stage, theirs_stage = Usd.Stage.Open(str(tmp / "ours.usdc")), Usd.Stage.Open(str(tmp / "usd1.usdc"))
+        ours_stage, theirs_stage = Usd.Stage.Open(str(tmp / "ours1.usdc")), Usd.Stage.Open(str(tmp / "usd1.usdc"))
         ours = ours_stage.GetAttributeAtPath("/Rig/Anim.rotations")
         theirs = theirs_stage.GetAttributeAtPath("/Rig/Anim.rotations")
         times = ours.GetTimeSamples()

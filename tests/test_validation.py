@@ -117,3 +117,16 @@ def test_wp_array_validation_names_indices(good):
         wq.sample(wk, kt, wp.array([0.0, np.nan], dtype=wp.float64, device="cpu"))
     with pytest.raises(TypeError, match=r"dtype wp.quatf or wp.quatd; got vec4f"):
         wq.sample(wp.array(keys.astype(np.float32), dtype=wp.vec4f, device="cpu"), kt, [0.5])
+
+
+def test_check_keys_false_skips_validation_but_samples_the_same(rng, good):
+    keys, kt = good
+    times = rng.uniform(-1, 4, 80)
+    checked = wq.Sampler(keys, kt, device="cpu")(times)
+    unchecked = wq.Sampler(keys, kt, device="cpu", check_keys=False)(times)
+    assert R.rotation_angle(checked, unchecked).max() < 1e-12
+    bad = keys.copy()
+    bad[0, 0] = np.nan
+    wq.Sampler(bad, kt, device="cpu", check_keys=False)  # the caller's promise: no error raised
+    with pytest.raises(ValueError):
+        wq.Sampler(bad, kt, device="cpu")

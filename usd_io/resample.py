@@ -71,7 +71,9 @@ def resample_file(
     for members in rotation_groups.values():
         # all joints side by side (one member, the usual case, needs no copy)
         keys = members[0][2] if len(members) == 1 else np.concatenate([m[2] for m in members], axis=1)
-        out = wq.sample(keys, members[0][1], members[0][0].sample_times, method=method, device=device)
+        # the reader has checked every key and normalised those off unit length
+        sampler = wq.Sampler(keys, members[0][1], method=method, device=device, check_keys=False)
+        out = sampler(members[0][0].sample_times)
         start = 0
         for res, _, values in members:
             width = values.shape[1]
@@ -80,7 +82,8 @@ def resample_file(
     value_method = wq.VALUE_METHOD_FOR[method]
     for members in value_groups.values():
         values = members[0][3] if len(members) == 1 else np.concatenate([m[3] for m in members], axis=1)
-        out = wq.sample_values(values, members[0][2], members[0][0].sample_times, method=value_method, device=device)
+        out = wq.sample_values(values, members[0][2], members[0][0].sample_times, method=value_method, device=device,
+                               check_finite=False)  # the reader has checked every value
         start = 0
         for res, name, _, values in members:
             res.tracks[name] = out[:, start : start + values.shape[1]]

@@ -145,6 +145,10 @@ class Sampler:
     threads : int, optional, keyword-only
         CPU only: launches are split over this many threads by frame ranges (Warp's CPU
         kernels run serially and release the GIL). Default: every core.
+    check_keys : bool, keyword-only
+        False skips the NaN/inf/zero checks and the normalisation of NumPy keys, for
+        callers that did both already (usd_io's reader does); like scipy's check_finite,
+        the results are undefined for keys that are not finite and unit length.
 
     Notes
     -----
@@ -164,6 +168,7 @@ class Sampler:
         handle_fraction: float = 1.0 / 3.0,
         slerp_form: SlerpForm = "auto",
         threads: int | None = None,
+        check_keys: bool = True,
     ):
         _check_choice(method, "method", METHODS)
         _check_choice(handles, "handles", HANDLE_RULES)
@@ -187,7 +192,8 @@ class Sampler:
                 raise ValueError(f"keys must have shape (K, J, 4) (key, joint, xyzw); got shape {arr.shape}")
             if arr.shape[0] == 0:
                 raise ValueError("keys must hold at least one key; got shape (0, J, 4)")
-            arr = normalized_quaternions(arr, "keys", "key, joint")
+            if check_keys:
+                arr = normalized_quaternions(arr, "keys", "key, joint")
             self._keys = _to_device(np.ascontiguousarray(arr), QUAT_OF[arr.dtype], self.device)
         self.dtype = NP_OF_QUAT[self._keys.dtype]
         if slerp_form in ("arc", "polynomial") and self.dtype != np.float32:
@@ -445,7 +451,8 @@ VALUE_METHODS: tuple[str, ...] = get_args(ValueMethod)
 VALUE_METHOD_FOR = {"held": "held", "lerp": "linear", "nlerp": "linear", "slerp": "linear", "bezier": "cubic"}
 
 
-def sample_values(values, key_times, sample_times, *, method: ValueMethod = "linear", device=None) -> np.ndarray:
+def sample_values(values, key_times, sample_times, *, method: ValueMethod = "linear", device=None,
+                  check_finite: bool = True) -> np.ndarray:
     """Sample keyed values (translations, scales, weights) at many times in one launch.
 
     Parameters
@@ -460,6 +467,8 @@ def sample_values(values, key_times, sample_times, *, method: ValueMethod = "lin
         "cubic" is a C1 Hermite whose slope at each key comes from both neighbouring
         intervals weighted by their durations (the rotation Bezier's handle rule), so it
         reproduces linear motion exactly and its velocity is continuous in time.
+    check_finite : bool, keyword-only
+        False skips the NaN/inf check of `values` (as in scipy), for callers that did it.
 
     Returns
     -------
@@ -469,7 +478,7 @@ def sample_values(values, key_times, sample_times, *, method: ValueMethod = "lin
     arr = float_array(values, "values")
     if arr.ndim < 1 or arr.shape[0] == 0:
         raise ValueError(f"values must have shape (K, ...) with at least one key; got shape {arr.shape}")
-    if not np.isfinite(arr).all():
+    if check_finite and not np.isfinite(arr).all():
         bad = np.argwhere(~np.isfinite(arr))[0]
         idx = ", ".join(str(int(i)) for i in bad)
         raise ValueError(f"values[{idx}] must be finite; got {arr[tuple(bad)]}")
