@@ -4,8 +4,8 @@
     python benchmarks/bench_kernels.py --full           # the sizes on every device
     python benchmarks/bench_kernels.py --device cuda --json out.json
 
-For each device it first measures copy bandwidth (read + write counted), whose half over
-16 bytes is the write-only floor in float32 samples/s; then every kernel's median time
+For each device it first measures copy bandwidth (read + write counted), which over 16
+bytes is the write-only floor in float32 samples/s; then every kernel's median time
 over repeats after a warm-up, its samples/s, bytes written per second, ratio to the
 floor, and accuracy (max angle against the float64 reference, on a subset). Ratios
 between peers come last. Needs no pxr (the USD peer is skipped without it).
@@ -87,7 +87,9 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log):
     is_cuda = device.is_cuda
     sync = (lambda: wp.synchronize_device(device))
     bw = copy_bandwidth(device, (1 << 30) if is_cuda else (1 << 28))
-    floor = bw / 2 / 16
+    # a write-only kernel may spend all the bandwidth that a copy splits between its reads
+    # and its writes: the floor is the copy's bytes/s (read + write) over 16 bytes a sample
+    floor = bw / 16
     log(f"[{device.alias}] {device.name}: copy {bw / 1e9:.1f} GB/s (read+write) -> write-only floor {floor / 1e9:.2f} G samples/s")
     for joints, frames in sizes:
         keys, key_times, sample_times = make_data(rng, joints, frames)

@@ -185,13 +185,14 @@ def test_threaded_cpu_launches_equal_one_thread(rng, method):
 def test_chunked_sampling_equals_one_launch(rng, method):
     keys = random_unit_quats(rng, (20, 7), np.float32)
     key_times = np.cumsum(rng.uniform(0.5, 2, 20))
-    times = rng.uniform(key_times[0] - 1, key_times[-1] + 1, 1001)
+    times = rng.uniform(key_times[0] - 1, key_times[-1] + 1, 1010)
     sampler = wq.Sampler(keys, key_times, method=method, device="cpu")
-    whole = sampler(times)
+    whole = sampler(times)  # 50 frames per key: the arc form
     pieces, starts = [], []
-    for start, stop, block in sampler.iter_chunks(times, chunk_frames=128):
-        assert block.shape == (stop - start, 7, 4) and stop - start <= 128
+    for start, stop, block in sampler.iter_chunks(times, chunk_frames=125):
+        assert block.shape == (stop - start, 7, 4) and stop - start <= 125
         starts.append(start)
         pieces.append(block.copy())
-    assert starts == list(range(0, 1001, 128))
+    # the last chunk holds 10 frames, under 4 per key: it must still take the job's form
+    assert starts == list(range(0, 1010, 125)) and 1010 - starts[-1] == 10
     np.testing.assert_array_equal(np.concatenate(pieces), whole)

@@ -292,18 +292,22 @@ class Sampler:
             return self.handles
         return tuple(h.numpy().view(self.dtype).reshape(self.key_count, self.joint_count, 4) for h in self.handles)
 
-    def sample_device(self, sample_times: wp.array, out: wp.array | None = None) -> wp.array:
+    def sample_device(self, sample_times: wp.array, out: wp.array | None = None, *,
+                      total_frames: int | None = None) -> wp.array:
         """Sample at float64 `sample_times` already on this device into `out` (F, J) quats.
 
         The fast path (no validation of sample_times, no host copies), for benchmarks and
-        for callers that stream chunks.
+        for callers that stream chunks. `total_frames` (default F) is the size of the whole
+        job that this call is a chunk of: "auto" picks its SLERP form from it, so that every
+        chunk of one job is computed alike.
         """
         frames = sample_times.shape[0]
         if out is None:
             out = wp.empty((frames, self.joint_count), dtype=self._keys.dtype, device=self.device)
         if frames == 0 or self.joint_count == 0:
             return out
-        use_arcs = self.slerp_form == "arc" or (self._arc_when_dense and frames >= ARC_DENSITY * self.key_count)
+        dense = (total_frames or frames) >= ARC_DENSITY * self.key_count
+        use_arcs = self.slerp_form == "arc" or (self._arc_when_dense and dense)
         arcs = self._arc_tables() if use_arcs else None
         _over_frame_ranges(functools.partial(self._launch, arcs=arcs), frames, self.joint_count, self.threads,
                            sample_times, out)
@@ -353,7 +357,8 @@ class Sampler:
             host = np.empty((min(chunk, frames), self.joint_count, 4), dtype=self.dtype)
             buf = wp.array(host, dtype=qtype, device="cpu", copy=False)
             for a, b in bounds:
-                self.sample_device(wp.array(times[a:b], dtype=wp.float64, device="cpu"), buf[: b - a])
+                self.sample_device(wp.array(times[a:b], dtype=wp.float64, device="cpu"), buf[: b - a],
+                                   total_frames=frames)
                 yield a, b, host[: b - a]
             return
         d = self.device
@@ -368,7 +373,7 @@ class Sampler:
                 if copied[k] is not None:
                     compute.wait_event(copied[k])  # that buffer's previous copy is done
                 st = wp.array(times[a:b], dtype=wp.float64, device=d)
-                self.sample_device(st, dev[k][: b - a])
+                self.sample_device(st, dev[k][: b - a], total_frames=frames)
                 done = compute.record_event()
             copier.wait_event(done)
             wp.copy(pinned[k], dev[k], count=(b - a) * self.joint_count, stream=copier)
