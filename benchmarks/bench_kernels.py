@@ -113,14 +113,19 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log):
                 if dtype == np.float64 and form in ("arc", "polynomial"):
                     continue
                 thread_counts = [None] if is_cuda or method in ("held", "nlerp") or form not in ("arc", "polynomial") else [1, None]
-                for threads in thread_counts:
-                    sampler = wq.Sampler(k, key_times, method=method, device=device, slerp_form=form, threads=threads)
+                # on CUDA, also threads that write several consecutive frames of one joint
+                blocks = [None] + ([(4, 1), (16, 1)] if is_cuda and form in ("arc", "auto") else [])
+                for threads, block in [(t, b) for t in thread_counts for b in blocks]:
+                    sampler = wq.Sampler(k, key_times, method=method, device=device, slerp_form=form, threads=threads,
+                                         block=block)
                     out = wp.empty((frames, joints), dtype=wp.quatf if dtype == np.float32 else wp.quatd, device=device)
                     seconds = median_time(lambda: sampler.sample_device(st, out), sync, repeats)
                     err = accuracy(sampler, keys, key_times, sample_times, method, dtype) if method != "held" else 0.0
                     label = "warpquat" if form == "auto" else f"warpquat {form}"
                     if not is_cuda:
                         label += f" x{sampler.threads}"
+                    if block is not None:
+                        label += f" {block[0]}x{block[1]}/thread"
                     add(label, method, np.dtype(dtype).name, seconds, err)
                     del out
         if not with_peers:

@@ -196,3 +196,16 @@ def test_chunked_sampling_equals_one_launch(rng, method):
     # the last chunk holds 10 frames, under 4 per key: it must still take the job's form
     assert starts == list(range(0, 1010, 125)) and 1010 - starts[-1] == 10
     np.testing.assert_array_equal(np.concatenate(pieces), whole)
+
+
+@pytest.mark.parametrize("method", ["held", "lerp", "nlerp", "slerp", "bezier"])
+def test_every_thread_block_shape_gives_the_same_bits(rng, method):
+    keys = random_unit_quats(rng, (9, 37), np.float32)
+    key_times = np.cumsum(rng.uniform(0.5, 2, 9))
+    times = rng.uniform(key_times[0] - 1, key_times[-1] + 1, 203)
+    base = wq.Sampler(keys, key_times, method=method, device="cpu", block=(1, 1), threads=1)(times)
+    for block in [(1, 256), (4, 1), (7, 5), (300, 300)]:
+        got = wq.Sampler(keys, key_times, method=method, device="cpu", block=block, threads=1)(times)
+        np.testing.assert_array_equal(got, base, err_msg=str(block))
+    with pytest.raises(ValueError, match="block must be two positive integers"):
+        wq.Sampler(keys, key_times, block=(0, 4))

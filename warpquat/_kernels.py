@@ -82,10 +82,18 @@ def segments(
 
 
 # ---------------------------------------------------------------- sampling
+# Every sampling kernel takes a block of frames x joints per thread (fper, jper): the host
+# picks (1, many) on the CPU, where a thread then writes a contiguous run of one frame,
+# and (few, 1) on CUDA, where neighbouring threads still write neighbouring joints.
 @wp.kernel
-def sample_held(keys: wp.array2d(dtype=Any), seg: wp.array(dtype=wp.int32), out: wp.array2d(dtype=Any)):
-    f, j = wp.tid()
-    out[f, j] = keys[seg[f], j]
+def sample_held(
+    keys: wp.array2d(dtype=Any), seg: wp.array(dtype=wp.int32), fper: int, jper: int, out: wp.array2d(dtype=Any)
+):
+    g, h = wp.tid()
+    for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
+        i = seg[f]
+        for j in range(h * jper, wp.min(h * jper + jper, out.shape[1])):
+            out[f, j] = keys[i, j]
 
 
 def _two_key_kernel(interp):
@@ -94,13 +102,17 @@ def _two_key_kernel(interp):
 
     @wp.kernel
     def sample_two_keys(
-        keys: wp.array2d(dtype=Any), seg: wp.array(dtype=wp.int32), frac: wp.array(dtype=Any),
+        keys: wp.array2d(dtype=Any), seg: wp.array(dtype=wp.int32), frac: wp.array(dtype=Any), fper: int, jper: int,
         out: wp.array2d(dtype=Any),
     ):
-        f, j = wp.tid()
-        i = seg[f]
-        i1 = wp.min(i + 1, keys.shape[0] - 1)
-        out[f, j] = interp(keys[i, j], keys[i1, j], frac[f])
+        g, h = wp.tid()
+        last = keys.shape[0] - 1
+        for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
+            i = seg[f]
+            i1 = wp.min(i + 1, last)
+            u = frac[f]
+            for j in range(h * jper, wp.min(h * jper + jper, out.shape[1])):
+                out[f, j] = interp(keys[i, j], keys[i1, j], u)
 
     return sample_two_keys
 
@@ -112,12 +124,16 @@ def _bezier_kernel(bezier):
     @wp.kernel
     def sample_bezier_segments(
         keys: wp.array2d(dtype=Any), handle_out: wp.array2d(dtype=Any), handle_in: wp.array2d(dtype=Any),
-        seg: wp.array(dtype=wp.int32), frac: wp.array(dtype=Any), out: wp.array2d(dtype=Any),
+        seg: wp.array(dtype=wp.int32), frac: wp.array(dtype=Any), fper: int, jper: int, out: wp.array2d(dtype=Any),
     ):
-        f, j = wp.tid()
-        i = seg[f]
-        i1 = wp.min(i + 1, keys.shape[0] - 1)
-        out[f, j] = bezier(keys[i, j], handle_out[i, j], handle_in[i1, j], keys[i1, j], frac[f])
+        g, h = wp.tid()
+        last = keys.shape[0] - 1
+        for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
+            i = seg[f]
+            i1 = wp.min(i + 1, last)
+            u = frac[f]
+            for j in range(h * jper, wp.min(h * jper + jper, out.shape[1])):
+                out[f, j] = bezier(keys[i, j], handle_out[i, j], handle_in[i1, j], keys[i1, j], u)
 
     return sample_bezier_segments
 
@@ -150,11 +166,16 @@ def sample_slerp_arc(
     angle: wp.array2d(dtype=Any),
     seg: wp.array(dtype=wp.int32),
     frac: wp.array(dtype=Any),
+    fper: int,
+    jper: int,
     out: wp.array2d(dtype=Any),
 ):
-    f, j = wp.tid()
-    i = seg[f]
-    out[f, j] = q_slerp_arc(keys[i, j], perp[i, j], angle[i, j], frac[f])
+    g, h = wp.tid()
+    for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
+        i = seg[f]
+        u = frac[f]
+        for j in range(h * jper, wp.min(h * jper + jper, out.shape[1])):
+            out[f, j] = q_slerp_arc(keys[i, j], perp[i, j], angle[i, j], u)
 
 
 @wp.kernel
@@ -190,13 +211,19 @@ def sample_bezier_arcs(
     angle: wp.array2d(dtype=Any),
     seg: wp.array(dtype=wp.int32),
     frac: wp.array(dtype=Any),
+    fper: int,
+    jper: int,
     out: wp.array2d(dtype=Any),
 ):
-    f, j = wp.tid()
-    i = seg[f]
-    i1 = wp.min(i + 1, keys.shape[0] - 1)
-    out[f, j] = q_bezier_arcs(keys[i, j], handle_out[i, j], handle_in[i1, j], perp[i, j, 0], perp[i, j, 1],
-                              perp[i, j, 2], angle[i, j], frac[f])
+    g, h = wp.tid()
+    last = keys.shape[0] - 1
+    for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
+        i = seg[f]
+        i1 = wp.min(i + 1, last)
+        u = frac[f]
+        for j in range(h * jper, wp.min(h * jper + jper, out.shape[1])):
+            out[f, j] = q_bezier_arcs(keys[i, j], handle_out[i, j], handle_in[i1, j], perp[i, j, 0], perp[i, j, 1],
+                                      perp[i, j, 2], angle[i, j], u)
 
 
 # ---------------------------------------------------------------- key preparation
@@ -476,17 +503,17 @@ def _declare_overloads():
     for s, q, v in ((wp.float32, wp.quatf, wp.vec3f), (wp.float64, wp.quatd, wp.vec3d)):
         Q1, Q2, S1, V1 = A1(dtype=q), A2(dtype=q), A1(dtype=s), A1(dtype=v)
         wp.overload(segments, [f64, f64, i32, S1])
-        wp.overload(sample_held, [Q2, i32, Q2])
+        wp.overload(sample_held, [Q2, i32, int, int, Q2])
         for k in (sample_lerp, sample_nlerp, sample_slerp):
-            wp.overload(k, [Q2, i32, S1, Q2])
-        wp.overload(sample_bezier, [Q2, Q2, Q2, i32, S1, Q2])
+            wp.overload(k, [Q2, i32, S1, int, int, Q2])
+        wp.overload(sample_bezier, [Q2, Q2, Q2, i32, S1, int, int, Q2])
         if s is wp.float32:  # the polynomial SLERP is a float32 algorithm
-            wp.overload(sample_slerp_poly, [Q2, i32, S1, Q2])
+            wp.overload(sample_slerp_poly, [Q2, i32, S1, int, int, Q2])
             wp.overload(slerp_arcs, [Q2, Q2, A2(dtype=s)])
-            wp.overload(sample_slerp_arc, [Q2, Q2, A2(dtype=s), i32, S1, Q2])
+            wp.overload(sample_slerp_arc, [Q2, Q2, A2(dtype=s), i32, S1, int, int, Q2])
             wp.overload(bezier_arcs, [Q2, Q2, Q2, wp.array3d(dtype=q), A2(dtype=v)])
-            wp.overload(sample_bezier_arcs, [Q2, Q2, Q2, wp.array3d(dtype=q), A2(dtype=v), i32, S1, Q2])
-            wp.overload(sample_bezier_poly, [Q2, Q2, Q2, i32, S1, Q2])
+            wp.overload(sample_bezier_arcs, [Q2, Q2, Q2, wp.array3d(dtype=q), A2(dtype=v), i32, S1, int, int, Q2])
+            wp.overload(sample_bezier_poly, [Q2, Q2, Q2, i32, S1, int, int, Q2])
         wp.overload(normalize_keys, [Q2, Q2, i32])
         wp.overload(to_float64, [S1, f64])
         wp.overload(align_hemispheres, [Q2, Q2])

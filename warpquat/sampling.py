@@ -41,6 +41,9 @@ _SAMPLE_KERNELS = {
 }
 #: frames per key from which "auto" float32 slerp switches to the arc tables
 ARC_DENSITY = 4
+#: frames x joints per kernel thread
+CPU_BLOCK = (1, 256)
+CUDA_BLOCK = (1, 1)
 #: below this many samples a CPU launch is not split over threads
 _MIN_SAMPLES_PER_THREAD = 65_536
 
@@ -145,6 +148,10 @@ class Sampler:
     threads : int, optional, keyword-only
         CPU only: launches are split over this many threads by frame ranges (Warp's CPU
         kernels run serially and release the GIL). Default: every core.
+    block : (int, int), optional, keyword-only
+        Frames x joints that one kernel thread writes. Default (1, 256) on the CPU, where a
+        thread then writes a contiguous run of one frame (2.3x over one sample a thread),
+        and (1, 1) on CUDA (the measured configuration; see BENCHMARKS.md).
     check_keys : bool, keyword-only
         False skips the NaN/inf/zero checks and the normalisation of NumPy keys, for
         callers that did both already (usd_io's reader does); like scipy's check_finite,
@@ -171,6 +178,7 @@ class Sampler:
         slerp_form: SlerpForm = "auto",
         threads: int | None = None,
         check_keys: bool = True,
+        block: tuple[int, int] | None = None,
     ):
         _check_choice(method, "method", METHODS)
         _check_choice(handles, "handles", HANDLE_RULES)
@@ -208,6 +216,11 @@ class Sampler:
             slerp_form = "trigonometric" if self.dtype != np.float32 else "polynomial"
         self.slerp_form = slerp_form
         self.threads = 1 if self.device.is_cuda else (threads or os.cpu_count() or 1)
+        if block is None:
+            block = CUDA_BLOCK if self.device.is_cuda else CPU_BLOCK
+        if not (len(block) == 2 and all(isinstance(b, int) and b >= 1 for b in block)):
+            raise ValueError(f"block must be two positive integers (frames, joints) per thread; got {block!r}")
+        self.block = tuple(block)
         self.key_count, self.joint_count = self._keys.shape
         self._key_times = _times_on_device(key_times, "key_times", self.device, strictly_increasing=True)
         if self._key_times.shape[0] != self.key_count:
@@ -319,17 +332,19 @@ class Sampler:
         seg = wp.empty(frames, dtype=wp.int32, device=d)
         frac = wp.empty(frames, dtype=SCALAR_OF[self.dtype], device=d)
         wp.launch(K.segments, dim=frames, inputs=[self._key_times, sample_times, seg, frac], device=d)
-        dim = (frames, self.joint_count)
+        fper, jper = self.block
+        dim = ((frames + fper - 1) // fper, (self.joint_count + jper - 1) // jper)
+        block = [fper, jper, out]
         if self.method == "held":
-            wp.launch(K.sample_held, dim=dim, inputs=[self._keys, seg, out], device=d)
+            wp.launch(K.sample_held, dim=dim, inputs=[self._keys, seg] + block, device=d)
             return
         if arcs is not None:
             kernel = K.sample_bezier_arcs if self.method == "bezier" else K.sample_slerp_arc
-            wp.launch(kernel, dim=dim, inputs=list(arcs) + [seg, frac, out], device=d)
+            wp.launch(kernel, dim=dim, inputs=list(arcs) + [seg, frac] + block, device=d)
             return
         kernel = _SAMPLE_KERNELS[(self.method, self.slerp_form == "polynomial" and self.method in ("slerp", "bezier"))]
         keys = list(self.handles) if self.method == "bezier" else [self._keys]
-        wp.launch(kernel, dim=dim, inputs=keys + [seg, frac, out], device=d)
+        wp.launch(kernel, dim=dim, inputs=keys + [seg, frac] + block, device=d)
 
     def iter_chunks(self, sample_times, *, chunk_frames: int | None = None, chunk_bytes: int = 256 << 20):
         """Sample in chunks of frames with bounded memory: yields (start, stop, block).
