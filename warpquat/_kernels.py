@@ -83,8 +83,8 @@ def segments(
 
 # ---------------------------------------------------------------- sampling
 # Every sampling kernel takes a block of frames x joints per thread (fper, jper): the host
-# picks (1, many) on the CPU, where a thread then writes a contiguous run of one frame,
-# and (few, 1) on CUDA, where neighbouring threads still write neighbouring joints.
+# picks (1, 256) on the CPU, where a thread then writes a contiguous run of one frame,
+# and (16, 1) on CUDA, where neighbouring threads still write neighbouring joints.
 @wp.kernel
 def sample_held(
     keys: wp.array2d(dtype=Any), seg: wp.array(dtype=wp.int32), fper: int, jper: int, out: wp.array2d(dtype=Any)

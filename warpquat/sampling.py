@@ -43,7 +43,7 @@ _SAMPLE_KERNELS = {
 ARC_DENSITY = 4
 #: frames x joints per kernel thread
 CPU_BLOCK = (1, 256)
-CUDA_BLOCK = (1, 1)
+CUDA_BLOCK = (16, 1)
 #: below this many samples a CPU launch is not split over threads
 _MIN_SAMPLES_PER_THREAD = 65_536
 
@@ -150,8 +150,9 @@ class Sampler:
         kernels run serially and release the GIL). Default: every core.
     block : (int, int), optional, keyword-only
         Frames x joints that one kernel thread writes. Default (1, 256) on the CPU, where a
-        thread then writes a contiguous run of one frame (2.3x over one sample a thread),
-        and (1, 1) on CUDA (the measured configuration; see BENCHMARKS.md).
+        thread then writes a contiguous run of one frame (2.1x over one sample a thread),
+        and (16, 1) on CUDA, where a thread walks 16 frames of one joint and neighbouring
+        threads still write neighbouring joints (1.4x on an H100; BENCHMARKS.md).
     check_keys : bool, keyword-only
         False skips the NaN/inf/zero checks and the normalisation of NumPy keys, for
         callers that did both already (usd_io's reader does); like scipy's check_finite,
