@@ -120,8 +120,11 @@ def worker_device(requested: str, worker_name, gpu_count: int) -> str:
 
 def resample_one(src: str, dst: str, options: dict) -> dict:
     """The task: resample one file; failures come back as a summary with the reason."""
+    from warpquat._host import init_warp
+
     from . import InputError, OutputError, check_output, read_animations, resample_file, write_resampled
 
+    init_warp()
     started = time.perf_counter()
     worker, gpu_count = "", 0
     try:

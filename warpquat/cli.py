@@ -145,6 +145,8 @@ def _error(message: str) -> int:
 def cmd_resample(args) -> int:
     import usd_io
 
+    from ._host import resolve_device
+
     if not args.fps > 0:
         return _error(f"--fps must be a positive number; got {args.fps:g}")
     started = time.perf_counter()
@@ -160,7 +162,8 @@ def cmd_resample(args) -> int:
         frames = max((r.sample_times.size for r in results), default=0)
         print(
             f"{args.output}: {len(results)} animation(s), {joints} joints, {frames} samples at {args.fps:g} fps "
-            f"({args.method}, device {args.device}); read {read_s - started:.2f} s, resample {kernel_s - read_s:.2f} s, "
+            f"({args.method}, {resolve_device(args.device).alias}); read {read_s - started:.2f} s, "
+            f"resample {kernel_s - read_s:.2f} s, "
             f"write {done - kernel_s:.2f} s"
         )
     return 0
@@ -298,6 +301,9 @@ def main(argv: list[str] | None = None) -> int:
         import usd_io
     except ImportError as exc:
         return _error(f"this command needs usd-core (pip install usd-core): {exc}")
+    from ._host import init_warp
+
+    init_warp()
     try:
         return COMMANDS[args.command](args)
     except (usd_io.UsdIoError, ValueError, TypeError) as exc:
