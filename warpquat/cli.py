@@ -56,6 +56,14 @@ def _add_method(parser):
     parser.add_argument("--method", default="slerp", choices=list(METHOD_HELP), help=f"rotation interpolation ({methods})")
 
 
+def _add_resample_options(parser):
+    """The options that `resample` and `batch` share."""
+    parser.add_argument("--fps", type=float, required=True, help="output frame rate, frames per second (e.g. 24, 30, 60)")
+    _add_method(parser)
+    _add_device(parser)
+    parser.add_argument("--prim", metavar="PATH", help="resample only this SkelAnimation prim (in every file)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=PROG,
@@ -71,10 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
                        formatter_class=_Formatter)
     p.add_argument("input", metavar="INPUT", help=".usd, .usda, .usdc or .usdz file")
     p.add_argument("output", metavar="OUTPUT", help="file to write (format by extension)")
-    p.add_argument("--fps", type=float, required=True, help="output frame rate, frames per second (e.g. 24, 30, 60)")
-    _add_method(p)
-    _add_device(p)
-    p.add_argument("--prim", metavar="PATH", help="resample only this SkelAnimation prim")
+    _add_resample_options(p)
     p.add_argument("--in-place", action="store_true", help="allow OUTPUT to be INPUT (still written atomically)")
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
 
@@ -89,10 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "(worker i to GPU i mod count); a farm's workers use GPU 0 of what CUDA_VISIBLE_DEVICES shows.")
     p.add_argument("inputs", nargs="+", metavar="INPUTS", help="files, directories or glob patterns ('clips/**/*.usd')")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory (created if missing)")
-    p.add_argument("--fps", type=float, required=True, help="output frame rate")
-    _add_method(p)
-    _add_device(p)
-    p.add_argument("--prim", metavar="PATH", help="resample only this SkelAnimation prim in every file")
+    _add_resample_options(p)
     p.add_argument("--format", choices=["usda", "usdc", "usdz"], help="output extension (default: the input's)")
     p.add_argument("--jobs", type=int, metavar="N", help="local worker processes (default: one per core)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="submit to this Dask scheduler (tcp://host:8786) instead")
