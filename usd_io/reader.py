@@ -152,8 +152,12 @@ def find_animations(stage: Usd.Stage, file, prim: str | None = None) -> list[Usd
             raise InputError(f"no prim at --prim {prim}", file=file)
         if not p.IsA(UsdSkel.Animation):
             raise InputError(f"--prim {prim} is a {p.GetTypeName() or 'untyped prim'}, not a SkelAnimation", file=file)
+        if p.IsInstanceProxy():
+            raise InputError(f"--prim {prim} lies inside an instance, where no edit of the stage can reach it; "
+                             "resample the file that defines the instanced prototype", file=file)
         return [p]
-    found = [p for p in stage.Traverse(Usd.TraverseInstanceProxies()) if p.IsA(UsdSkel.Animation)]
+    # instance proxies are skipped: opinions written at their paths would be ignored
+    found = [p for p in stage.Traverse() if p.IsA(UsdSkel.Animation)]
     if not found:
         raise InputError(f"no SkelAnimation in the file; {_describe_contents(stage)}", file=file)
     return found
