@@ -129,3 +129,18 @@ def test_usage_errors_and_help(capsys):
     assert "resample" in capsys.readouterr().out
     assert cli.main(["resample", "a.usda", "b.usda", "--fps", "-3"]) == 1
     assert "--fps must be a positive number" in capsys.readouterr().err
+
+
+def test_animations_inside_instances_are_not_edited(tmp_path, rng, capsys):
+    """Opinions at instance-proxy paths are ignored by USD: skip them, refuse --prim there."""
+    proto = write_animation(tmp_path / "proto.usda", random_unit_quats(rng, (3, 2), np.float32), [0.0, 5.0, 10.0],
+                            extra=False)
+    src = tmp_path / "scene.usda"
+    stage = Usd.Stage.CreateNew(str(src))
+    inst = stage.DefinePrim("/Crowd/Agent")
+    inst.GetReferences().AddReference(str(proto), "/Root")
+    inst.SetInstanceable(True)
+    stage.GetRootLayer().Save()
+    assert Usd.Stage.Open(str(src)).GetPrimAtPath("/Crowd/Agent/Skel/Anim").IsInstanceProxy()
+    fails(capsys, tmp_path, src, match="1 SkelAnimation(s) lie inside instances (first: /Crowd/Agent/Skel/Anim)")
+    fails(capsys, tmp_path, src, "--prim", "/Crowd/Agent/Skel/Anim", match="lies inside an instance")

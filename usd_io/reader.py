@@ -159,6 +159,11 @@ def find_animations(stage: Usd.Stage, file, prim: str | None = None) -> list[Usd
     # instance proxies are skipped: opinions written at their paths would be ignored
     found = [p for p in stage.Traverse() if p.IsA(UsdSkel.Animation)]
     if not found:
+        inside = [p for p in stage.Traverse(Usd.TraverseInstanceProxies()) if p.IsA(UsdSkel.Animation)]
+        if inside:
+            raise InputError(f"its {len(inside)} SkelAnimation(s) lie inside instances (first: {inside[0].GetPath()}), "
+                             "where no edit of the stage can reach them; resample the file that defines the "
+                             "instanced prototype", file=file)
         raise InputError(f"no SkelAnimation in the file; {_describe_contents(stage)}", file=file)
     return found
 
