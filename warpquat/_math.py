@@ -299,17 +299,6 @@ def q_slerp_arc(q0: Any, perp: Any, w: Any, t: Any):
 
 
 @wp.func
-def q_bezier_poly(p0: Any, p1: Any, p2: Any, p3: Any, t: Any):
-    """q_bezier with polynomial SLERPs."""
-    p01 = q_slerp_poly(p0, p1, t)
-    p11 = q_slerp_poly(p1, p2, t)
-    p21 = q_slerp_poly(p2, p3, t)
-    p02 = q_slerp_poly(p01, p11, t)
-    p12 = q_slerp_poly(p11, p21, t)
-    return q_slerp_poly(p02, p12, t)
-
-
-@wp.func
 def q_bezier_arcs(p0: Any, p1: Any, p2: Any, perp01: Any, perp12: Any, perp23: Any, w: Any, t: Any):
     """q_bezier with the first de Casteljau level from per-segment arc constants (its three
     SLERPs have fixed ends) and polynomial SLERPs for the two levels whose ends move."""
@@ -339,12 +328,20 @@ def q_double(p: Any, q: Any):
     return q * (type(p[0])(2.0) * q_dot(p, q)) - p
 
 
-@wp.func
-def q_bezier(p0: Any, p1: Any, p2: Any, p3: Any, t: Any):
-    """De Casteljau of SLERPs on the control points p0, p1, p2, p3."""
-    p01 = q_slerp(p0, p1, t)
-    p11 = q_slerp(p1, p2, t)
-    p21 = q_slerp(p2, p3, t)
-    p02 = q_slerp(p01, p11, t)
-    p12 = q_slerp(p11, p21, t)
-    return q_slerp(p02, p12, t)
+def de_casteljau(slerp):
+    """The Bezier of SLERPs on control points p0..p3, for a SLERP function `slerp` (a
+    closure, so that each SLERP form gets its curve from one body)."""
+
+    @wp.func
+    def bezier(p0: Any, p1: Any, p2: Any, p3: Any, t: Any):
+        p01 = slerp(p0, p1, t)
+        p11 = slerp(p1, p2, t)
+        p21 = slerp(p2, p3, t)
+        return slerp(slerp(p01, p11, t), slerp(p11, p21, t), t)
+
+    return bezier
+
+
+#: de Casteljau of SLERPs on the control points p0, p1, p2, p3 (sine form; polynomial form)
+q_bezier = de_casteljau(q_slerp)
+q_bezier_poly = de_casteljau(q_slerp_poly)
