@@ -184,14 +184,10 @@ EB_V1, EB_V2, EB_V3, EB_V4, EB_V5, EB_V6, EB_V7, EB_V8 = EB_V
 
 
 @wp.func
-def eberly_weight(t: Any, xm1: Any):
-    """sin(t W) / sin W from xm1 = cos W - 1, for cos W in [0, 1] (float32 precision)."""
-    t2 = t * t
+def eberly_low_terms(t: Any, t2: Any, xm1: Any, c: Any):
+    """Terms 4 down to 1 of the nested series, applied to the partial value c of the
+    higher terms (c = 1 when there are none); returns t times the result."""
     one = type(t)(1.0)
-    c = one + (type(t)(EB_U8) * t2 - type(t)(EB_V8)) * xm1
-    c = one + (type(t)(EB_U7) * t2 - type(t)(EB_V7)) * xm1 * c
-    c = one + (type(t)(EB_U6) * t2 - type(t)(EB_V6)) * xm1 * c
-    c = one + (type(t)(EB_U5) * t2 - type(t)(EB_V5)) * xm1 * c
     c = one + (type(t)(EB_U4) * t2 - type(t)(EB_V4)) * xm1 * c
     c = one + (type(t)(EB_U3) * t2 - type(t)(EB_V3)) * xm1 * c
     c = one + (type(t)(EB_U2) * t2 - type(t)(EB_V2)) * xm1 * c
@@ -200,16 +196,22 @@ def eberly_weight(t: Any, xm1: Any):
 
 
 @wp.func
+def eberly_weight(t: Any, xm1: Any):
+    """sin(t W) / sin W from xm1 = cos W - 1, for cos W in [0, 1] (float32 precision)."""
+    t2 = t * t
+    one = type(t)(1.0)
+    c = one + (type(t)(EB_U8) * t2 - type(t)(EB_V8)) * xm1
+    c = one + (type(t)(EB_U7) * t2 - type(t)(EB_V7)) * xm1 * c
+    c = one + (type(t)(EB_U6) * t2 - type(t)(EB_V6)) * xm1 * c
+    c = one + (type(t)(EB_U5) * t2 - type(t)(EB_V5)) * xm1 * c
+    return eberly_low_terms(t, t2, xm1, c)
+
+
+@wp.func
 def eberly_weight_short(t: Any, xm1: Any):
     """The first four terms of eberly_weight: float32 precision while cos W - 1 > -0.03
     (the fifth term is then under 2e-9)."""
-    t2 = t * t
-    one = type(t)(1.0)
-    c = one + (type(t)(EB_U4) * t2 - type(t)(EB_V4)) * xm1
-    c = one + (type(t)(EB_U3) * t2 - type(t)(EB_V3)) * xm1 * c
-    c = one + (type(t)(EB_U2) * t2 - type(t)(EB_V2)) * xm1 * c
-    c = one + (type(t)(EB_U1) * t2 - type(t)(EB_V1)) * xm1 * c
-    return t * c
+    return eberly_low_terms(t, t * t, xm1, type(t)(1.0))
 
 
 @wp.func
