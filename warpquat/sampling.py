@@ -142,7 +142,8 @@ class Sampler:
         is q0 cos(tW) + q_perp sin(tW) with polynomial sine and cosine (bezier: for its
         first de Casteljau level, whose ends are fixed per interval); "polynomial" is
         Eberly's trig-free series (split at the midpoint for wide arcs); both are float32
-        algorithms within 4e-7 rad. "trigonometric" is the sine form with an atan2 angle.
+        algorithms within 1e-6 rad (measured: arc 7.5e-7, polynomial 3.4e-7). "trigonometric"
+        is the sine form with an atan2 angle.
         "auto" (default): on float32, "arc" for calls of at least 4 frames per key and
         "polynomial" below; on float64, "trigonometric".
     threads : int, optional, keyword-only
