@@ -41,15 +41,29 @@ CPU_SIZES = [(64, 10_000), (1_024, 10_000)]
 KEYS = 1_000
 
 
-def median_time(run, sync, repeats: int) -> float:
+def median_time(run, sync, repeats: int, *, min_seconds: float = 0.0) -> float:
+    """Median seconds per call of run(), after a warm-up call.
+
+    With min_seconds, each repeat times enough back-to-back calls to last about that long
+    and divides: on CUDA the host then queues the next launch while the GPU runs the last
+    one, as a stream of calls does, so a kernel of a millisecond is not timed as one
+    launch-and-synchronise round trip.
+    """
     run()
     sync()
-    times = []
-    for _ in range(repeats):
+    calls = 1
+    if min_seconds > 0:
         start = time.perf_counter()
         run()
         sync()
-        times.append(time.perf_counter() - start)
+        calls = max(1, min(1000, int(min_seconds / max(time.perf_counter() - start, 1e-6))))
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for _ in range(calls):
+            run()
+        sync()
+        times.append((time.perf_counter() - start) / calls)
     return statistics.median(times)
 
 
@@ -58,7 +72,8 @@ def copy_bandwidth(device, nbytes: int) -> float:
     n = nbytes // 16
     src = wp.zeros(n, dtype=wp.vec4f, device=device)
     dst = wp.empty_like(src)
-    seconds = median_time(lambda: wp.copy(dst, src), lambda: wp.synchronize_device(device), 5)
+    seconds = median_time(lambda: wp.copy(dst, src), lambda: wp.synchronize_device(device), 5,
+                          min_seconds=0.02 if device.is_cuda else 0.0)
     return 2 * n * 16 / seconds
 
 
@@ -86,6 +101,7 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log):
     rows = []
     is_cuda = device.is_cuda
     sync = (lambda: wp.synchronize_device(device))
+    min_seconds = 0.02 if is_cuda else 0.0  # back-to-back calls on CUDA (see median_time)
     bw = copy_bandwidth(device, (1 << 30) if is_cuda else (1 << 28))
     # a write-only kernel may spend all the bandwidth that a copy splits between its reads
     # and its writes: the floor is the copy's bytes/s (read + write) over 16 bytes a sample
@@ -114,12 +130,12 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log):
                     continue
                 thread_counts = [None] if is_cuda or method in ("held", "nlerp") or form not in ("arc", "polynomial") else [1, None]
                 # on CUDA, also threads that write several consecutive frames of one joint
-                blocks = [None] + ([(4, 1), (16, 1)] if is_cuda and form in ("arc", "auto") else [])
+                blocks = [None] + ([(4, 1), (32, 1)] if is_cuda and form in ("arc", "auto") else [])
                 for threads, block in [(t, b) for t in thread_counts for b in blocks]:
                     sampler = wq.Sampler(k, key_times, method=method, device=device, slerp_form=form, threads=threads,
                                          block=block)
                     out = wp.empty((frames, joints), dtype=wp.quatf if dtype == np.float32 else wp.quatd, device=device)
-                    seconds = median_time(lambda: sampler.sample_device(st, out), sync, repeats)
+                    seconds = median_time(lambda: sampler.sample_device(st, out), sync, repeats, min_seconds=min_seconds)
                     err = accuracy(sampler, keys, key_times, sample_times, method, dtype) if method != "held" else 0.0
                     label = "warpquat" if form == "auto" else f"warpquat {form}"
                     if not is_cuda:
@@ -128,6 +144,11 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log):
                         label += f" {block[0]}x{block[1]}/thread"
                     add(label, method, np.dtype(dtype).name, seconds, err)
                     del out
+        if dtype == np.float32 and is_cuda:
+            # the hardware's own write: cudaMemset of the same output (what no kernel beats)
+            out = wp.empty((frames, joints), dtype=wp.quatf, device=device)
+            add("memset (write ceiling)", "held", "float32", median_time(out.zero_, sync, repeats, min_seconds=min_seconds), None)
+            del out
         if not with_peers:
             continue
         peer_list = [("wp.quat_slerp kernel", peers.warp_builtin_slerp)]
@@ -148,7 +169,8 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log):
             except ImportError as exc:
                 log(f"  ({name} skipped: {exc})")
                 continue
-            seconds = median_time(run, sync, repeats if name not in ("scipy Slerp", "USD Attribute.Get") else 1)
+            seconds = median_time(run, sync, repeats if name not in ("scipy Slerp", "USD Attribute.Get") else 1,
+                                  min_seconds=min_seconds)
             got = fetch()[:: max(1, sub.size // 2048), :256]
             ref = R.sample(keys[:, :256].astype(np.float64), key_times, sub[:: max(1, sub.size // 2048)], method="slerp")
             err = float(R.rotation_angle(got, ref).max())
@@ -160,7 +182,7 @@ def ratio_lines(rows):
     lines = []
     by = {(r["device"], r["joints"], r["frames"], r["impl"], r["method"], r["dtype"]): r for r in rows}
     for (dev, j, f, impl, method, dtype), r in sorted(by.items()):
-        if not impl.startswith("warpquat") or dtype != "float32":
+        if not impl.startswith(("warpquat", "memset")) or dtype != "float32":
             continue
         name = f"{impl} {method}"
         for peer in ("wp.quat_slerp kernel", "torch vectorised", "USD Attribute.Get", "numpy-quaternion", "scipy Slerp"):

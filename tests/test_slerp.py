@@ -209,3 +209,17 @@ def test_every_thread_block_shape_gives_the_same_bits(rng, method):
         np.testing.assert_array_equal(got, base, err_msg=str(block))
     with pytest.raises(ValueError, match="block must be two positive integers"):
         wq.Sampler(keys, key_times, block=(0, 4))
+
+
+@pytest.mark.parametrize("method,form", [("held", "auto"), ("nlerp", "auto"), ("slerp", "arc"), ("slerp", "polynomial"),
+                                         ("bezier", "arc"), ("bezier", "polynomial"), ("bezier", "trigonometric")])
+def test_frames_of_one_thread_cross_segments_correctly(rng, method, form):
+    """The CUDA block shape on the CPU: a thread walks 16 frames of one joint, keeping the
+    segment in registers, across key times, jumps backwards and both clamped ends."""
+    keys = random_unit_quats(rng, (12, 5), np.float32)
+    key_times = np.cumsum(rng.uniform(0.5, 2, 12))
+    ramp = np.linspace(key_times[0] - 1, key_times[-1] + 1, 300)
+    times = np.concatenate([ramp, ramp[::-1], rng.uniform(key_times[0], key_times[-1], 100), key_times])
+    got = wq.Sampler(keys, key_times, method=method, device="cpu", block=(16, 1), slerp_form=form, threads=1)(times)
+    ref = R.sample(keys.astype(np.float64), key_times, times, method=method)
+    assert R.rotation_angle(got, ref).max() < (1e-5 if method == "bezier" else 2e-6)

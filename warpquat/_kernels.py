@@ -2,8 +2,9 @@
 
 Pure device code. Every kernel is generic over float32 / float64 and both overloads are
 declared here, so that the module compiles once per device with both instantiated.
-Sampling kernels run one thread per (frame, joint), joint fastest, so that the 16-byte
-quaternion stores of neighbouring threads are contiguous.
+Sampling kernels run one thread per block of (frames, joints), joint fastest, so that the
+16-byte quaternion stores of neighbouring threads are contiguous; each finds its frames'
+key segments itself, so that a call is one launch.
 """
 
 from typing import Any
@@ -48,6 +49,37 @@ OP_LERP, OP_NLERP, OP_SLERP, OP_SLERP_POWER, OP_POW = 0, 1, 2, 3, 4
 
 
 # ---------------------------------------------------------------- segment lookup
+@wp.func
+def locate(key_times: wp.array(dtype=wp.float64), t: wp.float64, hint: int):
+    """(i, u): the key at or before t (clamped) and the fraction of the way to the next.
+
+    Before the first key: key 0, fraction 0; at or after the last: key K-1, fraction 0.
+    `hint` is the previous frame's segment: sorted sample times usually stay in it or
+    move to the next, so the binary search runs only on a jump.
+    """
+    last = key_times.shape[0] - 1
+    i = int(0)
+    u = wp.float64(0.0)
+    if t >= key_times[last]:
+        i = last
+    elif t > key_times[0]:
+        lo = wp.clamp(hint, 0, last - 1)
+        if not (key_times[lo] <= t and t < key_times[lo + 1]):
+            lo = wp.min(lo + 1, last - 1)
+            if not (key_times[lo] <= t and t < key_times[lo + 1]):
+                lo = int(0)
+                hi = last
+                while hi - lo > 1:
+                    mid = (lo + hi) // 2
+                    if key_times[mid] <= t:
+                        lo = mid
+                    else:
+                        hi = mid
+        i = lo
+        u = (t - key_times[i]) / (key_times[i + 1] - key_times[i])
+    return i, u
+
+
 @wp.kernel
 def segments(
     key_times: wp.array(dtype=wp.float64),
@@ -55,45 +87,35 @@ def segments(
     seg: wp.array(dtype=wp.int32),
     frac: wp.array(dtype=Any),
 ):
-    """For each sample time: the key at or before it (clamped) and the fraction to the next.
-
-    Before the first key: key 0, fraction 0; at or after the last: key K-1, fraction 0.
-    """
+    """locate() for each sample time, into arrays (the scalar channels' kernels read them)."""
     f = wp.tid()
-    t = sample_times[f]
-    last = key_times.shape[0] - 1
-    i = int(0)
-    u = wp.float64(0.0)
-    if t >= key_times[last]:
-        i = last
-    elif t > key_times[0]:
-        lo = int(0)
-        hi = last
-        while hi - lo > 1:
-            mid = (lo + hi) // 2
-            if key_times[mid] <= t:
-                lo = mid
-            else:
-                hi = mid
-        i = lo
-        u = (t - key_times[i]) / (key_times[i + 1] - key_times[i])
+    i, u = locate(key_times, sample_times[f], 0)
     seg[f] = i
     frac[f] = frac.dtype(u)
 
 
 # ---------------------------------------------------------------- sampling
-# Every sampling kernel takes a block of frames x joints per thread (fper, jper): the host
-# picks (1, 256) on the CPU, where a thread then writes a contiguous run of one frame,
-# and (16, 1) on CUDA, where neighbouring threads still write neighbouring joints.
+# Every sampling kernel takes a block of frames x joints per thread (fper, jper) and finds
+# each frame's segment itself (locate, from the previous frame's). The host picks (1, 256)
+# on the CPU, where a thread then writes a contiguous run of one frame, and (16, 1) on
+# CUDA, where neighbouring threads still write neighbouring joints and a thread keeps its
+# joint's segment data in registers while consecutive frames stay in one segment.
 @wp.kernel
 def sample_held(
-    keys: wp.array2d(dtype=Any), seg: wp.array(dtype=wp.int32), fper: int, jper: int, out: wp.array2d(dtype=Any)
+    keys: wp.array2d(dtype=Any), key_times: wp.array(dtype=wp.float64), sample_times: wp.array(dtype=wp.float64),
+    fper: int, jper: int, out: wp.array2d(dtype=Any),
 ):
     g, h = wp.tid()
+    j0 = h * jper
+    cached = int(-1)
+    q = keys[0, j0]
     for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
-        i = seg[f]
-        for j in range(h * jper, wp.min(h * jper + jper, out.shape[1])):
-            out[f, j] = keys[i, j]
+        i, u = locate(key_times, sample_times[f], wp.max(cached, 0))
+        for j in range(j0, wp.min(j0 + jper, out.shape[1])):
+            if i != cached or jper != 1:
+                q = keys[i, j]
+            out[f, j] = q
+        cached = i
 
 
 def _two_key_kernel(interp):
@@ -102,17 +124,24 @@ def _two_key_kernel(interp):
 
     @wp.kernel
     def sample_two_keys(
-        keys: wp.array2d(dtype=Any), seg: wp.array(dtype=wp.int32), frac: wp.array(dtype=Any), fper: int, jper: int,
-        out: wp.array2d(dtype=Any),
+        keys: wp.array2d(dtype=Any), key_times: wp.array(dtype=wp.float64), sample_times: wp.array(dtype=wp.float64),
+        fper: int, jper: int, out: wp.array2d(dtype=Any),
     ):
         g, h = wp.tid()
         last = keys.shape[0] - 1
+        j0 = h * jper
+        cached = int(-1)
+        q0 = keys[0, j0]
+        q1 = q0
         for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
-            i = seg[f]
-            i1 = wp.min(i + 1, last)
-            u = frac[f]
-            for j in range(h * jper, wp.min(h * jper + jper, out.shape[1])):
-                out[f, j] = interp(keys[i, j], keys[i1, j], u)
+            i, u64 = locate(key_times, sample_times[f], wp.max(cached, 0))
+            u = type(q0[3])(u64)
+            for j in range(j0, wp.min(j0 + jper, out.shape[1])):
+                if i != cached or jper != 1:
+                    q0 = keys[i, j]
+                    q1 = keys[wp.min(i + 1, last), j]
+                out[f, j] = interp(q0, q1, u)
+            cached = i
 
     return sample_two_keys
 
@@ -124,16 +153,29 @@ def _bezier_kernel(bezier):
     @wp.kernel
     def sample_bezier_segments(
         keys: wp.array2d(dtype=Any), handle_out: wp.array2d(dtype=Any), handle_in: wp.array2d(dtype=Any),
-        seg: wp.array(dtype=wp.int32), frac: wp.array(dtype=Any), fper: int, jper: int, out: wp.array2d(dtype=Any),
+        key_times: wp.array(dtype=wp.float64), sample_times: wp.array(dtype=wp.float64), fper: int, jper: int,
+        out: wp.array2d(dtype=Any),
     ):
         g, h = wp.tid()
         last = keys.shape[0] - 1
+        j0 = h * jper
+        cached = int(-1)
+        p0 = keys[0, j0]
+        p1 = p0
+        p2 = p0
+        p3 = p0
         for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
-            i = seg[f]
+            i, u64 = locate(key_times, sample_times[f], wp.max(cached, 0))
+            u = type(p0[3])(u64)
             i1 = wp.min(i + 1, last)
-            u = frac[f]
-            for j in range(h * jper, wp.min(h * jper + jper, out.shape[1])):
-                out[f, j] = bezier(keys[i, j], handle_out[i, j], handle_in[i1, j], keys[i1, j], u)
+            for j in range(j0, wp.min(j0 + jper, out.shape[1])):
+                if i != cached or jper != 1:
+                    p0 = keys[i, j]
+                    p1 = handle_out[i, j]
+                    p2 = handle_in[i1, j]
+                    p3 = keys[i1, j]
+                out[f, j] = bezier(p0, p1, p2, p3, u)
+            cached = i
 
     return sample_bezier_segments
 
@@ -164,18 +206,28 @@ def sample_slerp_arc(
     keys: wp.array2d(dtype=Any),
     perp: wp.array2d(dtype=Any),
     angle: wp.array2d(dtype=Any),
-    seg: wp.array(dtype=wp.int32),
-    frac: wp.array(dtype=Any),
+    key_times: wp.array(dtype=wp.float64),
+    sample_times: wp.array(dtype=wp.float64),
     fper: int,
     jper: int,
     out: wp.array2d(dtype=Any),
 ):
     g, h = wp.tid()
+    j0 = h * jper
+    cached = int(-1)
+    q0 = keys[0, j0]
+    p = q0
+    w = angle[0, j0]
     for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
-        i = seg[f]
-        u = frac[f]
-        for j in range(h * jper, wp.min(h * jper + jper, out.shape[1])):
-            out[f, j] = q_slerp_arc(keys[i, j], perp[i, j], angle[i, j], u)
+        i, u64 = locate(key_times, sample_times[f], wp.max(cached, 0))
+        u = type(w)(u64)
+        for j in range(j0, wp.min(j0 + jper, out.shape[1])):
+            if i != cached or jper != 1:
+                q0 = keys[i, j]
+                p = perp[i, j]
+                w = angle[i, j]
+            out[f, j] = q_slerp_arc(q0, p, w, u)
+        cached = i
 
 
 @wp.kernel
@@ -209,21 +261,38 @@ def sample_bezier_arcs(
     handle_in: wp.array2d(dtype=Any),
     perp: wp.array3d(dtype=Any),
     angle: wp.array2d(dtype=Any),
-    seg: wp.array(dtype=wp.int32),
-    frac: wp.array(dtype=Any),
+    key_times: wp.array(dtype=wp.float64),
+    sample_times: wp.array(dtype=wp.float64),
     fper: int,
     jper: int,
     out: wp.array2d(dtype=Any),
 ):
     g, h = wp.tid()
     last = keys.shape[0] - 1
+    j0 = h * jper
+    cached = int(-1)
+    p0 = keys[0, j0]
+    p1 = p0
+    p2 = p0
+    r01 = p0
+    r12 = p0
+    r23 = p0
+    w = angle[0, j0]
     for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
-        i = seg[f]
+        i, u64 = locate(key_times, sample_times[f], wp.max(cached, 0))
+        u = type(p0[3])(u64)
         i1 = wp.min(i + 1, last)
-        u = frac[f]
-        for j in range(h * jper, wp.min(h * jper + jper, out.shape[1])):
-            out[f, j] = q_bezier_arcs(keys[i, j], handle_out[i, j], handle_in[i1, j], perp[i, j, 0], perp[i, j, 1],
-                                      perp[i, j, 2], angle[i, j], u)
+        for j in range(j0, wp.min(j0 + jper, out.shape[1])):
+            if i != cached or jper != 1:
+                p0 = keys[i, j]
+                p1 = handle_out[i, j]
+                p2 = handle_in[i1, j]
+                r01 = perp[i, j, 0]
+                r12 = perp[i, j, 1]
+                r23 = perp[i, j, 2]
+                w = angle[i, j]
+            out[f, j] = q_bezier_arcs(p0, p1, p2, r01, r12, r23, w, u)
+        cached = i
 
 
 # ---------------------------------------------------------------- key preparation
@@ -503,17 +572,18 @@ def _declare_overloads():
     for s, q, v in ((wp.float32, wp.quatf, wp.vec3f), (wp.float64, wp.quatd, wp.vec3d)):
         Q1, Q2, S1, V1 = A1(dtype=q), A2(dtype=q), A1(dtype=s), A1(dtype=v)
         wp.overload(segments, [f64, f64, i32, S1])
-        wp.overload(sample_held, [Q2, i32, int, int, Q2])
+        T = [f64, f64, int, int, Q2]  # key_times, sample_times, fper, jper, out
+        wp.overload(sample_held, [Q2] + T)
         for k in (sample_lerp, sample_nlerp, sample_slerp):
-            wp.overload(k, [Q2, i32, S1, int, int, Q2])
-        wp.overload(sample_bezier, [Q2, Q2, Q2, i32, S1, int, int, Q2])
+            wp.overload(k, [Q2] + T)
+        wp.overload(sample_bezier, [Q2, Q2, Q2] + T)
         if s is wp.float32:  # the polynomial SLERP is a float32 algorithm
-            wp.overload(sample_slerp_poly, [Q2, i32, S1, int, int, Q2])
+            wp.overload(sample_slerp_poly, [Q2] + T)
             wp.overload(slerp_arcs, [Q2, Q2, A2(dtype=s)])
-            wp.overload(sample_slerp_arc, [Q2, Q2, A2(dtype=s), i32, S1, int, int, Q2])
+            wp.overload(sample_slerp_arc, [Q2, Q2, A2(dtype=s)] + T)
             wp.overload(bezier_arcs, [Q2, Q2, Q2, wp.array3d(dtype=q), A2(dtype=v)])
-            wp.overload(sample_bezier_arcs, [Q2, Q2, Q2, wp.array3d(dtype=q), A2(dtype=v), i32, S1, int, int, Q2])
-            wp.overload(sample_bezier_poly, [Q2, Q2, Q2, i32, S1, int, int, Q2])
+            wp.overload(sample_bezier_arcs, [Q2, Q2, Q2, wp.array3d(dtype=q), A2(dtype=v)] + T)
+            wp.overload(sample_bezier_poly, [Q2, Q2, Q2] + T)
         wp.overload(normalize_keys, [Q2, Q2, i32])
         wp.overload(to_float64, [S1, f64])
         wp.overload(align_hemispheres, [Q2, Q2])

@@ -111,7 +111,7 @@ class Sampler:
     """Keyframed rotations of many joints, ready to be sampled at any times.
 
     Validation, normalisation, hemisphere alignment and the Bezier handles happen once,
-    here; each call then runs two launches (segment lookup, sampling).
+    here; each call is then one launch.
 
     Parameters
     ----------
@@ -329,24 +329,22 @@ class Sampler:
         return out
 
     def _launch(self, sample_times: wp.array, out: wp.array, *, arcs=None) -> None:
+        """One launch: each thread finds its frames' segments and samples its block."""
         d = self.device
         frames = sample_times.shape[0]
-        seg = wp.empty(frames, dtype=wp.int32, device=d)
-        frac = wp.empty(frames, dtype=SCALAR_OF[self.dtype], device=d)
-        wp.launch(K.segments, dim=frames, inputs=[self._key_times, sample_times, seg, frac], device=d)
         fper, jper = self.block
         dim = ((frames + fper - 1) // fper, (self.joint_count + jper - 1) // jper)
-        block = [fper, jper, out]
+        rest = [self._key_times, sample_times, fper, jper, out]
         if self.method == "held":
-            wp.launch(K.sample_held, dim=dim, inputs=[self._keys, seg] + block, device=d)
+            wp.launch(K.sample_held, dim=dim, inputs=[self._keys] + rest, device=d)
             return
         if arcs is not None:
             kernel = K.sample_bezier_arcs if self.method == "bezier" else K.sample_slerp_arc
-            wp.launch(kernel, dim=dim, inputs=list(arcs) + [seg, frac] + block, device=d)
+            wp.launch(kernel, dim=dim, inputs=list(arcs) + rest, device=d)
             return
         kernel = _SAMPLE_KERNELS[(self.method, self.slerp_form == "polynomial" and self.method in ("slerp", "bezier"))]
         keys = list(self.handles) if self.method == "bezier" else [self._keys]
-        wp.launch(kernel, dim=dim, inputs=keys + [seg, frac] + block, device=d)
+        wp.launch(kernel, dim=dim, inputs=keys + rest, device=d)
 
     def iter_chunks(self, sample_times, *, chunk_frames: int | None = None, chunk_bytes: int = 256 << 20):
         """Sample in chunks of frames with bounded memory: yields (start, stop, block).
