@@ -10,5 +10,5 @@ nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader | 
 date -u | tee -a "$out/gpu.txt"
 python3 -c "import torch; print('torch', torch.__version__)" 2>&1 | tee -a "$out/gpu.txt"
 timeout 90 python3 benchmarks/cuda_check.py 2>&1 | tee "$out/cuda_check.txt"
-timeout 200 python3 benchmarks/bench_kernels.py --device cuda --repeats 3 --json "$out/gpu.json" --stream 10000x1000000 \
+timeout 300 python3 benchmarks/bench_kernels.py --device cuda --repeats 5 --json "$out/gpu.json" --stream 10000x1000000 \
     2>&1 | tee "$out/bench_gpu.txt"

@@ -122,7 +122,8 @@ def resample_one(src: str, dst: str, options: dict) -> dict:
     """The task: resample one file; failures come back as a summary with the reason."""
     from warpquat._host import init_warp
 
-    from . import InputError, OutputError, check_output, read_animations, resample_file, write_resampled
+    from . import InputError, OutputError, check_output, read_animations
+    from .clips import resample_and_write
 
     init_warp()
     started = time.perf_counter()
@@ -144,12 +145,12 @@ def resample_one(src: str, dst: str, options: dict) -> dict:
         Path(dst).parent.mkdir(parents=True, exist_ok=True)
         check_output(src, dst)
         anim_file = read_animations(src, prim=options.get("prim"))
-        results = resample_file(anim_file, fps=options["fps"], method=options.get("method", "slerp"), device=device)
-        write_resampled(anim_file, results, dst, fps=options["fps"])
+        summary = resample_and_write(anim_file, dst, fps=options["fps"], method=options.get("method", "slerp"),
+                                     device=device, clip_frames=options.get("clip_frames", "auto"))
         result.status = "done"
-        result.animations = len(results)
-        result.joints = sum(r.animation.joint_count for r in results)
-        result.samples = sum(r.sample_times.size * r.animation.joint_count for r in results)
+        result.animations = summary["animations"]
+        result.joints = summary["joints"]
+        result.samples = summary["samples"]
     except (InputError, OutputError, ValueError, TypeError, OSError) as exc:
         result.error = str(exc)
     result.seconds = time.perf_counter() - started

@@ -67,37 +67,59 @@ def _reanchor_asset_paths(layer: Sdf.Layer, source: Path, dst_dir: Path) -> None
     UsdUtils.ModifyAssetPaths(layer, fix)
 
 
+def copy_root_layer(anim_file: AnimationFile, fmt: str) -> Sdf.Layer:
+    """An anonymous copy of the input's root layer, to edit and export."""
+    layer = Sdf.Layer.CreateAnonymous(f"warpquat.{fmt}")
+    layer.TransferContent(anim_file.stage.GetRootLayer())
+    return layer
+
+
+def ensure_attribute_specs(layer: Sdf.Layer, prim_path: Sdf.Path, tracks: dict) -> Sdf.PrimSpec:
+    """The prim's spec (an over where the animation is authored in another layer) and a
+    spec for each of `tracks` (name -> reader Track); returns the prim spec."""
+    prim_spec = layer.GetPrimAtPath(prim_path) or Sdf.CreatePrimInLayer(layer, prim_path)
+    for name, track in tracks.items():
+        if not layer.GetAttributeAtPath(prim_path.AppendProperty(name)):
+            Sdf.AttributeSpec(prim_spec, name, track.type_name)
+    return prim_spec
+
+
+def set_time_samples(layer: Sdf.Layer, attr_path: Sdf.Path, type_name: str, times: np.ndarray, values: np.ndarray,
+                     *, clear: bool = True) -> None:
+    """Replace the attribute's time samples, or add to them with clear=False (call inside
+    an Sdf.ChangeBlock)."""
+    if type_name not in _VT_ARRAY:
+        raise OutputError(f"{attr_path}: cannot write values of type {type_name}")
+    vt_array, dtype, element = _VT_ARRAY[type_name]
+    # one conversion of the whole block, then one Vt array per time sample
+    block = np.ascontiguousarray(values, dtype=dtype).reshape((len(times), -1) + element)
+    if clear:
+        layer.GetAttributeAtPath(attr_path).ClearInfo("timeSamples")  # one call, not one per sample
+    set_sample, from_numpy = layer.SetTimeSample, vt_array.FromNumpy
+    for t, v in zip(np.asarray(times).tolist(), block):
+        set_sample(attr_path, t, from_numpy(v))
+
+
+def pin_frame_rate(layer: Sdf.Layer, anim_file: AnimationFile, fps: float) -> None:
+    # USD falls back to framesPerSecond for an unauthored timeCodesPerSecond: pin it, or
+    # every time code would change meaning
+    if not layer.HasTimeCodesPerSecond():
+        layer.timeCodesPerSecond = float(anim_file.time_codes_per_second)
+    layer.framesPerSecond = float(fps)
+
+
 def edited_root_layer(anim_file: AnimationFile, results: list[ResampledAnimation], fps: float, fmt: str) -> Sdf.Layer:
     """An anonymous copy of the root layer with the resampled time samples in place."""
-    source = anim_file.stage.GetRootLayer()
-    layer = Sdf.Layer.CreateAnonymous(f"warpquat.{fmt}")
-    layer.TransferContent(source)
-    # specs first (overs where the animation is authored in another layer), then one change block
-    paths = []
+    layer = copy_root_layer(anim_file, fmt)
+    # specs first, then one change block
     for res in results:
-        for name, values in res.tracks.items():
-            track = res.animation.tracks[name]
-            prim_spec = layer.GetPrimAtPath(res.animation.path) or Sdf.CreatePrimInLayer(layer, res.animation.path)
-            attr_path = res.animation.path.AppendProperty(name)
-            if not layer.GetAttributeAtPath(attr_path):
-                Sdf.AttributeSpec(prim_spec, name, track.type_name)
-            paths.append((attr_path, str(track.type_name), res.sample_times, values))
+        ensure_attribute_specs(layer, res.animation.path, {n: res.animation.tracks[n] for n in res.tracks})
     with Sdf.ChangeBlock():
-        for attr_path, type_name, times, values in paths:
-            if type_name not in _VT_ARRAY:
-                raise OutputError(f"{attr_path}: cannot write values of type {type_name}")
-            vt_array, dtype, element = _VT_ARRAY[type_name]
-            # one conversion of the whole block, then one Vt array per time sample
-            block = np.ascontiguousarray(values, dtype=dtype).reshape((len(times), -1) + element)
-            layer.GetAttributeAtPath(attr_path).ClearInfo("timeSamples")  # one call, not one per sample
-            set_sample, from_numpy = layer.SetTimeSample, vt_array.FromNumpy
-            for t, v in zip(times.tolist(), block):
-                set_sample(attr_path, t, from_numpy(v))
-        # USD falls back to framesPerSecond for an unauthored timeCodesPerSecond: pin it, or
-        # every time code would change meaning
-        if not layer.HasTimeCodesPerSecond():
-            layer.timeCodesPerSecond = float(anim_file.time_codes_per_second)
-        layer.framesPerSecond = float(fps)
+        for res in results:
+            for name, values in res.tracks.items():
+                attr_path = res.animation.path.AppendProperty(name)
+                set_time_samples(layer, attr_path, str(res.animation.tracks[name].type_name), res.sample_times, values)
+        pin_frame_rate(layer, anim_file, fps)
     return layer
 
 

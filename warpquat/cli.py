@@ -62,6 +62,11 @@ def _add_resample_options(parser):
     _add_method(parser)
     _add_device(parser)
     parser.add_argument("--prim", metavar="PATH", help="resample only this SkelAnimation prim (in every file)")
+    parser.add_argument("--clip-frames", default="auto", metavar="auto|0|N",
+                        help="huge rigs: write the time samples as USD value clips of N frames each, in a folder "
+                             "OUTPUT_STEM.clips-*/ beside OUTPUT, so that memory stays bounded by one clip; auto "
+                             "(default) does so when the resampled samples exceed 1 GiB (clips of about 256 MiB); "
+                             "0 always writes one layer")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -153,22 +158,37 @@ def cmd_resample(args) -> int:
         return _error(f"--fps must be a positive number; got {args.fps:g}")
     started = time.perf_counter()
     usd_io.check_output(args.input, args.output, in_place=args.in_place)
+    from usd_io.clips import parse_clip_frames, resample_and_write
+
+    clip_frames = parse_clip_frames(args.clip_frames)  # bad usage fails before the read
     anim_file = usd_io.read_animations(args.input, prim=args.prim)
     read_s = time.perf_counter()
-    results = usd_io.resample_file(anim_file, fps=args.fps, method=args.method, device=args.device)
-    kernel_s = time.perf_counter()
-    usd_io.write_resampled(anim_file, results, args.output, fps=args.fps)
+    summary = resample_and_write(anim_file, args.output, fps=args.fps, method=args.method, device=args.device,
+                                 clip_frames=clip_frames, progress=None if args.quiet else _clip_progress())
     done = time.perf_counter()
     if not args.quiet:
-        joints = sum(r.animation.joint_count for r in results)
-        frames = max((r.sample_times.size for r in results), default=0)
+        clips = f"; {summary['clips']} value clips in {summary['clip_dir']}" if summary["clips"] else ""
         print(
-            f"{args.output}: {len(results)} animation(s), {joints} joints, {frames} samples at {args.fps:g} fps "
-            f"({args.method}, {resolve_device(args.device).alias}); read {read_s - started:.2f} s, "
-            f"resample {kernel_s - read_s:.2f} s, "
-            f"write {done - kernel_s:.2f} s"
+            f"{args.output}: {summary['animations']} animation(s), {summary['joints']} joints, {summary['frames']} "
+            f"samples at {args.fps:g} fps ({args.method}, {resolve_device(args.device).alias}); "
+            f"read {read_s - started:.2f} s, resample and write {done - read_s:.2f} s{clips}"
         )
     return 0
+
+
+def _clip_progress():
+    """progress(done, total) for clip writing: a line on stderr every tenth of the way."""
+    started = time.perf_counter()
+    shown = [-1]
+
+    def progress(done, total):
+        tenth = done * 10 // max(total, 1)
+        if tenth != shown[0]:
+            shown[0] = tenth
+            rate = done / max(time.perf_counter() - started, 1e-9)
+            print(f"{PROG}: clip {done}/{total} written ({rate:.1f} clips/s)", file=sys.stderr, flush=True)
+
+    return progress
 
 
 def cmd_info(args) -> int:
@@ -202,7 +222,10 @@ def cmd_batch(args) -> int:
         print(f"{PROG}: warning: {missing}", file=sys.stderr)
     if not work.jobs:
         return _error("no USD files to resample")
-    options = {"fps": args.fps, "method": args.method, "device": args.device, "prim": args.prim}
+    from usd_io.clips import parse_clip_frames
+
+    options = {"fps": args.fps, "method": args.method, "device": args.device, "prim": args.prim,
+               "clip_frames": parse_clip_frames(args.clip_frames)}
     bar = None
     if not args.quiet:
         from tqdm import tqdm

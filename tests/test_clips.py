@@ -1,0 +1,116 @@
+"""Huge rigs: output written as value clips gives, through USD's own value resolution, the
+same values as the single-layer output, and stays bounded in memory."""
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from pxr import Usd
+
+import usd_io
+from usd_io import clips
+from warpquat import reference as R
+from warpquat.cli import main
+
+from .conftest import random_unit_quats
+from .usd_helpers import usd_values, write_animation
+
+PRIM = "/Root/Skel/Anim"
+
+
+def _smooth_keys(rng, keys, joints):
+    q = random_unit_quats(rng, (keys, joints))
+    return R.normalize(np.cumsum(q * 0.4, axis=0) + q).astype(np.float32)
+
+
+@pytest.mark.parametrize("method", ["slerp", "bezier"])
+def test_clipped_output_resolves_like_one_layer(tmp_path, rng, method):
+    keys = _smooth_keys(rng, 23, 6)
+    key_times = np.cumsum(rng.uniform(5.0, 20.0, 23))  # ~280 time codes at 24 per s: ~700 frames at 60 fps
+    translations = rng.normal(size=(9, 6, 3)).astype(np.float32)
+    src = write_animation(tmp_path / "in.usda", keys, key_times, translations=translations,
+                          translation_times=np.linspace(key_times[0], key_times[-1], 9))
+    one, clipped = tmp_path / "one.usdc", tmp_path / "clipped.usda"
+    assert main(["resample", str(src), str(one), "--fps", "60", "--method", method, "--device", "cpu",
+                 "--clip-frames", "0", "-q"]) == 0
+    assert main(["resample", str(src), str(clipped), "--fps", "60", "--method", method, "--device", "cpu",
+                 "--clip-frames", "97", "-q"]) == 0
+    layer_text = clipped.read_text()
+    assert "clips = {" in layer_text and "quatf[] rotations.timeSamples" not in layer_text
+    folders = [p for p in tmp_path.iterdir() if p.name.startswith("clipped.clips-")]
+    assert len(folders) == 1
+    stage = Usd.Stage.Open(str(one))
+    times = stage.GetPrimAtPath(PRIM).GetAttribute("rotations").GetTimeSamples()
+    assert len(times) > 4 * 97  # several clips
+    assert len(list(folders[0].glob("000_*.usdc"))) == -(-len(times) // 97)
+    clip_stage = Usd.Stage.Open(str(clipped))
+    assert clip_stage.GetPrimAtPath(PRIM).GetAttribute("rotations").GetTimeSamples() == times
+    # at the samples, across every seam, and half way between samples (USD interpolates)
+    between = (np.asarray(times[:-1]) + np.asarray(times[1:])) / 2
+    for name in ("rotations", "translations"):
+        for at in (times, between):
+            a = usd_values(one, PRIM, name, at)
+            b = usd_values(clipped, PRIM, name, at)
+            np.testing.assert_array_equal(a, b, err_msg=f"{name}")
+    assert clip_stage.GetFramesPerSecond() == 60
+    assert clip_stage.GetPrimAtPath("/Root").GetMetadata("comment") == "keep me"
+
+
+def test_rewriting_replaces_the_clip_folder_and_bad_options_fail_first(tmp_path, rng, capsys):
+    keys = _smooth_keys(rng, 5, 3)
+    src = write_animation(tmp_path / "in.usda", keys, np.arange(5.0) * 10)
+    out = tmp_path / "out.usdc"
+    for frames in ("50", "30"):
+        assert main(["resample", str(src), str(out), "--fps", "24", "--device", "cpu", "--clip-frames", frames,
+                     "-q"]) == 0
+    folders = [p for p in tmp_path.iterdir() if p.name.startswith("out.clips-")]
+    assert len(folders) == 1 and len(list(folders[0].glob("*.usdc"))) == -(-41 // 30)
+    assert main(["resample", str(src), str(tmp_path / "x.usdc"), "--fps", "24", "--clip-frames", "1"]) == 1
+    assert "--clip-frames must be auto, 0 or a number of frames of at least 2" in capsys.readouterr().err
+    assert main(["resample", str(src), str(tmp_path / "x.usdz"), "--fps", "24", "--clip-frames", "10"]) == 1
+    assert "value clips cannot go into a .usdz package" in capsys.readouterr().err
+    assert not (tmp_path / "x.usdc").exists() and not (tmp_path / "x.usdz").exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith((".warpquat-", "x.clips-"))]
+
+
+def test_auto_switches_to_clips_for_large_output(tmp_path, rng, monkeypatch):
+    keys = _smooth_keys(rng, 4, 50)
+    src = write_animation(tmp_path / "in.usda", keys, np.arange(4.0) * 24)
+    anim_file = usd_io.read_animations(src)
+    total = clips.resampled_bytes(anim_file, 24)
+    assert total == 73 * 50 * 16  # 73 frames of 50 quatf
+    assert clips.auto_clip_frames(anim_file, 24) == 0
+    monkeypatch.setattr(clips, "AUTO_CLIP_BYTES", total - 1)
+    monkeypatch.setattr(clips, "CLIP_BYTES", 20 * 50 * 16)
+    assert clips.auto_clip_frames(anim_file, 24) == 20
+    summary = clips.resample_and_write(anim_file, tmp_path / "out.usda", fps=24, device="cpu")
+    assert summary["clips"] == 4 and summary["samples"] == 73 * 50
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="peak memory from /proc")
+def test_memory_stays_bounded_by_a_clip(tmp_path):
+    """The same rig written in clips of 200 frames and as one layer: 2,000 joints x 3,000
+    frames (96 MB of rotations); the clipped run's peak memory grows far less."""
+    script = tmp_path / "make.py"
+    script.write_text(
+        "import sys, numpy as np\n"
+        "sys.path.insert(0, sys.argv[2])\n"
+        "from tests.usd_helpers import write_animation\n"
+        "rng = np.random.default_rng(3)\n"
+        "q = rng.normal(size=(11, 2000, 4)); q /= np.linalg.norm(q, axis=-1, keepdims=True)\n"
+        "write_animation(sys.argv[1], q, np.arange(11.0) * 60, extra=False)\n")
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    src = tmp_path / "rig.usdc"
+    subprocess.run([sys.executable, str(script), str(src), root], check=True)
+    peaks = {}
+    for frames in ("200", "0"):
+        code = ("import resource, sys; from warpquat.cli import main; "
+                f"rc = main(['resample', {str(src)!r}, {str(tmp_path / ('o' + frames + '.usdc'))!r}, '--fps', '120', "
+                f"'--device', 'cpu', '--clip-frames', {frames!r}, '-q']); "
+                "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss); sys.exit(rc)")
+        done = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, cwd=root)
+        peaks[frames] = int(done.stdout.split()[-1]) * 1024
+    rotations = 3001 * 2000 * 16
+    assert peaks["0"] - peaks["200"] > rotations  # one layer holds every sample (and a copy); clips do not

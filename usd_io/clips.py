@@ -1,0 +1,270 @@
+"""Huge rigs: resampled time samples written as USD value clips, one chunk of frames per
+clip layer, so that memory is bounded by a chunk rather than by the whole output.
+
+An Sdf layer holds every time sample it has in memory until it is saved, so a rig of
+10,000 joints resampled to 100,000 frames (16 GB of rotations, 12 GB of translations)
+cannot go through one layer. Value clips are USD's own answer for caches of that size:
+the output's root layer is the input's, with the resampled attributes' time samples
+removed and `clips` metadata on each animation prim; the samples live in clip layers of
+`clip_frames` frames each (plus the next clip's first frame, so that USD interpolates
+across the seam), written and released one at a time while the kernels stream the next
+chunk (Sampler.iter_chunks). USD's value resolution gives the same values as from the
+single-layer output, at the sample times and between them.
+
+The clips go into a folder beside the output, `<stem>.clips-<token>/`, with a manifest;
+the root layer is written last and the previous write's clip folder is removed after it,
+so the output is never half-written: an interrupted write leaves the previous output.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pxr import Sdf, Tf, Vt
+
+import warpquat as wq
+
+from .errors import OutputError
+from .reader import AnimationFile
+from .resample import output_sample_times
+from .writer import (
+    _export,
+    _reanchor_asset_paths,
+    copy_root_layer,
+    ensure_attribute_specs,
+    pin_frame_rate,
+    set_time_samples,
+)
+
+#: "auto" writes clips once the resampled samples of a file exceed this many bytes
+AUTO_CLIP_BYTES = 1 << 30
+#: and then sizes each clip to about this many bytes of samples
+CLIP_BYTES = 256 << 20
+#: bytes per element of each resampled track in memory (float32 channels)
+_TRACK_BYTES = {"rotations": 16, "translations": 12, "scales": 12, "blendShapeWeights": 4}
+
+
+@dataclass
+class ClipSummary:
+    animations: int
+    joints: int
+    frames: int
+    clips: int
+    samples: int
+    clip_dir: Path
+
+
+def _plan(anim_file: AnimationFile, fps: float):
+    """(animation, sample times, names of the tracks to resample) for every animation."""
+    plan = []
+    for anim in anim_file.animations:
+        span = anim.key_range()
+        if span is None:
+            continue
+        times = output_sample_times(span[0], span[1], anim_file.time_codes_per_second, fps)
+        names = [n for n, t in anim.tracks.items() if t.key_count >= 2]
+        if names:
+            plan.append((anim, times, names))
+    return plan
+
+
+def resampled_bytes(anim_file: AnimationFile, fps: float) -> int:
+    """Bytes of resampled time samples that resampling `anim_file` to `fps` produces."""
+    return sum(times.size * anim.tracks[n].values.shape[1] * _TRACK_BYTES[n]
+               for anim, times, names in _plan(anim_file, fps) for n in names)
+
+
+def auto_clip_frames(anim_file: AnimationFile, fps: float) -> int:
+    """0 (one layer) below AUTO_CLIP_BYTES of output, else frames for clips of ~CLIP_BYTES."""
+    plan = _plan(anim_file, fps)
+    total = resampled_bytes(anim_file, fps)
+    if total <= AUTO_CLIP_BYTES or not plan:
+        return 0
+    row = max(sum(anim.tracks[n].values.shape[1] * _TRACK_BYTES[n] for n in names) for anim, _, names in plan)
+    return max(2, CLIP_BYTES // max(row, 1))
+
+
+def _value_chunk(track, times: np.ndarray, method: str, device) -> np.ndarray:
+    """sample_values over the keys that `times` (sorted) need, bit for bit the values the
+    whole track gives: the segments' two keys and their neighbours, for the cubic's slopes."""
+    kt = track.times
+    lo = max(0, int(np.searchsorted(kt, times[0], "right")) - 2)
+    hi = min(kt.size, int(np.searchsorted(kt, times[-1], "right")) + 2)
+    return wq.sample_values(track.values[lo:hi], kt[lo:hi], times, method=method, device=device, check_finite=False)
+
+
+def _chunks(anim, times, names, *, clip_frames: int, method: str, device):
+    """(start, stop, {name: values}, {name: seam values}) for consecutive chunks of frames:
+    values (stop - start, N, C), and the seam, frame `stop` (the next chunk's first), as the
+    whole job computes it (same kernels, same SLERP form: the same bits); None for the last."""
+    import warp as wp
+
+    bounds = [(a, min(a + clip_frames, times.size)) for a in range(0, times.size, clip_frames)]
+    rotations, sampler = iter(()), None
+    if "rotations" in names:
+        sampler = wq.Sampler(anim.tracks["rotations"].values, anim.tracks["rotations"].times, method=method,
+                             device=device, check_keys=False)  # the reader checked and normalised every key
+        rotations = sampler.iter_chunks(times, chunk_frames=clip_frames)
+    value_method = wq.VALUE_METHOD_FOR[method]
+    for a, b in bounds:
+        values, seam = {}, ({} if b < times.size else None)
+        for n in names:
+            if n == "rotations":
+                values[n] = next(rotations)[2]  # the same bounds (chunk_frames=clip_frames)
+                if seam is not None:
+                    at = wp.array(times[b : b + 1], dtype=wp.float64, device=sampler.device)
+                    seam[n] = sampler.sample_device(at, total_frames=times.size).numpy().view(np.float32)
+            else:
+                values[n] = _value_chunk(anim.tracks[n], times[a:b], value_method, device)
+                if seam is not None:
+                    seam[n] = _value_chunk(anim.tracks[n], times[b : b + 1], value_method, device)
+        yield a, b, values, seam
+
+
+def _write_clip(path: Path, anim, times: np.ndarray, values: dict, seam: tuple | None) -> None:
+    """One clip layer: the chunk's samples, plus `seam` = (time, {name: (1, N, C)}), the next
+    chunk's first frame, so that USD interpolates across the seam."""
+    layer = Sdf.Layer.CreateNew(str(path))
+    if layer is None:
+        raise OutputError(f"{path}: USD could not create the clip layer")
+    ensure_attribute_specs(layer, anim.path, {n: anim.tracks[n] for n in values})
+    with Sdf.ChangeBlock():
+        for name, block in values.items():
+            type_name = str(anim.tracks[name].type_name)
+            attr_path = anim.path.AppendProperty(name)
+            set_time_samples(layer, attr_path, type_name, times, block)
+            if seam is not None:
+                set_time_samples(layer, attr_path, type_name, np.array([seam[0]]), seam[1][name], clear=False)
+    if not layer.Save():
+        raise OutputError(f"{path}: USD could not write the clip layer")
+
+
+def write_clipped(anim_file: AnimationFile, output_path, *, fps: float, method: str = "slerp", device=None,
+                  clip_frames: int, progress=None) -> ClipSummary:
+    """Resample `anim_file` to `fps` and write `output_path` with its samples in value clips.
+
+    Parameters
+    ----------
+    clip_frames : int
+        Frames per clip layer (at least 2).
+    progress : callable, optional
+        progress(clips_written, clips_total) after each clip.
+    """
+    dst = Path(output_path)
+    ext = dst.suffix.lower().lstrip(".")
+    if ext == "usdz":
+        raise OutputError(f"{dst}: value clips cannot go into a .usdz package; write .usd, .usda or .usdc")
+    if not (isinstance(clip_frames, int) and clip_frames >= 2):
+        raise ValueError(f"clip_frames must be an integer of at least 2; got {clip_frames!r}")
+    source_fmt = anim_file.stage.GetRootLayer().GetFileFormat().formatId
+    fmt = ext if ext in ("usda", "usdc") else ("usda" if source_fmt == "usda" else "usdc")
+    plan = _plan(anim_file, fps)
+    total = sum(math.ceil(times.size / clip_frames) for _, times, _ in plan)
+    parent = dst.parent if str(dst.parent) else Path(".")
+    clip_name = f"{dst.stem}.clips-{time.time_ns():x}"
+    tmp_dir = Path(tempfile.mkdtemp(prefix=".warpquat-", dir=parent))
+    written = 0
+    try:
+        clip_dir = tmp_dir / clip_name
+        clip_dir.mkdir()
+        layer = copy_root_layer(anim_file, fmt)
+        _reanchor_asset_paths(layer, anim_file.path, parent)  # before our clip paths go in
+        manifest = Sdf.Layer.CreateNew(str(clip_dir / "manifest.usda"))
+        clip_sets = []
+        for index, (anim, times, names) in enumerate(plan):
+            ensure_attribute_specs(manifest, anim.path, {n: anim.tracks[n] for n in names})
+            assets, active = [], []
+            chunks = _chunks(anim, times, names, clip_frames=clip_frames, method=method, device=device)
+            for a, b, values, seam in chunks:
+                path = clip_dir / f"{index:03d}_{len(assets):05d}.usdc"
+                _write_clip(path, anim, times[a:b], values, None if seam is None else (times[b], seam))
+                assets.append(f"./{clip_name}/{path.name}")
+                active.append((float(times[a]), float(len(active))))
+                written += 1
+                if progress is not None:
+                    progress(written, total)
+            clip_sets.append((anim, names, assets, active, (float(times[0]), float(times[-1]))))
+        if not manifest.Save():
+            raise OutputError(f"{clip_dir / 'manifest.usda'}: USD could not write the manifest")
+        for anim, names, _, _, _ in clip_sets:
+            ensure_attribute_specs(layer, anim.path, {n: anim.tracks[n] for n in names})
+        with Sdf.ChangeBlock():
+            for anim, names, assets, active, (t0, t1) in clip_sets:
+                prim_spec = layer.GetPrimAtPath(anim.path)
+                for n in names:  # the root layer's own samples would be stronger than the clips
+                    layer.GetAttributeAtPath(anim.path.AppendProperty(n)).ClearInfo("timeSamples")
+                prim_spec.ClearInfo("clipSets")
+                prim_spec.SetInfo("clips", {"default": {
+                    "assetPaths": Sdf.AssetPathArray(assets),
+                    "primPath": str(anim.path),
+                    "active": Vt.Vec2dArray(active),
+                    "times": Vt.Vec2dArray([(t0, t0), (t1, t1)]),
+                    "manifestAssetPath": Sdf.AssetPath(f"./{clip_name}/manifest.usda"),
+                }})
+            pin_frame_rate(layer, anim_file, fps)
+        tmp_out = tmp_dir / ("out." + (ext or fmt))
+        try:
+            _export(layer, tmp_out, fmt)
+        except Tf.ErrorException as exc:
+            raise OutputError(f"{dst}: USD could not write: {' '.join(str(exc).split())}") from None
+        # clips first, the root layer last (the moment the new output exists), then the old clips
+        os.replace(clip_dir, parent / clip_name)
+        os.replace(tmp_out, dst)
+        for stale in os.listdir(parent):
+            if stale.startswith(f"{dst.stem}.clips-") and stale != clip_name and (parent / stale).is_dir():
+                shutil.rmtree(parent / stale, ignore_errors=True)
+    except Tf.ErrorException as exc:
+        raise OutputError(f"{dst}: USD could not write: {' '.join(str(exc).split())}") from None
+    finally:
+        shutil.rmtree(tmp_dir, ignore_errors=True)
+    frames = max((times.size for _, times, _ in plan), default=0)
+    return ClipSummary(
+        animations=len(plan), joints=sum(a.joint_count for a, _, _ in plan), frames=frames, clips=written,
+        samples=sum(times.size * a.joint_count for a, times, _ in plan), clip_dir=parent / clip_name,
+    )
+
+
+def parse_clip_frames(value) -> int | str:
+    """"auto", or an integer: 0 for one layer, else frames per clip (at least 2)."""
+    if value in (None, "auto"):
+        return "auto"
+    try:
+        frames = int(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"--clip-frames must be auto, 0 or a number of frames of at least 2; got {value!r}") from None
+    if frames < 0 or frames == 1:
+        raise ValueError(f"--clip-frames must be auto, 0 or a number of frames of at least 2; got {value!r}")
+    return frames
+
+
+def resample_and_write(anim_file: AnimationFile, output_path, *, fps: float, method: str = "slerp", device=None,
+                       clip_frames="auto", progress=None) -> dict:
+    """Resample and write, as one layer or (huge output, or clip_frames > 0) as value clips.
+
+    Returns a summary: animations, joints, frames, samples, clips (0 for one layer).
+    """
+    from .resample import resample_file
+    from .writer import write_resampled
+
+    clip_frames = parse_clip_frames(clip_frames)
+    if clip_frames == "auto":
+        clip_frames = auto_clip_frames(anim_file, fps)
+        if clip_frames and Path(output_path).suffix.lower() == ".usdz":
+            clip_frames = 0  # a package holds one layer: the user asked for .usdz
+    if clip_frames:
+        s = write_clipped(anim_file, output_path, fps=fps, method=method, device=device, clip_frames=clip_frames,
+                          progress=progress)
+        return dict(animations=s.animations, joints=s.joints, frames=s.frames, samples=s.samples, clips=s.clips,
+                    clip_dir=str(s.clip_dir))
+    results = resample_file(anim_file, fps=fps, method=method, device=device)
+    write_resampled(anim_file, results, output_path, fps=fps)
+    return dict(animations=len(results), joints=sum(r.animation.joint_count for r in results),
+                frames=max((r.sample_times.size for r in results), default=0),
+                samples=sum(r.sample_times.size * r.animation.joint_count for r in results), clips=0, clip_dir="")
