@@ -30,21 +30,18 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from warpquat import reference as R  # noqa: E402
 
 
 def make_rig(path: Path, joints: int, frames: int, key_step: int, seed: int = 11) -> None:
-    from pxr import Sdf, Usd, UsdSkel, Vt
+    from bench_resample import new_rig
+    from pxr import Sdf, Vt
 
     rng = np.random.default_rng(seed)
     keys = -(-(frames - 1) // key_step) + 1  # the last key at or after frame frames - 1
-    stage = Usd.Stage.CreateNew(str(path))
-    stage.SetTimeCodesPerSecond(24)
-    stage.SetFramesPerSecond(24)
-    UsdSkel.Root.Define(stage, "/Rig")
-    anim = UsdSkel.Animation.Define(stage, "/Rig/Anim")
-    anim.GetJointsAttr().Set([f"j{i}" for i in range(joints)])
+    stage, anim = new_rig(path, joints)
     rot, tr = anim.GetRotationsAttr(), anim.GetTranslationsAttr()
     q = rng.normal(size=(joints, 4))
     t = rng.normal(size=(joints, 3)).astype(np.float32)

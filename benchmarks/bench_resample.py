@@ -24,13 +24,19 @@ import usd_io
 from warpquat import reference as R
 
 
-def make_clip(path: Path, joints: int, keys: int, rng) -> None:
+def new_rig(path: Path, joints: int):
+    """(stage, SkelAnimation /Rig/Anim) of a new file at 24 time codes and frames per second."""
     stage = Usd.Stage.CreateNew(str(path))
     stage.SetTimeCodesPerSecond(24)
     stage.SetFramesPerSecond(24)
     UsdSkel.Root.Define(stage, "/Rig")
     anim = UsdSkel.Animation.Define(stage, "/Rig/Anim")
     anim.GetJointsAttr().Set([f"j{i}" for i in range(joints)])
+    return stage, anim
+
+
+def make_clip(path: Path, joints: int, keys: int, rng) -> None:
+    stage, anim = new_rig(path, joints)
     q = R.normalize(np.cumsum(rng.normal(size=(keys, joints, 4)) * 0.1, axis=0) + rng.normal(size=(1, joints, 4))).astype(np.float32)
     t = np.cumsum(rng.normal(size=(keys, joints, 3)) * 0.01, axis=0).astype(np.float32)
     rot, tr = anim.GetRotationsAttr(), anim.GetTranslationsAttr()
