@@ -77,11 +77,18 @@ def copy_bandwidth(device, nbytes: int) -> float:
     return 2 * n * 16 / seconds
 
 
-def make_data(rng, joints: int, frames: int, keys: int = KEYS):
-    q = rng.normal(size=(keys, joints, 4)).astype(np.float32)
-    q /= np.linalg.norm(q, axis=-1, keepdims=True)
-    # smooth-ish motion: keys near each other (animation data), with some sign flips
-    q = R.normalize(np.cumsum(q * 0.3, axis=0) + q).astype(np.float32)
+def make_data(rng, joints: int, frames: int, keys: int = KEYS, *, smooth: bool = False):
+    """Keys, key times (uneven), sample times. The default keys are wild (median 25 degrees
+    from one key to the next, some near 180, with sign flips): the worst case for the
+    Bezier's branches. smooth=True is a random walk of about 2.5 degrees a key, like dense
+    animation data."""
+    if smooth:
+        q = rng.normal(size=(1, joints, 4)) + np.cumsum(rng.normal(size=(keys, joints, 4)) * 0.03, axis=0)
+        q = R.normalize(q).astype(np.float32)
+    else:
+        q = rng.normal(size=(keys, joints, 4)).astype(np.float32)
+        q /= np.linalg.norm(q, axis=-1, keepdims=True)
+        q = R.normalize(np.cumsum(q * 0.3, axis=0) + q).astype(np.float32)
     q *= np.where(rng.random((keys, joints, 1)) < 0.1, -1, 1).astype(np.float32)
     key_times = np.cumsum(rng.uniform(0.5, 1.5, size=keys))
     sample_times = np.linspace(key_times[0], key_times[-1], frames)
@@ -97,7 +104,7 @@ def accuracy(sampler, keys, key_times, sample_times, method, dtype) -> float:
     return float(R.rotation_angle(out, ref).max())
 
 
-def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log):
+def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_at=(1_024, 100_000)):
     rows = []
     is_cuda = device.is_cuda
     sync = (lambda: wp.synchronize_device(device))
@@ -130,7 +137,7 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log):
                     continue
                 thread_counts = [None] if is_cuda or method in ("held", "nlerp") or form not in ("arc", "polynomial") else [1, None]
                 # on CUDA, also threads that write several consecutive frames of one joint
-                blocks = [None] + ([(4, 1), (32, 1)] if is_cuda and form in ("arc", "auto") else [])
+                blocks = [None] + ([(16, 1), (64, 1)] if is_cuda and form in ("arc", "auto") else [])
                 for threads, block in [(t, b) for t in thread_counts for b in blocks]:
                     sampler = wq.Sampler(k, key_times, method=method, device=device, slerp_form=form, threads=threads,
                                          block=block)
@@ -144,6 +151,21 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log):
                         label += f" {block[0]}x{block[1]}/thread"
                     add(label, method, np.dtype(dtype).name, seconds, err)
                     del out
+        if (is_cuda or extra_at != (1_024, 100_000)) and (joints, frames) == extra_at:
+            # the Bezier's inner levels as on the CPU (four terms where they suffice), and
+            # smooth keys, where every inner SLERP takes the short branch
+            smooth = make_data(np.random.default_rng(7), joints, frames, smooth=True)
+            for label, method, data, inner in [("warpquat arc, 4-term inner", "bezier", (keys, key_times), "near"),
+                                               ("warpquat, smooth keys", "slerp", smooth[:2], None),
+                                               ("warpquat, smooth keys", "bezier", smooth[:2], None),
+                                               ("warpquat 4-term, smooth keys", "bezier", smooth[:2], "near")]:
+                sampler = wq.Sampler(data[0], data[1], method=method, device=device)
+                if inner is not None:
+                    sampler._bezier_inner = inner
+                out = wp.empty((frames, joints), dtype=wp.quatf, device=device)
+                seconds = median_time(lambda: sampler.sample_device(st, out), sync, repeats, min_seconds=min_seconds)
+                add(label, method, "float32", seconds, accuracy(sampler, data[0], data[1], sample_times, method, np.float32))
+                del out
         if dtype == np.float32 and is_cuda:
             # the hardware's own write: cudaMemset of the same output (what no kernel beats)
             out = wp.empty((frames, joints), dtype=wp.quatf, device=device)

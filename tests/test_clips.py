@@ -104,12 +104,17 @@ def test_memory_stays_bounded_by_a_clip(tmp_path):
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     src = tmp_path / "rig.usdc"
     subprocess.run([sys.executable, str(script), str(src), root], check=True)
+    small = tmp_path / "small.usda"
+    write_animation(small, random_unit_quats(np.random.default_rng(0), (3, 2)), [0.0, 1.0, 2.0], extra=False)
     peaks = {}
     for frames in ("200", "0"):
-        code = ("import resource, sys; from warpquat.cli import main; "
+        # a warm-up run loads (or compiles) the kernels; then the peak-RSS mark is reset
+        code = ("import sys; from warpquat.cli import main; "
+                f"main(['resample', {str(small)!r}, {str(tmp_path / 'w.usda')!r}, '--fps', '24', '--device', 'cpu', '-q']); "
+                "open('/proc/self/clear_refs', 'w').write('5'); "
                 f"rc = main(['resample', {str(src)!r}, {str(tmp_path / ('o' + frames + '.usdc'))!r}, '--fps', '120', "
                 f"'--device', 'cpu', '--clip-frames', {frames!r}, '-q']); "
-                "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss); sys.exit(rc)")
+                "print([l for l in open('/proc/self/status') if l.startswith('VmHWM')][0].split()[1]); sys.exit(rc)")
         done = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, cwd=root)
         peaks[frames] = int(done.stdout.split()[-1]) * 1024
     rotations = 3001 * 2000 * 16

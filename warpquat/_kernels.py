@@ -17,6 +17,7 @@ wp.set_module_options({"enable_backward": False})
 from ._math import (  # noqa: E402
     q_bezier,
     q_bezier_arcs,
+    q_bezier_arcs_full,
     q_bezier_poly,
     q_bisect,
     q_conj,
@@ -80,6 +81,26 @@ def locate(key_times: wp.array(dtype=wp.float64), t: wp.float64, hint: int):
     return i, u
 
 
+@wp.func
+def segment_at(key_times: wp.array(dtype=wp.float64), t: wp.float64, hint: int):
+    """(i, lo, hi, base, inv) for time t: the key i at or before it (clamped), the time
+    range [lo, hi) over which that answer holds, and the fraction of the way to the next
+    key as u = (t - base) * inv there (inv = 0 where the first or last key is held).
+
+    A sampling thread keeps the range and calls this again only when a frame leaves it:
+    per sample it then does two comparisons, a subtraction and a multiplication.
+    """
+    last = key_times.shape[0] - 1
+    big = wp.float64(1.0e300)
+    zero = wp.float64(0.0)
+    if t >= key_times[last]:
+        return last, key_times[last], big, key_times[last], zero
+    if not (t >= key_times[0]):
+        return 0, -big, key_times[0], key_times[0], zero
+    i, u = locate(key_times, t, hint)
+    return i, key_times[i], key_times[i + 1], key_times[i], wp.float64(1.0) / (key_times[i + 1] - key_times[i])
+
+
 @wp.kernel
 def segments(
     key_times: wp.array(dtype=wp.float64),
@@ -96,10 +117,11 @@ def segments(
 
 # ---------------------------------------------------------------- sampling
 # Every sampling kernel takes a block of frames x joints per thread (fper, jper) and finds
-# each frame's segment itself (locate, from the previous frame's). The host picks (1, 256)
-# on the CPU, where a thread then writes a contiguous run of one frame, and (16, 1) on
-# CUDA, where neighbouring threads still write neighbouring joints and a thread keeps its
-# joint's segment data in registers while consecutive frames stay in one segment.
+# its frames' segments itself (segment_at, again only when a frame leaves the last one's
+# time range). The host picks (1, 256) on the CPU, where a thread writes a contiguous run
+# of one frame, and (32, 1) on CUDA, where neighbouring threads still write neighbouring
+# joints and a thread keeps its joint's segment data in registers (`fresh`: reloaded only
+# when the segment changes).
 @wp.kernel
 def sample_held(
     keys: wp.array2d(dtype=Any), key_times: wp.array(dtype=wp.float64), sample_times: wp.array(dtype=wp.float64),
@@ -107,15 +129,18 @@ def sample_held(
 ):
     g, h = wp.tid()
     j0 = h * jper
-    cached = int(-1)
+    i, lo, hi, base, inv = int(0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
     q = keys[0, j0]
     for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
-        i, u = locate(key_times, sample_times[f], wp.max(cached, 0))
+        t = sample_times[f]
+        fresh = False
+        if not (t >= lo and t < hi):
+            i, lo, hi, base, inv = segment_at(key_times, t, i)
+            fresh = True
         for j in range(j0, wp.min(j0 + jper, out.shape[1])):
-            if i != cached or jper != 1:
+            if fresh or jper != 1:
                 q = keys[i, j]
             out[f, j] = q
-        cached = i
 
 
 def _two_key_kernel(interp):
@@ -130,18 +155,21 @@ def _two_key_kernel(interp):
         g, h = wp.tid()
         last = keys.shape[0] - 1
         j0 = h * jper
-        cached = int(-1)
+        i, lo, hi, base, inv = int(0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
         q0 = keys[0, j0]
         q1 = q0
         for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
-            i, u64 = locate(key_times, sample_times[f], wp.max(cached, 0))
-            u = type(q0[3])(u64)
+            t = sample_times[f]
+            fresh = False
+            if not (t >= lo and t < hi):
+                i, lo, hi, base, inv = segment_at(key_times, t, i)
+                fresh = True
+            u = type(q0[3])((t - base) * inv)
             for j in range(j0, wp.min(j0 + jper, out.shape[1])):
-                if i != cached or jper != 1:
+                if fresh or jper != 1:
                     q0 = keys[i, j]
                     q1 = keys[wp.min(i + 1, last), j]
                 out[f, j] = interp(q0, q1, u)
-            cached = i
 
     return sample_two_keys
 
@@ -159,23 +187,26 @@ def _bezier_kernel(bezier):
         g, h = wp.tid()
         last = keys.shape[0] - 1
         j0 = h * jper
-        cached = int(-1)
+        i, lo, hi, base, inv = int(0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
         p0 = keys[0, j0]
         p1 = p0
         p2 = p0
         p3 = p0
         for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
-            i, u64 = locate(key_times, sample_times[f], wp.max(cached, 0))
-            u = type(p0[3])(u64)
+            t = sample_times[f]
+            fresh = False
+            if not (t >= lo and t < hi):
+                i, lo, hi, base, inv = segment_at(key_times, t, i)
+                fresh = True
+            u = type(p0[3])((t - base) * inv)
             i1 = wp.min(i + 1, last)
             for j in range(j0, wp.min(j0 + jper, out.shape[1])):
-                if i != cached or jper != 1:
+                if fresh or jper != 1:
                     p0 = keys[i, j]
                     p1 = handle_out[i, j]
                     p2 = handle_in[i1, j]
                     p3 = keys[i1, j]
                 out[f, j] = bezier(p0, p1, p2, p3, u)
-            cached = i
 
     return sample_bezier_segments
 
@@ -214,20 +245,23 @@ def sample_slerp_arc(
 ):
     g, h = wp.tid()
     j0 = h * jper
-    cached = int(-1)
+    i, lo, hi, base, inv = int(0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
     q0 = keys[0, j0]
     p = q0
     w = angle[0, j0]
     for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
-        i, u64 = locate(key_times, sample_times[f], wp.max(cached, 0))
-        u = type(w)(u64)
+        t = sample_times[f]
+        fresh = False
+        if not (t >= lo and t < hi):
+            i, lo, hi, base, inv = segment_at(key_times, t, i)
+            fresh = True
+        u = type(w)((t - base) * inv)
         for j in range(j0, wp.min(j0 + jper, out.shape[1])):
-            if i != cached or jper != 1:
+            if fresh or jper != 1:
                 q0 = keys[i, j]
                 p = perp[i, j]
                 w = angle[i, j]
             out[f, j] = q_slerp_arc(q0, p, w, u)
-        cached = i
 
 
 @wp.kernel
@@ -254,45 +288,57 @@ def bezier_arcs(
     angle[k, j] = wp.vector(w01, w12, w23)
 
 
-@wp.kernel
-def sample_bezier_arcs(
-    keys: wp.array2d(dtype=Any),
-    handle_out: wp.array2d(dtype=Any),
-    handle_in: wp.array2d(dtype=Any),
-    perp: wp.array3d(dtype=Any),
-    angle: wp.array2d(dtype=Any),
-    key_times: wp.array(dtype=wp.float64),
-    sample_times: wp.array(dtype=wp.float64),
-    fper: int,
-    jper: int,
-    out: wp.array2d(dtype=Any),
-):
-    g, h = wp.tid()
-    last = keys.shape[0] - 1
-    j0 = h * jper
-    cached = int(-1)
-    p0 = keys[0, j0]
-    p1 = p0
-    p2 = p0
-    r01 = p0
-    r12 = p0
-    r23 = p0
-    w = angle[0, j0]
-    for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
-        i, u64 = locate(key_times, sample_times[f], wp.max(cached, 0))
-        u = type(p0[3])(u64)
-        i1 = wp.min(i + 1, last)
-        for j in range(j0, wp.min(j0 + jper, out.shape[1])):
-            if i != cached or jper != 1:
-                p0 = keys[i, j]
-                p1 = handle_out[i, j]
-                p2 = handle_in[i1, j]
-                r01 = perp[i, j, 0]
-                r12 = perp[i, j, 1]
-                r23 = perp[i, j, 2]
-                w = angle[i, j]
-            out[f, j] = q_bezier_arcs(p0, p1, p2, r01, r12, r23, w, u)
-        cached = i
+def _bezier_arcs_kernel(bezier_arcs):
+    """The arc-table Bezier sampling kernel for one evaluation of its inner levels."""
+
+    @wp.kernel
+    def sample_bezier_arcs(
+        keys: wp.array2d(dtype=Any),
+        handle_out: wp.array2d(dtype=Any),
+        handle_in: wp.array2d(dtype=Any),
+        perp: wp.array3d(dtype=Any),
+        angle: wp.array2d(dtype=Any),
+        key_times: wp.array(dtype=wp.float64),
+        sample_times: wp.array(dtype=wp.float64),
+        fper: int,
+        jper: int,
+        out: wp.array2d(dtype=Any),
+    ):
+        g, h = wp.tid()
+        last = keys.shape[0] - 1
+        j0 = h * jper
+        i, lo, hi, base, inv = int(0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
+        p0 = keys[0, j0]
+        p1 = p0
+        p2 = p0
+        r01 = p0
+        r12 = p0
+        r23 = p0
+        w = angle[0, j0]
+        for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
+            t = sample_times[f]
+            fresh = False
+            if not (t >= lo and t < hi):
+                i, lo, hi, base, inv = segment_at(key_times, t, i)
+                fresh = True
+            u = type(p0[3])((t - base) * inv)
+            i1 = wp.min(i + 1, last)
+            for j in range(j0, wp.min(j0 + jper, out.shape[1])):
+                if fresh or jper != 1:
+                    p0 = keys[i, j]
+                    p1 = handle_out[i, j]
+                    p2 = handle_in[i1, j]
+                    r01 = perp[i, j, 0]
+                    r12 = perp[i, j, 1]
+                    r23 = perp[i, j, 2]
+                    w = angle[i, j]
+                out[f, j] = bezier_arcs(p0, p1, p2, r01, r12, r23, w, u)
+
+    return sample_bezier_arcs
+
+
+sample_bezier_arcs = _bezier_arcs_kernel(q_bezier_arcs)
+sample_bezier_arcs_full = _bezier_arcs_kernel(q_bezier_arcs_full)
 
 
 # ---------------------------------------------------------------- key preparation
@@ -582,7 +628,8 @@ def _declare_overloads():
             wp.overload(slerp_arcs, [Q2, Q2, A2(dtype=s)])
             wp.overload(sample_slerp_arc, [Q2, Q2, A2(dtype=s)] + T)
             wp.overload(bezier_arcs, [Q2, Q2, Q2, wp.array3d(dtype=q), A2(dtype=v)])
-            wp.overload(sample_bezier_arcs, [Q2, Q2, Q2, wp.array3d(dtype=q), A2(dtype=v)] + T)
+            for k in (sample_bezier_arcs, sample_bezier_arcs_full):
+                wp.overload(k, [Q2, Q2, Q2, wp.array3d(dtype=q), A2(dtype=v)] + T)
             wp.overload(sample_bezier_poly, [Q2, Q2, Q2] + T)
         wp.overload(normalize_keys, [Q2, Q2, i32])
         wp.overload(to_float64, [S1, f64])

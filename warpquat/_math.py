@@ -300,16 +300,25 @@ def q_slerp_arc(q0: Any, perp: Any, w: Any, t: Any):
     return q0 * (type(t)(1.0) - type(t)(2.0) * s * s) + perp * (type(t)(2.0) * s * c)
 
 
-@wp.func
-def q_bezier_arcs(p0: Any, p1: Any, p2: Any, perp01: Any, perp12: Any, perp23: Any, w: Any, t: Any):
+def bezier_arcs_with(inner):
     """q_bezier with the first de Casteljau level from per-segment arc constants (its three
-    SLERPs have fixed ends) and polynomial SLERPs for the two levels whose ends move."""
-    p01 = q_slerp_arc(p0, perp01, w[0], t)
-    p11 = q_slerp_arc(p1, perp12, w[1], t)
-    p21 = q_slerp_arc(p2, perp23, w[2], t)
-    p02 = q_slerp_near(p01, p11, t)
-    p12 = q_slerp_near(p11, p21, t)
-    return q_slerp_near(p02, p12, t)
+    SLERPs have fixed ends) and the SLERP `inner` for the two levels whose ends move."""
+
+    @wp.func
+    def bezier_arcs(p0: Any, p1: Any, p2: Any, perp01: Any, perp12: Any, perp23: Any, w: Any, t: Any):
+        p01 = q_slerp_arc(p0, perp01, w[0], t)
+        p11 = q_slerp_arc(p1, perp12, w[1], t)
+        p21 = q_slerp_arc(p2, perp23, w[2], t)
+        return inner(inner(p01, p11, t), inner(p11, p21, t), t)
+
+    return bezier_arcs
+
+
+#: inner levels by q_slerp_near (four series terms while the ends lie within 14 degrees:
+#: the CPU's choice) or by q_slerp_poly (eight terms everywhere: on a GPU, where a warp
+#: whose threads take both of q_slerp_near's branches pays for both)
+q_bezier_arcs = bezier_arcs_with(q_slerp_near)
+q_bezier_arcs_full = bezier_arcs_with(q_slerp_poly)
 
 
 @wp.func

@@ -43,7 +43,7 @@ _SAMPLE_KERNELS = {
 ARC_DENSITY = 4
 #: frames x joints per kernel thread
 CPU_BLOCK = (1, 256)
-CUDA_BLOCK = (16, 1)
+CUDA_BLOCK = (32, 1)
 #: below this many samples a CPU launch is not split over threads
 _MIN_SAMPLES_PER_THREAD = 65_536
 
@@ -152,8 +152,9 @@ class Sampler:
     block : (int, int), optional, keyword-only
         Frames x joints that one kernel thread writes. Default (1, 256) on the CPU, where a
         thread then writes a contiguous run of one frame (2.1x over one sample a thread),
-        and (16, 1) on CUDA, where a thread walks 16 frames of one joint and neighbouring
-        threads still write neighbouring joints (1.4x on an H100; BENCHMARKS.md).
+        and (32, 1) on CUDA, where a thread walks 32 frames of one joint, keeping that
+        joint's segment data in registers, and neighbouring threads still write
+        neighbouring joints (BENCHMARKS.md has the measurements).
     check_keys : bool, keyword-only
         False skips the NaN/inf/zero checks and the normalisation of NumPy keys, for
         callers that did both already (usd_io's reader does); like scipy's check_finite,
@@ -223,6 +224,9 @@ class Sampler:
         if not (len(block) == 2 and all(isinstance(b, int) and b >= 1 for b in block)):
             raise ValueError(f"block must be two positive integers (frames, joints) per thread; got {block!r}")
         self.block = tuple(block)
+        # the arc Bezier's inner levels: four series terms where they suffice on the CPU,
+        # eight everywhere on CUDA (a warp that takes both branches pays for both)
+        self._bezier_inner = "full" if self.device.is_cuda else "near"
         self.key_count, self.joint_count = self._keys.shape
         self._key_times = _times_on_device(key_times, "key_times", self.device, strictly_increasing=True)
         if self._key_times.shape[0] != self.key_count:
@@ -339,7 +343,9 @@ class Sampler:
             wp.launch(K.sample_held, dim=dim, inputs=[self._keys] + rest, device=d)
             return
         if arcs is not None:
-            kernel = K.sample_bezier_arcs if self.method == "bezier" else K.sample_slerp_arc
+            kernel = K.sample_slerp_arc
+            if self.method == "bezier":
+                kernel = K.sample_bezier_arcs_full if self._bezier_inner == "full" else K.sample_bezier_arcs
             wp.launch(kernel, dim=dim, inputs=list(arcs) + rest, device=d)
             return
         kernel = _SAMPLE_KERNELS[(self.method, self.slerp_form == "polynomial" and self.method in ("slerp", "bezier"))]
