@@ -137,7 +137,7 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
                     continue
                 thread_counts = [None] if is_cuda or method in ("held", "nlerp") or form not in ("arc", "polynomial") else [1, None]
                 # on CUDA, also threads that write several consecutive frames of one joint
-                blocks = [None] + ([(16, 1), (64, 1)] if is_cuda and form in ("arc", "auto") else [])
+                blocks = [None] + ([(32, 1), (128, 1)] if is_cuda and form in ("arc", "auto") else [])
                 for threads, block in [(t, b) for t in thread_counts for b in blocks]:
                     sampler = wq.Sampler(k, key_times, method=method, device=device, slerp_form=form, threads=threads,
                                          block=block)
@@ -152,19 +152,26 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
                     add(label, method, np.dtype(dtype).name, seconds, err)
                     del out
         if (is_cuda or extra_at != (1_024, 100_000)) and (joints, frames) == extra_at:
-            # the Bezier's inner levels as on the CPU (four terms where they suffice), and
-            # smooth keys, where every inner SLERP takes the short branch
+            # what the defaults were chosen against: segment data reloaded for every sample
+            # instead of kept in registers; the arc Bezier's inner levels with four series
+            # terms where they suffice ("near", the CPU's) or eight everywhere ("full");
+            # and smooth keys, where every inner SLERP of the Bezier takes the short branch
             smooth = make_data(np.random.default_rng(7), joints, frames, smooth=True)
-            for label, method, data, inner in [("warpquat arc, 4-term inner", "bezier", (keys, key_times), "near"),
-                                               ("warpquat, smooth keys", "slerp", smooth[:2], None),
-                                               ("warpquat, smooth keys", "bezier", smooth[:2], None),
-                                               ("warpquat 4-term, smooth keys", "bezier", smooth[:2], "near")]:
-                sampler = wq.Sampler(data[0], data[1], method=method, device=device)
+            variants = [("nlerp", "wild", None, False), ("slerp", "wild", None, False)]
+            variants += [("bezier", data, inner, cache) for data in ("wild", "smooth") for inner in ("near", "full")
+                         for cache in (True, False)]
+            variants.insert(2, ("slerp", "smooth", None, True))
+            for method, data, inner, cache in variants:
+                k, kt = (keys, key_times) if data == "wild" else smooth[:2]
+                sampler = wq.Sampler(k, kt, method=method, device=device)
                 if inner is not None:
                     sampler._bezier_inner = inner
+                sampler._cache_segments = cache
+                label = "warpquat" + (f" {inner}" if inner else "") + ("" if cache else " reload") + \
+                    (", smooth" if data == "smooth" else "")
                 out = wp.empty((frames, joints), dtype=wp.quatf, device=device)
                 seconds = median_time(lambda: sampler.sample_device(st, out), sync, repeats, min_seconds=min_seconds)
-                add(label, method, "float32", seconds, accuracy(sampler, data[0], data[1], sample_times, method, np.float32))
+                add(label, method, "float32", seconds, accuracy(sampler, k, kt, sample_times, method, np.float32))
                 del out
         if dtype == np.float32 and is_cuda:
             # the hardware's own write: cudaMemset of the same output (what no kernel beats)

@@ -220,6 +220,14 @@ def test_frames_of_one_thread_cross_segments_correctly(rng, method, form):
     key_times = np.cumsum(rng.uniform(0.5, 2, 12))
     ramp = np.linspace(key_times[0] - 1, key_times[-1] + 1, 300)
     times = np.concatenate([ramp, ramp[::-1], rng.uniform(key_times[0], key_times[-1], 100), key_times])
-    got = wq.Sampler(keys, key_times, method=method, device="cpu", block=(16, 1), slerp_form=form, threads=1)(times)
+    sampler = wq.Sampler(keys, key_times, method=method, device="cpu", block=(16, 1), slerp_form=form, threads=1)
+    got = sampler(times)
     ref = R.sample(keys.astype(np.float64), key_times, times, method=method)
     assert R.rotation_angle(got, ref).max() < (1e-5 if method == "bezier" else 2e-6)
+    # the kernels the benchmark compares: segment data reloaded every sample (same bits),
+    # and the arc Bezier's inner levels with eight series terms everywhere (CUDA's choice)
+    sampler._cache_segments = False
+    np.testing.assert_array_equal(sampler(times), got)
+    if method == "bezier" and form == "arc":
+        sampler._bezier_inner = "full"
+        assert R.rotation_angle(sampler(times), ref).max() < 1e-5

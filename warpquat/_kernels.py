@@ -83,9 +83,9 @@ def locate(key_times: wp.array(dtype=wp.float64), t: wp.float64, hint: int):
 
 @wp.func
 def segment_at(key_times: wp.array(dtype=wp.float64), t: wp.float64, hint: int):
-    """(i, lo, hi, base, inv) for time t: the key i at or before it (clamped), the time
-    range [lo, hi) over which that answer holds, and the fraction of the way to the next
-    key as u = (t - base) * inv there (inv = 0 where the first or last key is held).
+    """(i, lo, hi, inv) for time t: the key i at or before it (clamped), the time range
+    [lo, hi) over which that answer holds, and the fraction of the way to the next key as
+    u = (t - lo) * inv there (inv = 0 where the first or last key is held).
 
     A sampling thread keeps the range and calls this again only when a frame leaves it:
     per sample it then does two comparisons, a subtraction and a multiplication.
@@ -94,11 +94,11 @@ def segment_at(key_times: wp.array(dtype=wp.float64), t: wp.float64, hint: int):
     big = wp.float64(1.0e300)
     zero = wp.float64(0.0)
     if t >= key_times[last]:
-        return last, key_times[last], big, key_times[last], zero
+        return last, key_times[last], big, zero
     if not (t >= key_times[0]):
-        return 0, -big, key_times[0], key_times[0], zero
+        return 0, -big, key_times[0], zero
     i, u = locate(key_times, t, hint)
-    return i, key_times[i], key_times[i + 1], key_times[i], wp.float64(1.0) / (key_times[i + 1] - key_times[i])
+    return i, key_times[i], key_times[i + 1], wp.float64(1.0) / (key_times[i + 1] - key_times[i])
 
 
 @wp.kernel
@@ -119,7 +119,7 @@ def segments(
 # Every sampling kernel takes a block of frames x joints per thread (fper, jper) and finds
 # its frames' segments itself (segment_at, again only when a frame leaves the last one's
 # time range). The host picks (1, 256) on the CPU, where a thread writes a contiguous run
-# of one frame, and (32, 1) on CUDA, where neighbouring threads still write neighbouring
+# of one frame, and (64, 1) on CUDA, where neighbouring threads still write neighbouring
 # joints and a thread keeps its joint's segment data in registers (`fresh`: reloaded only
 # when the segment changes).
 @wp.kernel
@@ -129,13 +129,13 @@ def sample_held(
 ):
     g, h = wp.tid()
     j0 = h * jper
-    i, lo, hi, base, inv = int(0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
+    i, lo, hi, inv = int(0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
     q = keys[0, j0]
     for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
         t = sample_times[f]
         fresh = False
         if not (t >= lo and t < hi):
-            i, lo, hi, base, inv = segment_at(key_times, t, i)
+            i, lo, hi, inv = segment_at(key_times, t, i)
             fresh = True
         for j in range(j0, wp.min(j0 + jper, out.shape[1])):
             if fresh or jper != 1:
@@ -143,9 +143,10 @@ def sample_held(
             out[f, j] = q
 
 
-def _two_key_kernel(interp):
+def _two_key_kernel(interp, cache: bool = True):
     """A sampling kernel for a two-key interpolation `interp(q0, q1, t)` (a closure: one
-    kernel per function, the body written once)."""
+    kernel per function, the body written once). cache=False reloads the keys for every
+    sample (fewer registers live across frames), for the benchmark's comparison."""
 
     @wp.kernel
     def sample_two_keys(
@@ -155,18 +156,18 @@ def _two_key_kernel(interp):
         g, h = wp.tid()
         last = keys.shape[0] - 1
         j0 = h * jper
-        i, lo, hi, base, inv = int(0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
+        i, lo, hi, inv = int(0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
         q0 = keys[0, j0]
         q1 = q0
         for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
             t = sample_times[f]
             fresh = False
             if not (t >= lo and t < hi):
-                i, lo, hi, base, inv = segment_at(key_times, t, i)
+                i, lo, hi, inv = segment_at(key_times, t, i)
                 fresh = True
-            u = type(q0[3])((t - base) * inv)
+            u = type(q0[3])((t - lo) * inv)
             for j in range(j0, wp.min(j0 + jper, out.shape[1])):
-                if fresh or jper != 1:
+                if wp.static(not cache) or fresh or jper != 1:
                     q0 = keys[i, j]
                     q1 = keys[wp.min(i + 1, last), j]
                 out[f, j] = interp(q0, q1, u)
@@ -187,7 +188,7 @@ def _bezier_kernel(bezier):
         g, h = wp.tid()
         last = keys.shape[0] - 1
         j0 = h * jper
-        i, lo, hi, base, inv = int(0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
+        i, lo, hi, inv = int(0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
         p0 = keys[0, j0]
         p1 = p0
         p2 = p0
@@ -196,9 +197,9 @@ def _bezier_kernel(bezier):
             t = sample_times[f]
             fresh = False
             if not (t >= lo and t < hi):
-                i, lo, hi, base, inv = segment_at(key_times, t, i)
+                i, lo, hi, inv = segment_at(key_times, t, i)
                 fresh = True
-            u = type(p0[3])((t - base) * inv)
+            u = type(p0[3])((t - lo) * inv)
             i1 = wp.min(i + 1, last)
             for j in range(j0, wp.min(j0 + jper, out.shape[1])):
                 if fresh or jper != 1:
@@ -213,6 +214,7 @@ def _bezier_kernel(bezier):
 
 sample_lerp = _two_key_kernel(q_lerp)
 sample_nlerp = _two_key_kernel(q_nlerp)
+sample_nlerp_nocache = _two_key_kernel(q_nlerp, cache=False)
 sample_slerp = _two_key_kernel(q_slerp)
 sample_slerp_poly = _two_key_kernel(q_slerp_poly)
 sample_bezier = _bezier_kernel(q_bezier)
@@ -232,36 +234,45 @@ def slerp_arcs(keys: wp.array2d(dtype=Any), perp: wp.array2d(dtype=Any), angle: 
         angle[k, j] = w - w
 
 
-@wp.kernel
-def sample_slerp_arc(
-    keys: wp.array2d(dtype=Any),
-    perp: wp.array2d(dtype=Any),
-    angle: wp.array2d(dtype=Any),
-    key_times: wp.array(dtype=wp.float64),
-    sample_times: wp.array(dtype=wp.float64),
-    fper: int,
-    jper: int,
-    out: wp.array2d(dtype=Any),
-):
-    g, h = wp.tid()
-    j0 = h * jper
-    i, lo, hi, base, inv = int(0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
-    q0 = keys[0, j0]
-    p = q0
-    w = angle[0, j0]
-    for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
-        t = sample_times[f]
-        fresh = False
-        if not (t >= lo and t < hi):
-            i, lo, hi, base, inv = segment_at(key_times, t, i)
-            fresh = True
-        u = type(w)((t - base) * inv)
-        for j in range(j0, wp.min(j0 + jper, out.shape[1])):
-            if fresh or jper != 1:
-                q0 = keys[i, j]
-                p = perp[i, j]
-                w = angle[i, j]
-            out[f, j] = q_slerp_arc(q0, p, w, u)
+def _slerp_arc_kernel(cache: bool = True):
+    """The arc-table SLERP sampling kernel (cache: as for _two_key_kernel)."""
+
+    @wp.kernel
+    def sample_slerp_arc(
+        keys: wp.array2d(dtype=Any),
+        perp: wp.array2d(dtype=Any),
+        angle: wp.array2d(dtype=Any),
+        key_times: wp.array(dtype=wp.float64),
+        sample_times: wp.array(dtype=wp.float64),
+        fper: int,
+        jper: int,
+        out: wp.array2d(dtype=Any),
+    ):
+        g, h = wp.tid()
+        j0 = h * jper
+        i, lo, hi, inv = int(0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
+        q0 = keys[0, j0]
+        p = q0
+        w = angle[0, j0]
+        for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
+            t = sample_times[f]
+            fresh = False
+            if not (t >= lo and t < hi):
+                i, lo, hi, inv = segment_at(key_times, t, i)
+                fresh = True
+            u = type(w)((t - lo) * inv)
+            for j in range(j0, wp.min(j0 + jper, out.shape[1])):
+                if wp.static(not cache) or fresh or jper != 1:
+                    q0 = keys[i, j]
+                    p = perp[i, j]
+                    w = angle[i, j]
+                out[f, j] = q_slerp_arc(q0, p, w, u)
+
+    return sample_slerp_arc
+
+
+sample_slerp_arc = _slerp_arc_kernel()
+sample_slerp_arc_nocache = _slerp_arc_kernel(cache=False)
 
 
 @wp.kernel
@@ -288,8 +299,9 @@ def bezier_arcs(
     angle[k, j] = wp.vector(w01, w12, w23)
 
 
-def _bezier_arcs_kernel(bezier_arcs):
-    """The arc-table Bezier sampling kernel for one evaluation of its inner levels."""
+def _bezier_arcs_kernel(bezier_arcs, cache: bool = True):
+    """The arc-table Bezier sampling kernel for one evaluation of its inner levels (cache:
+    as for _two_key_kernel)."""
 
     @wp.kernel
     def sample_bezier_arcs(
@@ -307,7 +319,7 @@ def _bezier_arcs_kernel(bezier_arcs):
         g, h = wp.tid()
         last = keys.shape[0] - 1
         j0 = h * jper
-        i, lo, hi, base, inv = int(0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
+        i, lo, hi, inv = int(0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
         p0 = keys[0, j0]
         p1 = p0
         p2 = p0
@@ -319,12 +331,12 @@ def _bezier_arcs_kernel(bezier_arcs):
             t = sample_times[f]
             fresh = False
             if not (t >= lo and t < hi):
-                i, lo, hi, base, inv = segment_at(key_times, t, i)
+                i, lo, hi, inv = segment_at(key_times, t, i)
                 fresh = True
-            u = type(p0[3])((t - base) * inv)
+            u = type(p0[3])((t - lo) * inv)
             i1 = wp.min(i + 1, last)
             for j in range(j0, wp.min(j0 + jper, out.shape[1])):
-                if fresh or jper != 1:
+                if wp.static(not cache) or fresh or jper != 1:
                     p0 = keys[i, j]
                     p1 = handle_out[i, j]
                     p2 = handle_in[i1, j]
@@ -339,6 +351,8 @@ def _bezier_arcs_kernel(bezier_arcs):
 
 sample_bezier_arcs = _bezier_arcs_kernel(q_bezier_arcs)
 sample_bezier_arcs_full = _bezier_arcs_kernel(q_bezier_arcs_full)
+sample_bezier_arcs_nocache = _bezier_arcs_kernel(q_bezier_arcs, cache=False)
+sample_bezier_arcs_full_nocache = _bezier_arcs_kernel(q_bezier_arcs_full, cache=False)
 
 
 # ---------------------------------------------------------------- key preparation
@@ -626,9 +640,12 @@ def _declare_overloads():
         if s is wp.float32:  # the polynomial SLERP is a float32 algorithm
             wp.overload(sample_slerp_poly, [Q2] + T)
             wp.overload(slerp_arcs, [Q2, Q2, A2(dtype=s)])
-            wp.overload(sample_slerp_arc, [Q2, Q2, A2(dtype=s)] + T)
+            for k in (sample_slerp_arc, sample_slerp_arc_nocache):
+                wp.overload(k, [Q2, Q2, A2(dtype=s)] + T)
+            wp.overload(sample_nlerp_nocache, [Q2] + T)
             wp.overload(bezier_arcs, [Q2, Q2, Q2, wp.array3d(dtype=q), A2(dtype=v)])
-            for k in (sample_bezier_arcs, sample_bezier_arcs_full):
+            for k in (sample_bezier_arcs, sample_bezier_arcs_full, sample_bezier_arcs_nocache,
+                      sample_bezier_arcs_full_nocache):
                 wp.overload(k, [Q2, Q2, Q2, wp.array3d(dtype=q), A2(dtype=v)] + T)
             wp.overload(sample_bezier_poly, [Q2, Q2, Q2] + T)
         wp.overload(normalize_keys, [Q2, Q2, i32])

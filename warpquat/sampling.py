@@ -39,11 +39,20 @@ _SAMPLE_KERNELS = {
     ("bezier", False): K.sample_bezier,
     ("bezier", True): K.sample_bezier_poly,
 }
+# (method, Bezier inner levels, keep segment data in registers) -> arc-table kernel
+_ARC_KERNELS = {
+    ("slerp", None, True): K.sample_slerp_arc,
+    ("slerp", None, False): K.sample_slerp_arc_nocache,
+    ("bezier", "near", True): K.sample_bezier_arcs,
+    ("bezier", "full", True): K.sample_bezier_arcs_full,
+    ("bezier", "near", False): K.sample_bezier_arcs_nocache,
+    ("bezier", "full", False): K.sample_bezier_arcs_full_nocache,
+}
 #: frames per key from which "auto" float32 slerp switches to the arc tables
 ARC_DENSITY = 4
 #: frames x joints per kernel thread
 CPU_BLOCK = (1, 256)
-CUDA_BLOCK = (32, 1)
+CUDA_BLOCK = (64, 1)
 #: below this many samples a CPU launch is not split over threads
 _MIN_SAMPLES_PER_THREAD = 65_536
 
@@ -152,7 +161,7 @@ class Sampler:
     block : (int, int), optional, keyword-only
         Frames x joints that one kernel thread writes. Default (1, 256) on the CPU, where a
         thread then writes a contiguous run of one frame (2.1x over one sample a thread),
-        and (32, 1) on CUDA, where a thread walks 32 frames of one joint, keeping that
+        and (64, 1) on CUDA, where a thread walks 64 frames of one joint, keeping that
         joint's segment data in registers, and neighbouring threads still write
         neighbouring joints (BENCHMARKS.md has the measurements).
     check_keys : bool, keyword-only
@@ -227,6 +236,9 @@ class Sampler:
         # the arc Bezier's inner levels: four series terms where they suffice on the CPU,
         # eight everywhere on CUDA (a warp that takes both branches pays for both)
         self._bezier_inner = "full" if self.device.is_cuda else "near"
+        # a CUDA thread keeps its joint's segment data in registers across its frames (the
+        # benchmark compares reloading them every sample; float32 nlerp and arc kernels)
+        self._cache_segments = True
         self.key_count, self.joint_count = self._keys.shape
         self._key_times = _times_on_device(key_times, "key_times", self.device, strictly_increasing=True)
         if self._key_times.shape[0] != self.key_count:
@@ -343,12 +355,13 @@ class Sampler:
             wp.launch(K.sample_held, dim=dim, inputs=[self._keys] + rest, device=d)
             return
         if arcs is not None:
-            kernel = K.sample_slerp_arc
-            if self.method == "bezier":
-                kernel = K.sample_bezier_arcs_full if self._bezier_inner == "full" else K.sample_bezier_arcs
+            kernel = _ARC_KERNELS[(self.method, self._bezier_inner if self.method == "bezier" else None,
+                                   self._cache_segments)]
             wp.launch(kernel, dim=dim, inputs=list(arcs) + rest, device=d)
             return
         kernel = _SAMPLE_KERNELS[(self.method, self.slerp_form == "polynomial" and self.method in ("slerp", "bezier"))]
+        if self.method == "nlerp" and not self._cache_segments:
+            kernel = K.sample_nlerp_nocache
         keys = list(self.handles) if self.method == "bezier" else [self._keys]
         wp.launch(kernel, dim=dim, inputs=keys + rest, device=d)
 
