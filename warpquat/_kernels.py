@@ -101,6 +101,17 @@ def segment_at(key_times: wp.array(dtype=wp.float64), t: wp.float64, hint: int):
     return i, key_times[i], key_times[i + 1], wp.float64(1.0) / (key_times[i + 1] - key_times[i])
 
 
+@wp.func
+def advance(key_times: wp.array(dtype=wp.float64), t: wp.float64, i: int, lo: wp.float64, hi: wp.float64,
+            inv: wp.float64):
+    """A sampling thread's segment state (i, lo, hi, inv) for its next frame's time t, and
+    whether it changed (then the thread reloads its joint's segment data)."""
+    if t >= lo and t < hi:
+        return i, lo, hi, inv, False
+    i, lo, hi, inv = segment_at(key_times, t, i)
+    return i, lo, hi, inv, True
+
+
 @wp.kernel
 def segments(
     key_times: wp.array(dtype=wp.float64),
@@ -133,10 +144,7 @@ def sample_held(
     q = keys[0, j0]
     for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
         t = sample_times[f]
-        fresh = False
-        if not (t >= lo and t < hi):
-            i, lo, hi, inv = segment_at(key_times, t, i)
-            fresh = True
+        i, lo, hi, inv, fresh = advance(key_times, t, i, lo, hi, inv)
         for j in range(j0, wp.min(j0 + jper, out.shape[1])):
             if fresh or jper != 1:
                 q = keys[i, j]
@@ -161,10 +169,7 @@ def _two_key_kernel(interp, cache: bool = True):
         q1 = q0
         for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
             t = sample_times[f]
-            fresh = False
-            if not (t >= lo and t < hi):
-                i, lo, hi, inv = segment_at(key_times, t, i)
-                fresh = True
+            i, lo, hi, inv, fresh = advance(key_times, t, i, lo, hi, inv)
             u = type(q0[3])((t - lo) * inv)
             for j in range(j0, wp.min(j0 + jper, out.shape[1])):
                 if wp.static(not cache) or fresh or jper != 1:
@@ -195,10 +200,7 @@ def _bezier_kernel(bezier):
         p3 = p0
         for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
             t = sample_times[f]
-            fresh = False
-            if not (t >= lo and t < hi):
-                i, lo, hi, inv = segment_at(key_times, t, i)
-                fresh = True
+            i, lo, hi, inv, fresh = advance(key_times, t, i, lo, hi, inv)
             u = type(p0[3])((t - lo) * inv)
             i1 = wp.min(i + 1, last)
             for j in range(j0, wp.min(j0 + jper, out.shape[1])):
@@ -256,10 +258,7 @@ def _slerp_arc_kernel(cache: bool = True):
         w = angle[0, j0]
         for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
             t = sample_times[f]
-            fresh = False
-            if not (t >= lo and t < hi):
-                i, lo, hi, inv = segment_at(key_times, t, i)
-                fresh = True
+            i, lo, hi, inv, fresh = advance(key_times, t, i, lo, hi, inv)
             u = type(w)((t - lo) * inv)
             for j in range(j0, wp.min(j0 + jper, out.shape[1])):
                 if wp.static(not cache) or fresh or jper != 1:
@@ -329,10 +328,7 @@ def _bezier_arcs_kernel(bezier_arcs, cache: bool = True):
         w = angle[0, j0]
         for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
             t = sample_times[f]
-            fresh = False
-            if not (t >= lo and t < hi):
-                i, lo, hi, inv = segment_at(key_times, t, i)
-                fresh = True
+            i, lo, hi, inv, fresh = advance(key_times, t, i, lo, hi, inv)
             u = type(p0[3])((t - lo) * inv)
             i1 = wp.min(i + 1, last)
             for j in range(j0, wp.min(j0 + jper, out.shape[1])):
