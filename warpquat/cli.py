@@ -31,6 +31,8 @@ OUTPUT is INPUT with only those time samples and framesPerSecond changed; everyt
 else (prims, attributes, relationships, metadata, variants, sublayers) is kept. The
 format follows OUTPUT's extension (.usda, .usdc, .usdz; .usd keeps the input's). The
 write is atomic and the input is never modified (OUTPUT = INPUT needs --in-place).
+Outputs of over 1 GiB of samples (huge rigs) are written as USD value clips in a folder
+beside OUTPUT, in bounded memory; see --clip-frames.
 """
 
 METHOD_HELP = {
