@@ -253,6 +253,7 @@ def main(argv=None) -> int:
     parser.add_argument("--no-peers", action="store_true")
     parser.add_argument("--json", type=Path, help="write every row here")
     parser.add_argument("--stream", metavar="JxF", help="also stream J joints x F frames in chunks (e.g. 10000x1000000)")
+    parser.add_argument("--sizes", metavar="JxF,...", help="only these sizes (e.g. 1024x100000)")
     args = parser.parse_args(argv)
     rng = np.random.default_rng(1)
     devices = []
@@ -266,6 +267,8 @@ def main(argv=None) -> int:
     all_rows, rooflines = [], []
     for device in devices:
         sizes = GPU_SIZES if (device.is_cuda or args.full) else CPU_SIZES
+        if args.sizes:
+            sizes = [tuple(int(x) for x in s.lower().split("x")) for s in args.sizes.split(",")]
         dtypes = (np.float32,) if device.is_cuda else (np.float32, np.float64)
         rows, roof = bench_device(device, sizes, args.repeats, rng, dtypes=dtypes, with_peers=not args.no_peers,
                                   log=lambda s: print(s, flush=True))
