@@ -119,3 +119,50 @@ def test_memory_stays_bounded_by_a_clip(tmp_path):
         peaks[frames] = int(done.stdout.split()[-1]) * 1024
     rotations = 3001 * 2000 * 16
     assert peaks["0"] - peaks["200"] > rotations  # one layer holds every sample (and a copy); clips do not
+
+
+@pytest.mark.parametrize("name", ["CesiumMan.usdz", "skeleton_66_joints.usda"])
+def test_shared_files_in_clips_resolve_like_one_layer(name, tmp_path):
+    """Real files (a .usdz package in, .usdc out; uneven keys): clips of 7 frames."""
+    from .conftest import shared_file
+
+    src = shared_file("usd", name)
+    one, clipped = tmp_path / "one.usdc", tmp_path / "clipped.usdc"
+    assert main(["resample", str(src), str(one), "--fps", "60", "--device", "cpu", "--clip-frames", "0", "-q"]) == 0
+    assert main(["resample", str(src), str(clipped), "--fps", "60", "--device", "cpu", "--clip-frames", "7", "-q"]) == 0
+    stage = Usd.Stage.Open(str(one))
+    anims = [p for p in stage.Traverse() if p.GetTypeName() == "SkelAnimation"]
+    assert anims
+    for prim in anims:
+        for attr in prim.GetAttributes():
+            times = attr.GetTimeSamples()
+            if len(times) < 2:
+                continue
+            between = (np.asarray(times[:-1]) + np.asarray(times[1:])) / 2
+            for at in (times, between):
+                np.testing.assert_array_equal(usd_values(clipped, prim.GetPath(), attr.GetName(), at),
+                                              usd_values(one, prim.GetPath(), attr.GetName(), at))
+
+
+def test_several_animations_with_their_own_times_in_clips(tmp_path, rng):
+    from pxr import UsdSkel, Vt
+
+    src = tmp_path / "crowd.usda"
+    stage = Usd.Stage.CreateNew(str(src))
+    stage.SetTimeCodesPerSecond(24)
+    specs = {"/A": (np.arange(6.0) * 20, 3), "/B": (np.array([5.0, 30.0, 31.0, 90.0]), 4)}
+    for path, (times, joints) in specs.items():
+        anim = UsdSkel.Animation.Define(stage, path)
+        anim.GetJointsAttr().Set([f"j{i}" for i in range(joints)])
+        for t in times:
+            anim.GetRotationsAttr().Set(Vt.QuatfArray.FromNumpy(random_unit_quats(rng, (joints,), np.float32)), float(t))
+    stage.GetRootLayer().Save()
+    one, clipped = tmp_path / "one.usda", tmp_path / "clipped.usda"
+    for out, frames in ((one, "0"), (clipped, "25")):
+        assert main(["resample", str(src), str(out), "--fps", "60", "--method", "bezier", "--device", "cpu",
+                     "--clip-frames", frames, "-q"]) == 0
+    for path, (times, _) in specs.items():
+        at = np.linspace(times[0] - 1, times[-1] + 1, 777)
+        np.testing.assert_array_equal(usd_values(clipped, path, "rotations", at), usd_values(one, path, "rotations", at))
+    folder = next(p for p in tmp_path.iterdir() if p.name.startswith("clipped.clips-"))
+    assert {p.name[:3] for p in folder.glob("*.usdc")} == {"000", "001"}
