@@ -51,12 +51,33 @@ OP_LERP, OP_NLERP, OP_SLERP, OP_SLERP_POWER, OP_POW = 0, 1, 2, 3, 4
 
 # ---------------------------------------------------------------- segment lookup
 @wp.func
+def interval_of(key_times: wp.array(dtype=wp.float64), t: wp.float64, hint: int):
+    """The i with key_times[i] <= t < key_times[i + 1], for t inside the key range.
+
+    `hint` is the previous frame's interval: sorted sample times usually stay in it or
+    move to the next, so the binary search runs only on a jump.
+    """
+    last = key_times.shape[0] - 1
+    lo = wp.clamp(hint, 0, last - 1)
+    if not (key_times[lo] <= t and t < key_times[lo + 1]):
+        lo = wp.min(lo + 1, last - 1)
+        if not (key_times[lo] <= t and t < key_times[lo + 1]):
+            lo = int(0)
+            hi = last
+            while hi - lo > 1:
+                mid = (lo + hi) // 2
+                if key_times[mid] <= t:
+                    lo = mid
+                else:
+                    hi = mid
+    return lo
+
+
+@wp.func
 def locate(key_times: wp.array(dtype=wp.float64), t: wp.float64, hint: int):
     """(i, u): the key at or before t (clamped) and the fraction of the way to the next.
 
     Before the first key: key 0, fraction 0; at or after the last: key K-1, fraction 0.
-    `hint` is the previous frame's segment: sorted sample times usually stay in it or
-    move to the next, so the binary search runs only on a jump.
     """
     last = key_times.shape[0] - 1
     i = int(0)
@@ -64,19 +85,7 @@ def locate(key_times: wp.array(dtype=wp.float64), t: wp.float64, hint: int):
     if t >= key_times[last]:
         i = last
     elif t > key_times[0]:
-        lo = wp.clamp(hint, 0, last - 1)
-        if not (key_times[lo] <= t and t < key_times[lo + 1]):
-            lo = wp.min(lo + 1, last - 1)
-            if not (key_times[lo] <= t and t < key_times[lo + 1]):
-                lo = int(0)
-                hi = last
-                while hi - lo > 1:
-                    mid = (lo + hi) // 2
-                    if key_times[mid] <= t:
-                        lo = mid
-                    else:
-                        hi = mid
-        i = lo
+        i = interval_of(key_times, t, hint)
         u = (t - key_times[i]) / (key_times[i + 1] - key_times[i])
     return i, u
 
@@ -97,7 +106,7 @@ def segment_at(key_times: wp.array(dtype=wp.float64), t: wp.float64, hint: int):
         return last, key_times[last], big, zero
     if not (t >= key_times[0]):
         return 0, -big, key_times[0], zero
-    i, u = locate(key_times, t, hint)
+    i = interval_of(key_times, t, hint)
     return i, key_times[i], key_times[i + 1], wp.float64(1.0) / (key_times[i + 1] - key_times[i])
 
 
