@@ -75,19 +75,22 @@ def _plan(anim_file: AnimationFile, fps: float):
     return plan
 
 
+def _row_bytes(anim, names) -> int:
+    """Bytes of one output frame of the animation's resampled tracks."""
+    return sum(anim.tracks[n].values.shape[1] * _TRACK_BYTES[n] for n in names)
+
+
 def resampled_bytes(anim_file: AnimationFile, fps: float) -> int:
     """Bytes of resampled time samples that resampling `anim_file` to `fps` produces."""
-    return sum(times.size * anim.tracks[n].values.shape[1] * _TRACK_BYTES[n]
-               for anim, times, names in _plan(anim_file, fps) for n in names)
+    return sum(times.size * _row_bytes(anim, names) for anim, times, names in _plan(anim_file, fps))
 
 
 def auto_clip_frames(anim_file: AnimationFile, fps: float) -> int:
     """0 (one layer) below AUTO_CLIP_BYTES of output, else frames for clips of ~CLIP_BYTES."""
     plan = _plan(anim_file, fps)
-    total = resampled_bytes(anim_file, fps)
-    if total <= AUTO_CLIP_BYTES or not plan:
+    if sum(times.size * _row_bytes(anim, names) for anim, times, names in plan) <= AUTO_CLIP_BYTES:
         return 0
-    row = max(sum(anim.tracks[n].values.shape[1] * _TRACK_BYTES[n] for n in names) for anim, _, names in plan)
+    row = max(_row_bytes(anim, names) for anim, _, names in plan)
     return max(2, CLIP_BYTES // max(row, 1))
 
 
