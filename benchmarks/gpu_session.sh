@@ -1,14 +1,19 @@
 #!/usr/bin/env bash
 # One GPU session on a lent machine (see DEVELOPERS.md): unpack the carried Warp wheel,
 # then run the CUDA check and the kernel benchmark, saving their output under $OUT.
+# --quick (little device time left): the benchmark at the main size only.
 set -u
 cp .gpu/b/* /tmp/wp/ && mkdir -p /tmp/site && cat /tmp/wp/part_* | xz -d -T0 | tar -C /tmp/site -xf - || exit 1
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 out=${OUT:-/tmp/out}
 mkdir -p "$out"
+bench=(--repeats 5 --stream 10000x1000000)
+if [ "${1:-}" = "--quick" ]; then
+    bench=(--repeats 3 --sizes 1024x100000)
+fi
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader | tee "$out/gpu.txt"
 date -u | tee -a "$out/gpu.txt"
 python3 -c "import torch; print('torch', torch.__version__)" 2>&1 | tee -a "$out/gpu.txt"
 timeout 90 python3 benchmarks/cuda_check.py 2>&1 | tee "$out/cuda_check.txt"
-timeout 300 python3 benchmarks/bench_kernels.py --device cuda --repeats 5 --json "$out/gpu.json" --stream 10000x1000000 \
+timeout 300 python3 benchmarks/bench_kernels.py --device cuda "${bench[@]}" --json "$out/gpu.json" \
     2>&1 | tee "$out/bench_gpu.txt"
