@@ -104,6 +104,32 @@ def accuracy(sampler, keys, key_times, sample_times, method, dtype) -> float:
     return float(R.rotation_angle(out, ref).max())
 
 
+def variant_rows(is_cuda: bool):
+    """(method, data, bezier inner, kernel variant) rows beside the defaults at one size.
+
+    A variant is (cache, store, single, block_dim), see warpquat._kernels.sampling_variant:
+    segment data kept in registers or reloaded every sample; the output written by plain
+    quaternion assignment (four 4-byte stores) or one 16-byte store; the loop over a
+    thread's joints kept or dropped; Warp's launch block size. None: the default kernel.
+    Smooth data: the Bezier's inner SLERPs all take their short branch. On the CPU (a
+    thread writes a run of joints) the variants without the joint loop are left out."""
+    inner_of = {"bezier": "full" if is_cuda else "near"}
+    rows = []
+    for method in ("held", "nlerp", "slerp", "bezier"):
+        variants = [(True, "vector", False, None), (True, "vector", True, None), (True, "plain", True, None)]
+        if method != "held":
+            variants += [(False, "plain", False, None), (False, "vector", True, None)]
+        if is_cuda:
+            variants += [(True, "vector", True, 128), (True, "vector", True, 512)]
+        rows += [(method, "wild", inner_of.get(method), v) for v in variants if is_cuda or not v[2]]
+    candidate = (True, "vector", is_cuda, None)
+    rows += [("slerp", "smooth", None, None), ("slerp", "smooth", None, candidate)]
+    for inner in ("near", "full"):
+        rows += [("bezier", data, inner, v) for data in ("wild", "smooth")
+                 for v in (None, candidate)]
+    return rows
+
+
 def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_at=(1_024, 100_000)):
     rows = []
     is_cuda = device.is_cuda
@@ -152,26 +178,31 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
                     add(label, method, np.dtype(dtype).name, seconds, err)
                     del out
         if (is_cuda or extra_at != (1_024, 100_000)) and (joints, frames) == extra_at:
-            # what the defaults were chosen against: segment data reloaded for every sample
-            # instead of kept in registers; the arc Bezier's inner levels with four series
-            # terms where they suffice ("near", the CPU's) or eight everywhere ("full");
-            # and smooth keys, where every inner SLERP of the Bezier takes the short branch
             smooth = make_data(np.random.default_rng(7), joints, frames, smooth=True)
-            variants = [("nlerp", "wild", None, False), ("slerp", "wild", None, False)]
-            variants += [("bezier", data, inner, cache) for data in ("wild", "smooth") for inner in ("near", "full")
-                         for cache in (True, False)]
-            variants.insert(2, ("slerp", "smooth", None, True))
-            for method, data, inner, cache in variants:
+            for method, data, inner, variant in variant_rows(is_cuda):
                 k, kt = (keys, key_times) if data == "wild" else smooth[:2]
                 sampler = wq.Sampler(k, kt, method=method, device=device)
                 if inner is not None:
                     sampler._bezier_inner = inner
-                sampler._cache_segments = cache
-                label = "warpquat" + (f" {inner}" if inner else "") + ("" if cache else " reload") + \
-                    (", smooth" if data == "smooth" else "")
-                out = wp.empty((frames, joints), dtype=wp.quatf, device=device)
-                seconds = median_time(lambda: sampler.sample_device(st, out), sync, repeats, min_seconds=min_seconds)
-                add(label, method, "float32", seconds, accuracy(sampler, k, kt, sample_times, method, np.float32))
+                label = "warpquat" + (f" {inner}" if inner else "")
+                if variant is not None:
+                    family = {"held": "held", "nlerp": "nlerp", "slerp": "slerp_arc"}.get(method, f"bezier_arcs_{inner}")
+                    cache, store, single, block_dim = variant
+                    label += ("" if cache else " reload") + (" v16" if store == "vector" else "") + \
+                        (" 1j" if single else "") + (f" bd{block_dim}" if block_dim else "")
+                label += ", smooth" if data == "smooth" else ""
+                try:
+                    if variant is not None:
+                        sampler._kernel_override = wq._kernels.sampling_variant(
+                            family.replace("_near", ""), cache=cache, store=store, single=single)
+                        sampler._block_dim = block_dim
+                    out = wp.empty((frames, joints), dtype=wp.quatf, device=device)
+                    seconds = median_time(lambda: sampler.sample_device(st, out), sync, repeats, min_seconds=min_seconds)
+                    err = accuracy(sampler, k, kt, sample_times, method, np.float32) if method != "held" else 0.0
+                except Exception as exc:  # a variant that does not build is reported, not fatal
+                    log(f"  {label} {method}: failed: {type(exc).__name__}: {exc}")
+                    continue
+                add(label, method, "float32", seconds, err)
                 del out
         if dtype == np.float32 and is_cuda:
             # the hardware's own write: cudaMemset of the same output (what no kernel beats)

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 import warpquat as wq
+from warpquat import _kernels as K
 from warpquat import reference as R
 
 from .conftest import random_unit_quats
@@ -224,10 +225,30 @@ def test_frames_of_one_thread_cross_segments_correctly(rng, method, form):
     got = sampler(times)
     ref = R.sample(keys.astype(np.float64), key_times, times, method=method)
     assert R.rotation_angle(got, ref).max() < (1e-5 if method == "bezier" else 2e-6)
-    # the kernels the benchmark compares: segment data reloaded every sample (same bits),
-    # and the arc Bezier's inner levels with eight series terms everywhere (CUDA's choice)
-    sampler._cache_segments = False
-    np.testing.assert_array_equal(sampler(times), got)
+    # the arc Bezier's inner levels with eight series terms everywhere (CUDA's choice)
     if method == "bezier" and form == "arc":
         sampler._bezier_inner = "full"
         assert R.rotation_angle(sampler(times), ref).max() < 1e-5
+
+
+VARIANT_OF = {("held", "auto"): "held", ("nlerp", "auto"): "nlerp", ("slerp", "arc"): "slerp_arc",
+              ("bezier", "arc"): "bezier_arcs"}
+
+
+@pytest.mark.parametrize("method,form", list(VARIANT_OF))
+@pytest.mark.parametrize("cache,store,single", [(True, "vector", False), (True, "vector", True), (True, "plain", True),
+                                                (False, "plain", False), (False, "vector", True)])
+def test_kernel_variants_the_benchmark_compares_give_the_same_bits(rng, method, form, cache, store, single):
+    """Segment data reloaded every sample, the 16-byte store, no loop over joints: on the
+    CUDA block shape (16 frames x 1 joint a thread) the same bits as the default kernel,
+    across segments, backward jumps and both clamped ends."""
+    if method == "held" and not cache:
+        pytest.skip("held has no segment data")
+    keys = random_unit_quats(rng, (12, 5), np.float32)
+    key_times = np.cumsum(rng.uniform(0.5, 2, 12))
+    ramp = np.linspace(key_times[0] - 1, key_times[-1] + 1, 300)
+    times = np.concatenate([ramp, ramp[::-1], rng.uniform(key_times[0], key_times[-1], 100)])
+    sampler = wq.Sampler(keys, key_times, method=method, device="cpu", block=(16, 1), slerp_form=form, threads=1)
+    want = sampler(times)
+    sampler._kernel_override = K.sampling_variant(VARIANT_OF[method, form], cache=cache, store=store, single=single)
+    np.testing.assert_array_equal(sampler(times), want)

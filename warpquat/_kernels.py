@@ -7,6 +7,7 @@ Sampling kernels run one thread per block of (frames, joints), joint fastest, so
 key segments itself, so that a call is one launch.
 """
 
+import functools
 from typing import Any
 
 import warp as wp
@@ -135,37 +136,83 @@ def segments(
     frac[f] = frac.dtype(u)
 
 
+# ---------------------------------------------------------------- output stores
+# Warp's quaternion is a plain struct of four floats (4-byte alignment), so `out[f, j] = q`
+# compiles to four 4-byte stores. store_quat16 writes a float32 quaternion as one 16-byte
+# vector store on CUDA when its address allows (always, for arrays Warp allocates), and as
+# the plain assignment on the CPU and for float64.
+_STORE_QUATF = """
+#if defined(__CUDA_ARCH__)
+    wp::quatf* p = &wp::index(out, f, j);
+    if ((reinterpret_cast<uintptr_t>(p) & 15) == 0) {
+        float4 v;
+        v.x = q.x; v.y = q.y; v.z = q.z; v.w = q.w;
+        *reinterpret_cast<float4*>(p) = v;
+    } else {
+        *p = q;
+    }
+#else
+    wp::index(out, f, j) = q;
+#endif
+"""
+
+
+@wp.func_native(_STORE_QUATF)
+def store_quat16(out: wp.array2d(dtype=wp.quatf), f: int, j: int, q: wp.quatf): ...
+
+
+@wp.func_native("wp::index(out, f, j) = q;")
+def store_quat16(out: wp.array2d(dtype=wp.quatd), f: int, j: int, q: wp.quatd): ...  # noqa: F811
+
+
+@wp.func
+def store_plain(out: wp.array2d(dtype=Any), f: int, j: int, q: Any):
+    out[f, j] = q
+
+
+STORES = {"plain": store_plain, "vector": store_quat16}
+
+
 # ---------------------------------------------------------------- sampling
 # Every sampling kernel takes a block of frames x joints per thread (fper, jper) and finds
 # its frames' segments itself (segment_at, again only when a frame leaves the last one's
 # time range). The host picks (1, 256) on the CPU, where a thread writes a contiguous run
 # of one frame, and (64, 1) on CUDA, where neighbouring threads still write neighbouring
 # joints and a thread keeps its joint's segment data in registers (`fresh`: reloaded only
-# when the segment changes).
-@wp.kernel
-def sample_held(
-    keys: wp.array2d(dtype=Any), key_times: wp.array(dtype=wp.float64), sample_times: wp.array(dtype=wp.float64),
-    fper: int, jper: int, out: wp.array2d(dtype=Any),
-):
-    g, h = wp.tid()
-    j0 = h * jper
-    i, lo, hi, inv = int(0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
-    q = keys[0, j0]
-    for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
-        t = sample_times[f]
-        i, lo, hi, inv, fresh = advance(key_times, t, i, lo, hi, inv)
-        for j in range(j0, wp.min(j0 + jper, out.shape[1])):
-            if fresh or jper != 1:
-                q = keys[i, j]
-            out[f, j] = q
+# when the segment changes). Each is built by a factory whose options the benchmark
+# compares (sampling_variant): cache=False reloads the segment data every sample, `store`
+# picks the output store, single=True drops the loop over joints (jper must be 1).
+def _held_kernel(*, store, single: bool, module=None):
+    @wp.kernel(module=module)
+    def sample_held(
+        keys: wp.array2d(dtype=Any), key_times: wp.array(dtype=wp.float64), sample_times: wp.array(dtype=wp.float64),
+        fper: int, jper: int, out: wp.array2d(dtype=Any),
+    ):
+        g, h = wp.tid()
+        j0 = h * jper
+        i, lo, hi, inv = int(0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
+        q = keys[0, j0]
+        for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
+            t = sample_times[f]
+            i, lo, hi, inv, fresh = advance(key_times, t, i, lo, hi, inv)
+            if wp.static(single):
+                if fresh:
+                    q = keys[i, j0]
+                store(out, f, j0, q)
+            else:
+                for j in range(j0, wp.min(j0 + jper, out.shape[1])):
+                    if fresh or jper != 1:
+                        q = keys[i, j]
+                    store(out, f, j, q)
+
+    return sample_held
 
 
-def _two_key_kernel(interp, cache: bool = True):
+def _two_key_kernel(interp, *, cache: bool = True, store=store_plain, single: bool = False, module=None):
     """A sampling kernel for a two-key interpolation `interp(q0, q1, t)` (a closure: one
-    kernel per function, the body written once). cache=False reloads the keys for every
-    sample (fewer registers live across frames), for the benchmark's comparison."""
+    kernel per function, the body written once)."""
 
-    @wp.kernel
+    @wp.kernel(module=module)
     def sample_two_keys(
         keys: wp.array2d(dtype=Any), key_times: wp.array(dtype=wp.float64), sample_times: wp.array(dtype=wp.float64),
         fper: int, jper: int, out: wp.array2d(dtype=Any),
@@ -180,11 +227,17 @@ def _two_key_kernel(interp, cache: bool = True):
             t = sample_times[f]
             i, lo, hi, inv, fresh = advance(key_times, t, i, lo, hi, inv)
             u = type(q0[3])((t - lo) * inv)
-            for j in range(j0, wp.min(j0 + jper, out.shape[1])):
-                if wp.static(not cache) or fresh or jper != 1:
-                    q0 = keys[i, j]
-                    q1 = keys[wp.min(i + 1, last), j]
-                out[f, j] = interp(q0, q1, u)
+            if wp.static(single):
+                if wp.static(not cache) or fresh:
+                    q0 = keys[i, j0]
+                    q1 = keys[wp.min(i + 1, last), j0]
+                store(out, f, j0, interp(q0, q1, u))
+            else:
+                for j in range(j0, wp.min(j0 + jper, out.shape[1])):
+                    if wp.static(not cache) or fresh or jper != 1:
+                        q0 = keys[i, j]
+                        q1 = keys[wp.min(i + 1, last), j]
+                    store(out, f, j, interp(q0, q1, u))
 
     return sample_two_keys
 
@@ -223,9 +276,9 @@ def _bezier_kernel(bezier):
     return sample_bezier_segments
 
 
+sample_held = _held_kernel(store=store_plain, single=False)
 sample_lerp = _two_key_kernel(q_lerp)
 sample_nlerp = _two_key_kernel(q_nlerp)
-sample_nlerp_nocache = _two_key_kernel(q_nlerp, cache=False)
 sample_slerp = _two_key_kernel(q_slerp)
 sample_slerp_poly = _two_key_kernel(q_slerp_poly)
 sample_bezier = _bezier_kernel(q_bezier)
@@ -245,10 +298,10 @@ def slerp_arcs(keys: wp.array2d(dtype=Any), perp: wp.array2d(dtype=Any), angle: 
         angle[k, j] = w - w
 
 
-def _slerp_arc_kernel(cache: bool = True):
-    """The arc-table SLERP sampling kernel (cache: as for _two_key_kernel)."""
+def _slerp_arc_kernel(*, cache: bool = True, store=store_plain, single: bool = False, module=None):
+    """The arc-table SLERP sampling kernel."""
 
-    @wp.kernel
+    @wp.kernel(module=module)
     def sample_slerp_arc(
         keys: wp.array2d(dtype=Any),
         perp: wp.array2d(dtype=Any),
@@ -269,18 +322,24 @@ def _slerp_arc_kernel(cache: bool = True):
             t = sample_times[f]
             i, lo, hi, inv, fresh = advance(key_times, t, i, lo, hi, inv)
             u = type(w)((t - lo) * inv)
-            for j in range(j0, wp.min(j0 + jper, out.shape[1])):
-                if wp.static(not cache) or fresh or jper != 1:
-                    q0 = keys[i, j]
-                    p = perp[i, j]
-                    w = angle[i, j]
-                out[f, j] = q_slerp_arc(q0, p, w, u)
+            if wp.static(single):
+                if wp.static(not cache) or fresh:
+                    q0 = keys[i, j0]
+                    p = perp[i, j0]
+                    w = angle[i, j0]
+                store(out, f, j0, q_slerp_arc(q0, p, w, u))
+            else:
+                for j in range(j0, wp.min(j0 + jper, out.shape[1])):
+                    if wp.static(not cache) or fresh or jper != 1:
+                        q0 = keys[i, j]
+                        p = perp[i, j]
+                        w = angle[i, j]
+                    store(out, f, j, q_slerp_arc(q0, p, w, u))
 
     return sample_slerp_arc
 
 
 sample_slerp_arc = _slerp_arc_kernel()
-sample_slerp_arc_nocache = _slerp_arc_kernel(cache=False)
 
 
 @wp.kernel
@@ -307,11 +366,10 @@ def bezier_arcs(
     angle[k, j] = wp.vector(w01, w12, w23)
 
 
-def _bezier_arcs_kernel(bezier_arcs, cache: bool = True):
-    """The arc-table Bezier sampling kernel for one evaluation of its inner levels (cache:
-    as for _two_key_kernel)."""
+def _bezier_arcs_kernel(bezier_arcs, *, cache: bool = True, store=store_plain, single: bool = False, module=None):
+    """The arc-table Bezier sampling kernel for one evaluation of its inner levels."""
 
-    @wp.kernel
+    @wp.kernel(module=module)
     def sample_bezier_arcs(
         keys: wp.array2d(dtype=Any),
         handle_out: wp.array2d(dtype=Any),
@@ -340,24 +398,68 @@ def _bezier_arcs_kernel(bezier_arcs, cache: bool = True):
             i, lo, hi, inv, fresh = advance(key_times, t, i, lo, hi, inv)
             u = type(p0[3])((t - lo) * inv)
             i1 = wp.min(i + 1, last)
-            for j in range(j0, wp.min(j0 + jper, out.shape[1])):
-                if wp.static(not cache) or fresh or jper != 1:
-                    p0 = keys[i, j]
-                    p1 = handle_out[i, j]
-                    p2 = handle_in[i1, j]
-                    r01 = perp[i, j, 0]
-                    r12 = perp[i, j, 1]
-                    r23 = perp[i, j, 2]
-                    w = angle[i, j]
-                out[f, j] = bezier_arcs(p0, p1, p2, r01, r12, r23, w, u)
+            if wp.static(single):
+                if wp.static(not cache) or fresh:
+                    p0 = keys[i, j0]
+                    p1 = handle_out[i, j0]
+                    p2 = handle_in[i1, j0]
+                    r01 = perp[i, j0, 0]
+                    r12 = perp[i, j0, 1]
+                    r23 = perp[i, j0, 2]
+                    w = angle[i, j0]
+                store(out, f, j0, bezier_arcs(p0, p1, p2, r01, r12, r23, w, u))
+            else:
+                for j in range(j0, wp.min(j0 + jper, out.shape[1])):
+                    if wp.static(not cache) or fresh or jper != 1:
+                        p0 = keys[i, j]
+                        p1 = handle_out[i, j]
+                        p2 = handle_in[i1, j]
+                        r01 = perp[i, j, 0]
+                        r12 = perp[i, j, 1]
+                        r23 = perp[i, j, 2]
+                        w = angle[i, j]
+                    store(out, f, j, bezier_arcs(p0, p1, p2, r01, r12, r23, w, u))
 
     return sample_bezier_arcs
 
 
 sample_bezier_arcs = _bezier_arcs_kernel(q_bezier_arcs)
 sample_bezier_arcs_full = _bezier_arcs_kernel(q_bezier_arcs_full)
-sample_bezier_arcs_nocache = _bezier_arcs_kernel(q_bezier_arcs, cache=False)
-sample_bezier_arcs_full_nocache = _bezier_arcs_kernel(q_bezier_arcs_full, cache=False)
+
+#: the kernel families that sampling_variant rebuilds, with their factories
+_VARIANT_FAMILIES = {
+    "held": lambda **o: _held_kernel(**o),
+    "nlerp": lambda **o: _two_key_kernel(q_nlerp, **o),
+    "slerp_arc": lambda **o: _slerp_arc_kernel(**o),
+    "bezier_arcs": lambda **o: _bezier_arcs_kernel(q_bezier_arcs, **o),
+    "bezier_arcs_full": lambda **o: _bezier_arcs_kernel(q_bezier_arcs_full, **o),
+}
+
+
+@functools.lru_cache(maxsize=None)
+def sampling_variant(family: str, *, cache: bool = True, store: str = "plain", single: bool = False):
+    """The sampling kernel of `family` (a key of _VARIANT_FAMILIES) built with other options,
+    in a Warp module of its own so that the library's module does not compile it: what the
+    benchmark compares the defaults against. Same arguments as the default kernel; float32
+    (held and nlerp also float64)."""
+    opts = dict(store=STORES[store], single=single, module="unique")
+    if family != "held":
+        opts["cache"] = cache
+    elif not cache:
+        raise ValueError("held has no segment data to reload")
+    kernel = _VARIANT_FAMILIES[family](**opts)
+    f64 = wp.array(dtype=wp.float64)
+    for q, s, v in ((wp.quatf, wp.float32, wp.vec3f), (wp.quatd, wp.float64, wp.vec3d)):
+        Q2 = wp.array2d(dtype=q)
+        T = [f64, f64, int, int, Q2]
+        if family in ("held", "nlerp"):
+            wp.overload(kernel, [Q2] + T)
+        elif q is wp.quatf and family == "slerp_arc":
+            wp.overload(kernel, [Q2, Q2, wp.array2d(dtype=s)] + T)
+        elif q is wp.quatf:
+            wp.overload(kernel, [Q2, Q2, Q2, wp.array3d(dtype=q), wp.array2d(dtype=v)] + T)
+    return kernel
+
 
 
 # ---------------------------------------------------------------- key preparation
@@ -645,12 +747,9 @@ def _declare_overloads():
         if s is wp.float32:  # the polynomial SLERP is a float32 algorithm
             wp.overload(sample_slerp_poly, [Q2] + T)
             wp.overload(slerp_arcs, [Q2, Q2, A2(dtype=s)])
-            for k in (sample_slerp_arc, sample_slerp_arc_nocache):
-                wp.overload(k, [Q2, Q2, A2(dtype=s)] + T)
-            wp.overload(sample_nlerp_nocache, [Q2] + T)
+            wp.overload(sample_slerp_arc, [Q2, Q2, A2(dtype=s)] + T)
             wp.overload(bezier_arcs, [Q2, Q2, Q2, wp.array3d(dtype=q), A2(dtype=v)])
-            for k in (sample_bezier_arcs, sample_bezier_arcs_full, sample_bezier_arcs_nocache,
-                      sample_bezier_arcs_full_nocache):
+            for k in (sample_bezier_arcs, sample_bezier_arcs_full):
                 wp.overload(k, [Q2, Q2, Q2, wp.array3d(dtype=q), A2(dtype=v)] + T)
             wp.overload(sample_bezier_poly, [Q2, Q2, Q2] + T)
         wp.overload(normalize_keys, [Q2, Q2, i32])

@@ -39,14 +39,11 @@ _SAMPLE_KERNELS = {
     ("bezier", False): K.sample_bezier,
     ("bezier", True): K.sample_bezier_poly,
 }
-# (method, Bezier inner levels, keep segment data in registers) -> arc-table kernel
+# (method, Bezier inner levels) -> arc-table kernel
 _ARC_KERNELS = {
-    ("slerp", None, True): K.sample_slerp_arc,
-    ("slerp", None, False): K.sample_slerp_arc_nocache,
-    ("bezier", "near", True): K.sample_bezier_arcs,
-    ("bezier", "full", True): K.sample_bezier_arcs_full,
-    ("bezier", "near", False): K.sample_bezier_arcs_nocache,
-    ("bezier", "full", False): K.sample_bezier_arcs_full_nocache,
+    ("slerp", None): K.sample_slerp_arc,
+    ("bezier", "near"): K.sample_bezier_arcs,
+    ("bezier", "full"): K.sample_bezier_arcs_full,
 }
 #: frames per key from which "auto" float32 slerp switches to the arc tables
 ARC_DENSITY = 4
@@ -236,9 +233,10 @@ class Sampler:
         # the arc Bezier's inner levels: four series terms where they suffice on the CPU,
         # eight everywhere on CUDA (a warp that takes both branches pays for both)
         self._bezier_inner = "full" if self.device.is_cuda else "near"
-        # a CUDA thread keeps its joint's segment data in registers across its frames (the
-        # benchmark compares reloading them every sample; float32 nlerp and arc kernels)
-        self._cache_segments = True
+        # the benchmark's comparisons: another build of the same kernel (K.sampling_variant)
+        # and launch block size instead of the defaults
+        self._kernel_override = None
+        self._block_dim = None
         self.key_count, self.joint_count = self._keys.shape
         self._key_times = _times_on_device(key_times, "key_times", self.device, strictly_increasing=True)
         if self._key_times.shape[0] != self.key_count:
@@ -352,18 +350,15 @@ class Sampler:
         dim = ((frames + fper - 1) // fper, (self.joint_count + jper - 1) // jper)
         rest = [self._key_times, sample_times, fper, jper, out]
         if self.method == "held":
-            wp.launch(K.sample_held, dim=dim, inputs=[self._keys] + rest, device=d)
-            return
-        if arcs is not None:
-            kernel = _ARC_KERNELS[(self.method, self._bezier_inner if self.method == "bezier" else None,
-                                   self._cache_segments)]
-            wp.launch(kernel, dim=dim, inputs=list(arcs) + rest, device=d)
-            return
-        kernel = _SAMPLE_KERNELS[(self.method, self.slerp_form == "polynomial" and self.method in ("slerp", "bezier"))]
-        if self.method == "nlerp" and not self._cache_segments:
-            kernel = K.sample_nlerp_nocache
-        keys = list(self.handles) if self.method == "bezier" else [self._keys]
-        wp.launch(kernel, dim=dim, inputs=keys + rest, device=d)
+            kernel, data = K.sample_held, [self._keys]
+        elif arcs is not None:
+            kernel, data = _ARC_KERNELS[(self.method, self._bezier_inner if self.method == "bezier" else None)], list(arcs)
+        else:
+            polynomial = self.slerp_form == "polynomial" and self.method in ("slerp", "bezier")
+            kernel = _SAMPLE_KERNELS[(self.method, polynomial)]
+            data = list(self.handles) if self.method == "bezier" else [self._keys]
+        block_dim = {} if self._block_dim is None else {"block_dim": self._block_dim}
+        wp.launch(self._kernel_override or kernel, dim=dim, inputs=data + rest, device=d, **block_dim)
 
     def iter_chunks(self, sample_times, *, chunk_frames: int | None = None, chunk_bytes: int = 256 << 20):
         """Sample in chunks of frames with bounded memory: yields (start, stop, block).

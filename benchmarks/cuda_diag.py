@@ -1,0 +1,128 @@
+"""What the CUDA compiler made of the sampling kernels: registers, local memory, stores.
+
+    python benchmarks/cuda_diag.py                 # attributes of every sampling kernel
+    python benchmarks/cuda_diag.py --ptx DIR       # also compile to PTX in DIR and count
+                                                   # each kernel's global stores by width
+    python benchmarks/cuda_diag.py --launch nlerp:vector:1 --repeats 3   # for a profiler
+
+The attributes come from the driver (cuFuncGetAttribute on the loaded functions): local
+memory per thread is where ptxas spills registers. The PTX count shows whether a quaternion
+leaves a thread as one 16-byte store (st.global.v4.f32) or four 4-byte ones. Needs CUDA;
+not part of the test suite.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+
+# (method, family of warpquat._kernels.sampling_variant, Sampler options)
+FAMILIES = {
+    "held": ("held", dict(method="held")),
+    "nlerp": ("nlerp", dict(method="nlerp")),
+    "slerp": ("slerp_arc", dict(method="slerp", slerp_form="arc")),
+    "bezier": ("bezier_arcs_full", dict(method="bezier", slerp_form="arc")),
+}
+VARIANTS = [("plain", False), ("vector", False), ("vector", True), ("plain", True)]
+_ATTRS = {"regs": 4, "local_bytes": 3, "max_threads": 0}
+
+
+def function_attributes(func_handle: int) -> dict:
+    cuda = ctypes.CDLL("libcuda.so.1")
+    out = {}
+    for name, attr in _ATTRS.items():
+        value = ctypes.c_int(-1)
+        rc = cuda.cuFuncGetAttribute(ctypes.byref(value), ctypes.c_int(attr), ctypes.c_void_p(func_handle))
+        out[name] = value.value if rc == 0 else f"rc={rc}"
+    return out
+
+
+def make_sampler(wq, method: str, options: dict, joints: int, frames: int):
+    rng = np.random.default_rng(1)
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from bench_kernels import make_data
+
+    keys, key_times, sample_times = make_data(rng, joints, frames)
+    return wq.Sampler(keys, key_times, device="cuda", **options), sample_times
+
+
+def ptx_store_counts(cache_dir: Path) -> list[tuple[str, dict]]:
+    """Per kernel entry in the PTX under cache_dir: its global stores and loads by width."""
+    rows = []
+    for ptx in sorted(cache_dir.rglob("*.ptx")):
+        text = ptx.read_text(errors="replace")
+        for match in re.finditer(r"\.entry\s+(\w+)\((.*?)\n\}\n", text, re.S):
+            name, body = match.group(1), match.group(2)
+            if "sample" not in name:
+                continue
+            counts = {key: len(re.findall(pattern, body)) for key, pattern in (
+                ("st.v4.f32", r"st\.global(\.\w+)*\.v4\.f32"), ("st.f32", r"st\.global(\.\w+)*\.f32\s"),
+                ("ld.v4.f32", r"ld\.global(\.\w+)*\.v4\.f32"), ("ld.f32", r"ld\.global(\.\w+)*\.f32\s"),
+                ("local", r"\b(ld|st)\.local"))}
+            rows.append((name, counts))
+    return rows
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--ptx", type=Path, help="compile to PTX in this (new) kernel cache folder and scan it")
+    parser.add_argument("--launch", metavar="METHOD:STORE:SINGLE", help="only launch this kernel (for ncu)")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--size", default="1024x100000")
+    args = parser.parse_args(argv)
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_WARNING
+    if args.ptx:
+        wp.config.cuda_output = "ptx"
+        wp.config.kernel_cache_dir = str(args.ptx)
+    wp.init()
+    import warpquat as wq
+    from warpquat import _kernels as K
+
+    if not wp.is_cuda_available():
+        print("cuda_diag: no CUDA device", file=sys.stderr)
+        return 2
+    joints, frames = (int(x) for x in args.size.lower().split("x"))
+    device = wp.get_device("cuda")
+    if args.launch:
+        method, store, single = args.launch.split(":")
+        family, options = FAMILIES[method]
+        sampler, sample_times = make_sampler(wq, method, options, joints, frames)
+        sampler._kernel_override = K.sampling_variant(family, store=store, single=single == "1")
+        st = wp.array(sample_times, dtype=wp.float64, device=device)
+        out = wp.empty((frames, joints), dtype=wp.quatf, device=device)
+        for _ in range(args.repeats):
+            sampler.sample_device(st, out)
+        wp.synchronize_device(device)
+        return 0
+    print(f"cuda_diag: {device.name}, warp {wp.config.version}, arch sm_{device.arch}")
+    for method, (family, options) in FAMILIES.items():
+        sampler, sample_times = make_sampler(wq, method, options, 64, 1000)
+        st = wp.array(sample_times, dtype=wp.float64, device=device)
+        for store, single in VARIANTS:
+            kernel = K.sampling_variant(family, store=store, single=single)
+            sampler._kernel_override = kernel
+            sampler.sample_device(st)
+            for sig, ovl in kernel.overloads.items():
+                if "qf4" not in sig:  # the float32 overload
+                    continue
+                hooks = ovl.module.get_kernel_hooks(ovl, device)
+                attrs = function_attributes(hooks.forward)
+                print(f"  {method:7s} store={store:6s} single={single!s:5s}  " +
+                      "  ".join(f"{k}={v}" for k, v in attrs.items()))
+    wp.synchronize_device(device)
+    if args.ptx:
+        print(f"PTX under {args.ptx}: global memory instructions per sampling kernel entry")
+        for name, counts in ptx_store_counts(args.ptx):
+            print(f"  {name[:90]:90s} " + " ".join(f"{k}={v}" for k, v in counts.items()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
