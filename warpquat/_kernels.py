@@ -181,7 +181,8 @@ STORES = {"plain": store_plain, "vector": store_quat16}
 # joints and a thread keeps its joint's segment data in registers (`fresh`: reloaded only
 # when the segment changes). Each is built by a factory whose options the benchmark
 # compares (sampling_variant): cache=False reloads the segment data every sample, `store`
-# picks the output store, single=True drops the loop over joints (jper must be 1).
+# picks the output store, single=True makes the joints per thread a constant 1 (the
+# launch's jper must then be 1).
 def _held_kernel(*, store, single: bool, module=None):
     @wp.kernel(module=module)
     def sample_held(
@@ -191,19 +192,17 @@ def _held_kernel(*, store, single: bool, module=None):
         g, h = wp.tid()
         j0 = h * jper
         i, lo, hi, inv = int(0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
+        span = jper
+        if wp.static(single):
+            span = 1  # a constant: the joint loop compiles to one pass
         q = keys[0, j0]
         for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
             t = sample_times[f]
             i, lo, hi, inv, fresh = advance(key_times, t, i, lo, hi, inv)
-            if wp.static(single):
-                if fresh:
-                    q = keys[i, j0]
-                store(out, f, j0, q)
-            else:
-                for j in range(j0, wp.min(j0 + jper, out.shape[1])):
-                    if fresh or jper != 1:
-                        q = keys[i, j]
-                    store(out, f, j, q)
+            for j in range(j0, wp.min(j0 + span, out.shape[1])):
+                if fresh or span != 1:
+                    q = keys[i, j]
+                store(out, f, j, q)
 
     return sample_held
 
@@ -221,23 +220,20 @@ def _two_key_kernel(interp, *, cache: bool = True, store=store_plain, single: bo
         last = keys.shape[0] - 1
         j0 = h * jper
         i, lo, hi, inv = int(0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
+        span = jper
+        if wp.static(single):
+            span = 1  # a constant: the joint loop compiles to one pass
         q0 = keys[0, j0]
         q1 = q0
         for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
             t = sample_times[f]
             i, lo, hi, inv, fresh = advance(key_times, t, i, lo, hi, inv)
             u = type(q0[3])((t - lo) * inv)
-            if wp.static(single):
-                if wp.static(not cache) or fresh:
-                    q0 = keys[i, j0]
-                    q1 = keys[wp.min(i + 1, last), j0]
-                store(out, f, j0, interp(q0, q1, u))
-            else:
-                for j in range(j0, wp.min(j0 + jper, out.shape[1])):
-                    if wp.static(not cache) or fresh or jper != 1:
-                        q0 = keys[i, j]
-                        q1 = keys[wp.min(i + 1, last), j]
-                    store(out, f, j, interp(q0, q1, u))
+            for j in range(j0, wp.min(j0 + span, out.shape[1])):
+                if wp.static(not cache) or fresh or span != 1:
+                    q0 = keys[i, j]
+                    q1 = keys[wp.min(i + 1, last), j]
+                store(out, f, j, interp(q0, q1, u))
 
     return sample_two_keys
 
@@ -317,24 +313,20 @@ def _slerp_arc_kernel(*, cache: bool = True, store=store_plain, single: bool = F
         i, lo, hi, inv = int(0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
         q0 = keys[0, j0]
         p = q0
+        span = jper
+        if wp.static(single):
+            span = 1  # a constant: the joint loop compiles to one pass
         w = angle[0, j0]
         for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
             t = sample_times[f]
             i, lo, hi, inv, fresh = advance(key_times, t, i, lo, hi, inv)
             u = type(w)((t - lo) * inv)
-            if wp.static(single):
-                if wp.static(not cache) or fresh:
-                    q0 = keys[i, j0]
-                    p = perp[i, j0]
-                    w = angle[i, j0]
-                store(out, f, j0, q_slerp_arc(q0, p, w, u))
-            else:
-                for j in range(j0, wp.min(j0 + jper, out.shape[1])):
-                    if wp.static(not cache) or fresh or jper != 1:
-                        q0 = keys[i, j]
-                        p = perp[i, j]
-                        w = angle[i, j]
-                    store(out, f, j, q_slerp_arc(q0, p, w, u))
+            for j in range(j0, wp.min(j0 + span, out.shape[1])):
+                if wp.static(not cache) or fresh or span != 1:
+                    q0 = keys[i, j]
+                    p = perp[i, j]
+                    w = angle[i, j]
+                store(out, f, j, q_slerp_arc(q0, p, w, u))
 
     return sample_slerp_arc
 
@@ -392,33 +384,25 @@ def _bezier_arcs_kernel(bezier_arcs, *, cache: bool = True, store=store_plain, s
         r01 = p0
         r12 = p0
         r23 = p0
+        span = jper
+        if wp.static(single):
+            span = 1  # a constant: the joint loop compiles to one pass
         w = angle[0, j0]
         for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
             t = sample_times[f]
             i, lo, hi, inv, fresh = advance(key_times, t, i, lo, hi, inv)
             u = type(p0[3])((t - lo) * inv)
             i1 = wp.min(i + 1, last)
-            if wp.static(single):
-                if wp.static(not cache) or fresh:
-                    p0 = keys[i, j0]
-                    p1 = handle_out[i, j0]
-                    p2 = handle_in[i1, j0]
-                    r01 = perp[i, j0, 0]
-                    r12 = perp[i, j0, 1]
-                    r23 = perp[i, j0, 2]
-                    w = angle[i, j0]
-                store(out, f, j0, bezier_arcs(p0, p1, p2, r01, r12, r23, w, u))
-            else:
-                for j in range(j0, wp.min(j0 + jper, out.shape[1])):
-                    if wp.static(not cache) or fresh or jper != 1:
-                        p0 = keys[i, j]
-                        p1 = handle_out[i, j]
-                        p2 = handle_in[i1, j]
-                        r01 = perp[i, j, 0]
-                        r12 = perp[i, j, 1]
-                        r23 = perp[i, j, 2]
-                        w = angle[i, j]
-                    store(out, f, j, bezier_arcs(p0, p1, p2, r01, r12, r23, w, u))
+            for j in range(j0, wp.min(j0 + span, out.shape[1])):
+                if wp.static(not cache) or fresh or span != 1:
+                    p0 = keys[i, j]
+                    p1 = handle_out[i, j]
+                    p2 = handle_in[i1, j]
+                    r01 = perp[i, j, 0]
+                    r12 = perp[i, j, 1]
+                    r23 = perp[i, j, 2]
+                    w = angle[i, j]
+                store(out, f, j, bezier_arcs(p0, p1, p2, r01, r12, r23, w, u))
 
     return sample_bezier_arcs
 
