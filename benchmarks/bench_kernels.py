@@ -111,7 +111,8 @@ def variant_rows(is_cuda: bool):
     segment data kept in registers or reloaded every sample; the output written by plain
     quaternion assignment (four 4-byte stores) or one 16-byte store; the loop over a
     thread's joints kept or dropped; Warp's launch block size. None: the default kernel.
-    Smooth data: the Bezier's inner SLERPs all take their short branch. On the CPU (a
+    Smooth data: the Bezier's inner SLERPs all take their short branch. Inner "rsqrt" on
+    nlerp: normalised by the hardware's reciprocal square root instead of sqrt and divide. On the CPU (a
     thread writes a run of joints) the variants without the joint loop are left out."""
     inner_of = {"bezier": "full" if is_cuda else "near"}
     rows = []
@@ -123,6 +124,7 @@ def variant_rows(is_cuda: bool):
             variants += [(True, "vector", True, 128), (True, "vector", True, 512)]
         rows += [(method, "wild", inner_of.get(method), v) for v in variants if is_cuda or not v[2]]
     candidate = (True, "vector", is_cuda, None)
+    rows += [("nlerp", "wild", "rsqrt", v) for v in ((True, "plain", False, None), candidate)]
     rows += [("slerp", "smooth", None, None), ("slerp", "smooth", None, candidate)]
     for inner in ("near", "full"):
         rows += [("bezier", data, inner, v) for data in ("wild", "smooth")
@@ -182,11 +184,12 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
             for method, data, inner, variant in variant_rows(is_cuda):
                 k, kt = (keys, key_times) if data == "wild" else smooth[:2]
                 sampler = wq.Sampler(k, kt, method=method, device=device)
-                if inner is not None:
+                if method == "bezier":
                     sampler._bezier_inner = inner
                 label = "warpquat" + (f" {inner}" if inner else "")
                 if variant is not None:
                     family = {"held": "held", "nlerp": "nlerp", "slerp": "slerp_arc"}.get(method, f"bezier_arcs_{inner}")
+                    family += "_rsqrt" if inner == "rsqrt" else ""
                     cache, store, single, block_dim = variant
                     label += ("" if cache else " reload") + (" v16" if store == "vector" else "") + \
                         (" 1j" if single else "") + (f" bd{block_dim}" if block_dim else "")

@@ -32,6 +32,7 @@ from ._math import (  # noqa: E402
     q_log,
     q_mul,
     q_nlerp,
+    q_nlerp_rsqrt,
     q_norm,
     q_pow,
     q_rotate,
@@ -414,6 +415,7 @@ sample_bezier_arcs_full = _bezier_arcs_kernel(q_bezier_arcs_full)
 _VARIANT_FAMILIES = {
     "held": lambda **o: _held_kernel(**o),
     "nlerp": lambda **o: _two_key_kernel(q_nlerp, **o),
+    "nlerp_rsqrt": lambda **o: _two_key_kernel(q_nlerp_rsqrt, **o),
     "slerp_arc": lambda **o: _slerp_arc_kernel(**o),
     "bezier_arcs": lambda **o: _bezier_arcs_kernel(q_bezier_arcs, **o),
     "bezier_arcs_full": lambda **o: _bezier_arcs_kernel(q_bezier_arcs_full, **o),
@@ -425,7 +427,7 @@ def sampling_variant(family: str, *, cache: bool = True, store: str = "plain", s
     """The sampling kernel of `family` (a key of _VARIANT_FAMILIES) built with other options,
     in a Warp module of its own so that the library's module does not compile it: what the
     benchmark compares the defaults against. Same arguments as the default kernel; float32
-    (held and nlerp also float64)."""
+    (held and nlerp also float64). "nlerp_rsqrt" normalises by the hardware's rsqrt."""
     opts = dict(store=STORES[store], single=single, module="unique")
     if family != "held":
         opts["cache"] = cache
@@ -436,7 +438,7 @@ def sampling_variant(family: str, *, cache: bool = True, store: str = "plain", s
     for q, s, v in ((wp.quatf, wp.float32, wp.vec3f), (wp.quatd, wp.float64, wp.vec3d)):
         Q2 = wp.array2d(dtype=q)
         T = [f64, f64, int, int, Q2]
-        if family in ("held", "nlerp"):
+        if family in ("held", "nlerp") or (family == "nlerp_rsqrt" and q is wp.quatf):
             wp.overload(kernel, [Q2] + T)
         elif q is wp.quatf and family == "slerp_arc":
             wp.overload(kernel, [Q2, Q2, wp.array2d(dtype=s)] + T)

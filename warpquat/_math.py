@@ -156,6 +156,25 @@ def q_nlerp(q0: Any, q1: Any, t: Any):
     return q_unit(q_lerp(q0, q1, t))
 
 
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+    return rsqrtf(x);
+#else
+    return 1.0f / sqrtf(x);
+#endif
+""")
+def rsqrt_approx(x: wp.float32) -> wp.float32:
+    """1 / sqrt(x): on CUDA the hardware's approximation (rsqrtf, 2 ulp), not sqrt and division."""
+    ...
+
+
+@wp.func
+def q_nlerp_rsqrt(q0: wp.quatf, q1: wp.quatf, t: wp.float32):
+    """q_nlerp (float32) normalised by rsqrt_approx: the benchmark's comparison."""
+    q = q_lerp(q0, q1, t)
+    return q * rsqrt_approx(q_dot(q, q))
+
+
 @wp.func
 def q_slerp(q0: Any, q1: Any, t: Any):
     """Shortest-path SLERP in the sine form, sin((1-t)W)/sin W q0 + sin(tW)/sin W q1.
