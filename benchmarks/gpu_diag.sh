@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# On a warm lent machine after gpu_session.sh: registers, local memory and store widths of
+# the sampling kernels (cuda_diag.py), and Nsight Compute metrics where ncu is installed.
+set -u
+export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
+out=${OUT:-/tmp/out}
+mkdir -p "$out"
+timeout 150 python3 benchmarks/cuda_diag.py --ptx /tmp/ptx_cache 2>&1 | tee "$out/diag.txt"
+ncu=$(command -v ncu || ls /usr/local/cuda*/bin/ncu /opt/nvidia/nsight-compute/*/ncu 2>/dev/null | head -1)
+echo "ncu: ${ncu:-not installed}" | tee -a "$out/diag.txt"
+if [ -n "$ncu" ]; then
+    metrics=gpu__time_duration.sum,dram__throughput.avg.pct_of_peak_sustained_elapsed,sm__throughput.avg.pct_of_peak_sustained_elapsed,smsp__inst_executed.sum,sm__warps_active.avg.pct_of_peak_sustained_active,l1tex__t_requests_pipe_lsu_mem_global_op_st.sum,l1tex__t_sectors_pipe_lsu_mem_global_op_st.sum,lts__t_sectors_op_write.sum,smsp__issue_active.avg.pct_of_peak_sustained_active
+    for v in held:plain:0 held:vector:1 nlerp:plain:0 nlerp:vector:1 slerp:plain:0 slerp:vector:1 bezier:plain:0 bezier:vector:1; do
+        echo "== $v" | tee -a "$out/diag.txt"
+        timeout 60 "$ncu" --metrics $metrics -k regex:sample -c 1 \
+            python3 benchmarks/cuda_diag.py --launch $v --repeats 1 2>&1 | grep -v "^==PROF==" | tail -14 | tee -a "$out/diag.txt"
+    done
+fi
