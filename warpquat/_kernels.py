@@ -145,7 +145,7 @@ def segments(
 _STORE_QUATF = """
 #if defined(__CUDA_ARCH__)
     wp::quatf* p = &wp::index(out, f, j);
-    if ((reinterpret_cast<uintptr_t>(p) & 15) == 0) {
+    if ((reinterpret_cast<uint64_t>(p) & 15) == 0) {
         float4 v;
         v.x = q.x; v.y = q.y; v.z = q.z; v.w = q.w;
         *reinterpret_cast<float4*>(p) = v;
