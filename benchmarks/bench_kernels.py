@@ -105,30 +105,30 @@ def accuracy(sampler, keys, key_times, sample_times, method, dtype) -> float:
 
 
 def variant_rows(is_cuda: bool):
-    """(method, data, bezier inner, kernel variant) rows beside the defaults at one size.
+    """(method, data, inner, variant) rows beside the defaults at one size.
 
-    A variant is (cache, store, single, block_dim), see warpquat._kernels.sampling_variant:
-    segment data kept in registers or reloaded every sample; the output written by plain
-    quaternion assignment (four 4-byte stores) or one 16-byte store; the loop over a
-    thread's joints kept or dropped; Warp's launch block size. None: the default kernel.
-    Smooth data: the Bezier's inner SLERPs all take their short branch. Inner "rsqrt" on
-    nlerp: normalised by the hardware's reciprocal square root instead of sqrt and divide. On the CPU (a
-    thread writes a run of joints) the variants without the joint loop are left out."""
+    A variant is a dict of warpquat._kernels.sampling_variant's options (by_segment: the
+    segment-by-segment loop of the one-joint-a-thread default, else the frame-by-frame
+    loop that keeps segment data in registers, or with cache=False reloads it every
+    sample; store "vector": one 16-byte store instead of quaternion assignment's four
+    4-byte ones) plus fper (frames a thread); None is the default kernel (the main table
+    has the default at 32 and 128 frames a thread). Data "smooth":
+    keys where the Bezier's inner SLERPs all take their short branch. Inner "sqrt" (nlerp):
+    normalised by a square root and a division instead of the reciprocal square root. The
+    CPU (whose threads write runs of joints) gets the frame loop's variants only."""
     inner_of = {"bezier": "full" if is_cuda else "near"}
+    seg, frames = dict(by_segment=True), dict(by_segment=False)
     rows = []
     for method in ("held", "nlerp", "slerp", "bezier"):
-        variants = [(True, "vector", False, None), (True, "vector", True, None), (True, "plain", True, None)]
+        variants = [frames, dict(seg, store="vector")]
         if method != "held":
-            variants += [(False, "plain", False, None), (False, "vector", True, None)]
-        if is_cuda:
-            variants += [(True, "vector", True, 128), (True, "vector", True, 512)]
-        rows += [(method, "wild", inner_of.get(method), v) for v in variants if is_cuda or not v[2]]
-    candidate = (True, "vector", is_cuda, None)
-    rows += [("nlerp", "wild", "rsqrt", v) for v in ((True, "plain", False, None), candidate)]
-    rows += [("slerp", "smooth", None, None), ("slerp", "smooth", None, candidate)]
-    for inner in ("near", "full"):
-        rows += [("bezier", data, inner, v) for data in ("wild", "smooth")
-                 for v in (None, candidate)]
+            variants.append(dict(frames, cache=False))
+        rows += [(method, "wild", inner_of.get(method), v) for v in variants if is_cuda or not v["by_segment"]]
+    if is_cuda:
+        rows += [("nlerp", "wild", "sqrt", v) for v in (frames, seg)]
+        rows += [("slerp", "smooth", None, v) for v in (None, frames)]
+        rows += [("bezier", data, inner, v) for inner in ("near", "full") for data in ("wild", "smooth")
+                 for v in (None, frames)]
     return rows
 
 
@@ -183,22 +183,26 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
             smooth = make_data(np.random.default_rng(7), joints, frames, smooth=True)
             for method, data, inner, variant in variant_rows(is_cuda):
                 k, kt = (keys, key_times) if data == "wild" else smooth[:2]
-                sampler = wq.Sampler(k, kt, method=method, device=device)
+                # the arc form for slerp and bezier also on the accuracy check's sparser frames
+                form = "arc" if method in ("slerp", "bezier") else "auto"
+                sampler = wq.Sampler(k, kt, method=method, device=device, slerp_form=form)
                 if method == "bezier":
                     sampler._bezier_inner = inner
                 label = "warpquat" + (f" {inner}" if inner else "")
                 if variant is not None:
                     family = {"held": "held", "nlerp": "nlerp", "slerp": "slerp_arc"}.get(method, f"bezier_arcs_{inner}")
-                    family += "_rsqrt" if inner == "rsqrt" else ""
-                    cache, store, single, block_dim = variant
-                    label += ("" if cache else " reload") + (" v16" if store == "vector" else "") + \
-                        (" 1j" if single else "") + (f" bd{block_dim}" if block_dim else "")
+                    family = family.replace("_near", "") + ("_sqrt" if inner == "sqrt" else "")
+                    options = {k: v for k, v in variant.items() if k != "fper"}
+                    label += " seg" if options["by_segment"] else " frames"
+                    label += ("" if options.get("cache", True) else " reload") + \
+                        (" v16" if options.get("store") == "vector" else "")
+                    label += f" {variant['fper']}x1/thread" if "fper" in variant else ""
                 label += ", smooth" if data == "smooth" else ""
                 try:
                     if variant is not None:
-                        sampler._kernel_override = wq._kernels.sampling_variant(
-                            family.replace("_near", ""), cache=cache, store=store, single=single)
-                        sampler._block_dim = block_dim
+                        sampler._kernel_override = wq._kernels.sampling_variant(family, **options)
+                        if "fper" in variant:
+                            sampler.block = (variant["fper"], 1)
                     out = wp.empty((frames, joints), dtype=wp.quatf, device=device)
                     seconds = median_time(lambda: sampler.sample_device(st, out), sync, repeats, min_seconds=min_seconds)
                     err = accuracy(sampler, k, kt, sample_times, method, np.float32) if method != "held" else 0.0

@@ -3,7 +3,7 @@
     python benchmarks/cuda_diag.py                 # attributes of every sampling kernel
     python benchmarks/cuda_diag.py --ptx DIR       # also compile to PTX in DIR and count
                                                    # each kernel's global stores by width
-    python benchmarks/cuda_diag.py --launch nlerp:vector:1 --repeats 3   # for a profiler
+    python benchmarks/cuda_diag.py --launch nlerp:seg --repeats 3   # for a profiler
 
 The attributes come from the driver (cuFuncGetAttribute on the loaded functions): local
 memory per thread is where ptxas spills registers. The PTX count shows whether a quaternion
@@ -28,7 +28,9 @@ FAMILIES = {
     "slerp": ("slerp_arc", dict(method="slerp", slerp_form="arc")),
     "bezier": ("bezier_arcs_full", dict(method="bezier", slerp_form="arc")),
 }
-VARIANTS = [("plain", False), ("vector", False), ("vector", True), ("plain", True)]
+# name -> sampling_variant options
+VARIANTS = {"frames": dict(by_segment=False), "frames-v16": dict(by_segment=False, store="vector"),
+            "seg": dict(by_segment=True), "seg-v16": dict(by_segment=True, store="vector")}
 _ATTRS = {"regs": 4, "local_bytes": 3, "max_threads": 0}
 
 
@@ -71,7 +73,7 @@ def ptx_store_counts(cache_dir: Path) -> list[tuple[str, dict]]:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--ptx", type=Path, help="compile to PTX in this (new) kernel cache folder and scan it")
-    parser.add_argument("--launch", metavar="METHOD:STORE:SINGLE", help="only launch this kernel (for ncu)")
+    parser.add_argument("--launch", metavar="METHOD:VARIANT", help=f"only launch this kernel (for ncu); variants {list(VARIANTS)}")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--size", default="1024x100000")
     args = parser.parse_args(argv)
@@ -91,10 +93,10 @@ def main(argv=None) -> int:
     joints, frames = (int(x) for x in args.size.lower().split("x"))
     device = wp.get_device("cuda")
     if args.launch:
-        method, store, single = args.launch.split(":")
+        method, variant = args.launch.split(":")
         family, options = FAMILIES[method]
         sampler, sample_times = make_sampler(wq, method, options, joints, frames)
-        sampler._kernel_override = K.sampling_variant(family, store=store, single=single == "1")
+        sampler._kernel_override = K.sampling_variant(family, **VARIANTS[variant])
         st = wp.array(sample_times, dtype=wp.float64, device=device)
         out = wp.empty((frames, joints), dtype=wp.quatf, device=device)
         for _ in range(args.repeats):
@@ -105,8 +107,8 @@ def main(argv=None) -> int:
     for method, (family, options) in FAMILIES.items():
         sampler, sample_times = make_sampler(wq, method, options, 64, 1000)
         st = wp.array(sample_times, dtype=wp.float64, device=device)
-        for store, single in VARIANTS:
-            kernel = K.sampling_variant(family, store=store, single=single)
+        for variant, variant_options in VARIANTS.items():
+            kernel = K.sampling_variant(family, **variant_options)
             sampler._kernel_override = kernel
             sampler.sample_device(st)
             for sig, ovl in kernel.overloads.items():
@@ -114,7 +116,7 @@ def main(argv=None) -> int:
                     continue
                 hooks = ovl.module.get_kernel_hooks(ovl, device)
                 attrs = function_attributes(hooks.forward)
-                print(f"  {method:7s} store={store:6s} single={single!s:5s}  " +
+                print(f"  {method:7s} {variant:11s} " +
                       "  ".join(f"{k}={v}" for k, v in attrs.items()))
     wp.synchronize_device(device)
     if args.ptx:

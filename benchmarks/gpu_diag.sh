@@ -6,11 +6,22 @@ export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 out=${OUT:-/tmp/out}
 mkdir -p "$out"
 timeout 150 python3 benchmarks/cuda_diag.py --ptx /tmp/ptx_cache 2>&1 | tee "$out/diag.txt"
+# SASS of the one-module variants (two-key and held kernels) where the CUDA tools are there
+bin=/usr/local/cuda/bin
+if [ -x $bin/ptxas ] && [ -x $bin/cuobjdump ]; then
+    mkdir -p "$out/sass"
+    for f in $(grep -rl --include=*.ptx "sample_two_keys\|sample_held\|sample_slerp_arc" /tmp/ptx_cache | head -12); do
+        [ "$(stat -c %s "$f")" -lt 2000000 ] || continue
+        name=$(basename "$(dirname "$f")")
+        $bin/ptxas -arch=sm_90 "$f" -o /tmp/k.cubin && $bin/cuobjdump -sass /tmp/k.cubin > "$out/sass/$name.sass"
+    done
+    ls -la "$out/sass" | tee -a "$out/diag.txt"
+fi
 ncu=$(command -v ncu || ls /usr/local/cuda*/bin/ncu /opt/nvidia/nsight-compute/*/ncu 2>/dev/null | head -1)
 echo "ncu: ${ncu:-not installed}" | tee -a "$out/diag.txt"
 if [ -n "$ncu" ]; then
     metrics=gpu__time_duration.sum,dram__throughput.avg.pct_of_peak_sustained_elapsed,sm__throughput.avg.pct_of_peak_sustained_elapsed,smsp__inst_executed.sum,sm__warps_active.avg.pct_of_peak_sustained_active,l1tex__t_requests_pipe_lsu_mem_global_op_st.sum,l1tex__t_sectors_pipe_lsu_mem_global_op_st.sum,lts__t_sectors_op_write.sum,smsp__issue_active.avg.pct_of_peak_sustained_active
-    for v in held:plain:0 held:vector:1 nlerp:plain:0 nlerp:vector:1 slerp:plain:0 slerp:vector:1 bezier:plain:0 bezier:vector:1; do
+    for v in held:frames held:seg nlerp:frames nlerp:seg slerp:frames slerp:seg bezier:frames bezier:seg; do
         echo "== $v" | tee -a "$out/diag.txt"
         timeout 60 "$ncu" --metrics $metrics -k regex:sample -c 1 \
             python3 benchmarks/cuda_diag.py --launch $v --repeats 1 2>&1 | grep -v "^==PROF==" | tail -14 | tee -a "$out/diag.txt"

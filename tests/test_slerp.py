@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import warp as wp
 
 import warpquat as wq
 from warpquat import _kernels as K
@@ -213,7 +214,8 @@ def test_every_thread_block_shape_gives_the_same_bits(rng, method):
 
 
 @pytest.mark.parametrize("method,form", [("held", "auto"), ("nlerp", "auto"), ("slerp", "arc"), ("slerp", "polynomial"),
-                                         ("bezier", "arc"), ("bezier", "polynomial"), ("bezier", "trigonometric")])
+                                         ("slerp", "trigonometric"), ("bezier", "arc"), ("bezier", "polynomial"),
+                                         ("bezier", "trigonometric")])
 def test_frames_of_one_thread_cross_segments_correctly(rng, method, form):
     """The CUDA block shape on the CPU: a thread walks 16 frames of one joint, keeping the
     segment in registers, across key times, jumps backwards and both clamped ends."""
@@ -236,10 +238,13 @@ VARIANT_OF = {("held", "auto"): "held", ("nlerp", "auto"): "nlerp", ("slerp", "a
 
 
 @pytest.mark.parametrize("method,form", list(VARIANT_OF))
-@pytest.mark.parametrize("cache,store,single", [(True, "vector", False), (True, "vector", True), (True, "plain", True),
-                                                (False, "plain", False), (False, "vector", True)])
-def test_kernel_variants_the_benchmark_compares_give_the_same_bits(rng, method, form, cache, store, single):
-    """Segment data reloaded every sample, the 16-byte store, no loop over joints: on the
+@pytest.mark.parametrize("cache,store,single,by_segment", [
+    (True, "vector", False, False), (True, "vector", True, False), (True, "plain", True, False),
+    (False, "plain", False, False), (False, "vector", True, False), (True, "plain", False, True),
+    (True, "vector", False, True)])
+def test_kernel_variants_the_benchmark_compares_give_the_same_bits(rng, method, form, cache, store, single, by_segment):
+    """Segment data reloaded every sample, the 16-byte store, no loop over joints, the
+    segment-by-segment loop: on the
     CUDA block shape (16 frames x 1 joint a thread) the same bits as the default kernel,
     across segments, backward jumps and both clamped ends."""
     if method == "held" and not cache:
@@ -250,5 +255,28 @@ def test_kernel_variants_the_benchmark_compares_give_the_same_bits(rng, method, 
     times = np.concatenate([ramp, ramp[::-1], rng.uniform(key_times[0], key_times[-1], 100)])
     sampler = wq.Sampler(keys, key_times, method=method, device="cpu", block=(16, 1), slerp_form=form, threads=1)
     want = sampler(times)
-    sampler._kernel_override = K.sampling_variant(VARIANT_OF[method, form], cache=cache, store=store, single=single)
+    sampler._kernel_override = K.sampling_variant(VARIANT_OF[method, form], cache=cache, store=store, single=single,
+                                                  by_segment=by_segment)
     np.testing.assert_array_equal(sampler(times), want)
+
+
+@pytest.mark.parametrize("method", ["held", "lerp", "nlerp", "slerp", "bezier"])
+def test_one_joint_a_thread_float64_and_a_nan_time(rng, method):
+    """The segment-by-segment kernels (one joint a thread, CUDA's default) in float64 match
+    the frame loop's bits, and a NaN sample time (sample_device does not validate) gives a
+    NaN row (held: the first key) and the frames after it are still written, instead of
+    a thread that never leaves its loop."""
+    keys = random_unit_quats(rng, (10, 6), np.float64)
+    key_times = np.cumsum(rng.uniform(0.5, 2, 10))
+    times = np.linspace(key_times[0] - 1, key_times[-1] + 1, 90)
+    times[[17, 18, 60]] = np.nan
+    want = wq.Sampler(keys, key_times, method=method, device="cpu", block=(1, 4), threads=1)
+    got = wq.Sampler(keys, key_times, method=method, device="cpu", block=(32, 1), threads=1)
+    st = wp.array(times, dtype=wp.float64, device="cpu")
+    a, b = want.sample_device(st).numpy(), got.sample_device(st).numpy()
+    np.testing.assert_array_equal(b, a)
+    assert np.isfinite(np.delete(b, [17, 18, 60], axis=0)).all()
+    if method == "held":  # no fraction to poison: a NaN time holds the first key, as before it
+        np.testing.assert_array_equal(b[[17, 18, 60]], np.broadcast_to(b[0], (3, 6, 4)))  # b[0]: before the keys
+    else:
+        assert np.isnan(b[[17, 18, 60]]).all()

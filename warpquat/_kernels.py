@@ -32,7 +32,7 @@ from ._math import (  # noqa: E402
     q_log,
     q_mul,
     q_nlerp,
-    q_nlerp_rsqrt,
+    q_nlerp_sqrt,
     q_norm,
     q_pow,
     q_rotate,
@@ -185,7 +185,7 @@ STORES = {"plain": store_plain, "vector": store_quat16}
 # picks the output store, single=True makes the joints per thread a constant 1 (the
 # launch's jper must then be 1).
 def _held_kernel(*, store, single: bool, module=None):
-    @wp.kernel(module=module)
+    @wp.kernel(module=module, enable_backward=False)
     def sample_held(
         keys: wp.array2d(dtype=Any), key_times: wp.array(dtype=wp.float64), sample_times: wp.array(dtype=wp.float64),
         fper: int, jper: int, out: wp.array2d(dtype=Any),
@@ -212,7 +212,7 @@ def _two_key_kernel(interp, *, cache: bool = True, store=store_plain, single: bo
     """A sampling kernel for a two-key interpolation `interp(q0, q1, t)` (a closure: one
     kernel per function, the body written once)."""
 
-    @wp.kernel(module=module)
+    @wp.kernel(module=module, enable_backward=False)
     def sample_two_keys(
         keys: wp.array2d(dtype=Any), key_times: wp.array(dtype=wp.float64), sample_times: wp.array(dtype=wp.float64),
         fper: int, jper: int, out: wp.array2d(dtype=Any),
@@ -298,7 +298,7 @@ def slerp_arcs(keys: wp.array2d(dtype=Any), perp: wp.array2d(dtype=Any), angle: 
 def _slerp_arc_kernel(*, cache: bool = True, store=store_plain, single: bool = False, module=None):
     """The arc-table SLERP sampling kernel."""
 
-    @wp.kernel(module=module)
+    @wp.kernel(module=module, enable_backward=False)
     def sample_slerp_arc(
         keys: wp.array2d(dtype=Any),
         perp: wp.array2d(dtype=Any),
@@ -362,7 +362,7 @@ def bezier_arcs(
 def _bezier_arcs_kernel(bezier_arcs, *, cache: bool = True, store=store_plain, single: bool = False, module=None):
     """The arc-table Bezier sampling kernel for one evaluation of its inner levels."""
 
-    @wp.kernel(module=module)
+    @wp.kernel(module=module, enable_backward=False)
     def sample_bezier_arcs(
         keys: wp.array2d(dtype=Any),
         handle_out: wp.array2d(dtype=Any),
@@ -411,34 +411,214 @@ def _bezier_arcs_kernel(bezier_arcs, *, cache: bool = True, store=store_plain, s
 sample_bezier_arcs = _bezier_arcs_kernel(q_bezier_arcs)
 sample_bezier_arcs_full = _bezier_arcs_kernel(q_bezier_arcs_full)
 
+# ---------------------------------------------------------------- sampling, segment by segment
+# The same kernels for threads of one joint (jper = 1, CUDA's block shape), with the loops
+# the other way round: a thread finds the segment of its next frame, loads its joint's data
+# for it once, then writes frames until one leaves the segment's time range. A sample then
+# costs the time load, two float64 comparisons, the fraction and the interpolation: no
+# per-frame bookkeeping of segment state and reload flags.
+def _held_by_segment(*, store=store_plain, module=None):
+    @wp.kernel(module=module, enable_backward=False)
+    def sample_held_by_segment(
+        keys: wp.array2d(dtype=Any), key_times: wp.array(dtype=wp.float64), sample_times: wp.array(dtype=wp.float64),
+        fper: int, jper: int, out: wp.array2d(dtype=Any),
+    ):
+        g, j = wp.tid()
+        f = g * fper
+        f_end = wp.min(f + fper, out.shape[0])
+        i = int(0)
+        while f < f_end:
+            t = sample_times[f]
+            i, lo, hi, inv = segment_at(key_times, t, i)
+            q = keys[i, j]
+            while True:
+                store(out, f, j, q)
+                f += 1
+                if f >= f_end:
+                    break
+                t = sample_times[f]
+                if not (t >= lo and t < hi):
+                    break
+
+    return sample_held_by_segment
+
+
+def _two_key_by_segment(interp, *, store=store_plain, module=None):
+    @wp.kernel(module=module, enable_backward=False)
+    def sample_two_keys_by_segment(
+        keys: wp.array2d(dtype=Any), key_times: wp.array(dtype=wp.float64), sample_times: wp.array(dtype=wp.float64),
+        fper: int, jper: int, out: wp.array2d(dtype=Any),
+    ):
+        g, j = wp.tid()
+        f = g * fper
+        f_end = wp.min(f + fper, out.shape[0])
+        i = int(0)
+        while f < f_end:
+            t = sample_times[f]
+            i, lo, hi, inv = segment_at(key_times, t, i)
+            q0 = keys[i, j]
+            q1 = keys[wp.min(i + 1, keys.shape[0] - 1), j]
+            while True:
+                store(out, f, j, interp(q0, q1, type(q0[3])((t - lo) * inv)))
+                f += 1
+                if f >= f_end:
+                    break
+                t = sample_times[f]
+                if not (t >= lo and t < hi):
+                    break
+
+    return sample_two_keys_by_segment
+
+
+def _slerp_arc_by_segment(*, store=store_plain, module=None):
+    @wp.kernel(module=module, enable_backward=False)
+    def sample_slerp_arc_by_segment(
+        keys: wp.array2d(dtype=Any), perp: wp.array2d(dtype=Any), angle: wp.array2d(dtype=Any),
+        key_times: wp.array(dtype=wp.float64), sample_times: wp.array(dtype=wp.float64), fper: int, jper: int,
+        out: wp.array2d(dtype=Any),
+    ):
+        g, j = wp.tid()
+        f = g * fper
+        f_end = wp.min(f + fper, out.shape[0])
+        i = int(0)
+        while f < f_end:
+            t = sample_times[f]
+            i, lo, hi, inv = segment_at(key_times, t, i)
+            q0 = keys[i, j]
+            p = perp[i, j]
+            w = angle[i, j]
+            while True:
+                store(out, f, j, q_slerp_arc(q0, p, w, type(w)((t - lo) * inv)))
+                f += 1
+                if f >= f_end:
+                    break
+                t = sample_times[f]
+                if not (t >= lo and t < hi):
+                    break
+
+    return sample_slerp_arc_by_segment
+
+
+def _bezier_arcs_by_segment(bezier_arcs, *, store=store_plain, module=None):
+    @wp.kernel(module=module, enable_backward=False)
+    def sample_bezier_arcs_by_segment(
+        keys: wp.array2d(dtype=Any), handle_out: wp.array2d(dtype=Any), handle_in: wp.array2d(dtype=Any),
+        perp: wp.array3d(dtype=Any), angle: wp.array2d(dtype=Any), key_times: wp.array(dtype=wp.float64),
+        sample_times: wp.array(dtype=wp.float64), fper: int, jper: int, out: wp.array2d(dtype=Any),
+    ):
+        g, j = wp.tid()
+        f = g * fper
+        f_end = wp.min(f + fper, out.shape[0])
+        i = int(0)
+        while f < f_end:
+            t = sample_times[f]
+            i, lo, hi, inv = segment_at(key_times, t, i)
+            i1 = wp.min(i + 1, keys.shape[0] - 1)
+            p0 = keys[i, j]
+            p1 = handle_out[i, j]
+            p2 = handle_in[i1, j]
+            r01 = perp[i, j, 0]
+            r12 = perp[i, j, 1]
+            r23 = perp[i, j, 2]
+            w = angle[i, j]
+            while True:
+                store(out, f, j, bezier_arcs(p0, p1, p2, r01, r12, r23, w, type(p0[3])((t - lo) * inv)))
+                f += 1
+                if f >= f_end:
+                    break
+                t = sample_times[f]
+                if not (t >= lo and t < hi):
+                    break
+
+    return sample_bezier_arcs_by_segment
+
+
+
+def _bezier_by_segment(bezier, *, store=store_plain, module=None):
+    @wp.kernel(module=module, enable_backward=False)
+    def sample_bezier_by_segment(
+        keys: wp.array2d(dtype=Any), handle_out: wp.array2d(dtype=Any), handle_in: wp.array2d(dtype=Any),
+        key_times: wp.array(dtype=wp.float64), sample_times: wp.array(dtype=wp.float64), fper: int, jper: int,
+        out: wp.array2d(dtype=Any),
+    ):
+        g, j = wp.tid()
+        f = g * fper
+        f_end = wp.min(f + fper, out.shape[0])
+        i = int(0)
+        while f < f_end:
+            t = sample_times[f]
+            i, lo, hi, inv = segment_at(key_times, t, i)
+            i1 = wp.min(i + 1, keys.shape[0] - 1)
+            p0 = keys[i, j]
+            p1 = handle_out[i, j]
+            p2 = handle_in[i1, j]
+            p3 = keys[i1, j]
+            while True:
+                store(out, f, j, bezier(p0, p1, p2, p3, type(p0[3])((t - lo) * inv)))
+                f += 1
+                if f >= f_end:
+                    break
+                t = sample_times[f]
+                if not (t >= lo and t < hi):
+                    break
+
+    return sample_bezier_by_segment
+
+
+# the library's kernels for threads of one joint (the CUDA default)
+sample_held_by_segment = _held_by_segment()
+sample_lerp_by_segment = _two_key_by_segment(q_lerp)
+sample_nlerp_by_segment = _two_key_by_segment(q_nlerp)
+sample_slerp_by_segment = _two_key_by_segment(q_slerp)
+sample_slerp_poly_by_segment = _two_key_by_segment(q_slerp_poly)
+sample_bezier_by_segment = _bezier_by_segment(q_bezier)
+sample_bezier_poly_by_segment = _bezier_by_segment(q_bezier_poly)
+sample_slerp_arc_by_segment = _slerp_arc_by_segment()
+sample_bezier_arcs_by_segment = _bezier_arcs_by_segment(q_bezier_arcs)
+sample_bezier_arcs_full_by_segment = _bezier_arcs_by_segment(q_bezier_arcs_full)
+
 #: the kernel families that sampling_variant rebuilds, with their factories
 _VARIANT_FAMILIES = {
     "held": lambda **o: _held_kernel(**o),
     "nlerp": lambda **o: _two_key_kernel(q_nlerp, **o),
-    "nlerp_rsqrt": lambda **o: _two_key_kernel(q_nlerp_rsqrt, **o),
+    "nlerp_sqrt": lambda **o: _two_key_kernel(q_nlerp_sqrt, **o),
     "slerp_arc": lambda **o: _slerp_arc_kernel(**o),
     "bezier_arcs": lambda **o: _bezier_arcs_kernel(q_bezier_arcs, **o),
     "bezier_arcs_full": lambda **o: _bezier_arcs_kernel(q_bezier_arcs_full, **o),
 }
+#: the same, segment by segment (threads of one joint)
+_BY_SEGMENT = {
+    "held": lambda **o: _held_by_segment(**o),
+    "nlerp": lambda **o: _two_key_by_segment(q_nlerp, **o),
+    "nlerp_sqrt": lambda **o: _two_key_by_segment(q_nlerp_sqrt, **o),
+    "slerp_arc": lambda **o: _slerp_arc_by_segment(**o),
+    "bezier_arcs": lambda **o: _bezier_arcs_by_segment(q_bezier_arcs, **o),
+    "bezier_arcs_full": lambda **o: _bezier_arcs_by_segment(q_bezier_arcs_full, **o),
+}
 
 
 @functools.lru_cache(maxsize=None)
-def sampling_variant(family: str, *, cache: bool = True, store: str = "plain", single: bool = False):
+def sampling_variant(family: str, *, cache: bool = True, store: str = "plain", single: bool = False,
+                     by_segment: bool = False):
     """The sampling kernel of `family` (a key of _VARIANT_FAMILIES) built with other options,
     in a Warp module of its own so that the library's module does not compile it: what the
     benchmark compares the defaults against. Same arguments as the default kernel; float32
-    (held and nlerp also float64). "nlerp_rsqrt" normalises by the hardware's rsqrt."""
-    opts = dict(store=STORES[store], single=single, module="unique")
-    if family != "held":
-        opts["cache"] = cache
-    elif not cache:
-        raise ValueError("held has no segment data to reload")
-    kernel = _VARIANT_FAMILIES[family](**opts)
+    (held and nlerp also float64). "nlerp_sqrt" normalises by a square root and a division.
+    by_segment: the segment-by-segment loop (needs jper = 1; cache and single do not apply)."""
+    if by_segment:
+        kernel = _BY_SEGMENT[family](store=STORES[store], module="unique")
+    else:
+        opts = dict(store=STORES[store], single=single, module="unique")
+        if family != "held":
+            opts["cache"] = cache
+        elif not cache:
+            raise ValueError("held has no segment data to reload")
+        kernel = _VARIANT_FAMILIES[family](**opts)
     f64 = wp.array(dtype=wp.float64)
     for q, s, v in ((wp.quatf, wp.float32, wp.vec3f), (wp.quatd, wp.float64, wp.vec3d)):
         Q2 = wp.array2d(dtype=q)
         T = [f64, f64, int, int, Q2]
-        if family in ("held", "nlerp") or (family == "nlerp_rsqrt" and q is wp.quatf):
+        if family in ("held", "nlerp", "nlerp_sqrt"):
             wp.overload(kernel, [Q2] + T)
         elif q is wp.quatf and family == "slerp_arc":
             wp.overload(kernel, [Q2, Q2, wp.array2d(dtype=s)] + T)
@@ -726,18 +906,23 @@ def _declare_overloads():
         Q1, Q2, S1, V1 = A1(dtype=q), A2(dtype=q), A1(dtype=s), A1(dtype=v)
         wp.overload(segments, [f64, f64, i32, S1])
         T = [f64, f64, int, int, Q2]  # key_times, sample_times, fper, jper, out
-        wp.overload(sample_held, [Q2] + T)
-        for k in (sample_lerp, sample_nlerp, sample_slerp):
+        for k in (sample_held, sample_lerp, sample_nlerp, sample_slerp, sample_held_by_segment, sample_lerp_by_segment,
+                  sample_nlerp_by_segment, sample_slerp_by_segment):
             wp.overload(k, [Q2] + T)
-        wp.overload(sample_bezier, [Q2, Q2, Q2] + T)
+        for k in (sample_bezier, sample_bezier_by_segment):
+            wp.overload(k, [Q2, Q2, Q2] + T)
         if s is wp.float32:  # the polynomial SLERP is a float32 algorithm
-            wp.overload(sample_slerp_poly, [Q2] + T)
+            for k in (sample_slerp_poly, sample_slerp_poly_by_segment):
+                wp.overload(k, [Q2] + T)
             wp.overload(slerp_arcs, [Q2, Q2, A2(dtype=s)])
-            wp.overload(sample_slerp_arc, [Q2, Q2, A2(dtype=s)] + T)
+            for k in (sample_slerp_arc, sample_slerp_arc_by_segment):
+                wp.overload(k, [Q2, Q2, A2(dtype=s)] + T)
             wp.overload(bezier_arcs, [Q2, Q2, Q2, wp.array3d(dtype=q), A2(dtype=v)])
-            for k in (sample_bezier_arcs, sample_bezier_arcs_full):
+            for k in (sample_bezier_arcs, sample_bezier_arcs_full, sample_bezier_arcs_by_segment,
+                      sample_bezier_arcs_full_by_segment):
                 wp.overload(k, [Q2, Q2, Q2, wp.array3d(dtype=q), A2(dtype=v)] + T)
-            wp.overload(sample_bezier_poly, [Q2, Q2, Q2] + T)
+            for k in (sample_bezier_poly, sample_bezier_poly_by_segment):
+                wp.overload(k, [Q2, Q2, Q2] + T)
         wp.overload(normalize_keys, [Q2, Q2, i32])
         wp.overload(to_float64, [S1, f64])
         wp.overload(align_hemispheres, [Q2, Q2])

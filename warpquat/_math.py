@@ -153,6 +153,14 @@ def q_lerp(q0: Any, q1: Any, t: Any):
 
 @wp.func
 def q_nlerp(q0: Any, q1: Any, t: Any):
+    """q_lerp normalised (by rsqrt: on CUDA within an ulp or two of q_nlerp_sqrt)."""
+    q = q_lerp(q0, q1, t)
+    return q * rsqrt(q_dot(q, q))
+
+
+@wp.func
+def q_nlerp_sqrt(q0: Any, q1: Any, t: Any):
+    """q_nlerp normalised by a square root and a division (the benchmark's comparison)."""
     return q_unit(q_lerp(q0, q1, t))
 
 
@@ -163,16 +171,15 @@ def q_nlerp(q0: Any, q1: Any, t: Any):
     return 1.0f / sqrtf(x);
 #endif
 """)
-def rsqrt_approx(x: wp.float32) -> wp.float32:
-    """1 / sqrt(x): on CUDA the hardware's approximation (rsqrtf, 2 ulp), not sqrt and division."""
+def rsqrt(x: wp.float32) -> wp.float32:
+    """1 / sqrt(x). On CUDA the hardware's reciprocal square root (rsqrtf, within 2 ulp)
+    instead of a correctly rounded square root and division; on the CPU exactly those."""
     ...
 
 
-@wp.func
-def q_nlerp_rsqrt(q0: wp.quatf, q1: wp.quatf, t: wp.float32):
-    """q_nlerp (float32) normalised by rsqrt_approx: the benchmark's comparison."""
-    q = q_lerp(q0, q1, t)
-    return q * rsqrt_approx(q_dot(q, q))
+@wp.func_native("return 1.0 / sqrt(x);")
+def rsqrt(x: wp.float64) -> wp.float64:  # noqa: F811
+    ...
 
 
 @wp.func

@@ -30,20 +30,32 @@ METHODS: tuple[str, ...] = get_args(Method)
 HANDLE_RULES: tuple[str, ...] = get_args(HandleRule)
 SLERP_FORMS: tuple[str, ...] = get_args(SlerpForm)
 
-# (method, polynomial SLERP?) -> kernel; held and bezier take other arguments
+# (method, polynomial SLERP?, one joint a thread?) -> kernel; held and bezier take other
+# arguments. Threads of one joint (the CUDA default) run the segment-by-segment kernels.
 _SAMPLE_KERNELS = {
-    ("lerp", False): K.sample_lerp,
-    ("nlerp", False): K.sample_nlerp,
-    ("slerp", False): K.sample_slerp,
-    ("slerp", True): K.sample_slerp_poly,
-    ("bezier", False): K.sample_bezier,
-    ("bezier", True): K.sample_bezier_poly,
+    ("held", False, False): K.sample_held,
+    ("lerp", False, False): K.sample_lerp,
+    ("nlerp", False, False): K.sample_nlerp,
+    ("slerp", False, False): K.sample_slerp,
+    ("slerp", True, False): K.sample_slerp_poly,
+    ("bezier", False, False): K.sample_bezier,
+    ("bezier", True, False): K.sample_bezier_poly,
+    ("held", False, True): K.sample_held_by_segment,
+    ("lerp", False, True): K.sample_lerp_by_segment,
+    ("nlerp", False, True): K.sample_nlerp_by_segment,
+    ("slerp", False, True): K.sample_slerp_by_segment,
+    ("slerp", True, True): K.sample_slerp_poly_by_segment,
+    ("bezier", False, True): K.sample_bezier_by_segment,
+    ("bezier", True, True): K.sample_bezier_poly_by_segment,
 }
-# (method, Bezier inner levels) -> arc-table kernel
+# (method, Bezier inner levels, one joint a thread?) -> arc-table kernel
 _ARC_KERNELS = {
-    ("slerp", None): K.sample_slerp_arc,
-    ("bezier", "near"): K.sample_bezier_arcs,
-    ("bezier", "full"): K.sample_bezier_arcs_full,
+    ("slerp", None, False): K.sample_slerp_arc,
+    ("bezier", "near", False): K.sample_bezier_arcs,
+    ("bezier", "full", False): K.sample_bezier_arcs_full,
+    ("slerp", None, True): K.sample_slerp_arc_by_segment,
+    ("bezier", "near", True): K.sample_bezier_arcs_by_segment,
+    ("bezier", "full", True): K.sample_bezier_arcs_full_by_segment,
 }
 #: frames per key from which "auto" float32 slerp switches to the arc tables
 ARC_DENSITY = 4
@@ -234,9 +246,7 @@ class Sampler:
         # eight everywhere on CUDA (a warp that takes both branches pays for both)
         self._bezier_inner = "full" if self.device.is_cuda else "near"
         # the benchmark's comparisons: another build of the same kernel (K.sampling_variant)
-        # and launch block size instead of the defaults
         self._kernel_override = None
-        self._block_dim = None
         self.key_count, self.joint_count = self._keys.shape
         self._key_times = _times_on_device(key_times, "key_times", self.device, strictly_increasing=True)
         if self._key_times.shape[0] != self.key_count:
@@ -349,16 +359,17 @@ class Sampler:
         fper, jper = self.block
         dim = ((frames + fper - 1) // fper, (self.joint_count + jper - 1) // jper)
         rest = [self._key_times, sample_times, fper, jper, out]
+        single = jper == 1
         if self.method == "held":
-            kernel, data = K.sample_held, [self._keys]
+            kernel, data = _SAMPLE_KERNELS[("held", False, single)], [self._keys]
         elif arcs is not None:
-            kernel, data = _ARC_KERNELS[(self.method, self._bezier_inner if self.method == "bezier" else None)], list(arcs)
+            inner = self._bezier_inner if self.method == "bezier" else None
+            kernel, data = _ARC_KERNELS[(self.method, inner, single)], list(arcs)
         else:
             polynomial = self.slerp_form == "polynomial" and self.method in ("slerp", "bezier")
-            kernel = _SAMPLE_KERNELS[(self.method, polynomial)]
+            kernel = _SAMPLE_KERNELS[(self.method, polynomial, single)]
             data = list(self.handles) if self.method == "bezier" else [self._keys]
-        block_dim = {} if self._block_dim is None else {"block_dim": self._block_dim}
-        wp.launch(self._kernel_override or kernel, dim=dim, inputs=data + rest, device=d, **block_dim)
+        wp.launch(self._kernel_override or kernel, dim=dim, inputs=data + rest, device=d)
 
     def iter_chunks(self, sample_times, *, chunk_frames: int | None = None, chunk_bytes: int = 256 << 20):
         """Sample in chunks of frames with bounded memory: yields (start, stop, block).
