@@ -31,6 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import peers  # noqa: E402
 
 import warpquat as wq  # noqa: E402
+from warpquat import sampling as S  # noqa: E402
 from warpquat import reference as R  # noqa: E402
 
 # (method, slerp_form): the default form first, then the forms it replaced, side by side
@@ -165,7 +166,9 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
                     continue
                 thread_counts = [None] if is_cuda or method in ("held", "nlerp") or form not in ("arc", "polynomial") else [1, None]
                 # on CUDA, also threads that write several consecutive frames of one joint
-                blocks = [None] + ([(32, 1), (128, 1)] if is_cuda and form in ("arc", "auto") else [])
+                default_block = S.CUDA_BEZIER_BLOCK if method == "bezier" else S.CUDA_BLOCK
+                blocks = [None] + ([b for b in ((32, 1), (64, 1), (128, 1)) if b != default_block]
+                                   if is_cuda and form in ("arc", "auto") else [])
                 for threads, block in [(t, b) for t in thread_counts for b in blocks]:
                     sampler = wq.Sampler(k, key_times, method=method, device=device, slerp_form=form, threads=threads,
                                          block=block)

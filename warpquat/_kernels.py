@@ -178,9 +178,9 @@ STORES = {"plain": store_plain, "vector": store_quat16}
 # Every sampling kernel takes a block of frames x joints per thread (fper, jper) and finds
 # its frames' segments itself (segment_at, again only when a frame leaves the last one's
 # time range). The host picks (1, 256) on the CPU, where a thread writes a contiguous run
-# of one frame, and runs these frame-by-frame kernels; on CUDA it picks (64, 1), where
-# neighbouring threads write neighbouring joints, and runs the segment-by-segment kernels
-# further down (any block of one joint does). With one joint a thread the kernels below
+# of one frame, and runs these frame-by-frame kernels; on CUDA it picks (32, 1) (bezier
+# (64, 1)), where neighbouring threads write neighbouring joints, and runs the
+# segment-by-segment kernels further down (any block of one joint does). With one joint a thread the kernels below
 # keep the joint's segment data in registers (`fresh`: reloaded when the segment changes).
 # Each is built by a factory whose options the benchmark compares (sampling_variant):
 # cache=False reloads the segment data every sample, `store` picks the output store,

@@ -277,7 +277,7 @@ def q_slerp_poly(q0: Any, q1: Any, t: Any):
     u = t
     if x < type(t)(0.70710678):
         m = q0 + q1s
-        m = m * (one / wp.sqrt(q_dot(m, m)))
+        m = m * rsqrt(q_dot(m, m))
         x = wp.sqrt((one + x) * half)
         a = m
         u = t + t - one

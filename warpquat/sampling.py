@@ -61,7 +61,8 @@ _ARC_KERNELS = {
 ARC_DENSITY = 4
 #: frames x joints per kernel thread
 CPU_BLOCK = (1, 256)
-CUDA_BLOCK = (64, 1)
+CUDA_BLOCK = (32, 1)
+CUDA_BEZIER_BLOCK = (64, 1)  # the Bezier, bound by arithmetic, gains from fewer segment loads
 #: below this many samples a CPU launch is not split over threads
 _MIN_SAMPLES_PER_THREAD = 65_536
 
@@ -170,9 +171,10 @@ class Sampler:
     block : (int, int), optional, keyword-only
         Frames x joints that one kernel thread writes. Default (1, 256) on the CPU, where a
         thread then writes a contiguous run of one frame (2.1x over one sample a thread),
-        and (64, 1) on CUDA, where a thread walks 64 frames of one joint, keeping that
-        joint's segment data in registers, and neighbouring threads still write
-        neighbouring joints (BENCHMARKS.md has the measurements).
+        and on CUDA (32, 1), (64, 1) for bezier: a thread walks consecutive frames of one
+        joint segment by segment, loading the joint's data once a segment, and
+        neighbouring threads write neighbouring joints. Any block of one joint runs the
+        segment-by-segment kernels (BENCHMARKS.md has the measurements).
     check_keys : bool, keyword-only
         False skips the NaN/inf/zero checks and the normalisation of NumPy keys, for
         callers that did both already (usd_io's reader does); like scipy's check_finite,
@@ -238,7 +240,9 @@ class Sampler:
         self.slerp_form = slerp_form
         self.threads = 1 if self.device.is_cuda else (threads or os.cpu_count() or 1)
         if block is None:
-            block = CUDA_BLOCK if self.device.is_cuda else CPU_BLOCK
+            block = CPU_BLOCK
+            if self.device.is_cuda:
+                block = CUDA_BEZIER_BLOCK if method == "bezier" else CUDA_BLOCK
         if not (len(block) == 2 and all(isinstance(b, int) and b >= 1 for b in block)):
             raise ValueError(f"block must be two positive integers (frames, joints) per thread; got {block!r}")
         self.block = tuple(block)
