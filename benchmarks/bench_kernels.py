@@ -114,24 +114,22 @@ def variant_rows(is_cuda: bool):
     sample; store "vector": one 16-byte store instead of quaternion assignment's four
     4-byte ones) plus fper (frames a thread); None is the default kernel (the main table
     has the default at 32 and 128 frames a thread). Data "smooth":
-    keys where the Bezier's inner SLERPs all take their short branch. The default Bezier
-    of one joint a thread samples dense runs through Chebyshev windows; "seg exact" is the
-    same loop evaluating the curve at every frame. Inner "sqrt" (nlerp):
+    keys where the Bezier's inner SLERPs all take their short branch. Inner "sqrt" (nlerp):
     normalised by a square root and a division instead of the reciprocal square root. The
     CPU (whose threads write runs of joints) gets the frame loop's variants only."""
     inner_of = {"bezier": "full" if is_cuda else "near"}
     seg, frames = dict(by_segment=True), dict(by_segment=False)
     rows = []
-    for method in ("held", "nlerp", "slerp"):
-        variants = [frames, dict(seg, store="vector")] + ([dict(frames, cache=False)] if method != "held" else [])
-        rows += [(method, "wild", None, v) for v in variants if is_cuda or not v["by_segment"]]
-    rows += [("bezier", "wild", inner_of["bezier"], v) for v in (frames, dict(frames, cache=False))]
+    for method in ("held", "nlerp", "slerp", "bezier"):
+        variants = [frames, dict(seg, store="vector")]
+        if method != "held":
+            variants.append(dict(frames, cache=False))
+        rows += [(method, "wild", inner_of.get(method), v) for v in variants if is_cuda or not v["by_segment"]]
     if is_cuda:
         rows += [("nlerp", "wild", "sqrt", v) for v in (frames, seg)]
         rows += [("slerp", "smooth", None, v) for v in (None, frames)]
-        # the default Bezier (windows) against its exact curve, segment by segment and frame by frame
         rows += [("bezier", data, inner, v) for inner in ("near", "full") for data in ("wild", "smooth")
-                 for v in (None, seg, frames)]
+                 for v in (None, frames)]
     return rows
 
 
@@ -198,7 +196,7 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
                     family = {"held": "held", "nlerp": "nlerp", "slerp": "slerp_arc"}.get(method, f"bezier_arcs_{inner}")
                     family = family.replace("_near", "") + ("_sqrt" if inner == "sqrt" else "")
                     options = {k: v for k, v in variant.items() if k != "fper"}
-                    label += (" seg exact" if method == "bezier" else " seg") if options["by_segment"] else " frames"
+                    label += " seg" if options["by_segment"] else " frames"
                     label += ("" if options.get("cache", True) else " reload") + \
                         (" v16" if options.get("store") == "vector" else "")
                     label += f" {variant['fper']}x1/thread" if "fper" in variant else ""

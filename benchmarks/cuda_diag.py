@@ -73,7 +73,7 @@ def ptx_store_counts(cache_dir: Path) -> list[tuple[str, dict]]:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--ptx", type=Path, help="compile to PTX in this (new) kernel cache folder and scan it")
-    parser.add_argument("--launch", metavar="METHOD:VARIANT", help=f"only launch this kernel (for ncu); variants default, {', '.join(VARIANTS)}")
+    parser.add_argument("--launch", metavar="METHOD:VARIANT", help=f"only launch this kernel (for ncu); variants {list(VARIANTS)}")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--size", default="1024x100000")
     args = parser.parse_args(argv)
@@ -96,8 +96,7 @@ def main(argv=None) -> int:
         method, variant = args.launch.split(":")
         family, options = FAMILIES[method]
         sampler, sample_times = make_sampler(wq, method, options, joints, frames)
-        if variant != "default":  # default: the library's own kernel (the Bezier: windowed)
-            sampler._kernel_override = K.sampling_variant(family, **VARIANTS[variant])
+        sampler._kernel_override = K.sampling_variant(family, **VARIANTS[variant])
         st = wp.array(sample_times, dtype=wp.float64, device=device)
         out = wp.empty((frames, joints), dtype=wp.quatf, device=device)
         for _ in range(args.repeats):

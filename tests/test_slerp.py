@@ -254,8 +254,6 @@ def test_kernel_variants_the_benchmark_compares_give_the_same_bits(rng, method, 
     ramp = np.linspace(key_times[0] - 1, key_times[-1] + 1, 300)
     times = np.concatenate([ramp, ramp[::-1], rng.uniform(key_times[0], key_times[-1], 100)])
     sampler = wq.Sampler(keys, key_times, method=method, device="cpu", block=(16, 1), slerp_form=form, threads=1)
-    if method == "bezier":  # the default samples dense runs through windows: compare with the exact curve
-        sampler._kernel_override = K.sampling_variant("bezier_arcs", by_segment=True)
     want = sampler(times)
     sampler._kernel_override = K.sampling_variant(VARIANT_OF[method, form], cache=cache, store=store, single=single,
                                                   by_segment=by_segment)
@@ -282,31 +280,3 @@ def test_one_joint_a_thread_float64_and_a_nan_time(rng, method):
         np.testing.assert_array_equal(b[[17, 18, 60]], np.broadcast_to(b[0], (3, 6, 4)))  # b[0]: before the keys
     else:
         assert np.isnan(b[[17, 18, 60]]).all()
-
-
-@pytest.mark.parametrize("inner", ["near", "full"])
-@pytest.mark.parametrize("smooth", [False, True])
-def test_bezier_windows_stay_within_float_precision_of_the_curve(rng, inner, smooth):
-    """One joint a thread (CUDA's default) samples dense runs of the arc Bezier through
-    8-point Chebyshev windows: against the float64 curve it stays within 1e-6 rad (the
-    exact kernel: about 4e-7) on wide random keys and on a smooth walk, at densities from
-    12 to 400 frames a key, with uneven key times, a backward jump and the clamped ends;
-    and a window's frames lie on the curve between the exact samples (no seams)."""
-    key_count, joints = 40, 24
-    if smooth:
-        keys = R.normalize(rng.normal(size=(1, joints, 4)) + np.cumsum(rng.normal(size=(key_count, joints, 4)) * 0.05, 0))
-    else:
-        keys = random_unit_quats(rng, (key_count, joints), np.float64)
-    keys = keys.astype(np.float32)
-    key_times = np.cumsum(rng.uniform(0.5, 1.5, key_count))
-    worst = 0.0
-    for per_key in (12, 40, 400):
-        times = np.linspace(key_times[0] - 1, key_times[-1] + 1, per_key * key_count)
-        times = np.concatenate([times, times[:50][::-1]])
-        sampler = wq.Sampler(keys, key_times, method="bezier", device="cpu", block=(64, 1), slerp_form="arc", threads=1)
-        sampler._bezier_inner = inner
-        got = sampler(times)
-        ref = R.sample(keys.astype(np.float64), key_times, times, method="bezier")
-        worst = max(worst, float(R.rotation_angle(got, ref).max()))
-        np.testing.assert_allclose(np.linalg.norm(got, axis=-1), 1.0, atol=1e-6)
-    assert worst < 1e-6, worst

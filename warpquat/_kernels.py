@@ -8,7 +8,6 @@ key segments itself, so that a call is one launch.
 """
 
 import functools
-import math
 from typing import Any
 
 import warp as wp
@@ -34,7 +33,6 @@ from ._math import (  # noqa: E402
     q_mul,
     q_nlerp,
     q_nlerp_sqrt,
-    rsqrt,
     q_norm,
     q_pow,
     q_rotate,
@@ -568,105 +566,6 @@ def _bezier_by_segment(bezier, *, store=store_plain, module=None):
     return sample_bezier_by_segment
 
 
-# ---------------------------------------------------------------- Bezier through Chebyshev windows
-# The arc Bezier costs about 440 instructions a sample on CUDA (six SLERPs), where a write
-# costs 16 bytes: bound by arithmetic. Dense output of one joint runs through windows: a
-# run of at least WINDOW_MIN_FRAMES frames of one segment, with non-decreasing times and
-# spanning at most WINDOW_SPAN of the segment's parameter, is sampled exactly at the 8
-# Chebyshev points of its span, and its frames take the degree-7 interpolant of those
-# values (Clenshaw's recurrence, normalised). All threads of a warp see the same frames
-# and key times, so they take the same path. On the benchmark's wild keys (median 25
-# degrees a key, some near 180) a span of 0.32 keeps the interpolant within 2e-7 rad of
-# the float64 curve (BENCHMARKS.md); float32 rounding of the node values adds as much.
-WINDOW_NODES = 8
-WINDOW_SPAN = 0.32
-WINDOW_MIN_FRAMES = 12
-_M8 = wp.types.matrix(shape=(8, 8), dtype=wp.float32)
-_M84 = wp.types.matrix(shape=(8, 4), dtype=wp.float32)
-CHEB_NODES = wp.constant(wp.types.vector(8, wp.float32)(
-    *[math.cos((2 * k + 1) * math.pi / 16) for k in range(WINDOW_NODES)]))
-# coefficient n of the interpolant gets CHEB_COEF[n, k] times the value at node k
-CHEB_COEF = wp.constant(_M8(*[(1.0 if n else 0.5) * 2.0 / 8 * math.cos(n * (2 * k + 1) * math.pi / 16)
-                              for n in range(8) for k in range(8)]))
-
-
-@wp.func
-def chebyshev_quat(c: _M84, x: wp.float32):
-    """sum_n c[n] T_n(x) for x in [-1, 1] by Clenshaw's recurrence, as a quaternion."""
-    b1 = wp.vec4f()
-    b2 = wp.vec4f()
-    for m in range(7):
-        n = 7 - m
-        b0 = wp.vec4f(c[n, 0], c[n, 1], c[n, 2], c[n, 3]) + (2.0 * x) * b1 - b2
-        b2 = b1
-        b1 = b0
-    r = wp.vec4f(c[0, 0], c[0, 1], c[0, 2], c[0, 3]) + x * b1 - b2
-    return wp.quatf(r[0], r[1], r[2], r[3])
-
-
-def _bezier_arcs_windowed(bezier_arcs, *, store=store_plain, module=None):
-    @wp.kernel(module=module, enable_backward=False)
-    def sample_bezier_arcs_windowed(
-        keys: wp.array2d(dtype=wp.quatf), handle_out: wp.array2d(dtype=wp.quatf),
-        handle_in: wp.array2d(dtype=wp.quatf), perp: wp.array3d(dtype=wp.quatf), angle: wp.array2d(dtype=wp.vec3f),
-        key_times: wp.array(dtype=wp.float64), sample_times: wp.array(dtype=wp.float64), fper: int, jper: int,
-        out: wp.array2d(dtype=wp.quatf),
-    ):
-        g, j = wp.tid()
-        f = g * fper
-        f_end = wp.min(f + fper, out.shape[0])
-        i = int(0)
-        while f < f_end:
-            t = sample_times[f]
-            i, lo, hi, inv = segment_at(key_times, t, i)
-            i1 = wp.min(i + 1, keys.shape[0] - 1)
-            p0 = keys[i, j]
-            p1 = handle_out[i, j]
-            p2 = handle_in[i1, j]
-            r01 = perp[i, j, 0]
-            r12 = perp[i, j, 1]
-            r23 = perp[i, j, 2]
-            w = angle[i, j]
-            # the run of frames from f: non-decreasing times in this segment, within WINDOW_SPAN
-            cap = hi
-            if inv > wp.float64(0.0):
-                cap = wp.min(hi, t + wp.float64(WINDOW_SPAN) / inv)
-            e = f + 1
-            t_last = t
-            while e < f_end:
-                te = sample_times[e]
-                if not (te >= t_last and te < cap):
-                    break
-                t_last = te
-                e += 1
-            u_first = (t - lo) * inv
-            half = wp.float64(0.5) * ((t_last - lo) * inv - u_first)
-            if e - f >= WINDOW_MIN_FRAMES and half > wp.float64(0.0):
-                mid = u_first + half
-                c = _M84()
-                for k in range(8):
-                    v = bezier_arcs(p0, p1, p2, r01, r12, r23, w, wp.float32(mid + half * wp.float64(CHEB_NODES[k])))
-                    for n in range(8):
-                        a = CHEB_COEF[n, k]
-                        c[n, 0] = c[n, 0] + a * v[0]
-                        c[n, 1] = c[n, 1] + a * v[1]
-                        c[n, 2] = c[n, 2] + a * v[2]
-                        c[n, 3] = c[n, 3] + a * v[3]
-                inv_half = wp.float64(1.0) / half
-                while f < e:
-                    x = wp.float32(((sample_times[f] - lo) * inv - mid) * inv_half)
-                    q = chebyshev_quat(c, wp.clamp(x, -1.0, 1.0))
-                    store(out, f, j, q * rsqrt(q_dot(q, q)))
-                    f += 1
-            else:
-                while f < e:
-                    u = wp.float32((sample_times[f] - lo) * inv)
-                    store(out, f, j, bezier_arcs(p0, p1, p2, r01, r12, r23, w, u))
-                    f += 1
-
-    return sample_bezier_arcs_windowed
-
-
 # the library's kernels for threads of one joint (the CUDA default)
 sample_held_by_segment = _held_by_segment()
 sample_lerp_by_segment = _two_key_by_segment(q_lerp)
@@ -676,8 +575,8 @@ sample_slerp_poly_by_segment = _two_key_by_segment(q_slerp_poly)
 sample_bezier_by_segment = _bezier_by_segment(q_bezier)
 sample_bezier_poly_by_segment = _bezier_by_segment(q_bezier_poly)
 sample_slerp_arc_by_segment = _slerp_arc_by_segment()
-sample_bezier_arcs_windowed = _bezier_arcs_windowed(q_bezier_arcs)
-sample_bezier_arcs_full_windowed = _bezier_arcs_windowed(q_bezier_arcs_full)
+sample_bezier_arcs_by_segment = _bezier_arcs_by_segment(q_bezier_arcs)
+sample_bezier_arcs_full_by_segment = _bezier_arcs_by_segment(q_bezier_arcs_full)
 
 #: the kernel families that sampling_variant rebuilds, with their factories
 _VARIANT_FAMILIES = {
@@ -696,11 +595,6 @@ _BY_SEGMENT = {
     "slerp_arc": lambda **o: _slerp_arc_by_segment(**o),
     "bezier_arcs": lambda **o: _bezier_arcs_by_segment(q_bezier_arcs, **o),
     "bezier_arcs_full": lambda **o: _bezier_arcs_by_segment(q_bezier_arcs_full, **o),
-}
-#: the Bezier families' windowed kernels (the library's for one joint a thread)
-_WINDOWED = {
-    "bezier_arcs": lambda **o: _bezier_arcs_windowed(q_bezier_arcs, **o),
-    "bezier_arcs_full": lambda **o: _bezier_arcs_windowed(q_bezier_arcs_full, **o),
 }
 
 
@@ -1025,7 +919,8 @@ def _declare_overloads():
             for k in (sample_slerp_arc, sample_slerp_arc_by_segment):
                 wp.overload(k, [Q2, Q2, A2(dtype=s)] + T)
             wp.overload(bezier_arcs, [Q2, Q2, Q2, wp.array3d(dtype=q), A2(dtype=v)])
-            for k in (sample_bezier_arcs, sample_bezier_arcs_full):
+            for k in (sample_bezier_arcs, sample_bezier_arcs_full, sample_bezier_arcs_by_segment,
+                      sample_bezier_arcs_full_by_segment):
                 wp.overload(k, [Q2, Q2, Q2, wp.array3d(dtype=q), A2(dtype=v)] + T)
             for k in (sample_bezier_poly, sample_bezier_poly_by_segment):
                 wp.overload(k, [Q2, Q2, Q2] + T)

@@ -54,8 +54,8 @@ _ARC_KERNELS = {
     ("bezier", "near", False): K.sample_bezier_arcs,
     ("bezier", "full", False): K.sample_bezier_arcs_full,
     ("slerp", None, True): K.sample_slerp_arc_by_segment,
-    ("bezier", "near", True): K.sample_bezier_arcs_windowed,
-    ("bezier", "full", True): K.sample_bezier_arcs_full_windowed,
+    ("bezier", "near", True): K.sample_bezier_arcs_by_segment,
+    ("bezier", "full", True): K.sample_bezier_arcs_full_by_segment,
 }
 #: frames per key from which "auto" float32 slerp switches to the arc tables
 ARC_DENSITY = 4
