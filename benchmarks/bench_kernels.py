@@ -110,20 +110,17 @@ def variant_rows(is_cuda: bool):
 
     A variant is a dict of warpquat._kernels.sampling_variant's options (by_segment: the
     segment-by-segment loop of the one-joint-a-thread default, else the frame-by-frame
-    loop that keeps segment data in registers, or with cache=False reloads it every
-    sample; store "vector": one 16-byte store instead of quaternion assignment's four
-    4-byte ones) plus fper (frames a thread); None is the default kernel (the main table
-    has the default at 32 and 128 frames a thread). Data "smooth":
-    keys where the Bezier's inner SLERPs all take their short branch. Inner "sqrt" (nlerp):
-    normalised by a square root and a division instead of the reciprocal square root. The
-    CPU (whose threads write runs of joints) gets the frame loop's variants only."""
+    loop, which loads the segment data every sample; store "vector": one 16-byte store
+    instead of quaternion assignment's four 4-byte ones); None is the default kernel.
+    Data "smooth": keys where the Bezier's inner SLERPs all take their short branch.
+    Inner "sqrt" (nlerp): normalised by a square root and a division instead of the
+    reciprocal square root. The CPU (whose threads write runs of joints) gets the frame
+    loop's variants only."""
     inner_of = {"bezier": "full" if is_cuda else "near"}
     seg, frames = dict(by_segment=True), dict(by_segment=False)
     rows = []
     for method in ("held", "nlerp", "slerp", "bezier"):
         variants = [frames, dict(seg, store="vector")]
-        if method != "held":
-            variants.append(dict(frames, cache=False))
         rows += [(method, "wild", inner_of.get(method), v) for v in variants if is_cuda or not v["by_segment"]]
     if is_cuda:
         rows += [("nlerp", "wild", "sqrt", v) for v in (frames, seg)]
@@ -195,17 +192,13 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
                 if variant is not None:
                     family = {"held": "held", "nlerp": "nlerp", "slerp": "slerp_arc"}.get(method, f"bezier_arcs_{inner}")
                     family = family.replace("_near", "") + ("_sqrt" if inner == "sqrt" else "")
-                    options = {k: v for k, v in variant.items() if k != "fper"}
-                    label += " seg" if options["by_segment"] else " frames"
-                    label += ("" if options.get("cache", True) else " reload") + \
+                    options = variant
+                    label += (" seg" if options["by_segment"] else " frames") + \
                         (" v16" if options.get("store") == "vector" else "")
-                    label += f" {variant['fper']}x1/thread" if "fper" in variant else ""
                 label += ", smooth" if data == "smooth" else ""
                 try:
                     if variant is not None:
                         sampler._kernel_override = wq._kernels.sampling_variant(family, **options)
-                        if "fper" in variant:
-                            sampler.block = (variant["fper"], 1)
                     out = wp.empty((frames, joints), dtype=wp.quatf, device=device)
                     seconds = median_time(lambda: sampler.sample_device(st, out), sync, repeats, min_seconds=min_seconds)
                     err = accuracy(sampler, k, kt, sample_times, method, np.float32) if method != "held" else 0.0

@@ -238,25 +238,18 @@ VARIANT_OF = {("held", "auto"): "held", ("nlerp", "auto"): "nlerp", ("slerp", "a
 
 
 @pytest.mark.parametrize("method,form", list(VARIANT_OF))
-@pytest.mark.parametrize("cache,store,single,by_segment", [
-    (True, "vector", False, False), (True, "vector", True, False), (True, "plain", True, False),
-    (False, "plain", False, False), (False, "vector", True, False), (True, "plain", False, True),
-    (True, "vector", False, True)])
-def test_kernel_variants_the_benchmark_compares_give_the_same_bits(rng, method, form, cache, store, single, by_segment):
-    """Segment data reloaded every sample, the 16-byte store, no loop over joints, the
-    segment-by-segment loop: on the
-    CUDA block shape (16 frames x 1 joint a thread) the same bits as the default kernel,
-    across segments, backward jumps and both clamped ends."""
-    if method == "held" and not cache:
-        pytest.skip("held has no segment data")
+@pytest.mark.parametrize("by_segment,store", [(False, "plain"), (False, "vector"), (True, "vector")])
+def test_kernel_variants_the_benchmark_compares_give_the_same_bits(rng, method, form, by_segment, store):
+    """The frame-by-frame loop and the 16-byte store, on the CUDA block shape (16 frames x
+    1 joint a thread, the segment-by-segment default): the same bits, across segments,
+    backward jumps and both clamped ends."""
     keys = random_unit_quats(rng, (12, 5), np.float32)
     key_times = np.cumsum(rng.uniform(0.5, 2, 12))
     ramp = np.linspace(key_times[0] - 1, key_times[-1] + 1, 300)
     times = np.concatenate([ramp, ramp[::-1], rng.uniform(key_times[0], key_times[-1], 100)])
     sampler = wq.Sampler(keys, key_times, method=method, device="cpu", block=(16, 1), slerp_form=form, threads=1)
     want = sampler(times)
-    sampler._kernel_override = K.sampling_variant(VARIANT_OF[method, form], cache=cache, store=store, single=single,
-                                                  by_segment=by_segment)
+    sampler._kernel_override = K.sampling_variant(VARIANT_OF[method, form], by_segment=by_segment, store=store)
     np.testing.assert_array_equal(sampler(times), want)
 
 

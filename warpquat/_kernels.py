@@ -115,12 +115,10 @@ def segment_at(key_times: wp.array(dtype=wp.float64), t: wp.float64, hint: int):
 @wp.func
 def advance(key_times: wp.array(dtype=wp.float64), t: wp.float64, i: int, lo: wp.float64, hi: wp.float64,
             inv: wp.float64):
-    """A sampling thread's segment state (i, lo, hi, inv) for its next frame's time t, and
-    whether it changed (then the thread reloads its joint's segment data)."""
+    """A sampling thread's segment state (i, lo, hi, inv) for its next frame's time t."""
     if t >= lo and t < hi:
-        return i, lo, hi, inv, False
-    i, lo, hi, inv = segment_at(key_times, t, i)
-    return i, lo, hi, inv, True
+        return i, lo, hi, inv
+    return segment_at(key_times, t, i)
 
 
 @wp.kernel
@@ -178,14 +176,12 @@ STORES = {"plain": store_plain, "vector": store_quat16}
 # Every sampling kernel takes a block of frames x joints per thread (fper, jper) and finds
 # its frames' segments itself (segment_at, again only when a frame leaves the last one's
 # time range). The host picks (1, 256) on the CPU, where a thread writes a contiguous run
-# of one frame, and runs these frame-by-frame kernels; on CUDA it picks (32, 1) (bezier
-# (64, 1)), where neighbouring threads write neighbouring joints, and runs the
-# segment-by-segment kernels further down (any block of one joint does). With one joint a thread the kernels below
-# keep the joint's segment data in registers (`fresh`: reloaded when the segment changes).
-# Each is built by a factory whose options the benchmark compares (sampling_variant):
-# cache=False reloads the segment data every sample, `store` picks the output store,
-# single=True makes the joints per thread a constant 1 (the launch's jper must be 1).
-def _held_kernel(*, store, single: bool, module=None):
+# of one frame, and runs these frame-by-frame kernels, which load each joint's segment
+# data for each frame; on CUDA it picks (32, 1) (bezier (64, 1)), where neighbouring
+# threads write neighbouring joints, and runs the segment-by-segment kernels further
+# down (any block of one joint does). Each is built by a factory whose `store` (the
+# output store) the benchmark varies (sampling_variant).
+def _held_kernel(*, store=store_plain, module=None):
     @wp.kernel(module=module, enable_backward=False)
     def sample_held(
         keys: wp.array2d(dtype=Any), key_times: wp.array(dtype=wp.float64), sample_times: wp.array(dtype=wp.float64),
@@ -194,22 +190,15 @@ def _held_kernel(*, store, single: bool, module=None):
         g, h = wp.tid()
         j0 = h * jper
         i, lo, hi, inv = int(0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
-        span = jper
-        if wp.static(single):
-            span = 1  # a constant: the joint loop compiles to one pass
-        q = keys[0, j0]
         for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
-            t = sample_times[f]
-            i, lo, hi, inv, fresh = advance(key_times, t, i, lo, hi, inv)
-            for j in range(j0, wp.min(j0 + span, out.shape[1])):
-                if fresh or span != 1:
-                    q = keys[i, j]
-                store(out, f, j, q)
+            i, lo, hi, inv = advance(key_times, sample_times[f], i, lo, hi, inv)
+            for j in range(j0, wp.min(j0 + jper, out.shape[1])):
+                store(out, f, j, keys[i, j])
 
     return sample_held
 
 
-def _two_key_kernel(interp, *, cache: bool = True, store=store_plain, single: bool = False, module=None):
+def _two_key_kernel(interp, *, store=store_plain, module=None):
     """A sampling kernel for a two-key interpolation `interp(q0, q1, t)` (a closure: one
     kernel per function, the body written once)."""
 
@@ -222,20 +211,13 @@ def _two_key_kernel(interp, *, cache: bool = True, store=store_plain, single: bo
         last = keys.shape[0] - 1
         j0 = h * jper
         i, lo, hi, inv = int(0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
-        span = jper
-        if wp.static(single):
-            span = 1  # a constant: the joint loop compiles to one pass
-        q0 = keys[0, j0]
-        q1 = q0
         for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
             t = sample_times[f]
-            i, lo, hi, inv, fresh = advance(key_times, t, i, lo, hi, inv)
-            u = type(q0[3])((t - lo) * inv)
-            for j in range(j0, wp.min(j0 + span, out.shape[1])):
-                if wp.static(not cache) or fresh or span != 1:
-                    q0 = keys[i, j]
-                    q1 = keys[wp.min(i + 1, last), j]
-                store(out, f, j, interp(q0, q1, u))
+            i, lo, hi, inv = advance(key_times, t, i, lo, hi, inv)
+            i1 = wp.min(i + 1, last)
+            for j in range(j0, wp.min(j0 + jper, out.shape[1])):
+                q0 = keys[i, j]
+                store(out, f, j, interp(q0, keys[i1, j], type(q0[3])((t - lo) * inv)))
 
     return sample_two_keys
 
@@ -254,27 +236,19 @@ def _bezier_kernel(bezier):
         last = keys.shape[0] - 1
         j0 = h * jper
         i, lo, hi, inv = int(0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
-        p0 = keys[0, j0]
-        p1 = p0
-        p2 = p0
-        p3 = p0
         for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
             t = sample_times[f]
-            i, lo, hi, inv, fresh = advance(key_times, t, i, lo, hi, inv)
-            u = type(p0[3])((t - lo) * inv)
+            i, lo, hi, inv = advance(key_times, t, i, lo, hi, inv)
             i1 = wp.min(i + 1, last)
             for j in range(j0, wp.min(j0 + jper, out.shape[1])):
-                if fresh or jper != 1:
-                    p0 = keys[i, j]
-                    p1 = handle_out[i, j]
-                    p2 = handle_in[i1, j]
-                    p3 = keys[i1, j]
-                out[f, j] = bezier(p0, p1, p2, p3, u)
+                p0 = keys[i, j]
+                u = type(p0[3])((t - lo) * inv)
+                out[f, j] = bezier(p0, handle_out[i, j], handle_in[i1, j], keys[i1, j], u)
 
     return sample_bezier_segments
 
 
-sample_held = _held_kernel(store=store_plain, single=False)
+sample_held = _held_kernel()
 sample_lerp = _two_key_kernel(q_lerp)
 sample_nlerp = _two_key_kernel(q_nlerp)
 sample_slerp = _two_key_kernel(q_slerp)
@@ -296,7 +270,7 @@ def slerp_arcs(keys: wp.array2d(dtype=Any), perp: wp.array2d(dtype=Any), angle: 
         angle[k, j] = w - w
 
 
-def _slerp_arc_kernel(*, cache: bool = True, store=store_plain, single: bool = False, module=None):
+def _slerp_arc_kernel(*, store=store_plain, module=None):
     """The arc-table SLERP sampling kernel."""
 
     @wp.kernel(module=module, enable_backward=False)
@@ -313,22 +287,12 @@ def _slerp_arc_kernel(*, cache: bool = True, store=store_plain, single: bool = F
         g, h = wp.tid()
         j0 = h * jper
         i, lo, hi, inv = int(0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
-        q0 = keys[0, j0]
-        p = q0
-        span = jper
-        if wp.static(single):
-            span = 1  # a constant: the joint loop compiles to one pass
-        w = angle[0, j0]
         for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
             t = sample_times[f]
-            i, lo, hi, inv, fresh = advance(key_times, t, i, lo, hi, inv)
-            u = type(w)((t - lo) * inv)
-            for j in range(j0, wp.min(j0 + span, out.shape[1])):
-                if wp.static(not cache) or fresh or span != 1:
-                    q0 = keys[i, j]
-                    p = perp[i, j]
-                    w = angle[i, j]
-                store(out, f, j, q_slerp_arc(q0, p, w, u))
+            i, lo, hi, inv = advance(key_times, t, i, lo, hi, inv)
+            for j in range(j0, wp.min(j0 + jper, out.shape[1])):
+                w = angle[i, j]
+                store(out, f, j, q_slerp_arc(keys[i, j], perp[i, j], w, type(w)((t - lo) * inv)))
 
     return sample_slerp_arc
 
@@ -360,7 +324,7 @@ def bezier_arcs(
     angle[k, j] = wp.vector(w01, w12, w23)
 
 
-def _bezier_arcs_kernel(bezier_arcs, *, cache: bool = True, store=store_plain, single: bool = False, module=None):
+def _bezier_arcs_kernel(bezier_arcs, *, store=store_plain, module=None):
     """The arc-table Bezier sampling kernel for one evaluation of its inner levels."""
 
     @wp.kernel(module=module, enable_backward=False)
@@ -380,31 +344,16 @@ def _bezier_arcs_kernel(bezier_arcs, *, cache: bool = True, store=store_plain, s
         last = keys.shape[0] - 1
         j0 = h * jper
         i, lo, hi, inv = int(0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
-        p0 = keys[0, j0]
-        p1 = p0
-        p2 = p0
-        r01 = p0
-        r12 = p0
-        r23 = p0
-        span = jper
-        if wp.static(single):
-            span = 1  # a constant: the joint loop compiles to one pass
-        w = angle[0, j0]
         for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
             t = sample_times[f]
-            i, lo, hi, inv, fresh = advance(key_times, t, i, lo, hi, inv)
-            u = type(p0[3])((t - lo) * inv)
+            i, lo, hi, inv = advance(key_times, t, i, lo, hi, inv)
             i1 = wp.min(i + 1, last)
-            for j in range(j0, wp.min(j0 + span, out.shape[1])):
-                if wp.static(not cache) or fresh or span != 1:
-                    p0 = keys[i, j]
-                    p1 = handle_out[i, j]
-                    p2 = handle_in[i1, j]
-                    r01 = perp[i, j, 0]
-                    r12 = perp[i, j, 1]
-                    r23 = perp[i, j, 2]
-                    w = angle[i, j]
-                store(out, f, j, bezier_arcs(p0, p1, p2, r01, r12, r23, w, u))
+            for j in range(j0, wp.min(j0 + jper, out.shape[1])):
+                p0 = keys[i, j]
+                u = type(p0[3])((t - lo) * inv)
+                q = bezier_arcs(p0, handle_out[i, j], handle_in[i1, j], perp[i, j, 0], perp[i, j, 1], perp[i, j, 2],
+                                angle[i, j], u)
+                store(out, f, j, q)
 
     return sample_bezier_arcs
 
@@ -599,22 +548,15 @@ _BY_SEGMENT = {
 
 
 @functools.lru_cache(maxsize=None)
-def sampling_variant(family: str, *, cache: bool = True, store: str = "plain", single: bool = False,
-                     by_segment: bool = False):
+def sampling_variant(family: str, *, by_segment: bool = True, store: str = "plain"):
     """The sampling kernel of `family` (a key of _VARIANT_FAMILIES) built with other options,
     in a Warp module of its own so that the library's module does not compile it: what the
-    benchmark compares the defaults against. Same arguments as the default kernel; float32
-    (held and nlerp also float64). "nlerp_sqrt" normalises by a square root and a division.
-    by_segment: the segment-by-segment loop (needs jper = 1; cache and single do not apply)."""
-    if by_segment:
-        kernel = _BY_SEGMENT[family](store=STORES[store], module="unique")
-    else:
-        opts = dict(store=STORES[store], single=single, module="unique")
-        if family != "held":
-            opts["cache"] = cache
-        elif not cache:
-            raise ValueError("held has no segment data to reload")
-        kernel = _VARIANT_FAMILIES[family](**opts)
+    benchmark compares the defaults against. by_segment: the segment-by-segment loop (one
+    joint a thread), else the frame-by-frame one; store: "plain" or "vector" (STORES).
+    Same arguments as the default kernel; float32 (held and nlerp also float64).
+    "nlerp_sqrt" normalises by a square root and a division."""
+    factories = _BY_SEGMENT if by_segment else _VARIANT_FAMILIES
+    kernel = factories[family](store=STORES[store], module="unique")
     f64 = wp.array(dtype=wp.float64)
     for q, s, v in ((wp.quatf, wp.float32, wp.vec3f), (wp.quatd, wp.float64, wp.vec3d)):
         Q2 = wp.array2d(dtype=q)
