@@ -121,6 +121,17 @@ def advance(key_times: wp.array(dtype=wp.float64), t: wp.float64, i: int, lo: wp
     return segment_at(key_times, t, i)
 
 
+
+@wp.func
+def next_frame(sample_times: wp.array(dtype=wp.float64), f: int, f_end: int, lo: wp.float64, hi: wp.float64):
+    """(f + 1, its time, whether it is a frame of this thread inside [lo, hi)): the step of
+    the segment-by-segment kernels' inner loop."""
+    f = f + 1
+    if f >= f_end:
+        return f, lo, False
+    t = sample_times[f]
+    return f, t, t >= lo and t < hi
+
 @wp.kernel
 def segments(
     key_times: wp.array(dtype=wp.float64),
@@ -381,14 +392,10 @@ def _held_by_segment(*, store=store_plain, module=None):
             t = sample_times[f]
             i, lo, hi, inv = segment_at(key_times, t, i)
             q = keys[i, j]
-            while True:
+            more = bool(True)
+            while more:
                 store(out, f, j, q)
-                f += 1
-                if f >= f_end:
-                    break
-                t = sample_times[f]
-                if not (t >= lo and t < hi):
-                    break
+                f, t, more = next_frame(sample_times, f, f_end, lo, hi)
 
     return sample_held_by_segment
 
@@ -408,14 +415,10 @@ def _two_key_by_segment(interp, *, store=store_plain, module=None):
             i, lo, hi, inv = segment_at(key_times, t, i)
             q0 = keys[i, j]
             q1 = keys[wp.min(i + 1, keys.shape[0] - 1), j]
-            while True:
+            more = bool(True)
+            while more:
                 store(out, f, j, interp(q0, q1, type(q0[3])((t - lo) * inv)))
-                f += 1
-                if f >= f_end:
-                    break
-                t = sample_times[f]
-                if not (t >= lo and t < hi):
-                    break
+                f, t, more = next_frame(sample_times, f, f_end, lo, hi)
 
     return sample_two_keys_by_segment
 
@@ -437,14 +440,10 @@ def _slerp_arc_by_segment(*, store=store_plain, module=None):
             q0 = keys[i, j]
             p = perp[i, j]
             w = angle[i, j]
-            while True:
+            more = bool(True)
+            while more:
                 store(out, f, j, q_slerp_arc(q0, p, w, type(w)((t - lo) * inv)))
-                f += 1
-                if f >= f_end:
-                    break
-                t = sample_times[f]
-                if not (t >= lo and t < hi):
-                    break
+                f, t, more = next_frame(sample_times, f, f_end, lo, hi)
 
     return sample_slerp_arc_by_segment
 
@@ -471,14 +470,10 @@ def _bezier_arcs_by_segment(bezier_arcs, *, store=store_plain, module=None):
             r12 = perp[i, j, 1]
             r23 = perp[i, j, 2]
             w = angle[i, j]
-            while True:
+            more = bool(True)
+            while more:
                 store(out, f, j, bezier_arcs(p0, p1, p2, r01, r12, r23, w, type(p0[3])((t - lo) * inv)))
-                f += 1
-                if f >= f_end:
-                    break
-                t = sample_times[f]
-                if not (t >= lo and t < hi):
-                    break
+                f, t, more = next_frame(sample_times, f, f_end, lo, hi)
 
     return sample_bezier_arcs_by_segment
 
@@ -503,14 +498,10 @@ def _bezier_by_segment(bezier, *, store=store_plain, module=None):
             p1 = handle_out[i, j]
             p2 = handle_in[i1, j]
             p3 = keys[i1, j]
-            while True:
+            more = bool(True)
+            while more:
                 store(out, f, j, bezier(p0, p1, p2, p3, type(p0[3])((t - lo) * inv)))
-                f += 1
-                if f >= f_end:
-                    break
-                t = sample_times[f]
-                if not (t >= lo and t < hi):
-                    break
+                f, t, more = next_frame(sample_times, f, f_end, lo, hi)
 
     return sample_bezier_by_segment
 
