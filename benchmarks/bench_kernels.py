@@ -78,12 +78,17 @@ def copy_bandwidth(device, nbytes: int) -> float:
     return 2 * n * 16 / seconds
 
 
-def make_data(rng, joints: int, frames: int, keys: int = KEYS, *, smooth: bool = False):
+def make_data(rng, joints: int, frames: int, keys: int = KEYS, *, smooth: bool = False, dense: bool = False):
     """Keys, key times (uneven), sample times. The default keys are wild (median 25 degrees
     from one key to the next, some near 180, with sign flips): the worst case for the
-    Bezier's branches. smooth=True is a random walk of about 2.5 degrees a key, like dense
-    animation data."""
-    if smooth:
+    Bezier's branches. smooth=True is a random walk of about 2.5 degrees a key from random
+    starts (some steps are much wider); dense=True one of about 1 degree (4D) a key from
+    unit starts, like motion capture keys: every Bezier control leg stays under SHORT_ARC
+    (under 0.16 rad at the benchmark's sizes), so its inner levels run branch-free."""
+    if dense:
+        start = R.normalize(rng.normal(size=(1, joints, 4)))
+        q = R.normalize(start + np.cumsum(rng.normal(size=(keys, joints, 4)) * 0.01, axis=0)).astype(np.float32)
+    elif smooth:
         q = rng.normal(size=(1, joints, 4)) + np.cumsum(rng.normal(size=(keys, joints, 4)) * 0.03, axis=0)
         q = R.normalize(q).astype(np.float32)
     else:
@@ -127,6 +132,7 @@ def variant_rows(is_cuda: bool):
         rows += [("slerp", "smooth", None, v) for v in (None, frames)]
         rows += [("bezier", data, inner, v) for inner in ("near", "full") for data in ("wild", "smooth")
                  for v in (None, frames)]
+        rows += [("bezier", "dense", inner, None) for inner in (None, "full")]  # None: four terms alone
     return rows
 
 
@@ -181,12 +187,13 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
                     del out
         if (is_cuda or extra_at != (1_024, 100_000)) and (joints, frames) == extra_at:
             smooth = make_data(np.random.default_rng(7), joints, frames, smooth=True)
+            dense = make_data(np.random.default_rng(8), joints, frames, dense=True)
             for method, data, inner, variant in variant_rows(is_cuda):
-                k, kt = (keys, key_times) if data == "wild" else smooth[:2]
+                k, kt = {"wild": (keys, key_times), "smooth": smooth[:2], "dense": dense[:2]}[data]
                 # the arc form for slerp and bezier also on the accuracy check's sparser frames
                 form = "arc" if method in ("slerp", "bezier") else "auto"
                 sampler = wq.Sampler(k, kt, method=method, device=device, slerp_form=form)
-                if method == "bezier":
+                if method == "bezier" and inner is not None:
                     sampler._bezier_inner = inner
                 label = "warpquat" + (f" {inner}" if inner else "")
                 if variant is not None:
@@ -195,7 +202,7 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
                     options = variant
                     label += (" seg" if options["by_segment"] else " frames") + \
                         (" v16" if options.get("store") == "vector" else "")
-                label += ", smooth" if data == "smooth" else ""
+                label += "" if data == "wild" else f", {data}"
                 try:
                     if variant is not None:
                         sampler._kernel_override = wq._kernels.sampling_variant(family, **options)

@@ -67,6 +67,16 @@ def main(argv=None) -> int:
         err = float(R.rotation_angle(got, R.sample(keys, key_times, sample_times)).max())
         failed |= err > 2e-6
         print(f"slerp_form={form:13s} cuda-vs-float64-ref {err:.3e} rad")
+    # smooth keys: the Bezier's branch-free inner levels (every control leg under SHORT_ARC)
+    smooth = R.normalize(rng.normal(size=(1, keys.shape[1], 4)) + np.cumsum(rng.normal(size=keys.shape) * 0.005, axis=0))
+    on_gpu = wq.Sampler(smooth.astype(np.float32), key_times, method="bezier", device="cuda")
+    got = on_gpu(sample_times)
+    cpu = wq.sample(smooth.astype(np.float32), key_times, sample_times, method="bezier", device="cpu")
+    diff = float(R.rotation_angle(got, cpu).max())
+    err = float(R.rotation_angle(got, R.sample(smooth, key_times, sample_times, method="bezier")).max())
+    failed |= not (diff <= 1e-5 and err <= 1e-5)
+    print(f"bezier, smooth keys (inner levels: {on_gpu._bezier_inner}) cuda-vs-cpu {diff:.3e} rad  "
+          f"cuda-vs-float64-ref {err:.3e} rad")
     sampler = wq.Sampler(keys.astype(np.float32), key_times, method="bezier", device="cuda")
     whole = sampler(sample_times)
     chunks = np.concatenate([b.copy() for _, _, b in sampler.iter_chunks(sample_times, chunk_frames=1000)])

@@ -273,3 +273,30 @@ def test_one_joint_a_thread_float64_and_a_nan_time(rng, method):
         np.testing.assert_array_equal(b[[17, 18, 60]], np.broadcast_to(b[0], (3, 6, 4)))  # b[0]: before the keys
     else:
         assert np.isnan(b[[17, 18, 60]]).all()
+
+
+@pytest.mark.parametrize("step", [0.02, 0.04, 0.6])
+def test_bezier_with_short_control_legs_takes_the_branch_free_inner_levels(rng, step):
+    """When every control leg of the arc Bezier is shorter than SHORT_ARC, its inner SLERPs
+    use four series terms with no branch (each inner pair of ends lies no farther apart
+    than the longest leg): chosen from the arc tables, the same on both loops (the CPU's
+    blocks of joints and CUDA's one joint a thread), within float precision of the float64
+    curve, up to key steps whose legs approach the bound; wider legs keep the general form."""
+    from warpquat._math import SHORT_ARC
+
+    keys = R.normalize(rng.normal(size=(1, 16, 4)) + np.cumsum(rng.normal(size=(60, 16, 4)) * step, axis=0))
+    keys = keys.astype(np.float32)
+    key_times = np.cumsum(rng.uniform(0.5, 1.5, 60))
+    times = np.concatenate([np.linspace(key_times[0] - 1, key_times[-1] + 1, 1500), key_times[::-1]])
+    rows = wq.Sampler(keys, key_times, method="bezier", device="cpu", slerp_form="arc", block=(1, 8), threads=1)
+    one = wq.Sampler(keys, key_times, method="bezier", device="cpu", slerp_form="arc", block=(16, 1), threads=1)
+    got = rows(times)
+    np.testing.assert_array_equal(one(times), got)
+    angle = rows._arc_tables()[-1].numpy()
+    assert (rows._bezier_inner == "short") == (angle.max() < SHORT_ARC)
+    ref = R.sample(keys.astype(np.float64), key_times, times, method="bezier")
+    assert R.rotation_angle(got, ref).max() < 1e-6
+    if step == 0.02:
+        assert rows._bezier_inner == "short"
+    if step == 0.6:
+        assert rows._bezier_inner == "near"

@@ -19,6 +19,7 @@ from ._math import (  # noqa: E402
     q_bezier,
     q_bezier_arcs,
     q_bezier_arcs_full,
+    q_bezier_arcs_short,
     q_bezier_poly,
     q_bisect,
     q_conj,
@@ -371,6 +372,15 @@ def _bezier_arcs_kernel(bezier_arcs, *, store=store_plain, module=None):
 
 sample_bezier_arcs = _bezier_arcs_kernel(q_bezier_arcs)
 sample_bezier_arcs_full = _bezier_arcs_kernel(q_bezier_arcs_full)
+sample_bezier_arcs_short = _bezier_arcs_kernel(q_bezier_arcs_short)
+
+
+@wp.kernel
+def max_arc_angle(angle: wp.array2d(dtype=wp.vec3f), out: wp.array(dtype=wp.float32)):
+    """The largest of the Bezier's control-leg angles (W01, W12, W23) into out[0]."""
+    k, j = wp.tid()
+    w = angle[k, j]
+    wp.atomic_max(out, 0, wp.max(w[0], wp.max(w[1], w[2])))
 
 # ---------------------------------------------------------------- sampling, segment by segment
 # The same kernels for threads of one joint (jper = 1, CUDA's block shape), with the loops
@@ -517,6 +527,7 @@ sample_bezier_poly_by_segment = _bezier_by_segment(q_bezier_poly)
 sample_slerp_arc_by_segment = _slerp_arc_by_segment()
 sample_bezier_arcs_by_segment = _bezier_arcs_by_segment(q_bezier_arcs)
 sample_bezier_arcs_full_by_segment = _bezier_arcs_by_segment(q_bezier_arcs_full)
+sample_bezier_arcs_short_by_segment = _bezier_arcs_by_segment(q_bezier_arcs_short)
 
 #: the kernel families that sampling_variant rebuilds, with their factories
 _VARIANT_FAMILIES = {
@@ -852,8 +863,8 @@ def _declare_overloads():
             for k in (sample_slerp_arc, sample_slerp_arc_by_segment):
                 wp.overload(k, [Q2, Q2, A2(dtype=s)] + T)
             wp.overload(bezier_arcs, [Q2, Q2, Q2, wp.array3d(dtype=q), A2(dtype=v)])
-            for k in (sample_bezier_arcs, sample_bezier_arcs_full, sample_bezier_arcs_by_segment,
-                      sample_bezier_arcs_full_by_segment):
+            for k in (sample_bezier_arcs, sample_bezier_arcs_full, sample_bezier_arcs_short, sample_bezier_arcs_by_segment,
+                      sample_bezier_arcs_full_by_segment, sample_bezier_arcs_short_by_segment):
                 wp.overload(k, [Q2, Q2, Q2, wp.array3d(dtype=q), A2(dtype=v)] + T)
             for k in (sample_bezier_poly, sample_bezier_poly_by_segment):
                 wp.overload(k, [Q2, Q2, Q2] + T)

@@ -240,18 +240,31 @@ def eberly_weight_short(t: Any, xm1: Any):
     return eberly_low_terms(t, t * t, xm1, type(t)(1.0))
 
 
+#: the 4D angle (rad) below which eberly_weight_short keeps float32 precision: cos W - 1
+#: > -0.03 is W < 0.24498; a little under it
+SHORT_ARC = 0.2440
+
+
 @wp.func
-def q_slerp_near(q0: Any, q1: Any, t: Any):
-    """q_slerp_poly for the moving ends of the Bezier's inner levels, which lie close
-    together: four series terms when the 4D angle is under 14 degrees, else the full one."""
+def q_slerp_short(q0: Any, q1: Any, t: Any):
+    """q_slerp_poly for ends known to lie within SHORT_ARC of each other: four series
+    terms, no branch on the angle (the Bezier's inner levels when its control legs are
+    that short: each inner end pair is no farther apart than the longest leg)."""
     d = q_dot(q0, q1)
     one = type(t)(1.0)
     q1s = q1
     if d < type(t)(0.0):
         q1s = -q1
     xm1 = wp.abs(d) - one
-    if xm1 > type(t)(-0.03):
-        return q0 * eberly_weight_short(one - t, xm1) + q1s * eberly_weight_short(t, xm1)
+    return q0 * eberly_weight_short(one - t, xm1) + q1s * eberly_weight_short(t, xm1)
+
+
+@wp.func
+def q_slerp_near(q0: Any, q1: Any, t: Any):
+    """q_slerp_poly for the moving ends of the Bezier's inner levels, which lie close
+    together: four series terms when the 4D angle is under 14 degrees, else the full one."""
+    if wp.abs(q_dot(q0, q1)) - type(t)(1.0) > type(t)(-0.03):
+        return q_slerp_short(q0, q1, t)
     return q_slerp_poly(q0, q1, t)
 
 
@@ -342,9 +355,11 @@ def bezier_arcs_with(inner):
 
 #: inner levels by q_slerp_near (four series terms while the ends lie within 14 degrees:
 #: the CPU's choice) or by q_slerp_poly (eight terms everywhere: on a GPU, where a warp
-#: whose threads take both of q_slerp_near's branches pays for both)
+#: whose threads take both of q_slerp_near's branches pays for both);
 q_bezier_arcs = bezier_arcs_with(q_slerp_near)
 q_bezier_arcs_full = bezier_arcs_with(q_slerp_poly)
+#: and by q_slerp_short alone, for curves whose control legs all lie within SHORT_ARC
+q_bezier_arcs_short = bezier_arcs_with(q_slerp_short)
 
 
 @wp.func

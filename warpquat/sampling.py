@@ -11,6 +11,7 @@ import numpy as np
 import warp as wp
 
 from . import _kernels as K
+from ._math import SHORT_ARC
 from ._host import (
     NP_OF_QUAT,
     QUAT_OF,
@@ -53,9 +54,11 @@ _ARC_KERNELS = {
     ("slerp", None, False): K.sample_slerp_arc,
     ("bezier", "near", False): K.sample_bezier_arcs,
     ("bezier", "full", False): K.sample_bezier_arcs_full,
+    ("bezier", "short", False): K.sample_bezier_arcs_short,
     ("slerp", None, True): K.sample_slerp_arc_by_segment,
     ("bezier", "near", True): K.sample_bezier_arcs_by_segment,
     ("bezier", "full", True): K.sample_bezier_arcs_full_by_segment,
+    ("bezier", "short", True): K.sample_bezier_arcs_short_by_segment,
 }
 #: frames per key from which "auto" float32 slerp switches to the arc tables
 ARC_DENSITY = 4
@@ -246,9 +249,10 @@ class Sampler:
         if not (len(block) == 2 and all(isinstance(b, int) and b >= 1 for b in block)):
             raise ValueError(f"block must be two positive integers (frames, joints) per thread; got {block!r}")
         self.block = tuple(block)
-        # the arc Bezier's inner levels: four series terms where they suffice on the CPU,
-        # eight everywhere on CUDA (a warp that takes both branches pays for both)
-        self._bezier_inner = "full" if self.device.is_cuda else "near"
+        # the arc Bezier's inner levels: four series terms alone when every control leg is
+        # that short (decided when the arc tables are built), else four where they suffice
+        # on the CPU and eight everywhere on CUDA (a warp taking both branches pays for both)
+        self._bezier_inner = None
         # the benchmark's comparisons: another build of the same kernel (K.sampling_variant)
         self._kernel_override = None
         self.key_count, self.joint_count = self._keys.shape
@@ -271,9 +275,14 @@ class Sampler:
             if self.method == "bezier":
                 perp = wp.empty(shape + (3,), dtype=wp.quatf, device=d)
                 angle = wp.empty(shape, dtype=wp.vec3f, device=d)
+                longest = wp.zeros(1, dtype=wp.float32, device=d)
                 if self._keys.size:
                     wp.launch(K.bezier_arcs, dim=shape, inputs=list(self.handles) + [perp, angle], device=d)
+                    wp.launch(K.max_arc_angle, dim=shape, inputs=[angle, longest], device=d)
                 self._arcs = tuple(self.handles) + (perp, angle)
+                if self._bezier_inner is None:
+                    short = float(longest.numpy()[0]) < SHORT_ARC
+                    self._bezier_inner = "short" if short else "full" if d.is_cuda else "near"
             else:
                 perp = wp.empty_like(self._keys)
                 angle = wp.empty(shape, dtype=wp.float32, device=d)
