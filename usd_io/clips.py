@@ -80,15 +80,19 @@ def _row_bytes(anim, names) -> int:
     return sum(anim.tracks[n].values.shape[1] * _TRACK_BYTES[n] for n in names)
 
 
+def _plan_bytes(plan) -> int:
+    return sum(times.size * _row_bytes(anim, names) for anim, times, names in plan)
+
+
 def resampled_bytes(anim_file: AnimationFile, fps: float) -> int:
     """Bytes of resampled time samples that resampling `anim_file` to `fps` produces."""
-    return sum(times.size * _row_bytes(anim, names) for anim, times, names in _plan(anim_file, fps))
+    return _plan_bytes(_plan(anim_file, fps))
 
 
 def auto_clip_frames(anim_file: AnimationFile, fps: float) -> int:
     """0 (one layer) below AUTO_CLIP_BYTES of output, else frames for clips of ~CLIP_BYTES."""
     plan = _plan(anim_file, fps)
-    if sum(times.size * _row_bytes(anim, names) for anim, times, names in plan) <= AUTO_CLIP_BYTES:
+    if _plan_bytes(plan) <= AUTO_CLIP_BYTES:
         return 0
     row = max(_row_bytes(anim, names) for anim, _, names in plan)
     return max(2, CLIP_BYTES // max(row, 1))

@@ -559,16 +559,9 @@ def sampling_variant(family: str, *, by_segment: bool = True, store: str = "plai
     "nlerp_sqrt" normalises by a square root and a division."""
     factories = _BY_SEGMENT if by_segment else _VARIANT_FAMILIES
     kernel = factories[family](store=STORES[store], module="unique")
-    f64 = wp.array(dtype=wp.float64)
-    for q, s, v in ((wp.quatf, wp.float32, wp.vec3f), (wp.quatd, wp.float64, wp.vec3d)):
-        Q2 = wp.array2d(dtype=q)
-        T = [f64, f64, int, int, Q2]
-        if family in ("held", "nlerp", "nlerp_sqrt"):
-            wp.overload(kernel, [Q2] + T)
-        elif q is wp.quatf and family == "slerp_arc":
-            wp.overload(kernel, [Q2, Q2, wp.array2d(dtype=s)] + T)
-        elif q is wp.quatf:
-            wp.overload(kernel, [Q2, Q2, Q2, wp.array3d(dtype=q), wp.array2d(dtype=v)] + T)
+    data = {"slerp_arc": "slerp_arcs", "bezier_arcs": "bezier_arcs", "bezier_arcs_full": "bezier_arcs"}.get(family, "keys")
+    for q in (wp.quatf,) if data != "keys" else (wp.quatf, wp.quatd):
+        wp.overload(kernel, _sampling_args(data, q))
     return kernel
 
 
@@ -843,6 +836,22 @@ def quat_to_axis_angle(q: wp.array(dtype=Any), axis: wp.array(dtype=Any), angle:
 
 
 # ---------------------------------------------------------------- overloads
+def _sampling_args(data: str, q) -> list:
+    """Argument types of a sampling kernel for quaternion type q: its data arrays (keys;
+    keys and both handles; keys, q_perp and W of the slerp arc tables; keys, handles, the
+    three q_perp and W of the Bezier's), then key_times, sample_times, fper, jper, out.
+    The arc tables' builders take the data part alone."""
+    Q2, f64 = wp.array2d(dtype=q), wp.array(dtype=wp.float64)
+    scalar, vec3 = (wp.float32, wp.vec3f) if q is wp.quatf else (wp.float64, wp.vec3d)
+    arrays = {
+        "keys": [Q2],
+        "handles": [Q2, Q2, Q2],
+        "slerp_arcs": [Q2, Q2, wp.array2d(dtype=scalar)],
+        "bezier_arcs": [Q2, Q2, Q2, wp.array3d(dtype=q), wp.array2d(dtype=vec3)],
+    }[data]
+    return arrays + [f64, f64, int, int, Q2]
+
+
 def _declare_overloads():
     A1, A2 = wp.array, wp.array2d
     i32 = A1(dtype=wp.int32)
@@ -850,24 +859,23 @@ def _declare_overloads():
     for s, q, v in ((wp.float32, wp.quatf, wp.vec3f), (wp.float64, wp.quatd, wp.vec3d)):
         Q1, Q2, S1, V1 = A1(dtype=q), A2(dtype=q), A1(dtype=s), A1(dtype=v)
         wp.overload(segments, [f64, f64, i32, S1])
-        T = [f64, f64, int, int, Q2]  # key_times, sample_times, fper, jper, out
         for k in (sample_held, sample_lerp, sample_nlerp, sample_slerp, sample_held_by_segment, sample_lerp_by_segment,
                   sample_nlerp_by_segment, sample_slerp_by_segment):
-            wp.overload(k, [Q2] + T)
+            wp.overload(k, _sampling_args("keys", q))
         for k in (sample_bezier, sample_bezier_by_segment):
-            wp.overload(k, [Q2, Q2, Q2] + T)
+            wp.overload(k, _sampling_args("handles", q))
         if s is wp.float32:  # the polynomial SLERP is a float32 algorithm
             for k in (sample_slerp_poly, sample_slerp_poly_by_segment):
-                wp.overload(k, [Q2] + T)
-            wp.overload(slerp_arcs, [Q2, Q2, A2(dtype=s)])
+                wp.overload(k, _sampling_args("keys", q))
+            wp.overload(slerp_arcs, _sampling_args("slerp_arcs", q)[:3])
             for k in (sample_slerp_arc, sample_slerp_arc_by_segment):
-                wp.overload(k, [Q2, Q2, A2(dtype=s)] + T)
-            wp.overload(bezier_arcs, [Q2, Q2, Q2, wp.array3d(dtype=q), A2(dtype=v)])
+                wp.overload(k, _sampling_args("slerp_arcs", q))
+            wp.overload(bezier_arcs, _sampling_args("bezier_arcs", q)[:5])
             for k in (sample_bezier_arcs, sample_bezier_arcs_full, sample_bezier_arcs_short, sample_bezier_arcs_by_segment,
                       sample_bezier_arcs_full_by_segment, sample_bezier_arcs_short_by_segment):
-                wp.overload(k, [Q2, Q2, Q2, wp.array3d(dtype=q), A2(dtype=v)] + T)
+                wp.overload(k, _sampling_args("bezier_arcs", q))
             for k in (sample_bezier_poly, sample_bezier_poly_by_segment):
-                wp.overload(k, [Q2, Q2, Q2] + T)
+                wp.overload(k, _sampling_args("handles", q))
         wp.overload(normalize_keys, [Q2, Q2, i32])
         wp.overload(to_float64, [S1, f64])
         wp.overload(align_hemispheres, [Q2, Q2])
