@@ -275,12 +275,13 @@ class Sampler:
             if self.method == "bezier":
                 perp = wp.empty(shape + (3,), dtype=wp.quatf, device=d)
                 angle = wp.empty(shape, dtype=wp.vec3f, device=d)
-                longest = wp.zeros(1, dtype=wp.float32, device=d)
                 if self._keys.size:
                     wp.launch(K.bezier_arcs, dim=shape, inputs=list(self.handles) + [perp, angle], device=d)
-                    wp.launch(K.max_arc_angle, dim=shape, inputs=[angle, longest], device=d)
                 self._arcs = tuple(self.handles) + (perp, angle)
-                if self._bezier_inner is None:
+                if self._bezier_inner is None:  # unless chosen already (the benchmark's rows)
+                    longest = wp.zeros(1, dtype=wp.float32, device=d)
+                    if self._keys.size:
+                        wp.launch(K.max_arc_angle, dim=shape, inputs=[angle, longest], device=d)
                     short = float(longest.numpy()[0]) < SHORT_ARC
                     self._bezier_inner = "short" if short else "full" if d.is_cuda else "near"
             else:
