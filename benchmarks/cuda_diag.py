@@ -7,8 +7,8 @@
 
 The attributes come from the driver (cuFuncGetAttribute on the loaded functions): local
 memory per thread is where ptxas spills registers. The PTX count shows whether a quaternion
-leaves a thread as one 16-byte store (st.global.v4.f32) or four 4-byte ones. Needs CUDA;
-not part of the test suite.
+leaves a thread as one 16-byte store (st.v4.f32, global or generic address space) or four
+4-byte ones. Needs CUDA; not part of the test suite.
 """
 
 from __future__ import annotations
@@ -53,6 +53,12 @@ def make_sampler(wq, method: str, options: dict, joints: int, frames: int):
     return wq.Sampler(keys, key_times, device="cuda", **options), sample_times
 
 
+# global or generic address space (a store through a cast pointer is generic), any cache
+# operator; not .local, .shared or .param
+_ST = r"\bst(\.global)?(\.(wb|cg|cs|wt))?"
+_LD = r"\bld(\.global)?(\.(ca|cg|cs|lu|cv|nc))?"
+
+
 def ptx_store_counts(cache_dir: Path) -> list[tuple[str, dict]]:
     """Per kernel entry in the PTX under cache_dir: its global stores and loads by width."""
     rows = []
@@ -63,8 +69,8 @@ def ptx_store_counts(cache_dir: Path) -> list[tuple[str, dict]]:
             if "sample" not in name:
                 continue
             counts = {key: len(re.findall(pattern, body)) for key, pattern in (
-                ("st.v4.f32", r"st\.global(\.\w+)*\.v4\.f32"), ("st.f32", r"st\.global(\.\w+)*\.f32\s"),
-                ("ld.v4.f32", r"ld\.global(\.\w+)*\.v4\.f32"), ("ld.f32", r"ld\.global(\.\w+)*\.f32\s"),
+                ("st.v4.f32", _ST + r"\.v4\.f32"), ("st.f32", _ST + r"\.f32\s"),
+                ("ld.v4.f32", _LD + r"\.v4\.f32"), ("ld.f32", _LD + r"\.f32\s"),
                 ("local", r"\b(ld|st)\.local"))}
             rows.append((name, counts))
     return rows

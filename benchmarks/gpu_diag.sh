@@ -6,17 +6,6 @@ export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 out=${OUT:-/tmp/out}
 mkdir -p "$out"
 timeout 150 python3 benchmarks/cuda_diag.py --ptx /tmp/ptx_cache 2>&1 | tee "$out/diag.txt"
-# SASS of the one-module variants (two-key and held kernels) where the CUDA tools are there
-bin=/usr/local/cuda/bin
-if [ -x $bin/ptxas ] && [ -x $bin/cuobjdump ]; then
-    mkdir -p "$out/sass"
-    for f in $(grep -rl --include=*.ptx "sample_two_keys\|sample_held\|sample_slerp_arc" /tmp/ptx_cache | head -12); do
-        [ "$(stat -c %s "$f")" -lt 2000000 ] || continue
-        name=$(basename "$(dirname "$f")")
-        $bin/ptxas -arch=sm_90 "$f" -o /tmp/k.cubin && $bin/cuobjdump -sass /tmp/k.cubin > "$out/sass/$name.sass"
-    done
-    ls -la "$out/sass" | tee -a "$out/diag.txt"
-fi
 ncu=$(command -v ncu || ls /usr/local/cuda*/bin/ncu /opt/nvidia/nsight-compute/*/ncu 2>/dev/null | head -1)
 echo "ncu: ${ncu:-not installed}" | tee -a "$out/diag.txt"
 if [ -n "$ncu" ]; then
