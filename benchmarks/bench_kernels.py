@@ -118,7 +118,9 @@ def variant_rows(is_cuda: bool):
     loop, which loads the segment data every sample; store "vector": one 16-byte store
     instead of quaternion assignment's four 4-byte ones); None is the default kernel.
     Data "smooth": keys where the Bezier's inner SLERPs all take their short branch.
-    Inner "sqrt" (nlerp): normalised by a square root and a division instead of the
+    Inner (bezier) "fitted": the curve fitted once per segment (bezier_evaluation), "exact":
+    de Casteljau at every sample with the inner levels chosen from the data, "near" /
+    "full": exact with those inner levels. Inner "sqrt" (nlerp): normalised by a square root and a division instead of the
     reciprocal square root. The CPU (whose threads write runs of joints) gets the frame
     loop's variants only."""
     inner_of = {"bezier": "full" if is_cuda else "near"}
@@ -130,10 +132,36 @@ def variant_rows(is_cuda: bool):
     if is_cuda:
         rows += [("nlerp", "wild", "sqrt", v) for v in (frames, seg)]
         rows += [("slerp", "smooth", None, v) for v in (None, frames)]
-        rows += [("bezier", data, inner, v) for inner in ("near", "full") for data in ("wild", "smooth")
-                 for v in (None, frames)]
-        rows += [("bezier", "dense", inner, None) for inner in (None, "full")]  # None: four terms alone
+        rows += [("bezier", "wild", inner, None) for inner in ("near", "fitted")]
+        rows += [("bezier", data, inner, None) for data in ("smooth", "dense") for inner in ("exact", "fitted")]
+        rows += [("bezier", "dense", "full", None)]
+        # the fitted kernel's halves alone (what a split into two launches would cost)
+        rows += [("bezier", data, "fitted", dict(seg, family="bezier_fit_fitted")) for data in ("smooth", "dense")]
+        rows += [("bezier", "dense", "fitted", dict(seg, family="bezier_fit_exact"))]
     return rows
+
+
+def densify_rows(device, joints, frames, repeats, add, sync, min_seconds):
+    """Smooth keys densified at 100 frames a key (bezier, float32), exact beside fitted: the
+    sampling call alone (median), and one fresh sampler's set-up and first call together
+    (its arc tables and, fitted, the fit), as a one-shot job pays."""
+    keys, key_times, sample_times = make_data(np.random.default_rng(9), joints, frames, frames // 100, smooth=True)
+    st = wp.array(sample_times, dtype=wp.float64, device=device)
+    out = wp.empty((frames, joints), dtype=wp.quatf, device=device)
+    for evaluation in ("exact", "fitted"):
+        def fresh():
+            return wq.Sampler(keys, key_times, method="bezier", device=device, bezier_evaluation=evaluation)
+        sampler = fresh()
+        seconds = median_time(lambda: sampler.sample_device(st, out), sync, repeats, min_seconds=min_seconds)
+        err = accuracy(sampler, keys, key_times, sample_times, "bezier", np.float32)
+        label = f"warpquat {evaluation}, 100 frames/key"
+        if evaluation == "fitted":
+            misses, segments = sampler.fit_misses()
+            label += f" ({100 * misses / segments:.2g}% exact)"
+        add(label, "bezier", "float32", seconds, err, keys=keys.shape[0])
+        one_shot = median_time(lambda: fresh().sample_device(st, out), sync, max(1, repeats // 2))
+        add(f"warpquat {evaluation}, 100 frames/key, set-up + call", "bezier", "float32", one_shot, None,
+            keys=keys.shape[0])
 
 
 def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_at=(1_024, 100_000)):
@@ -151,10 +179,10 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
         samples = joints * frames
         st = wp.array(sample_times, dtype=wp.float64, device=device)
 
-        def add(impl, method, dtype, seconds, err):
+        def add(impl, method, dtype, seconds, err, keys=KEYS):
             rate = samples / seconds
             row = dict(device=device.alias, card=device.name, impl=impl, method=method, dtype=dtype,
-                       joints=joints, frames=frames, keys=KEYS, seconds=seconds, samples_per_s=rate,
+                       joints=joints, frames=frames, keys=keys, seconds=seconds, samples_per_s=rate,
                        bytes_per_s=rate * (16 if dtype == "float32" else 32), floor_ratio=rate / floor
                        if dtype == "float32" else None, max_err_rad=err)
             rows.append(row)
@@ -192,28 +220,37 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
                 k, kt = {"wild": (keys, key_times), "smooth": smooth[:2], "dense": dense[:2]}[data]
                 # the arc form for slerp and bezier also on the accuracy check's sparser frames
                 form = "arc" if method in ("slerp", "bezier") else "auto"
-                sampler = wq.Sampler(k, kt, method=method, device=device, slerp_form=form)
-                if method == "bezier" and inner is not None:
+                evaluation = "fitted" if inner == "fitted" else "exact"
+                sampler = wq.Sampler(k, kt, method=method, device=device, slerp_form=form, bezier_evaluation=evaluation)
+                if method == "bezier" and inner in ("near", "full", "short"):
                     sampler._bezier_inner = inner
                 label = "warpquat" + (f" {inner}" if inner else "")
                 if variant is not None:
                     family = {"held": "held", "nlerp": "nlerp", "slerp": "slerp_arc"}.get(method, f"bezier_arcs_{inner}")
                     family = family.replace("_near", "") + ("_sqrt" if inner == "sqrt" else "")
-                    options = variant
+                    options = dict(variant)
+                    family = options.pop("family", family)
                     label += (" seg" if options["by_segment"] else " frames") + \
-                        (" v16" if options.get("store") == "vector" else "")
+                        (" v16" if options.get("store") == "vector" else "") + \
+                        {"bezier_fit_fitted": " fitted-only", "bezier_fit_exact": " exact-only"}.get(family, "")
+                if inner == "fitted":
+                    misses, segments = sampler.fit_misses()
+                    label += f" ({100 * misses / segments:.2g}% exact)"
                 label += "" if data == "wild" else f", {data}"
                 try:
                     if variant is not None:
                         sampler._kernel_override = wq._kernels.sampling_variant(family, **options)
                     out = wp.empty((frames, joints), dtype=wp.quatf, device=device)
                     seconds = median_time(lambda: sampler.sample_device(st, out), sync, repeats, min_seconds=min_seconds)
-                    err = accuracy(sampler, k, kt, sample_times, method, np.float32) if method != "held" else 0.0
+                    err = None if variant is not None and family.startswith("bezier_fit_") else (  # a half writes half
+                        accuracy(sampler, k, kt, sample_times, method, np.float32) if method != "held" else 0.0)
                 except Exception as exc:  # a variant that does not build is reported, not fatal
                     log(f"  {label} {method}: failed: {type(exc).__name__}: {exc}")
                     continue
                 add(label, method, "float32", seconds, err)
                 del out
+        if (joints, frames) == extra_at or (not is_cuda and (joints, frames) == CPU_SIZES[-1]):
+            densify_rows(device, joints, frames, repeats, add, sync, min_seconds)
         if dtype == np.float32 and is_cuda:
             # the hardware's own write: cudaMemset of the same output (what no kernel beats)
             out = wp.empty((frames, joints), dtype=wp.quatf, device=device)

@@ -28,6 +28,8 @@ FAMILIES = {
     "slerp": ("slerp_arc", dict(method="slerp", slerp_form="arc")),
     "bezier": ("bezier_arcs_full", dict(method="bezier", slerp_form="arc")),
 }
+# the fitted Bezier (smooth keys, segment by segment only): name -> sampling_variant family
+FIT_VARIANTS = {"seg": "bezier_fit", "fitted": "bezier_fit_fitted", "exact": "bezier_fit_exact"}
 # name -> sampling_variant options
 VARIANTS = {"frames": dict(by_segment=False), "frames-v16": dict(by_segment=False, store="vector"),
             "seg": dict(by_segment=True), "seg-v16": dict(by_segment=True, store="vector")}
@@ -44,12 +46,12 @@ def function_attributes(func_handle: int) -> dict:
     return out
 
 
-def make_sampler(wq, method: str, options: dict, joints: int, frames: int):
+def make_sampler(wq, method: str, options: dict, joints: int, frames: int, *, smooth: bool = False):
     rng = np.random.default_rng(1)
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from bench_kernels import make_data
 
-    keys, key_times, sample_times = make_data(rng, joints, frames)
+    keys, key_times, sample_times = make_data(rng, joints, frames, smooth=smooth)
     return wq.Sampler(keys, key_times, device="cuda", **options), sample_times
 
 
@@ -79,7 +81,9 @@ def ptx_store_counts(cache_dir: Path) -> list[tuple[str, dict]]:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--ptx", type=Path, help="compile to PTX in this (new) kernel cache folder and scan it")
-    parser.add_argument("--launch", metavar="METHOD:VARIANT", help=f"only launch this kernel (for ncu); variants {list(VARIANTS)}")
+    parser.add_argument("--launch", metavar="METHOD:VARIANT",
+                        help=f"only launch this kernel (for ncu); variants {list(VARIANTS)}; "
+                             f"bezier-fit:{'|'.join(FIT_VARIANTS)} (smooth keys)")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--size", default="1024x100000")
     args = parser.parse_args(argv)
@@ -100,9 +104,14 @@ def main(argv=None) -> int:
     device = wp.get_device("cuda")
     if args.launch:
         method, variant = args.launch.split(":")
-        family, options = FAMILIES[method]
-        sampler, sample_times = make_sampler(wq, method, options, joints, frames)
-        sampler._kernel_override = K.sampling_variant(family, **VARIANTS[variant])
+        if method == "bezier-fit":
+            sampler, sample_times = make_sampler(wq, "bezier", dict(method="bezier", bezier_evaluation="fitted"),
+                                                 joints, frames, smooth=True)
+            sampler._kernel_override = K.sampling_variant(FIT_VARIANTS[variant])
+        else:
+            family, options = FAMILIES[method]
+            sampler, sample_times = make_sampler(wq, method, options, joints, frames)
+            sampler._kernel_override = K.sampling_variant(family, **VARIANTS[variant])
         st = wp.array(sample_times, dtype=wp.float64, device=device)
         out = wp.empty((frames, joints), dtype=wp.quatf, device=device)
         for _ in range(args.repeats):
@@ -124,6 +133,15 @@ def main(argv=None) -> int:
                 attrs = function_attributes(hooks.forward)
                 print(f"  {method:7s} {variant:11s} " +
                       "  ".join(f"{k}={v}" for k, v in attrs.items()))
+    sampler, sample_times = make_sampler(wq, "bezier", dict(method="bezier", bezier_evaluation="fitted"), 64, 1000,
+                                         smooth=True)
+    st = wp.array(sample_times, dtype=wp.float64, device=device)
+    for name, kernel in [("build", K.bezier_fit)] + [(v, K.sampling_variant(f)) for v, f in FIT_VARIANTS.items()]:
+        if name != "build":
+            sampler._kernel_override = kernel
+        sampler.sample_device(st)  # loads the kernel's module (the first call also builds the fit)
+        attrs = function_attributes(kernel.module.get_kernel_hooks(kernel, device).forward)
+        print(f"  bezier-fit {name:7s} " + "  ".join(f"{k}={v}" for k, v in attrs.items()))
     wp.synchronize_device(device)
     if args.ptx:
         print(f"PTX under {args.ptx}: global memory instructions per sampling kernel entry")

@@ -29,11 +29,12 @@ from .algebra import (  # noqa: E402
     slerp,
     to_axis_angle,
 )
-from .sampling import HANDLE_RULES, METHODS, SLERP_FORMS, VALUE_METHOD_FOR, VALUE_METHODS, Sampler, bezier_handles, sample, sample_values
+from .sampling import BEZIER_EVALUATIONS, HANDLE_RULES, METHODS, SLERP_FORMS, VALUE_METHOD_FOR, VALUE_METHODS, Sampler, bezier_handles, sample, sample_values
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "BEZIER_EVALUATIONS",
     "HANDLE_RULES",
     "METHODS",
     "SLERP_FORMS",

@@ -22,6 +22,8 @@ from ._math import (  # noqa: E402
     q_bezier_arcs_short,
     q_bezier_poly,
     q_bisect,
+    q_fitted,
+    FIT_TERMS,
     q_conj,
     q_dot,
     q_double,
@@ -529,6 +531,158 @@ sample_bezier_arcs_by_segment = _bezier_arcs_by_segment(q_bezier_arcs)
 sample_bezier_arcs_full_by_segment = _bezier_arcs_by_segment(q_bezier_arcs_full)
 sample_bezier_arcs_short_by_segment = _bezier_arcs_by_segment(q_bezier_arcs_short)
 
+# ---------------------------------------------------------------- Bezier, fitted per segment
+# Once per segment and joint, bezier_fit evaluates the exact curve at eight points and
+# fits it with a degree-7 polynomial (q_fitted), then checks the fit against the curve at
+# points between them; a sample of a segment whose fit passed is then a Horner evaluation
+# and a normalisation (about a sixth of the exact curve's arithmetic). Segments whose fit
+# did not pass are evaluated exactly. float32 only.
+_fit_matrix = wp.types.matrix(shape=(FIT_TERMS, 4), dtype=wp.float64)
+
+
+@wp.func
+def _fit_row(c: _fit_matrix, m: int):
+    return wp.quatf(wp.float32(c[m, 0]), wp.float32(c[m, 1]), wp.float32(c[m, 2]), wp.float32(c[m, 3]))
+
+
+@wp.kernel
+def bezier_fit(
+    keys: wp.array2d(dtype=wp.quatf), handle_out: wp.array2d(dtype=wp.quatf), handle_in: wp.array2d(dtype=wp.quatf),
+    perp: wp.array3d(dtype=wp.quatf), angle: wp.array2d(dtype=wp.vec3f), node_u: wp.array(dtype=wp.float32),
+    check_x: wp.array(dtype=wp.float32), from_nodes: wp.array2d(dtype=wp.float64), tolerance: wp.float32,
+    coef: wp.array3d(dtype=wp.quatf), fit_ok: wp.array2d(dtype=wp.int32), misses: wp.array(dtype=wp.int32),
+):
+    """Per segment k and joint j: coef[k, :, j], the monomial coefficients in x = 2u - 1 of
+    the polynomial through the exact curve at the nodes node_u (each value in the
+    hemisphere of the one before, so that the fitted curve is continuous), from the node
+    values by the matrix from_nodes (float64); fit_ok[k, j] = 1 where the fit lies within
+    `tolerance` (4D distance, either sign) of the exact curve at every check_x, else 0 and
+    misses[0] counts it. The last key's row is that key, constant."""
+    k, j = wp.tid()
+    last = keys.shape[0] - 1
+    p0 = keys[k, j]
+    if k == last:
+        coef[k, 0, j] = p0
+        for m in range(1, FIT_TERMS):
+            coef[k, m, j] = p0 * 0.0
+        fit_ok[k, j] = 1
+        return
+    p1 = handle_out[k, j]
+    p2 = handle_in[k + 1, j]
+    r01 = perp[k, j, 0]
+    r12 = perp[k, j, 1]
+    r23 = perp[k, j, 2]
+    w = angle[k, j]
+    y = _fit_matrix()
+    prev = p0
+    for n in range(FIT_TERMS):
+        q = q_hemisphere(prev, q_bezier_arcs_full(p0, p1, p2, r01, r12, r23, w, node_u[n]))
+        prev = q
+        for e in range(4):
+            y[n, e] = wp.float64(q[e])
+    c = _fit_matrix()
+    for m in range(FIT_TERMS):
+        for n in range(FIT_TERMS):
+            for e in range(4):
+                c[m, e] = c[m, e] + from_nodes[m, n] * y[n, e]
+    c0, c1, c2, c3 = _fit_row(c, 0), _fit_row(c, 1), _fit_row(c, 2), _fit_row(c, 3)
+    c4, c5, c6, c7 = _fit_row(c, 4), _fit_row(c, 5), _fit_row(c, 6), _fit_row(c, 7)
+    for m in range(FIT_TERMS):
+        coef[k, m, j] = _fit_row(c, m)
+    err = wp.float32(0.0)
+    for i in range(check_x.shape[0]):
+        x = check_x[i]
+        fitted = q_fitted(c0, c1, c2, c3, c4, c5, c6, c7, x)
+        exact = q_bezier_arcs_full(p0, p1, p2, r01, r12, r23, w, (x + 1.0) * 0.5)
+        err = wp.max(err, wp.min(q_norm(fitted - exact), q_norm(fitted + exact)))
+    if err <= tolerance:  # false for NaN too
+        fit_ok[k, j] = 1
+    else:
+        fit_ok[k, j] = 0
+        wp.atomic_add(misses, 0, 1)
+
+
+def _bezier_fit_kernel(*, store=store_plain, module=None):
+    """The fitted Bezier's sampling kernel, frame by frame (the CPU's block shape)."""
+
+    @wp.kernel(module=module, enable_backward=False)
+    def sample_bezier_fit(
+        keys: wp.array2d(dtype=wp.quatf), handle_out: wp.array2d(dtype=wp.quatf), handle_in: wp.array2d(dtype=wp.quatf),
+        perp: wp.array3d(dtype=wp.quatf), angle: wp.array2d(dtype=wp.vec3f), coef: wp.array3d(dtype=wp.quatf),
+        fit_ok: wp.array2d(dtype=wp.int32), key_times: wp.array(dtype=wp.float64),
+        sample_times: wp.array(dtype=wp.float64), fper: int, jper: int, out: wp.array2d(dtype=wp.quatf),
+    ):
+        g, h = wp.tid()
+        last = keys.shape[0] - 1
+        j0 = h * jper
+        i, lo, hi, inv = int(0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
+        for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
+            t = sample_times[f]
+            i, lo, hi, inv = advance(key_times, t, i, lo, hi, inv)
+            i1 = wp.min(i + 1, last)
+            x = wp.float32((t - lo) * (inv + inv) - wp.float64(1.0))
+            u = wp.float32((t - lo) * inv)
+            for j in range(j0, wp.min(j0 + jper, out.shape[1])):
+                if fit_ok[i, j] != 0:
+                    q = q_fitted(coef[i, 0, j], coef[i, 1, j], coef[i, 2, j], coef[i, 3, j], coef[i, 4, j],
+                                 coef[i, 5, j], coef[i, 6, j], coef[i, 7, j], x)
+                else:
+                    q = q_bezier_arcs_full(keys[i, j], handle_out[i, j], handle_in[i1, j], perp[i, j, 0],
+                                           perp[i, j, 1], perp[i, j, 2], angle[i, j], u)
+                store(out, f, j, q)
+
+    return sample_bezier_fit
+
+
+def _bezier_fit_by_segment(*, store=store_plain, module=None, writes="all"):
+    """The fitted Bezier's sampling kernel, segment by segment (threads of one joint).
+    writes "fitted" or "exact" makes a kernel that writes only the segments whose fit
+    passed or only those whose fit failed (the benchmark's split into two launches, each
+    with the registers of its own path)."""
+    fitted_path, exact_path = writes != "exact", writes != "fitted"
+
+    @wp.kernel(module=module, enable_backward=False)
+    def sample_bezier_fit_by_segment(
+        keys: wp.array2d(dtype=wp.quatf), handle_out: wp.array2d(dtype=wp.quatf), handle_in: wp.array2d(dtype=wp.quatf),
+        perp: wp.array3d(dtype=wp.quatf), angle: wp.array2d(dtype=wp.vec3f), coef: wp.array3d(dtype=wp.quatf),
+        fit_ok: wp.array2d(dtype=wp.int32), key_times: wp.array(dtype=wp.float64),
+        sample_times: wp.array(dtype=wp.float64), fper: int, jper: int, out: wp.array2d(dtype=wp.quatf),
+    ):
+        g, j = wp.tid()
+        f = g * fper
+        f_end = wp.min(f + fper, out.shape[0])
+        i = int(0)
+        while f < f_end:
+            t = sample_times[f]
+            i, lo, hi, inv = segment_at(key_times, t, i)
+            more = bool(True)
+            ok = fit_ok[i, j] != 0
+            if wp.static(fitted_path) and ok:
+                c0, c1, c2, c3 = coef[i, 0, j], coef[i, 1, j], coef[i, 2, j], coef[i, 3, j]
+                c4, c5, c6, c7 = coef[i, 4, j], coef[i, 5, j], coef[i, 6, j], coef[i, 7, j]
+                inv2 = inv + inv
+                while more:
+                    store(out, f, j, q_fitted(c0, c1, c2, c3, c4, c5, c6, c7,
+                                              wp.float32((t - lo) * inv2 - wp.float64(1.0))))
+                    f, t, more = next_frame(sample_times, f, f_end, lo, hi)
+            elif wp.static(exact_path) and not ok:
+                i1 = wp.min(i + 1, keys.shape[0] - 1)
+                p0, p1, p2 = keys[i, j], handle_out[i, j], handle_in[i1, j]
+                r01, r12, r23 = perp[i, j, 0], perp[i, j, 1], perp[i, j, 2]
+                w = angle[i, j]
+                while more:
+                    store(out, f, j, q_bezier_arcs_full(p0, p1, p2, r01, r12, r23, w, wp.float32((t - lo) * inv)))
+                    f, t, more = next_frame(sample_times, f, f_end, lo, hi)
+            else:  # a segment this kernel does not write
+                while more:
+                    f, t, more = next_frame(sample_times, f, f_end, lo, hi)
+
+    return sample_bezier_fit_by_segment
+
+
+sample_bezier_fit = _bezier_fit_kernel()
+sample_bezier_fit_by_segment = _bezier_fit_by_segment()
+
 #: the kernel families that sampling_variant rebuilds, with their factories
 _VARIANT_FAMILIES = {
     "held": lambda **o: _held_kernel(**o),
@@ -546,6 +700,9 @@ _BY_SEGMENT = {
     "slerp_arc": lambda **o: _slerp_arc_by_segment(**o),
     "bezier_arcs": lambda **o: _bezier_arcs_by_segment(q_bezier_arcs, **o),
     "bezier_arcs_full": lambda **o: _bezier_arcs_by_segment(q_bezier_arcs_full, **o),
+    "bezier_fit": lambda **o: _bezier_fit_by_segment(**o),
+    "bezier_fit_fitted": lambda **o: _bezier_fit_by_segment(writes="fitted", **o),
+    "bezier_fit_exact": lambda **o: _bezier_fit_by_segment(writes="exact", **o),
 }
 
 
@@ -556,9 +713,13 @@ def sampling_variant(family: str, *, by_segment: bool = True, store: str = "plai
     benchmark compares the defaults against. by_segment: the segment-by-segment loop (one
     joint a thread), else the frame-by-frame one; store: "plain" or "vector" (STORES).
     Same arguments as the default kernel; float32 (held and nlerp also float64).
-    "nlerp_sqrt" normalises by a square root and a division."""
+    "nlerp_sqrt" normalises by a square root and a division. "bezier_fit" (segment by
+    segment only) and its halves "bezier_fit_fitted" / "bezier_fit_exact" are float32
+    kernels with the fitted Bezier's arguments."""
     factories = _BY_SEGMENT if by_segment else _VARIANT_FAMILIES
     kernel = factories[family](store=STORES[store], module="unique")
+    if family.startswith("bezier_fit"):
+        return kernel  # typed already
     data = {"slerp_arc": "slerp_arcs", "bezier_arcs": "bezier_arcs", "bezier_arcs_full": "bezier_arcs"}.get(family, "keys")
     for q in (wp.quatf,) if data != "keys" else (wp.quatf, wp.quatd):
         wp.overload(kernel, _sampling_args(data, q))

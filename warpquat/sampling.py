@@ -11,7 +11,7 @@ import numpy as np
 import warp as wp
 
 from . import _kernels as K
-from ._math import SHORT_ARC
+from ._math import FIT_TERMS, SHORT_ARC
 from ._host import (
     NP_OF_QUAT,
     QUAT_OF,
@@ -27,9 +27,11 @@ from ._host import (
 Method = Literal["held", "lerp", "nlerp", "slerp", "bezier"]
 HandleRule = Literal["time", "shoemake"]
 SlerpForm = Literal["auto", "arc", "polynomial", "trigonometric"]
+BezierEvaluation = Literal["auto", "exact", "fitted"]
 METHODS: tuple[str, ...] = get_args(Method)
 HANDLE_RULES: tuple[str, ...] = get_args(HandleRule)
 SLERP_FORMS: tuple[str, ...] = get_args(SlerpForm)
+BEZIER_EVALUATIONS: tuple[str, ...] = get_args(BezierEvaluation)
 
 # (method, polynomial SLERP?, one joint a thread?) -> kernel; held and bezier take other
 # arguments. Threads of one joint (the CUDA default) run the segment-by-segment kernels.
@@ -62,12 +64,35 @@ _ARC_KERNELS = {
 }
 #: frames per key from which "auto" float32 slerp switches to the arc tables
 ARC_DENSITY = 4
+#: frames per key from which "auto" bezier fits its segments (the fit costs about eleven
+#: exact samples a segment and joint, once per sampler; a fitted sample about a sixth of one)
+FIT_DENSITY = 32
+#: ... and the most segments (fraction) whose fit may fail for "auto" to use it: those are
+#: evaluated exactly, and on CUDA a warp with one of them pays for both
+FIT_MAX_MISSES = 0.01
+#: a segment's fit passes where it lies this close (4D distance) to the exact curve at the
+#: checks (0.8e-6 rad of rotation; the exact float32 curve is within 3.7e-7 rad of float64)
+FIT_TOLERANCE = 4.0e-7
 #: frames x joints per kernel thread
 CPU_BLOCK = (1, 256)
 CUDA_BLOCK = (32, 1)
 CUDA_BEZIER_BLOCK = (64, 1)  # the Bezier, bound by arithmetic, gains from fewer segment loads
 #: below this many samples a CPU launch is not split over threads
 _MIN_SAMPLES_PER_THREAD = 65_536
+
+
+@functools.lru_cache(maxsize=None)
+def _fit_constants():
+    """(node_u, check_x, from_nodes) of the Bezier's fit: the eight Chebyshev-Lobatto nodes
+    x_n = -cos(n pi / 7) as u = (x + 1) / 2 (float32), the five checks (the interpolation
+    error's five largest lobes, x = cos((2m + 1) pi / 14), m = 1..5) and the inverse of
+    the nodes' Vandermonde matrix (float64), which takes node values to coefficients."""
+    degree = FIT_TERMS - 1
+    x = -np.cos(np.arange(FIT_TERMS) * np.pi / degree)
+    x[0], x[-1] = -1.0, 1.0
+    checks = np.cos((2 * np.arange(1, 6) + 1) * np.pi / (2 * degree))
+    from_nodes = np.linalg.inv(np.vander(x, FIT_TERMS, increasing=True))
+    return ((x + 1.0) / 2.0).astype(np.float32), checks.astype(np.float32), from_nodes
 
 
 @functools.lru_cache(maxsize=None)
@@ -178,6 +203,17 @@ class Sampler:
         joint segment by segment, loading the joint's data once a segment, and
         neighbouring threads write neighbouring joints. Any block of one joint runs the
         segment-by-segment kernels (BENCHMARKS.md has the measurements).
+    bezier_evaluation : {"auto", "exact", "fitted"}, keyword-only
+        How bezier evaluates its curve (float32). "exact": de Casteljau's six SLERPs at
+        every sample. "fitted": once per segment and joint, the exact curve at eight
+        Chebyshev-Lobatto points is fitted by a degree-7 polynomial, checked against the
+        curve at five points between them; where the fit is within 1e-6 rad there, a sample
+        is the normalised polynomial (about a sixth of the arithmetic), elsewhere exact.
+        Smooth animation passes everywhere; keys tens of degrees apart often do not.
+        "auto" (default): "fitted" for calls of at least 32 frames per key when at most 1%
+        of the segments fail their check, else "exact"; "exact" on float64 and where
+        slerp_form asks for the polynomial or trigonometric SLERP (the fit is built on the
+        arc form, which also evaluates the segments whose check failed).
     check_keys : bool, keyword-only
         False skips the NaN/inf/zero checks and the normalisation of NumPy keys, for
         callers that did both already (usd_io's reader does); like scipy's check_finite,
@@ -205,8 +241,10 @@ class Sampler:
         threads: int | None = None,
         check_keys: bool = True,
         block: tuple[int, int] | None = None,
+        bezier_evaluation: BezierEvaluation = "auto",
     ):
         _check_choice(method, "method", METHODS)
+        _check_choice(bezier_evaluation, "bezier_evaluation", BEZIER_EVALUATIONS)
         _check_choice(handles, "handles", HANDLE_RULES)
         _check_choice(slerp_form, "slerp_form", SLERP_FORMS)
         if threads is not None and (not isinstance(threads, int) or threads < 1):
@@ -234,6 +272,12 @@ class Sampler:
         self.dtype = NP_OF_QUAT[self._keys.dtype]
         if slerp_form in ("arc", "polynomial") and self.dtype != np.float32:
             raise ValueError(f"slerp_form={slerp_form!r} is a float32 algorithm; got float64 keys")
+        if bezier_evaluation == "fitted" and self.dtype != np.float32:
+            raise ValueError("bezier_evaluation='fitted' is a float32 algorithm; got float64 keys")
+        if method != "bezier" or self.dtype != np.float32 or (
+                bezier_evaluation == "auto" and slerp_form not in ("auto", "arc")):
+            bezier_evaluation = "exact"  # "auto" fits only the float32 arc-form curve
+        self.bezier_evaluation = bezier_evaluation
         # "auto" on float32 slerp and bezier: arc tables once a call samples at least
         # ARC_DENSITY frames per key (their set-up costs about one sample per key), the
         # polynomial form below that
@@ -265,6 +309,58 @@ class Sampler:
         if method == "bezier":
             self.handles = self._bezier_handles(handles, float(handle_fraction))
         self._arcs = None
+        self._fit = None  # (coefficients, fit_ok, misses) once built
+
+    def _fit_tables(self):
+        """Per segment and joint, the fitted Bezier's coefficients and whether its check
+        passed (K.bezier_fit), built on first use with the arc tables it needs."""
+        if self._fit is None:
+            arcs = self._arc_tables()
+            shape, d = self._keys.shape, self.device
+            coef = wp.empty((shape[0], FIT_TERMS, shape[1]), dtype=wp.quatf, device=d)
+            fit_ok = wp.empty(shape, dtype=wp.int32, device=d)
+            # CPU: over slices of joints from the thread pool, each with a counter of its own
+            parts = max(1, min(self.threads, self._keys.size * 16 // _MIN_SAMPLES_PER_THREAD, shape[1]))
+            misses = wp.zeros(parts, dtype=wp.int32, device=d)
+            constants = [wp.array(a, device=d) for a in _fit_constants()] + [wp.float32(FIT_TOLERANCE)]
+
+            def fit(part: int, lo: int, hi: int) -> None:
+                keys, ho, hi_, perp, angle = arcs
+                data = [keys[:, lo:hi], ho[:, lo:hi], hi_[:, lo:hi], perp[:, lo:hi], angle[:, lo:hi]]
+                wp.launch(K.bezier_fit, dim=(shape[0], hi - lo), device=d,
+                          inputs=data + constants + [coef[:, :, lo:hi], fit_ok[:, lo:hi], misses[part : part + 1]])
+
+            if self._keys.size:
+                bounds = np.linspace(0, shape[1], parts + 1).astype(int)
+                if parts == 1:
+                    fit(0, 0, shape[1])
+                else:
+                    jobs = [_thread_pool(parts).submit(fit, p, lo, hi)
+                            for p, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:]))]
+                    for job in jobs:
+                        job.result()
+            self._fit = (coef, fit_ok, int(misses.numpy().sum()))
+        return self._fit
+
+    def fit_misses(self) -> tuple[int, int]:
+        """(segments whose fit failed its check, segments): both over every joint; builds
+        the fit (method "bezier", float32) if it is not built yet."""
+        if self.method != "bezier" or self.dtype != np.float32:
+            raise ValueError("the fitted curve exists for float32 method='bezier' only")
+        return self._fit_tables()[2], max(self.key_count - 1, 0) * self.joint_count
+
+    def _use_fit(self, total_frames: int) -> bool:
+        if self.bezier_evaluation == "fitted":
+            return True
+        if self.bezier_evaluation != "auto" or self.key_count < 2:
+            return False
+        if total_frames < FIT_DENSITY * self.key_count:
+            return False
+        misses, segments = self.fit_misses()
+        if misses > FIT_MAX_MISSES * segments:
+            self._fit = (None, None, misses)  # the tables are not used: let them go
+            return False
+        return True
 
     def _arc_tables(self):
         """Per interval and joint, the constants of the arc SLERPs, built on first use:
@@ -359,14 +455,18 @@ class Sampler:
             out = wp.empty((frames, self.joint_count), dtype=self._keys.dtype, device=self.device)
         if frames == 0 or self.joint_count == 0:
             return out
-        dense = (total_frames or frames) >= ARC_DENSITY * self.key_count
+        total = total_frames or frames
+        dense = total >= ARC_DENSITY * self.key_count
         use_arcs = self.slerp_form == "arc" or (self._arc_when_dense and dense)
         arcs = self._arc_tables() if use_arcs else None
-        _over_frame_ranges(functools.partial(self._launch, arcs=arcs), frames, self.joint_count, self.threads,
+        fit = None
+        if self.method == "bezier" and self._use_fit(total):
+            arcs, fit = self._arc_tables(), self._fit_tables()[:2]
+        _over_frame_ranges(functools.partial(self._launch, arcs=arcs, fit=fit), frames, self.joint_count, self.threads,
                            sample_times, out)
         return out
 
-    def _launch(self, sample_times: wp.array, out: wp.array, *, arcs=None) -> None:
+    def _launch(self, sample_times: wp.array, out: wp.array, *, arcs=None, fit=None) -> None:
         """One launch: each thread finds its frames' segments and samples its block."""
         d = self.device
         frames = sample_times.shape[0]
@@ -376,6 +476,9 @@ class Sampler:
         single = jper == 1
         if self.method == "held":
             kernel, data = _SAMPLE_KERNELS[("held", False, single)], [self._keys]
+        elif fit is not None:
+            kernel = K.sample_bezier_fit_by_segment if single else K.sample_bezier_fit
+            data = list(arcs) + list(fit)
         elif arcs is not None:
             inner = self._bezier_inner if self.method == "bezier" else None
             kernel, data = _ARC_KERNELS[(self.method, inner, single)], list(arcs)
@@ -464,6 +567,7 @@ def sample(
     handle_fraction: float = 1.0 / 3.0,
     slerp_form: SlerpForm = "auto",
     threads: int | None = None,
+    bezier_evaluation: BezierEvaluation = "auto",
 ):
     """Sample keyframed joint rotations at many times in one launch.
 
@@ -475,7 +579,7 @@ def sample(
         Strictly increasing; uneven spacing allowed.
     sample_times : array_like or wp.array, shape (F,)
         Any order; outside the key range the first or last key is held.
-    method, device, handles, handle_fraction, slerp_form, threads
+    method, device, handles, handle_fraction, slerp_form, threads, bezier_evaluation
         As for :class:`Sampler`.
 
     Returns
@@ -491,7 +595,8 @@ def sample(
         quaternion; the message names the key and joint index.
     """
     sampler = Sampler(keys, key_times, method=method, device=device, handles=handles,
-                      handle_fraction=handle_fraction, slerp_form=slerp_form, threads=threads)
+                      handle_fraction=handle_fraction, slerp_form=slerp_form, threads=threads,
+                      bezier_evaluation=bezier_evaluation)
     return sampler(sample_times)
 
 

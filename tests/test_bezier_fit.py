@@ -1,0 +1,127 @@
+"""The Bezier fitted once per segment (bezier_evaluation="fitted" and "auto")."""
+
+import numpy as np
+import pytest
+
+import warpquat as wq
+from warpquat import reference as R
+
+from .conftest import random_unit_quats
+
+
+def smooth_keys(rng, keys=40, joints=24, step=0.05):
+    """A random walk of about `step` (4D) a key from random starts, float32, uneven times."""
+    q = random_unit_quats(rng, (1, joints)) + np.cumsum(rng.normal(size=(keys, joints, 4)) * step / 2, axis=0)
+    q = R.normalize(q) * np.where(rng.random((keys, joints, 1)) < 0.2, -1.0, 1.0)  # sign flips too
+    return q.astype(np.float32), np.cumsum(rng.uniform(0.4, 2.0, size=keys))
+
+
+def test_fitted_matches_the_float64_curve_on_smooth_keys(rng):
+    keys, key_times = smooth_keys(rng)
+    times = np.concatenate([rng.uniform(key_times[0], key_times[-1], 5000), key_times,
+                            [key_times[0] - 3.0, key_times[-1] + 2.0]])
+    sampler = wq.Sampler(keys, key_times, method="bezier", bezier_evaluation="fitted", device="cpu")
+    out = sampler(times)
+    ref = R.sample(keys.astype(np.float64), key_times, times, method="bezier")
+    assert R.rotation_angle(out, ref).max() < 1e-6
+    misses, segments = sampler.fit_misses()
+    assert segments == (keys.shape[0] - 1) * keys.shape[1] and misses <= 0.01 * segments
+    np.testing.assert_allclose(np.linalg.norm(out, axis=-1), 1.0, atol=1e-6)
+    # through every key, and the first and last key held outside the key range
+    assert R.rotation_angle(out[5000:5000 + keys.shape[0]], keys).max() < 1e-6
+    assert R.rotation_angle(out[-2:], keys[[0, -1]]).max() < 1e-6
+
+
+def test_fitted_curve_is_continuous_across_keys(rng):
+    """Neighbouring segments are fitted apart; at each inner key their ends meet, and the
+    angular speed just before a key matches the speed just after it."""
+    keys, key_times = smooth_keys(rng, keys=12, joints=8)
+    h = 1e-3
+    times = np.stack([key_times[1:-1] - h, key_times[1:-1], key_times[1:-1] + h], -1).ravel()
+    out = wq.sample(keys, key_times, times, method="bezier", bezier_evaluation="fitted", device="cpu")
+    out = out.astype(np.float64).reshape(-1, 3, keys.shape[1], 4)
+    before = R.rotation_angle(out[:, 0], out[:, 1]) / h
+    after = R.rotation_angle(out[:, 1], out[:, 2]) / h
+    assert np.abs(before - after).max() < 1e-2 * before.max()
+    assert R.rotation_angle(out[:, 1], keys[1:-1]).max() < 1e-6
+
+
+def test_segments_whose_fit_fails_are_evaluated_exactly(rng):
+    """Independent random keys (arcs up to 90 degrees 4D): many fits fail their check, and
+    the result is still within the exact curve's accuracy class."""
+    keys = random_unit_quats(rng, (30, 32), np.float32)
+    key_times = np.cumsum(rng.uniform(0.5, 1.5, size=30))
+    times = rng.uniform(key_times[0], key_times[-1], 6000)
+    sampler = wq.Sampler(keys, key_times, method="bezier", bezier_evaluation="fitted", device="cpu")
+    misses, segments = sampler.fit_misses()
+    assert 0.05 * segments < misses < segments  # some pass, many fail
+    ref = R.sample(keys.astype(np.float64), key_times, times, method="bezier")
+    assert R.rotation_angle(sampler(times), ref).max() < 1.5e-6
+
+
+def test_auto_fits_dense_calls_of_smooth_keys_only(rng):
+    keys, key_times = smooth_keys(rng, keys=20, joints=16)
+    sparse = np.linspace(key_times[0], key_times[-1], 20 * 8)  # 8 frames a key
+    dense = np.linspace(key_times[0], key_times[-1], 20 * wq.sampling.FIT_DENSITY)
+
+    def run(k, evaluation, times):
+        return wq.Sampler(k, key_times, method="bezier", bezier_evaluation=evaluation, device="cpu")(times)
+
+    assert np.array_equal(run(keys, "auto", dense), run(keys, "fitted", dense))
+    assert not np.array_equal(run(keys, "auto", dense), run(keys, "exact", dense))
+    assert np.array_equal(run(keys, "auto", sparse), run(keys, "exact", sparse))
+    # wild keys: too many fits fail, so auto stays exact
+    wild = random_unit_quats(rng, (20, 16), np.float32)
+    assert np.array_equal(run(wild, "auto", dense), run(wild, "exact", dense))
+
+
+def test_fitted_kernels_agree_bit_for_bit(rng):
+    """The frame-by-frame kernel (CPU default) and the segment-by-segment one (CUDA's)."""
+    keys, key_times = smooth_keys(rng, keys=10, joints=40)
+    times = np.sort(rng.uniform(key_times[0] - 1, key_times[-1] + 1, 3000))
+    runs = [wq.Sampler(keys, key_times, method="bezier", bezier_evaluation="fitted", device="cpu", block=b)(times)
+            for b in (None, (32, 1), (7, 3))]
+    assert np.array_equal(runs[0], runs[1]) and np.array_equal(runs[0], runs[2])
+
+
+def test_fitted_is_float32_only_and_checked():
+    keys = np.tile(np.array([0.0, 0.0, 0.0, 1.0]), (3, 2, 1))
+    with pytest.raises(ValueError, match="float32 algorithm; got float64"):
+        wq.Sampler(keys, [0.0, 1.0, 2.0], method="bezier", bezier_evaluation="fitted")
+    with pytest.raises(ValueError, match="bezier_evaluation must be one of auto, exact, fitted; got 'fast'"):
+        wq.Sampler(keys, [0.0, 1.0, 2.0], method="bezier", bezier_evaluation="fast")
+    # float64 and other methods: "auto" is the exact curve, no fit exists
+    with pytest.raises(ValueError, match="float32 method='bezier' only"):
+        wq.Sampler(keys, [0.0, 1.0, 2.0], method="bezier").fit_misses()
+
+
+def test_the_benchmarks_two_halves_make_the_whole(rng):
+    """sampling_variant's fitted-only and exact-only kernels (a split into two launches)
+    together write exactly what the one fitted kernel writes."""
+    import warp as wp
+
+    from warpquat import _kernels as K
+
+    keys = random_unit_quats(rng, (12, 40), np.float32)
+    keys[:, :20] = smooth_keys(rng, keys=12, joints=20)[0]  # half the joints fit, the rest mostly not
+    key_times = np.cumsum(rng.uniform(0.5, 1.5, size=12))
+    times = wp.array(np.linspace(key_times[0] - 1, key_times[-1] + 1, 1500), dtype=wp.float64, device="cpu")
+    sampler = wq.Sampler(keys, key_times, method="bezier", bezier_evaluation="fitted", device="cpu", block=(32, 1))
+    misses, segments = sampler.fit_misses()
+    assert 0 < misses < segments
+    whole = sampler.sample_device(times).numpy()
+    halves = wp.zeros((1500, 40), dtype=wp.quatf, device="cpu")
+    for family in ("bezier_fit_fitted", "bezier_fit_exact"):
+        sampler._kernel_override = K.sampling_variant(family)
+        sampler.sample_device(times, halves)
+    assert np.array_equal(halves.numpy(), whole)
+
+
+def test_fit_built_over_threads_equals_one_thread(rng):
+    """On the CPU a large fit is built over slices of joints in parallel."""
+    keys, key_times = smooth_keys(rng, keys=64, joints=160)  # 10,240 segments: two slices
+    times = rng.uniform(key_times[0], key_times[-1], 500)
+    one, two = (wq.Sampler(keys, key_times, method="bezier", bezier_evaluation="fitted", device="cpu", threads=n)
+                for n in (1, 2))
+    assert np.array_equal(one(times), two(times))
+    assert one.fit_misses() == two.fit_misses()
