@@ -7,9 +7,6 @@ import warp as wp
 
 wp.config.quiet = True
 
-#: Quaternions whose squared norm is at or below this are rejected as zero.
-ZERO_NORM2 = 1.0e-12
-
 QUAT_OF = {np.dtype(np.float32): wp.quatf, np.dtype(np.float64): wp.quatd}
 VEC3_OF = {np.dtype(np.float32): wp.vec3f, np.dtype(np.float64): wp.vec3d}
 SCALAR_OF = {np.dtype(np.float32): wp.float32, np.dtype(np.float64): wp.float64}
@@ -84,30 +81,9 @@ def check_times(times: np.ndarray, name: str, *, strictly_increasing: bool, offs
             )
 
 
-def bad_quaternions(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Masks over q[..., 0] of non-finite and of (near) zero quaternions."""
-    n2 = np.einsum("...i,...i->...", q.astype(np.float64), q.astype(np.float64))
-    nonfinite = ~np.isfinite(q).all(axis=-1)
-    zero = ~nonfinite & (n2 <= ZERO_NORM2)
-    return nonfinite, zero
-
-
 def describe_bad_key(name: str, index: tuple[int, ...], value, *, nonfinite: bool) -> str:
     where = ", ".join(str(i) for i in index)
     got = "(" + ", ".join(f"{float(c):.6g}" for c in value) + ")"
     if nonfinite:
         return f"{name}[{where}] must be a finite quaternion (x, y, z, w); got {got}"
     return f"{name}[{where}] must be a non-zero quaternion (x, y, z, w); got {got}"
-
-
-def normalized_quaternions(q: np.ndarray, name: str, index_names: str) -> np.ndarray:
-    """Unit copies of q (..., 4); NaN, inf and zero quaternions raise ValueError with their index."""
-    n2 = np.einsum("...i,...i->...", q, q)  # in q's own dtype: NaN and inf propagate into it
-    if not (np.isfinite(n2) & (n2 > ZERO_NORM2)).all():
-        nonfinite, zero = bad_quaternions(q)  # the slow, exact classification, for the message
-        for mask, is_nonfinite in ((nonfinite, True), (zero, False)):
-            if mask.any():
-                idx = tuple(int(i) for i in np.argwhere(mask)[0])
-                raise ValueError(describe_bad_key(name, idx, q[idx], nonfinite=is_nonfinite) + f" (index: {index_names})")
-        n2 = np.einsum("...i,...i->...", q.astype(np.float64), q.astype(np.float64)).astype(q.dtype)  # huge but finite
-    return q / np.sqrt(n2)[..., None]

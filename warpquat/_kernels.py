@@ -658,8 +658,16 @@ def _bezier_fit_by_segment(*, store=store_plain, module=None, writes="all"):
             more = bool(True)
             ok = fit_ok[i, j] != 0
             if wp.static(fitted_path) and ok:
-                c0, c1, c2, c3 = coef[i, 0, j], coef[i, 1, j], coef[i, 2, j], coef[i, 3, j]
-                c4, c5, c6, c7 = coef[i, 4, j], coef[i, 5, j], coef[i, 6, j], coef[i, 7, j]
+                # one assignment a line: Warp loads a tuple assignment's array elements where
+                # they are used, which in the loop below would be every frame
+                c0 = coef[i, 0, j]
+                c1 = coef[i, 1, j]
+                c2 = coef[i, 2, j]
+                c3 = coef[i, 3, j]
+                c4 = coef[i, 4, j]
+                c5 = coef[i, 5, j]
+                c6 = coef[i, 6, j]
+                c7 = coef[i, 7, j]
                 inv2 = inv + inv
                 while more:
                     store(out, f, j, q_fitted(c0, c1, c2, c3, c4, c5, c6, c7,
@@ -667,8 +675,12 @@ def _bezier_fit_by_segment(*, store=store_plain, module=None, writes="all"):
                     f, t, more = next_frame(sample_times, f, f_end, lo, hi)
             elif wp.static(exact_path) and not ok:
                 i1 = wp.min(i + 1, keys.shape[0] - 1)
-                p0, p1, p2 = keys[i, j], handle_out[i, j], handle_in[i1, j]
-                r01, r12, r23 = perp[i, j, 0], perp[i, j, 1], perp[i, j, 2]
+                p0 = keys[i, j]
+                p1 = handle_out[i, j]
+                p2 = handle_in[i1, j]
+                r01 = perp[i, j, 0]
+                r12 = perp[i, j, 1]
+                r23 = perp[i, j, 2]
                 w = angle[i, j]
                 while more:
                     store(out, f, j, q_bezier_arcs_full(p0, p1, p2, r01, r12, r23, w, wp.float32((t - lo) * inv)))
@@ -730,12 +742,14 @@ def sampling_variant(family: str, *, by_segment: bool = True, store: str = "plai
 # ---------------------------------------------------------------- key preparation
 @wp.kernel
 def normalize_keys(keys_in: wp.array2d(dtype=Any), keys_out: wp.array2d(dtype=Any), first_bad: wp.array(dtype=wp.int32)):
-    """Unit keys out; the smallest flat index of a NaN, inf or (near) zero key goes to first_bad."""
+    """Unit keys out; the smallest flat index of a NaN, inf or (near) zero key goes to first_bad.
+    The norm is taken in float64, so that float32 keys too large to square are normalised."""
     k, j = wp.tid()
     q = keys_in[k, j]
-    n2 = q_dot(q, q)
-    if wp.isfinite(n2) and n2 > type(n2)(1.0e-12):
-        keys_out[k, j] = q * (type(n2)(1.0) / wp.sqrt(n2))
+    q64 = wp.quatd(wp.float64(q[0]), wp.float64(q[1]), wp.float64(q[2]), wp.float64(q[3]))
+    n2 = q_dot(q64, q64)
+    if wp.isfinite(n2) and n2 > wp.float64(1.0e-12):
+        keys_out[k, j] = q * type(q[0])(wp.float64(1.0) / wp.sqrt(n2))
     else:
         keys_out[k, j] = q
         wp.atomic_min(first_bad, 0, k * keys_in.shape[1] + j)

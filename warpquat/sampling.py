@@ -20,7 +20,6 @@ from ._host import (
     check_times,
     describe_bad_key,
     float_array,
-    normalized_quaternions,
     resolve_device,
 )
 
@@ -266,9 +265,9 @@ class Sampler:
                 raise ValueError(f"keys must have shape (K, J, 4) (key, joint, xyzw); got shape {arr.shape}")
             if arr.shape[0] == 0:
                 raise ValueError("keys must hold at least one key; got shape (0, J, 4)")
-            if check_keys:
-                arr = normalized_quaternions(arr, "keys", "key, joint")
             self._keys = _to_device(np.ascontiguousarray(arr), QUAT_OF[arr.dtype], self.device)
+            if check_keys:  # checked and normalised on the device (a NumPy pass costs more)
+                self._keys = self._normalized_wp_keys(self._keys)
         self.dtype = NP_OF_QUAT[self._keys.dtype]
         if slerp_form in ("arc", "polynomial") and self.dtype != np.float32:
             raise ValueError(f"slerp_form={slerp_form!r} is a float32 algorithm; got float64 keys")
