@@ -138,6 +138,7 @@ def variant_rows(is_cuda: bool):
         # the fitted kernel's halves alone (what a split into two launches would cost)
         rows += [("bezier", data, "fitted", dict(seg, family="bezier_fit_fitted")) for data in ("smooth", "dense")]
         rows += [("bezier", "dense", "fitted", dict(seg, family="bezier_fit_exact"))]
+        rows += [("bezier", "smooth", "fitted", dict(block=b)) for b in ((32, 1), (128, 1))]
     return rows
 
 
@@ -221,10 +222,14 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
                 # the arc form for slerp and bezier also on the accuracy check's sparser frames
                 form = "arc" if method in ("slerp", "bezier") else "auto"
                 evaluation = "fitted" if inner == "fitted" else "exact"
-                sampler = wq.Sampler(k, kt, method=method, device=device, slerp_form=form, bezier_evaluation=evaluation)
+                block = (variant or {}).get("block")  # a variant of the block shape alone: the default kernel
+                if block is not None:
+                    variant = None
+                sampler = wq.Sampler(k, kt, method=method, device=device, slerp_form=form, bezier_evaluation=evaluation,
+                                     block=block)
                 if method == "bezier" and inner in ("near", "full", "short"):
                     sampler._bezier_inner = inner
-                label = "warpquat" + (f" {inner}" if inner else "")
+                label = "warpquat" + (f" {inner}" if inner else "") + (f" {block[0]}x{block[1]}/thread" if block else "")
                 if variant is not None:
                     family = {"held": "held", "nlerp": "nlerp", "slerp": "slerp_arc"}.get(method, f"bezier_arcs_{inner}")
                     family = family.replace("_near", "") + ("_sqrt" if inner == "sqrt" else "")
