@@ -70,9 +70,13 @@ def test_auto_fits_dense_calls_of_smooth_keys_only(rng):
     assert np.array_equal(run(keys, "auto", dense), run(keys, "fitted", dense))
     assert not np.array_equal(run(keys, "auto", dense), run(keys, "exact", dense))
     assert np.array_equal(run(keys, "auto", sparse), run(keys, "exact", sparse))
-    # wild keys: too many fits fail, so auto stays exact
+    # wild keys: too many fits would fail, so auto stays exact without building the fit
     wild = random_unit_quats(rng, (20, 16), np.float32)
-    assert np.array_equal(run(wild, "auto", dense), run(wild, "exact", dense))
+    sampler = wq.Sampler(wild, key_times, method="bezier", device="cpu")
+    assert np.array_equal(sampler(dense), run(wild, "exact", dense))
+    assert sampler._fit[0] is None
+    misses, segments = sampler.fit_misses()  # built on request, and indeed mostly failing
+    assert misses > 0.5 * segments
 
 
 def test_fitted_kernels_agree_bit_for_bit(rng):

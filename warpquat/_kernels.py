@@ -384,6 +384,15 @@ def max_arc_angle(angle: wp.array2d(dtype=wp.vec3f), out: wp.array(dtype=wp.floa
     w = angle[k, j]
     wp.atomic_max(out, 0, wp.max(w[0], wp.max(w[1], w[2])))
 
+
+@wp.kernel
+def count_long_arcs(angle: wp.array2d(dtype=wp.vec3f), threshold: wp.float32, out: wp.array(dtype=wp.int32)):
+    """How many segments have a control leg longer than threshold, into out[0]."""
+    k, j = wp.tid()
+    w = angle[k, j]
+    if wp.max(w[0], wp.max(w[1], w[2])) > threshold:
+        wp.atomic_add(out, 0, 1)
+
 # ---------------------------------------------------------------- sampling, segment by segment
 # The same kernels for threads of one joint (jper = 1, CUDA's block shape), with the loops
 # the other way round: a thread finds the segment of its next frame, loads its joint's data

@@ -69,6 +69,10 @@ FIT_DENSITY = 32
 #: ... and the most segments (fraction) whose fit may fail for "auto" to use it: those are
 #: evaluated exactly, and on CUDA a warp with one of them pays for both
 FIT_MAX_MISSES = 0.01
+#: a control leg (4D angle, rad) past which a segment's fit nearly always fails (98% on
+#: wild keys): where more than FIT_MAX_MISSES of the segments have one, "auto" does not
+#: build the fit at all
+FIT_LONG_ARC = 0.3
 #: a segment's fit passes where it lies this close (4D distance) to the exact curve at the
 #: checks (0.8e-6 rad of rotation; the exact float32 curve is within 3.7e-7 rad of float64)
 FIT_TOLERANCE = 4.0e-7
@@ -313,7 +317,7 @@ class Sampler:
     def _fit_tables(self):
         """Per segment and joint, the fitted Bezier's coefficients and whether its check
         passed (K.bezier_fit), built on first use with the arc tables it needs."""
-        if self._fit is None:
+        if self._fit is None or self._fit[2] is None:  # not built (or skipped by "auto")
             arcs = self._arc_tables()
             shape, d = self._keys.shape, self.device
             coef = wp.empty((shape[0], FIT_TERMS, shape[1]), dtype=wp.quatf, device=d)
@@ -348,6 +352,15 @@ class Sampler:
             raise ValueError("the fitted curve exists for float32 method='bezier' only")
         return self._fit_tables()[2], max(self.key_count - 1, 0) * self.joint_count
 
+    def _long_arcs(self) -> int:
+        """Segments with a control leg longer than FIT_LONG_ARC: their fits nearly all fail."""
+        angle = self._arc_tables()[4]
+        count = wp.zeros(1, dtype=wp.int32, device=self.device)
+        if self._keys.size:
+            wp.launch(K.count_long_arcs, dim=angle.shape, inputs=[angle, wp.float32(FIT_LONG_ARC), count],
+                      device=self.device)
+        return int(count.numpy()[0])
+
     def _use_fit(self, total_frames: int) -> bool:
         if self.bezier_evaluation == "fitted":
             return True
@@ -355,11 +368,16 @@ class Sampler:
             return False
         if total_frames < FIT_DENSITY * self.key_count:
             return False
-        misses, segments = self.fit_misses()
-        if misses > FIT_MAX_MISSES * segments:
+        limit = FIT_MAX_MISSES * (self.key_count - 1) * self.joint_count
+        if self._fit is None:
+            if self._long_arcs() > limit:
+                self._fit = (None, None, None)  # too many would fail: not even built
+                return False
+            self._fit_tables()
+        coef, _, misses = self._fit
+        if coef is not None and misses > limit:
             self._fit = (None, None, misses)  # the tables are not used: let them go
-            return False
-        return True
+        return self._fit[0] is not None
 
     def _arc_tables(self):
         """Per interval and joint, the constants of the arc SLERPs, built on first use:
