@@ -139,6 +139,9 @@ def variant_rows(is_cuda: bool):
         rows += [("bezier", data, "fitted", dict(seg, family="bezier_fit_fitted")) for data in ("smooth", "dense")]
         rows += [("bezier", "dense", "fitted", dict(seg, family="bezier_fit_exact"))]
         rows += [("bezier", "smooth", "fitted", dict(block=b)) for b in ((32, 1), (128, 1))]
+        # a register cap (more warps an SM; the exact path may spill)
+        rows += [("bezier", "smooth", "fitted", dict(seg, family="bezier_fit", registers=r)) for r in (64, 80)]
+        rows += [("bezier", "wild", "full", dict(seg, registers=r)) for r in (80, 64)]
     return rows
 
 
@@ -237,6 +240,7 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
                     family = options.pop("family", family)
                     label += (" seg" if options["by_segment"] else " frames") + \
                         (" v16" if options.get("store") == "vector" else "") + \
+                        (f" {options['registers']} regs" if options.get("registers") else "") + \
                         {"bezier_fit_fitted": " fitted-only", "bezier_fit_exact": " exact-only"}.get(family, "")
                 if inner == "fitted":
                     misses, segments = sampler.fit_misses()

@@ -469,8 +469,8 @@ def _slerp_arc_by_segment(*, store=store_plain, module=None):
     return sample_slerp_arc_by_segment
 
 
-def _bezier_arcs_by_segment(bezier_arcs, *, store=store_plain, module=None):
-    @wp.kernel(module=module, enable_backward=False)
+def _bezier_arcs_by_segment(bezier_arcs, *, store=store_plain, module=None, registers=None):
+    @wp.kernel(module=module, enable_backward=False, cuda_max_registers=registers)
     def sample_bezier_arcs_by_segment(
         keys: wp.array2d(dtype=Any), handle_out: wp.array2d(dtype=Any), handle_in: wp.array2d(dtype=Any),
         perp: wp.array3d(dtype=Any), angle: wp.array2d(dtype=Any), key_times: wp.array(dtype=wp.float64),
@@ -643,14 +643,14 @@ def _bezier_fit_kernel(*, store=store_plain, module=None):
     return sample_bezier_fit
 
 
-def _bezier_fit_by_segment(*, store=store_plain, module=None, writes="all"):
+def _bezier_fit_by_segment(*, store=store_plain, module=None, writes="all", registers=None):
     """The fitted Bezier's sampling kernel, segment by segment (threads of one joint).
     writes "fitted" or "exact" makes a kernel that writes only the segments whose fit
     passed or only those whose fit failed (the benchmark's split into two launches, each
     with the registers of its own path)."""
     fitted_path, exact_path = writes != "exact", writes != "fitted"
 
-    @wp.kernel(module=module, enable_backward=False)
+    @wp.kernel(module=module, enable_backward=False, cuda_max_registers=registers)
     def sample_bezier_fit_by_segment(
         keys: wp.array2d(dtype=wp.quatf), handle_out: wp.array2d(dtype=wp.quatf), handle_in: wp.array2d(dtype=wp.quatf),
         perp: wp.array3d(dtype=wp.quatf), angle: wp.array2d(dtype=wp.vec3f), coef: wp.array3d(dtype=wp.quatf),
@@ -728,7 +728,7 @@ _BY_SEGMENT = {
 
 
 @functools.lru_cache(maxsize=None)
-def sampling_variant(family: str, *, by_segment: bool = True, store: str = "plain"):
+def sampling_variant(family: str, *, by_segment: bool = True, store: str = "plain", registers: int | None = None):
     """The sampling kernel of `family` (a key of _VARIANT_FAMILIES) built with other options,
     in a Warp module of its own so that the library's module does not compile it: what the
     benchmark compares the defaults against. by_segment: the segment-by-segment loop (one
@@ -736,9 +736,13 @@ def sampling_variant(family: str, *, by_segment: bool = True, store: str = "plai
     Same arguments as the default kernel; float32 (held and nlerp also float64).
     "nlerp_sqrt" normalises by a square root and a division. "bezier_fit" (segment by
     segment only) and its halves "bezier_fit_fitted" / "bezier_fit_exact" are float32
-    kernels with the fitted Bezier's arguments."""
+    kernels with the fitted Bezier's arguments. registers (the Bezier families segment by
+    segment): CUDA's __maxnreg__ for the kernel, more threads an SM for spills elsewhere."""
     factories = _BY_SEGMENT if by_segment else _VARIANT_FAMILIES
-    kernel = factories[family](store=STORES[store], module="unique")
+    options = dict(store=STORES[store], module="unique")
+    if registers is not None:
+        options["registers"] = registers
+    kernel = factories[family](**options)
     if family.startswith("bezier_fit"):
         return kernel  # typed already
     data = {"slerp_arc": "slerp_arcs", "bezier_arcs": "bezier_arcs", "bezier_arcs_full": "bezier_arcs"}.get(family, "keys")
