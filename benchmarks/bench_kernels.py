@@ -164,6 +164,18 @@ def densify_rows(device, joints, frames, repeats, add, sync, min_seconds):
             label += f" ({100 * misses / segments:.2g}% exact)"
         add(label, "bezier", "float32", seconds, err, keys=keys.shape[0])
         one_shot = median_time(lambda: fresh().sample_device(st, out), sync, max(1, repeats // 2))
+        # where a one-shot call's set-up goes: the constructor (key checks, handles), then
+        # the tables the first call builds (arc tables; fitted: the fit too)
+        start = time.perf_counter()
+        sampler = fresh()
+        sync()
+        built = time.perf_counter()
+        sampler._arc_tables()
+        if evaluation == "fitted":
+            sampler.fit_misses()
+        sync()
+        print(f"  set-up, {evaluation}: constructor {1e3 * (built - start):.2f} ms, tables "
+              f"{1e3 * (time.perf_counter() - built):.2f} ms; one sampling call {1e3 * seconds:.2f} ms", flush=True)
         add(f"warpquat {evaluation}, 100 frames/key, set-up + call", "bezier", "float32", one_shot, None,
             keys=keys.shape[0])
 
