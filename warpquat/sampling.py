@@ -66,6 +66,8 @@ ARC_DENSITY = 4
 #: frames per key from which "auto" bezier fits its segments (the fit costs about eleven
 #: exact samples a segment and joint, once per sampler; a fitted sample about a sixth of one)
 FIT_DENSITY = 32
+#: whether "auto" fits on CUDA too (measured there before it is turned on)
+FIT_AUTO_ON_CUDA = False
 #: ... and the most segments (fraction) whose fit may fail for "auto" to use it: those are
 #: evaluated exactly, and on CUDA a warp with one of them pays for both
 FIT_MAX_MISSES = 0.01
@@ -213,8 +215,9 @@ class Sampler:
         curve at five points between them; where the fit is within 1e-6 rad there, a sample
         is the normalised polynomial (about a sixth of the arithmetic), elsewhere exact.
         Smooth animation passes everywhere; keys tens of degrees apart often do not.
-        "auto" (default): "fitted" for calls of at least 32 frames per key when at most 1%
-        of the segments fail their check, else "exact"; "exact" on float64 and where
+        "auto" (default): on the CPU, "fitted" for calls of at least 32 frames per key when
+        at most 1% of the segments fail their check, else "exact"; "exact" on CUDA (see
+        FIT_AUTO_ON_CUDA and BENCHMARKS.md); "exact" on float64 and where
         slerp_form asks for the polynomial or trigonometric SLERP (the fit is built on the
         arc form, which also evaluates the segments whose check failed).
     check_keys : bool, keyword-only
@@ -364,7 +367,7 @@ class Sampler:
     def _use_fit(self, total_frames: int) -> bool:
         if self.bezier_evaluation == "fitted":
             return True
-        if self.bezier_evaluation != "auto" or self.key_count < 2:
+        if self.bezier_evaluation != "auto" or self.key_count < 2 or (self.device.is_cuda and not FIT_AUTO_ON_CUDA):
             return False
         if total_frames < FIT_DENSITY * self.key_count:
             return False
