@@ -353,7 +353,14 @@ def main(argv=None) -> int:
     parser.add_argument("--json", type=Path, help="write every row here")
     parser.add_argument("--stream", metavar="JxF", help="also stream J joints x F frames in chunks (e.g. 10000x1000000)")
     parser.add_argument("--sizes", metavar="JxF,...", help="only these sizes (e.g. 1024x100000)")
+    parser.add_argument("--methods", metavar="M,...", help="only these methods' rows (e.g. bezier); peers still run")
     args = parser.parse_args(argv)
+    if args.methods:
+        keep = set(args.methods.split(","))
+        global VARIANTS, variant_rows
+        VARIANTS = [v for v in VARIANTS if v[0] in keep]
+        all_rows = variant_rows
+        variant_rows = lambda is_cuda: [r for r in all_rows(is_cuda) if r[0] in keep]  # noqa: E731
     rng = np.random.default_rng(1)
     devices = []
     if args.device in ("all", "cpu"):
