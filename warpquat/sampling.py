@@ -63,14 +63,14 @@ _ARC_KERNELS = {
 }
 #: frames per key from which "auto" float32 slerp switches to the arc tables
 ARC_DENSITY = 4
-#: frames per key from which "auto" bezier fits its segments (the fit costs about eleven
-#: exact samples a segment and joint, once per sampler; a fitted sample about a sixth of one)
+#: frames per key from which "auto" bezier fits its segments (the fit costs thirteen exact
+#: samples a segment and joint, once per sampler; a fitted sample about a sixth of one)
 FIT_DENSITY = 32
-#: whether "auto" fits on CUDA too (measured there before it is turned on)
-FIT_AUTO_ON_CUDA = False
 #: ... and the most segments (fraction) whose fit may fail for "auto" to use it: those are
 #: evaluated exactly, and on CUDA a warp with one of them pays for both
 FIT_MAX_MISSES = 0.01
+#: whether "auto" fits on CUDA too (off until the fitted kernel is measured there)
+FIT_AUTO_ON_CUDA = False
 #: a control leg (4D angle, rad) past which a segment's fit nearly always fails (98% on
 #: wild keys): where more than FIT_MAX_MISSES of the segments have one, "auto" does not
 #: build the fit at all
