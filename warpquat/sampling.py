@@ -330,11 +330,12 @@ class Sampler:
             misses = wp.zeros(parts, dtype=wp.int32, device=d)
             constants = [wp.array(a, device=d) for a in _fit_constants()] + [wp.float32(FIT_TOLERANCE)]
 
-            def fit(part: int, lo: int, hi: int) -> None:
-                keys, ho, hi_, perp, angle = arcs
-                data = [keys[:, lo:hi], ho[:, lo:hi], hi_[:, lo:hi], perp[:, lo:hi], angle[:, lo:hi]]
-                wp.launch(K.bezier_fit, dim=(shape[0], hi - lo), device=d,
-                          inputs=data + constants + [coef[:, :, lo:hi], fit_ok[:, lo:hi], misses[part : part + 1]])
+            def fit(part: int, first: int, stop: int) -> None:
+                """Joints first..stop-1 (every table is per key, then joint)."""
+                columns = [table[:, first:stop] for table in arcs]
+                wp.launch(K.bezier_fit, dim=(shape[0], stop - first), device=d,
+                          inputs=columns + constants + [coef[:, :, first:stop], fit_ok[:, first:stop],
+                                                        misses[part : part + 1]])
 
             if self._keys.size:
                 bounds = np.linspace(0, shape[1], parts + 1).astype(int)
