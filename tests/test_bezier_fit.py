@@ -74,7 +74,7 @@ def test_auto_fits_dense_calls_of_smooth_keys_only(rng):
     wild = random_unit_quats(rng, (20, 16), np.float32)
     sampler = wq.Sampler(wild, key_times, method="bezier", device="cpu")
     assert np.array_equal(sampler(dense), run(wild, "exact", dense))
-    assert sampler._fit[0] is None
+    assert sampler._fit is None and sampler._fit_miss_count is None
     misses, segments = sampler.fit_misses()  # built on request, and indeed mostly failing
     assert misses > 0.5 * segments
 

@@ -315,12 +315,14 @@ class Sampler:
         if method == "bezier":
             self.handles = self._bezier_handles(handles, float(handle_fraction))
         self._arcs = None
-        self._fit = None  # (coefficients, fit_ok, misses) once built
+        self._fit = None  # (coefficients, fit_ok) while built and in use
+        self._fit_miss_count = None  # segments whose fit failed, once it was built
+        self._fit_chosen = None  # "auto"'s decision, once made
 
     def _fit_tables(self):
         """Per segment and joint, the fitted Bezier's coefficients and whether its check
         passed (K.bezier_fit), built on first use with the arc tables it needs."""
-        if self._fit is None or self._fit[2] is None:  # not built (or skipped by "auto")
+        if self._fit is None:
             arcs = self._arc_tables()
             shape, d = self._keys.shape, self.device
             coef = wp.empty((shape[0], FIT_TERMS, shape[1]), dtype=wp.quatf, device=d)
@@ -346,7 +348,8 @@ class Sampler:
                             for p, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:]))]
                     for job in jobs:
                         job.result()
-            self._fit = (coef, fit_ok, int(misses.numpy().sum()))
+            self._fit = (coef, fit_ok)
+            self._fit_miss_count = int(misses.numpy().sum())
         return self._fit
 
     def fit_misses(self) -> tuple[int, int]:
@@ -354,7 +357,9 @@ class Sampler:
         the fit (method "bezier", float32) if it is not built yet."""
         if self.method != "bezier" or self.dtype != np.float32:
             raise ValueError("the fitted curve exists for float32 method='bezier' only")
-        return self._fit_tables()[2], max(self.key_count - 1, 0) * self.joint_count
+        if self._fit_miss_count is None:
+            self._fit_tables()
+        return self._fit_miss_count, max(self.key_count - 1, 0) * self.joint_count
 
     def _long_arcs(self) -> int:
         """Segments with a control leg longer than FIT_LONG_ARC: their fits nearly all fail."""
@@ -372,16 +377,13 @@ class Sampler:
             return False
         if total_frames < FIT_DENSITY * self.key_count:
             return False
-        limit = FIT_MAX_MISSES * (self.key_count - 1) * self.joint_count
-        if self._fit is None:
-            if self._long_arcs() > limit:
-                self._fit = (None, None, None)  # too many would fail: not even built
-                return False
-            self._fit_tables()
-        coef, _, misses = self._fit
-        if coef is not None and misses > limit:
-            self._fit = (None, None, misses)  # the tables are not used: let them go
-        return self._fit[0] is not None
+        if self._fit_chosen is None:
+            limit = FIT_MAX_MISSES * (self.key_count - 1) * self.joint_count
+            # where too many legs are long the fit is not even built; else built and counted
+            self._fit_chosen = self._long_arcs() <= limit and self.fit_misses()[0] <= limit
+            if not self._fit_chosen:
+                self._fit = None  # the tables are not used: let them go
+        return self._fit_chosen
 
     def _arc_tables(self):
         """Per interval and joint, the constants of the arc SLERPs, built on first use:
@@ -482,7 +484,7 @@ class Sampler:
         arcs = self._arc_tables() if use_arcs else None
         fit = None
         if self.method == "bezier" and self._use_fit(total):
-            arcs, fit = self._arc_tables(), self._fit_tables()[:2]
+            arcs, fit = self._arc_tables(), self._fit_tables()
         _over_frame_ranges(functools.partial(self._launch, arcs=arcs, fit=fit), frames, self.joint_count, self.threads,
                            sample_times, out)
         return out
