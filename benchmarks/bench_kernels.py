@@ -180,7 +180,9 @@ def densify_rows(device, joints, frames, repeats, add, sync, min_seconds):
             keys=keys.shape[0])
 
 
-def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_at=(1_024, 100_000)):
+def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_at=(1_024, 100_000), methods=None):
+    """methods: only these methods' rows (None: all); the peers run regardless."""
+    wanted = (lambda method: True) if methods is None else (lambda method: method in methods)  # noqa: E731
     rows = []
     is_cuda = device.is_cuda
     sync = (lambda: wp.synchronize_device(device))
@@ -208,7 +210,7 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
 
         for dtype in dtypes:
             k = keys.astype(dtype)
-            for method, form in VARIANTS:
+            for method, form in [v for v in VARIANTS if wanted(v[0])]:
                 if dtype == np.float64 and form in ("arc", "polynomial"):
                     continue
                 thread_counts = [None] if is_cuda or method in ("held", "nlerp") or form not in ("arc", "polynomial") else [1, None]
@@ -232,7 +234,7 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
         if (is_cuda or extra_at != (1_024, 100_000)) and (joints, frames) == extra_at:
             smooth = make_data(np.random.default_rng(7), joints, frames, smooth=True)
             dense = make_data(np.random.default_rng(8), joints, frames, dense=True)
-            for method, data, inner, variant in variant_rows(is_cuda):
+            for method, data, inner, variant in [r for r in variant_rows(is_cuda) if wanted(r[0])]:
                 k, kt = {"wild": (keys, key_times), "smooth": smooth[:2], "dense": dense[:2]}[data]
                 # the arc form for slerp and bezier also on the accuracy check's sparser frames
                 form = "arc" if method in ("slerp", "bezier") else "auto"
@@ -270,7 +272,7 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
                     continue
                 add(label, method, "float32", seconds, err)
                 del out
-        if (joints, frames) == extra_at or (not is_cuda and (joints, frames) == CPU_SIZES[-1]):
+        if wanted("bezier") and ((joints, frames) == extra_at or (not is_cuda and (joints, frames) == CPU_SIZES[-1])):
             densify_rows(device, joints, frames, repeats, add, sync, min_seconds)
         if dtype == np.float32 and is_cuda:
             # the hardware's own write: cudaMemset of the same output (what no kernel beats)
@@ -355,12 +357,7 @@ def main(argv=None) -> int:
     parser.add_argument("--sizes", metavar="JxF,...", help="only these sizes (e.g. 1024x100000)")
     parser.add_argument("--methods", metavar="M,...", help="only these methods' rows (e.g. bezier); peers still run")
     args = parser.parse_args(argv)
-    if args.methods:
-        keep = set(args.methods.split(","))
-        global VARIANTS, variant_rows
-        VARIANTS = [v for v in VARIANTS if v[0] in keep]
-        all_rows = variant_rows
-        variant_rows = lambda is_cuda: [r for r in all_rows(is_cuda) if r[0] in keep]  # noqa: E731
+    methods = set(args.methods.split(",")) if args.methods else None
     rng = np.random.default_rng(1)
     devices = []
     if args.device in ("all", "cpu"):
@@ -377,6 +374,7 @@ def main(argv=None) -> int:
             sizes = [tuple(int(x) for x in s.lower().split("x")) for s in args.sizes.split(",")]
         dtypes = (np.float32,) if device.is_cuda else (np.float32, np.float64)
         rows, roof = bench_device(device, sizes, args.repeats, rng, dtypes=dtypes, with_peers=not args.no_peers,
+                                  methods=methods,
                                   log=lambda s: print(s, flush=True))
         all_rows += rows
         rooflines.append(roof)
