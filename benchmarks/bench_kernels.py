@@ -145,6 +145,12 @@ def variant_rows(is_cuda: bool):
     return rows
 
 
+def fit_label(sampler) -> str:
+    """A fitted Bezier row's label: pieces a segment, and the share of pieces evaluated exactly."""
+    misses, pieces = sampler.fit_misses()
+    return f" ({sampler._fit[2]} piece{'s' if sampler._fit[2] > 1 else ''}, {100 * misses / pieces:.2g}% exact)"
+
+
 def densify_rows(device, joints, frames, repeats, add, sync, min_seconds):
     """Smooth keys densified at 100 frames a key (bezier, float32), exact beside fitted: the
     sampling call alone (median), and one fresh sampler's set-up and first call together
@@ -160,8 +166,7 @@ def densify_rows(device, joints, frames, repeats, add, sync, min_seconds):
         err = accuracy(sampler, keys, key_times, sample_times, "bezier", np.float32)
         label = f"warpquat {evaluation}, 100 frames/key"
         if evaluation == "fitted":
-            misses, segments = sampler.fit_misses()
-            label += f" ({100 * misses / segments:.2g}% exact)"
+            label += fit_label(sampler)
         add(label, "bezier", "float32", seconds, err, keys=keys.shape[0])
         one_shot = median_time(lambda: fresh().sample_device(st, out), sync, max(1, repeats // 2))
         # where a one-shot call's set-up goes: the constructor (key checks, handles), then
@@ -257,8 +262,7 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
                         (f" {options['registers']} regs" if options.get("registers") else "") + \
                         {"bezier_fit_fitted": " fitted-only", "bezier_fit_exact": " exact-only"}.get(family, "")
                 if inner == "fitted":
-                    misses, segments = sampler.fit_misses()
-                    label += f" ({100 * misses / segments:.2g}% exact)"
+                    label += fit_label(sampler)
                 label += "" if data == "wild" else f", {data}"
                 try:
                     if variant is not None:

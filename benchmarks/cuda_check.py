@@ -77,17 +77,19 @@ def main(argv=None) -> int:
     failed |= not (diff <= 1e-5 and err <= 1e-5)
     print(f"bezier, smooth keys (inner levels: {on_gpu._bezier_inner}) cuda-vs-cpu {diff:.3e} rad  "
           f"cuda-vs-float64-ref {err:.3e} rad")
-    # the same smooth keys, the curve fitted once per segment: CUDA against the CPU's fit
-    fitted = wq.Sampler(smooth.astype(np.float32), key_times, method="bezier", device="cuda", bezier_evaluation="fitted")
-    got = fitted(sample_times)
-    cpu = wq.sample(smooth.astype(np.float32), key_times, sample_times, method="bezier", device="cpu",
-                    bezier_evaluation="fitted")
-    diff = float(R.rotation_angle(got, cpu).max())
-    err = float(R.rotation_angle(got, R.sample(smooth, key_times, sample_times, method="bezier")).max())
-    misses, segments = fitted.fit_misses()
-    failed |= not (diff <= 1e-5 and err <= 2e-6)
-    print(f"bezier fitted, smooth keys ({misses}/{segments} segments exact) cuda-vs-cpu {diff:.3e} rad  "
-          f"cuda-vs-float64-ref {err:.3e} rad")
+    # the curve fitted once per segment (smooth keys: one piece; the random keys: two):
+    # CUDA against the CPU's fit
+    for name, k in (("smooth", smooth), ("random", keys)):
+        fitted = wq.Sampler(k.astype(np.float32), key_times, method="bezier", device="cuda", bezier_evaluation="fitted")
+        got = fitted(sample_times)
+        cpu = wq.sample(k.astype(np.float32), key_times, sample_times, method="bezier", device="cpu",
+                        bezier_evaluation="fitted")
+        diff = float(R.rotation_angle(got, cpu).max())
+        err = float(R.rotation_angle(got, R.sample(k, key_times, sample_times, method="bezier")).max())
+        misses, pieces = fitted.fit_misses()
+        failed |= not (diff <= 1e-5 and err <= 2e-6)
+        print(f"bezier fitted, {name} keys ({fitted._fit[2]} pieces a segment, {misses}/{pieces} exact) "
+              f"cuda-vs-cpu {diff:.3e} rad  cuda-vs-float64-ref {err:.3e} rad")
     sampler = wq.Sampler(keys.astype(np.float32), key_times, method="bezier", device="cuda")
     whole = sampler(sample_times)
     chunks = np.concatenate([b.copy() for _, _, b in sampler.iter_chunks(sample_times, chunk_frames=1000)])

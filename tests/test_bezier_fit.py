@@ -46,23 +46,47 @@ def test_fitted_curve_is_continuous_across_keys(rng):
     assert R.rotation_angle(out[:, 1], keys[1:-1]).max() < 1e-6
 
 
-def test_segments_whose_fit_fails_are_evaluated_exactly(rng):
-    """Independent random keys (arcs up to 90 degrees 4D): many fits fail their check, and
-    the result is still within the exact curve's accuracy class."""
+def test_independent_random_keys_fit_in_two_pieces(rng):
+    """Independent random keys (arcs up to 180 degrees 4D, long control legs): fitted in
+    two pieces a segment, which pass their checks, within the exact curve's accuracy."""
+    keys = random_unit_quats(rng, (30, 32), np.float32)
+    key_times = np.cumsum(rng.uniform(0.5, 1.5, size=30))
+    times = np.concatenate([rng.uniform(key_times[0], key_times[-1], 6000), key_times])
+    sampler = wq.Sampler(keys, key_times, method="bezier", bezier_evaluation="fitted", device="cpu")
+    misses, pieces = sampler.fit_misses()
+    assert pieces == 2 * 29 * 32 and misses <= 0.01 * pieces
+    out = sampler(times)
+    ref = R.sample(keys.astype(np.float64), key_times, times, method="bezier")
+    assert R.rotation_angle(out, ref).max() < 1e-6
+    # continuous where the halves meet: at mid-segment times the two sides agree
+    mid = (key_times[:-1] + key_times[1:]) / 2
+    h = 1e-4 * np.diff(key_times).min()
+    around = sampler(np.stack([mid - h, mid + h], -1).ravel()).astype(np.float64).reshape(-1, 2, 32, 4)
+    speed = R.rotation_angle(around[:, 0], around[:, 1]) / (2 * h)
+    ref_speed = R.rotation_angle(*[R.sample(keys.astype(np.float64), key_times, mid + d, method="bezier")
+                                   for d in (-h, h)]) / (2 * h)
+    np.testing.assert_allclose(speed, ref_speed, rtol=0.05, atol=0.05)
+
+
+def test_pieces_whose_fit_fails_are_evaluated_exactly(rng, monkeypatch):
+    """The same keys fitted in one piece a segment: many fits fail their check, and the
+    result is still within the exact curve's accuracy class."""
+    monkeypatch.setattr(wq.sampling, "FIT_PIECES", ((1, 0.6),))
     keys = random_unit_quats(rng, (30, 32), np.float32)
     key_times = np.cumsum(rng.uniform(0.5, 1.5, size=30))
     times = rng.uniform(key_times[0], key_times[-1], 6000)
     sampler = wq.Sampler(keys, key_times, method="bezier", bezier_evaluation="fitted", device="cpu")
-    misses, segments = sampler.fit_misses()
-    assert 0.05 * segments < misses < segments  # some pass, many fail
+    misses, pieces = sampler.fit_misses()
+    assert pieces == 29 * 32 and 0.05 * pieces < misses < pieces  # some pass, many fail
     ref = R.sample(keys.astype(np.float64), key_times, times, method="bezier")
     assert R.rotation_angle(sampler(times), ref).max() < 1.5e-6
 
 
-def test_auto_fits_dense_calls_of_smooth_keys_only(rng):
+def test_auto_fits_dense_calls_only(rng, monkeypatch):
     keys, key_times = smooth_keys(rng, keys=20, joints=16)
     sparse = np.linspace(key_times[0], key_times[-1], 20 * 8)  # 8 frames a key
     dense = np.linspace(key_times[0], key_times[-1], 20 * wq.sampling.FIT_DENSITY)
+    denser = np.linspace(key_times[0], key_times[-1], 20 * 2 * wq.sampling.FIT_DENSITY)
 
     def run(k, evaluation, times):
         return wq.Sampler(k, key_times, method="bezier", bezier_evaluation=evaluation, device="cpu")(times)
@@ -70,21 +94,31 @@ def test_auto_fits_dense_calls_of_smooth_keys_only(rng):
     assert np.array_equal(run(keys, "auto", dense), run(keys, "fitted", dense))
     assert not np.array_equal(run(keys, "auto", dense), run(keys, "exact", dense))
     assert np.array_equal(run(keys, "auto", sparse), run(keys, "exact", sparse))
-    # wild keys: too many fits would fail, so auto stays exact without building the fit
+    # independent random keys: long legs, so two pieces a segment, which take twice the frames
     wild = random_unit_quats(rng, (20, 16), np.float32)
     sampler = wq.Sampler(wild, key_times, method="bezier", device="cpu")
     assert np.array_equal(sampler(dense), run(wild, "exact", dense))
+    assert sampler._fit is None  # not built for that call
+    assert np.array_equal(sampler(denser), run(wild, "fitted", denser))
+    assert sampler._fit[2] == 2
+    # with one piece a segment only, those legs mean the fit is not even built
+    monkeypatch.setattr(wq.sampling, "FIT_PIECES", ((1, 0.6),))
+    sampler = wq.Sampler(wild, key_times, method="bezier", device="cpu")
+    assert np.array_equal(sampler(denser), run(wild, "exact", denser))
     assert sampler._fit is None and sampler._fit_miss_count is None
-    misses, segments = sampler.fit_misses()  # built on request, and indeed mostly failing
-    assert misses > 0.5 * segments
+    misses, pieces = sampler.fit_misses()  # built on request, and indeed often failing
+    assert misses > 0.2 * pieces
 
 
 def test_fitted_kernels_agree_bit_for_bit(rng):
     """The frame-by-frame kernel (CPU default) and the segment-by-segment one (CUDA's)."""
     keys, key_times = smooth_keys(rng, keys=10, joints=40)
+    keys[:, 20:] = random_unit_quats(rng, (10, 20), np.float32)  # two pieces a segment, some failing
     times = np.sort(rng.uniform(key_times[0] - 1, key_times[-1] + 1, 3000))
-    runs = [wq.Sampler(keys, key_times, method="bezier", bezier_evaluation="fitted", device="cpu", block=b)(times)
-            for b in (None, (32, 1), (7, 3))]
+    samplers = [wq.Sampler(keys, key_times, method="bezier", bezier_evaluation="fitted", device="cpu", block=b,
+                           handles="shoemake", handle_fraction=1.0) for b in (None, (32, 1), (7, 3))]
+    runs = [s(times) for s in samplers]
+    assert samplers[0]._fit[2] == 2 and samplers[0].fit_misses()[0] > 0
     assert np.array_equal(runs[0], runs[1]) and np.array_equal(runs[0], runs[2])
 
 
@@ -107,12 +141,14 @@ def test_the_benchmarks_two_halves_make_the_whole(rng):
     from warpquat import _kernels as K
 
     keys = random_unit_quats(rng, (12, 40), np.float32)
-    keys[:, :20] = smooth_keys(rng, keys=12, joints=20)[0]  # half the joints fit, the rest mostly not
+    keys[:, :20] = smooth_keys(rng, keys=12, joints=20)[0]  # half the joints fit, some of the rest not
     key_times = np.cumsum(rng.uniform(0.5, 1.5, size=12))
     times = wp.array(np.linspace(key_times[0] - 1, key_times[-1] + 1, 1500), dtype=wp.float64, device="cpu")
-    sampler = wq.Sampler(keys, key_times, method="bezier", bezier_evaluation="fitted", device="cpu", block=(32, 1))
-    misses, segments = sampler.fit_misses()
-    assert 0 < misses < segments
+    # the paper's literal handles reach far: some of the random keys' pieces fail
+    sampler = wq.Sampler(keys, key_times, method="bezier", bezier_evaluation="fitted", device="cpu", block=(32, 1),
+                         handles="shoemake", handle_fraction=1.0)
+    misses, pieces = sampler.fit_misses()
+    assert 0 < misses < pieces and sampler._fit[2] == 2
     whole = sampler.sample_device(times).numpy()
     halves = wp.zeros((1500, 40), dtype=wp.quatf, device="cpu")
     for family in ("bezier_fit_fitted", "bezier_fit_exact"):

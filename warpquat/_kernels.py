@@ -541,11 +541,12 @@ sample_bezier_arcs_full_by_segment = _bezier_arcs_by_segment(q_bezier_arcs_full)
 sample_bezier_arcs_short_by_segment = _bezier_arcs_by_segment(q_bezier_arcs_short)
 
 # ---------------------------------------------------------------- Bezier, fitted per segment
-# Once per segment and joint, bezier_fit evaluates the exact curve at eight points and
-# fits it with a degree-7 polynomial (q_fitted), then checks the fit against the curve at
-# points between them; a sample of a segment whose fit passed is then a Horner evaluation
-# and a normalisation (about a sixth of the exact curve's arithmetic). Segments whose fit
-# did not pass are evaluated exactly. float32 only.
+# Once per segment and joint, bezier_fit cuts the segment into `pieces` equal pieces of u
+# (1 or 2: Sampler chooses) and in each evaluates the exact curve at ten points, fits them
+# with a degree-9 polynomial (q_fitted) and checks it against the curve at seven points
+# between them; a sample of a piece whose fit passed is then a Horner evaluation and a
+# normalisation (a fraction of the exact curve's arithmetic). Pieces whose fit did not
+# pass are evaluated exactly. The tables hold a row per piece: row i * pieces + p. float32.
 _fit_matrix = wp.types.matrix(shape=(FIT_TERMS, 4), dtype=wp.float64)
 
 
@@ -554,27 +555,40 @@ def _fit_row(c: _fit_matrix, m: int):
     return wp.quatf(wp.float32(c[m, 0]), wp.float32(c[m, 1]), wp.float32(c[m, 2]), wp.float32(c[m, 3]))
 
 
+@wp.func
+def fit_piece(s: wp.float64, pieces: int):
+    """For s = u * pieces (u in [0, 1] along the segment): (the piece p holding it, 2p + 1,
+    the s where that piece ends); a sample's x in the piece is s * 2 - (2p + 1)."""
+    p = wp.min(int(s), pieces - 1)
+    end = wp.float64(1.0e300)
+    if p < pieces - 1:
+        end = wp.float64(p + 1)
+    return p, wp.float64(2 * p + 1), end
+
+
 @wp.kernel
 def bezier_fit(
     keys: wp.array2d(dtype=wp.quatf), handle_out: wp.array2d(dtype=wp.quatf), handle_in: wp.array2d(dtype=wp.quatf),
     perp: wp.array3d(dtype=wp.quatf), angle: wp.array2d(dtype=wp.vec3f), node_u: wp.array(dtype=wp.float32),
     check_x: wp.array(dtype=wp.float32), from_nodes: wp.array2d(dtype=wp.float64), tolerance: wp.float32,
-    coef: wp.array3d(dtype=wp.quatf), fit_ok: wp.array2d(dtype=wp.int32), misses: wp.array(dtype=wp.int32),
+    pieces: int, coef: wp.array3d(dtype=wp.quatf), fit_ok: wp.array2d(dtype=wp.int32), misses: wp.array(dtype=wp.int32),
 ):
-    """Per segment k and joint j: coef[k, :, j], the monomial coefficients in x = 2u - 1 of
-    the polynomial through the exact curve at the nodes node_u (each value in the
-    hemisphere of the one before, so that the fitted curve is continuous), from the node
-    values by the matrix from_nodes (float64); fit_ok[k, j] = 1 where the fit lies within
-    `tolerance` (4D distance, either sign) of the exact curve at every check_x, else 0 and
-    misses[0] counts it. The last key's row is that key, constant."""
+    """Per segment k and joint j, for each piece p: coef[k * pieces + p, :, j], the monomial
+    coefficients in x of the polynomial through the exact curve at the nodes node_u of the
+    piece (each value in the hemisphere of the one before, across pieces too, so that the
+    fitted curve is continuous), from the node values by the matrix from_nodes (float64);
+    fit_ok[k * pieces + p, j] = 1 where the fit lies within `tolerance` (4D distance,
+    either sign) of the exact curve at every check_x, else 0 and misses[0] counts it. The
+    last key's rows are that key, constant."""
     k, j = wp.tid()
     last = keys.shape[0] - 1
     p0 = keys[k, j]
     if k == last:
-        coef[k, 0, j] = p0
-        for m in range(1, FIT_TERMS):
-            coef[k, m, j] = p0 * 0.0
-        fit_ok[k, j] = 1
+        for p in range(pieces):
+            coef[k * pieces + p, 0, j] = p0
+            for m in range(1, FIT_TERMS):
+                coef[k * pieces + p, m, j] = p0 * 0.0
+            fit_ok[k * pieces + p, j] = 1
         return
     p1 = handle_out[k, j]
     p2 = handle_in[k + 1, j]
@@ -582,33 +596,45 @@ def bezier_fit(
     r12 = perp[k, j, 1]
     r23 = perp[k, j, 2]
     w = angle[k, j]
-    y = _fit_matrix()
+    width = 1.0 / wp.float32(pieces)
     prev = p0
-    for n in range(FIT_TERMS):
-        q = q_hemisphere(prev, q_bezier_arcs_full(p0, p1, p2, r01, r12, r23, w, node_u[n]))
-        prev = q
-        for e in range(4):
-            y[n, e] = wp.float64(q[e])
-    c = _fit_matrix()
-    for m in range(FIT_TERMS):
+    for p in range(pieces):
+        start = wp.float32(p) * width
+        y = _fit_matrix()
         for n in range(FIT_TERMS):
+            q = q_hemisphere(prev, q_bezier_arcs_full(p0, p1, p2, r01, r12, r23, w, start + node_u[n] * width))
+            prev = q
             for e in range(4):
-                c[m, e] = c[m, e] + from_nodes[m, n] * y[n, e]
-    c0, c1, c2, c3 = _fit_row(c, 0), _fit_row(c, 1), _fit_row(c, 2), _fit_row(c, 3)
-    c4, c5, c6, c7 = _fit_row(c, 4), _fit_row(c, 5), _fit_row(c, 6), _fit_row(c, 7)
-    for m in range(FIT_TERMS):
-        coef[k, m, j] = _fit_row(c, m)
-    err = wp.float32(0.0)
-    for i in range(check_x.shape[0]):
-        x = check_x[i]
-        fitted = q_fitted(c0, c1, c2, c3, c4, c5, c6, c7, x)
-        exact = q_bezier_arcs_full(p0, p1, p2, r01, r12, r23, w, (x + 1.0) * 0.5)
-        err = wp.max(err, wp.min(q_norm(fitted - exact), q_norm(fitted + exact)))
-    if err <= tolerance:  # false for NaN too
-        fit_ok[k, j] = 1
-    else:
-        fit_ok[k, j] = 0
-        wp.atomic_add(misses, 0, 1)
+                y[n, e] = wp.float64(q[e])
+        c = _fit_matrix()
+        for m in range(FIT_TERMS):
+            for n in range(FIT_TERMS):
+                for e in range(4):
+                    c[m, e] = c[m, e] + from_nodes[m, n] * y[n, e]
+        row = k * pieces + p
+        for m in range(FIT_TERMS):
+            coef[row, m, j] = _fit_row(c, m)
+        c0 = _fit_row(c, 0)
+        c1 = _fit_row(c, 1)
+        c2 = _fit_row(c, 2)
+        c3 = _fit_row(c, 3)
+        c4 = _fit_row(c, 4)
+        c5 = _fit_row(c, 5)
+        c6 = _fit_row(c, 6)
+        c7 = _fit_row(c, 7)
+        c8 = _fit_row(c, 8)
+        c9 = _fit_row(c, 9)
+        err = wp.float32(0.0)
+        for i in range(check_x.shape[0]):
+            x = check_x[i]
+            fitted = q_fitted(c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, x)
+            exact = q_bezier_arcs_full(p0, p1, p2, r01, r12, r23, w, start + (x + 1.0) * 0.5 * width)
+            err = wp.max(err, wp.min(q_norm(fitted - exact), q_norm(fitted + exact)))
+        if err <= tolerance:  # false for NaN too
+            fit_ok[row, j] = 1
+        else:
+            fit_ok[row, j] = 0
+            wp.atomic_add(misses, 0, 1)
 
 
 def _bezier_fit_kernel(*, store=store_plain, module=None):
@@ -618,7 +644,7 @@ def _bezier_fit_kernel(*, store=store_plain, module=None):
     def sample_bezier_fit(
         keys: wp.array2d(dtype=wp.quatf), handle_out: wp.array2d(dtype=wp.quatf), handle_in: wp.array2d(dtype=wp.quatf),
         perp: wp.array3d(dtype=wp.quatf), angle: wp.array2d(dtype=wp.vec3f), coef: wp.array3d(dtype=wp.quatf),
-        fit_ok: wp.array2d(dtype=wp.int32), key_times: wp.array(dtype=wp.float64),
+        fit_ok: wp.array2d(dtype=wp.int32), pieces: int, key_times: wp.array(dtype=wp.float64),
         sample_times: wp.array(dtype=wp.float64), fper: int, jper: int, out: wp.array2d(dtype=wp.quatf),
     ):
         g, h = wp.tid()
@@ -629,12 +655,16 @@ def _bezier_fit_kernel(*, store=store_plain, module=None):
             t = sample_times[f]
             i, lo, hi, inv = advance(key_times, t, i, lo, hi, inv)
             i1 = wp.min(i + 1, last)
-            x = wp.float32((t - lo) * (inv + inv) - wp.float64(1.0))
+            s = (t - lo) * (inv * wp.float64(pieces))
+            p, b, end = fit_piece(s, pieces)
+            row = i * pieces + p
+            x = wp.float32(s * wp.float64(2.0) - b)
             u = wp.float32((t - lo) * inv)
             for j in range(j0, wp.min(j0 + jper, out.shape[1])):
-                if fit_ok[i, j] != 0:
-                    q = q_fitted(coef[i, 0, j], coef[i, 1, j], coef[i, 2, j], coef[i, 3, j], coef[i, 4, j],
-                                 coef[i, 5, j], coef[i, 6, j], coef[i, 7, j], x)
+                if fit_ok[row, j] != 0:
+                    q = q_fitted(coef[row, 0, j], coef[row, 1, j], coef[row, 2, j], coef[row, 3, j],
+                                 coef[row, 4, j], coef[row, 5, j], coef[row, 6, j], coef[row, 7, j],
+                                 coef[row, 8, j], coef[row, 9, j], x)
                 else:
                     q = q_bezier_arcs_full(keys[i, j], handle_out[i, j], handle_in[i1, j], perp[i, j, 0],
                                            perp[i, j, 1], perp[i, j, 2], angle[i, j], u)
@@ -644,17 +674,17 @@ def _bezier_fit_kernel(*, store=store_plain, module=None):
 
 
 def _bezier_fit_by_segment(*, store=store_plain, module=None, writes="all", registers=None):
-    """The fitted Bezier's sampling kernel, segment by segment (threads of one joint).
-    writes "fitted" or "exact" makes a kernel that writes only the segments whose fit
-    passed or only those whose fit failed (the benchmark's split into two launches, each
-    with the registers of its own path)."""
+    """The fitted Bezier's sampling kernel, segment by segment (threads of one joint), a
+    piece of a segment at a time. writes "fitted" or "exact" makes a kernel that writes
+    only the pieces whose fit passed or only those whose fit failed (the benchmark's split
+    into two launches, each with the registers of its own path)."""
     fitted_path, exact_path = writes != "exact", writes != "fitted"
 
     @wp.kernel(module=module, enable_backward=False, cuda_max_registers=registers)
     def sample_bezier_fit_by_segment(
         keys: wp.array2d(dtype=wp.quatf), handle_out: wp.array2d(dtype=wp.quatf), handle_in: wp.array2d(dtype=wp.quatf),
         perp: wp.array3d(dtype=wp.quatf), angle: wp.array2d(dtype=wp.vec3f), coef: wp.array3d(dtype=wp.quatf),
-        fit_ok: wp.array2d(dtype=wp.int32), key_times: wp.array(dtype=wp.float64),
+        fit_ok: wp.array2d(dtype=wp.int32), pieces: int, key_times: wp.array(dtype=wp.float64),
         sample_times: wp.array(dtype=wp.float64), fper: int, jper: int, out: wp.array2d(dtype=wp.quatf),
     ):
         g, j = wp.tid()
@@ -664,24 +694,31 @@ def _bezier_fit_by_segment(*, store=store_plain, module=None, writes="all", regi
         while f < f_end:
             t = sample_times[f]
             i, lo, hi, inv = segment_at(key_times, t, i)
+            scale = inv * wp.float64(pieces)
+            s = (t - lo) * scale
+            p, b, end = fit_piece(s, pieces)
+            row = i * pieces + p
             more = bool(True)
-            ok = fit_ok[i, j] != 0
+            ok = fit_ok[row, j] != 0
             if wp.static(fitted_path) and ok:
                 # one assignment a line: Warp loads a tuple assignment's array elements where
                 # they are used, which in the loop below would be every frame
-                c0 = coef[i, 0, j]
-                c1 = coef[i, 1, j]
-                c2 = coef[i, 2, j]
-                c3 = coef[i, 3, j]
-                c4 = coef[i, 4, j]
-                c5 = coef[i, 5, j]
-                c6 = coef[i, 6, j]
-                c7 = coef[i, 7, j]
-                inv2 = inv + inv
+                c0 = coef[row, 0, j]
+                c1 = coef[row, 1, j]
+                c2 = coef[row, 2, j]
+                c3 = coef[row, 3, j]
+                c4 = coef[row, 4, j]
+                c5 = coef[row, 5, j]
+                c6 = coef[row, 6, j]
+                c7 = coef[row, 7, j]
+                c8 = coef[row, 8, j]
+                c9 = coef[row, 9, j]
                 while more:
-                    store(out, f, j, q_fitted(c0, c1, c2, c3, c4, c5, c6, c7,
-                                              wp.float32((t - lo) * inv2 - wp.float64(1.0))))
+                    store(out, f, j, q_fitted(c0, c1, c2, c3, c4, c5, c6, c7, c8, c9,
+                                              wp.float32(s * wp.float64(2.0) - b)))
                     f, t, more = next_frame(sample_times, f, f_end, lo, hi)
+                    s = (t - lo) * scale
+                    more = more and s < end
             elif wp.static(exact_path) and not ok:
                 i1 = wp.min(i + 1, keys.shape[0] - 1)
                 p0 = keys[i, j]
@@ -694,9 +731,11 @@ def _bezier_fit_by_segment(*, store=store_plain, module=None, writes="all", regi
                 while more:
                     store(out, f, j, q_bezier_arcs_full(p0, p1, p2, r01, r12, r23, w, wp.float32((t - lo) * inv)))
                     f, t, more = next_frame(sample_times, f, f_end, lo, hi)
-            else:  # a segment this kernel does not write
+                    more = more and (t - lo) * scale < end
+            else:  # a piece this kernel does not write
                 while more:
                     f, t, more = next_frame(sample_times, f, f_end, lo, hi)
+                    more = more and (t - lo) * scale < end
 
     return sample_bezier_fit_by_segment
 

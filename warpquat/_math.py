@@ -399,14 +399,15 @@ q_bezier = de_casteljau(q_slerp)
 q_bezier_poly = de_casteljau(q_slerp_poly)
 
 
-# A Bezier segment's curve fitted once per segment: the degree-7 polynomial through its
-# exact values at eight Chebyshev-Lobatto points of the segment, in x = 2u - 1 on [-1, 1]
-# (kernel bezier_fit builds and checks it; Sampler's bezier_evaluation says when it runs).
-FIT_TERMS = 8
+# A Bezier segment's curve fitted once per segment, in one piece or in equal pieces of it:
+# in each piece, the degree-9 polynomial through the exact curve at ten Chebyshev-Lobatto
+# points of the piece, in x on [-1, 1] (kernel bezier_fit builds and checks it; Sampler's
+# bezier_evaluation says when it runs).
+FIT_TERMS = 10
 
 
 @wp.func
-def q_fitted(c0: Any, c1: Any, c2: Any, c3: Any, c4: Any, c5: Any, c6: Any, c7: Any, x: Any):
-    """sum_m c_m x^m by Horner's rule, normalised: a fitted segment at x in [-1, 1]."""
-    q = ((((((c7 * x + c6) * x + c5) * x + c4) * x + c3) * x + c2) * x + c1) * x + c0
+def q_fitted(c0: Any, c1: Any, c2: Any, c3: Any, c4: Any, c5: Any, c6: Any, c7: Any, c8: Any, c9: Any, x: Any):
+    """sum_m c_m x^m by Horner's rule, normalised: a fitted piece at x in [-1, 1]."""
+    q = ((((((((c9 * x + c8) * x + c7) * x + c6) * x + c5) * x + c4) * x + c3) * x + c2) * x + c1) * x + c0
     return q * rsqrt(q_dot(q, q))

@@ -63,19 +63,22 @@ _ARC_KERNELS = {
 }
 #: frames per key from which "auto" float32 slerp switches to the arc tables
 ARC_DENSITY = 4
-#: frames per key from which "auto" bezier fits its segments (the fit costs thirteen exact
-#: samples a segment and joint, once per sampler; a fitted sample about a sixth of one)
+#: frames per key and piece from which "auto" bezier fits its segments (the fit costs
+#: seventeen exact samples a piece and joint, once per sampler; a fitted sample a fraction
+#: of one)
 FIT_DENSITY = 32
-#: ... and the most segments (fraction) whose fit may fail for "auto" to use it: those are
+#: ... and the most pieces (fraction) whose fit may fail for "auto" to use it: those are
 #: evaluated exactly, and on CUDA a warp with one of them pays for both
 FIT_MAX_MISSES = 0.01
 #: whether "auto" fits on CUDA too (off until the fitted kernel is measured there)
 FIT_AUTO_ON_CUDA = False
-#: a control leg (4D angle, rad) past which a segment's fit nearly always fails (98% on
-#: wild keys): where more than FIT_MAX_MISSES of the segments have one, "auto" does not
-#: build the fit at all
-FIT_LONG_ARC = 0.3
-#: a segment's fit passes where it lies this close (4D distance) to the exact curve at the
+#: the pieces a segment's fit may be cut into, fewest first, each with the control leg
+#: (4D angle, rad) past which a segment's fit in that many pieces may fail: the fit takes
+#: the first where at most FIT_MAX_MISSES of the segments have a longer leg, and "auto"
+#: does not build it where none is so (float64 fits of the benchmark's wild keys: in one
+#: piece 8% fail from legs of 0.6 rad, 92% from 0.9; in two none, up to legs of 4 rad)
+FIT_PIECES = ((1, 0.6), (2, 2.0))
+#: a piece's fit passes where it lies this close (4D distance) to the exact curve at the
 #: checks (0.8e-6 rad of rotation; the exact float32 curve is within 3.7e-7 rad of float64)
 FIT_TOLERANCE = 4.0e-7
 #: frames x joints per kernel thread
@@ -88,14 +91,16 @@ _MIN_SAMPLES_PER_THREAD = 65_536
 
 @functools.lru_cache(maxsize=None)
 def _fit_constants():
-    """(node_u, check_x, from_nodes) of the Bezier's fit: the eight Chebyshev-Lobatto nodes
-    x_n = -cos(n pi / 7) as u = (x + 1) / 2 (float32), the five checks (the interpolation
-    error's five largest lobes, x = cos((2m + 1) pi / 14), m = 1..5) and the inverse of
-    the nodes' Vandermonde matrix (float64), which takes node values to coefficients."""
+    """(node_u, check_x, from_nodes) of the Bezier's fit of degree d = FIT_TERMS - 1: the
+    Chebyshev-Lobatto nodes x_n = -cos(n pi / d) as u = (x + 1) / 2 (float32), the checks
+    (the interpolation error's d - 2 largest lobes, x = cos((2m + 1) pi / 2d), m = 1..d-2;
+    on the benchmark's keys the error between them was at most 1.004 times the largest
+    there) and the inverse of the nodes' Vandermonde matrix (float64), which takes node
+    values to coefficients."""
     degree = FIT_TERMS - 1
     x = -np.cos(np.arange(FIT_TERMS) * np.pi / degree)
     x[0], x[-1] = -1.0, 1.0
-    checks = np.cos((2 * np.arange(1, 6) + 1) * np.pi / (2 * degree))
+    checks = np.cos((2 * np.arange(1, degree - 1) + 1) * np.pi / (2 * degree))
     from_nodes = np.linalg.inv(np.vander(x, FIT_TERMS, increasing=True))
     return ((x + 1.0) / 2.0).astype(np.float32), checks.astype(np.float32), from_nodes
 
@@ -210,14 +215,16 @@ class Sampler:
         segment-by-segment kernels (BENCHMARKS.md has the measurements).
     bezier_evaluation : {"auto", "exact", "fitted"}, keyword-only
         How bezier evaluates its curve (float32). "exact": de Casteljau's six SLERPs at
-        every sample. "fitted": once per segment and joint, the exact curve at eight
-        Chebyshev-Lobatto points is fitted by a degree-7 polynomial, checked against the
-        curve at five points between them; where the fit is within 1e-6 rad there, a sample
-        is the normalised polynomial (about a sixth of the arithmetic), elsewhere exact.
-        Smooth animation passes everywhere; keys tens of degrees apart often do not.
-        "auto" (default): on the CPU, "fitted" for calls of at least 32 frames per key when
-        at most 1% of the segments fail their check, else "exact"; "exact" on CUDA (see
-        FIT_AUTO_ON_CUDA and BENCHMARKS.md); "exact" on float64 and where
+        every sample. "fitted": once per segment and joint, in one piece or, where the
+        control legs are long (over 0.6 rad), two halves, the exact curve at ten
+        Chebyshev-Lobatto points of the piece is fitted by a degree-9 polynomial, checked
+        against the curve at seven points between them; where the fit is within 1e-6 rad
+        there, a sample is the normalised polynomial (a fraction of the arithmetic),
+        elsewhere exact. Smooth animation passes everywhere in one piece, keys tens of
+        degrees apart in two; independent random keys often fail.
+        "auto" (default): on the CPU, "fitted" for calls of at least 32 frames per key and
+        piece when at most 1% of the pieces fail their check, else "exact"; "exact" on CUDA
+        (see FIT_AUTO_ON_CUDA and BENCHMARKS.md); "exact" on float64 and where
         slerp_form asks for the polynomial or trigonometric SLERP (the fit is built on the
         arc form, which also evaluates the segments whose check failed).
     check_keys : bool, keyword-only
@@ -315,22 +322,25 @@ class Sampler:
         if method == "bezier":
             self.handles = self._bezier_handles(handles, float(handle_fraction))
         self._arcs = None
-        self._fit = None  # (coefficients, fit_ok) while built and in use
-        self._fit_miss_count = None  # segments whose fit failed, once it was built
+        self._fit = None  # (coefficients, fit_ok, pieces) while built and in use
+        self._fit_pieces = None  # pieces a segment (0: none will do), once chosen
+        self._fit_miss_count = None  # pieces whose fit failed, once it was built
         self._fit_chosen = None  # "auto"'s decision, once made
 
     def _fit_tables(self):
-        """Per segment and joint, the fitted Bezier's coefficients and whether its check
-        passed (K.bezier_fit), built on first use with the arc tables it needs."""
+        """Per piece of a segment and joint, the fitted Bezier's coefficients and whether
+        its check passed (K.bezier_fit), and the pieces a segment; built on first use with
+        the arc tables it needs, in the fewest pieces that may do (else the most)."""
         if self._fit is None:
+            pieces = self._fit_piece_count() or FIT_PIECES[-1][0]
             arcs = self._arc_tables()
             shape, d = self._keys.shape, self.device
-            coef = wp.empty((shape[0], FIT_TERMS, shape[1]), dtype=wp.quatf, device=d)
-            fit_ok = wp.empty(shape, dtype=wp.int32, device=d)
+            coef = wp.empty((shape[0] * pieces, FIT_TERMS, shape[1]), dtype=wp.quatf, device=d)
+            fit_ok = wp.empty((shape[0] * pieces, shape[1]), dtype=wp.int32, device=d)
             # CPU: over slices of joints from the thread pool, each with a counter of its own
             parts = max(1, min(self.threads, self._keys.size * 16 // _MIN_SAMPLES_PER_THREAD, shape[1]))
             misses = wp.zeros(parts, dtype=wp.int32, device=d)
-            constants = [wp.array(a, device=d) for a in _fit_constants()] + [wp.float32(FIT_TOLERANCE)]
+            constants = [wp.array(a, device=d) for a in _fit_constants()] + [wp.float32(FIT_TOLERANCE), pieces]
 
             def fit(part: int, first: int, stop: int) -> None:
                 """Joints first..stop-1 (every table is per key, then joint)."""
@@ -348,25 +358,32 @@ class Sampler:
                             for p, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:]))]
                     for job in jobs:
                         job.result()
-            self._fit = (coef, fit_ok)
+            self._fit = (coef, fit_ok, pieces)
             self._fit_miss_count = int(misses.numpy().sum())
         return self._fit
 
     def fit_misses(self) -> tuple[int, int]:
-        """(segments whose fit failed its check, segments): both over every joint; builds
-        the fit (method "bezier", float32) if it is not built yet."""
+        """(pieces whose fit failed its check, pieces): both over every segment and joint;
+        builds the fit (method "bezier", float32) if it is not built yet."""
         if self.method != "bezier" or self.dtype != np.float32:
             raise ValueError("the fitted curve exists for float32 method='bezier' only")
         if self._fit_miss_count is None:
             self._fit_tables()
-        return self._fit_miss_count, max(self.key_count - 1, 0) * self.joint_count
+        return self._fit_miss_count, max(self.key_count - 1, 0) * self.joint_count * self._fit[2]
 
-    def _long_arcs(self) -> int:
-        """Segments with a control leg longer than FIT_LONG_ARC: their fits nearly all fail."""
+    def _fit_piece_count(self) -> int | None:
+        """The fewest pieces of FIT_PIECES whose long legs are few enough, None where none."""
+        if self._fit_pieces is None:
+            limit = FIT_MAX_MISSES * (self.key_count - 1) * self.joint_count
+            self._fit_pieces = next((p for p, leg in FIT_PIECES if self._long_arcs(leg) <= limit), 0)
+        return self._fit_pieces or None
+
+    def _long_arcs(self, threshold: float) -> int:
+        """Segments with a control leg longer than threshold (4D angle, rad)."""
         angle = self._arc_tables()[4]
         count = wp.zeros(1, dtype=wp.int32, device=self.device)
         if self._keys.size:
-            wp.launch(K.count_long_arcs, dim=angle.shape, inputs=[angle, wp.float32(FIT_LONG_ARC), count],
+            wp.launch(K.count_long_arcs, dim=angle.shape, inputs=[angle, wp.float32(threshold), count],
                       device=self.device)
         return int(count.numpy()[0])
 
@@ -375,12 +392,12 @@ class Sampler:
             return True
         if self.bezier_evaluation != "auto" or self.key_count < 2 or (self.device.is_cuda and not FIT_AUTO_ON_CUDA):
             return False
-        if total_frames < FIT_DENSITY * self.key_count:
+        # where too many legs are long the fit is not even built; else built and counted
+        pieces = self._fit_piece_count()
+        if pieces is None or total_frames < FIT_DENSITY * pieces * self.key_count:
             return False
         if self._fit_chosen is None:
-            limit = FIT_MAX_MISSES * (self.key_count - 1) * self.joint_count
-            # where too many legs are long the fit is not even built; else built and counted
-            self._fit_chosen = self._long_arcs() <= limit and self.fit_misses()[0] <= limit
+            self._fit_chosen = self.fit_misses()[0] <= FIT_MAX_MISSES * self.fit_misses()[1]
             if not self._fit_chosen:
                 self._fit = None  # the tables are not used: let them go
         return self._fit_chosen
