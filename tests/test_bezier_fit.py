@@ -108,6 +108,7 @@ def test_auto_fits_dense_calls_only(rng, monkeypatch):
     assert sampler._fit is None and sampler._fit_miss_count is None
     misses, pieces = sampler.fit_misses()  # built on request, and indeed often failing
     assert misses > 0.2 * pieces
+    assert sampler(denser).shape == denser.shape + (16, 4) and sampler.fit_misses() == (misses, pieces)
 
 
 def test_fitted_kernels_agree_bit_for_bit(rng):

@@ -220,8 +220,8 @@ class Sampler:
         Chebyshev-Lobatto points of the piece is fitted by a degree-9 polynomial, checked
         against the curve at seven points between them; where the fit is within 1e-6 rad
         there, a sample is the normalised polynomial (a fraction of the arithmetic),
-        elsewhere exact. Smooth animation passes everywhere in one piece, keys tens of
-        degrees apart in two; independent random keys often fail.
+        elsewhere exact. Smooth animation passes everywhere in one piece; keys tens of
+        degrees apart, even independent random keys, nearly everywhere in two.
         "auto" (default): on the CPU, "fitted" for calls of at least 32 frames per key and
         piece when at most 1% of the pieces fail their check, else "exact"; "exact" on CUDA
         (see FIT_AUTO_ON_CUDA and BENCHMARKS.md); "exact" on float64 and where
@@ -332,7 +332,7 @@ class Sampler:
         its check passed (K.bezier_fit), and the pieces a segment; built on first use with
         the arc tables it needs, in the fewest pieces that may do (else the most)."""
         if self._fit is None:
-            pieces = self._fit_piece_count() or FIT_PIECES[-1][0]
+            pieces = self._fit_built_pieces()
             arcs = self._arc_tables()
             shape, d = self._keys.shape, self.device
             coef = wp.empty((shape[0] * pieces, FIT_TERMS, shape[1]), dtype=wp.quatf, device=d)
@@ -369,7 +369,11 @@ class Sampler:
             raise ValueError("the fitted curve exists for float32 method='bezier' only")
         if self._fit_miss_count is None:
             self._fit_tables()
-        return self._fit_miss_count, max(self.key_count - 1, 0) * self.joint_count * self._fit[2]
+        return self._fit_miss_count, max(self.key_count - 1, 0) * self.joint_count * self._fit_built_pieces()
+
+    def _fit_built_pieces(self) -> int:
+        """The pieces a segment the fit is built in: the fewest that may do, else the most."""
+        return self._fit_piece_count() or FIT_PIECES[-1][0]
 
     def _fit_piece_count(self) -> int | None:
         """The fewest pieces of FIT_PIECES whose long legs are few enough, None where none."""
