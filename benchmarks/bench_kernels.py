@@ -152,37 +152,41 @@ def fit_label(sampler) -> str:
 
 
 def densify_rows(device, joints, frames, repeats, add, sync, min_seconds):
-    """Smooth keys densified at 100 frames a key (bezier, float32), exact beside fitted: the
-    sampling call alone (median), and one fresh sampler's set-up and first call together
-    (its arc tables and, fitted, the fit), as a one-shot job pays."""
-    keys, key_times, sample_times = make_data(np.random.default_rng(9), joints, frames, frames // 100, smooth=True)
-    st = wp.array(sample_times, dtype=wp.float64, device=device)
-    out = wp.empty((frames, joints), dtype=wp.quatf, device=device)
-    for evaluation in ("exact", "fitted"):
-        def fresh():
-            return wq.Sampler(keys, key_times, method="bezier", device=device, bezier_evaluation=evaluation)
-        sampler = fresh()
-        seconds = median_time(lambda: sampler.sample_device(st, out), sync, repeats, min_seconds=min_seconds)
-        err = accuracy(sampler, keys, key_times, sample_times, "bezier", np.float32)
-        label = f"warpquat {evaluation}, 100 frames/key"
-        if evaluation == "fitted":
-            label += fit_label(sampler)
-        add(label, "bezier", "float32", seconds, err, keys=keys.shape[0])
-        one_shot = median_time(lambda: fresh().sample_device(st, out), sync, max(1, repeats // 2))
-        # where a one-shot call's set-up goes: the constructor (key checks, handles), then
-        # the tables the first call builds (arc tables; fitted: the fit too)
-        start = time.perf_counter()
-        sampler = fresh()
-        sync()
-        built = time.perf_counter()
-        sampler._arc_tables()
-        if evaluation == "fitted":
-            sampler.fit_misses()
-        sync()
-        print(f"  set-up, {evaluation}: constructor {1e3 * (built - start):.2f} ms, tables "
-              f"{1e3 * (time.perf_counter() - built):.2f} ms; one sampling call {1e3 * seconds:.2f} ms", flush=True)
-        add(f"warpquat {evaluation}, 100 frames/key, set-up + call", "bezier", "float32", one_shot, None,
-            keys=keys.shape[0])
+    """Keys densified at 100 frames a key (bezier, float32), smooth keys and the wild ones,
+    exact beside fitted: the sampling call alone (median), and one fresh sampler's set-up
+    and first call together (its arc tables and, fitted, the fit), as a one-shot job pays."""
+    st = out = None
+    for data in ("smooth", "wild"):
+        keys, key_times, sample_times = make_data(np.random.default_rng(9), joints, frames, frames // 100,
+                                                  smooth=data == "smooth")
+        if st is None:
+            st = wp.array(sample_times, dtype=wp.float64, device=device)
+            out = wp.empty((frames, joints), dtype=wp.quatf, device=device)
+        for evaluation in ("exact", "fitted"):
+            def fresh():
+                return wq.Sampler(keys, key_times, method="bezier", device=device, bezier_evaluation=evaluation)
+            sampler = fresh()
+            seconds = median_time(lambda: sampler.sample_device(st, out), sync, repeats, min_seconds=min_seconds)
+            err = accuracy(sampler, keys, key_times, sample_times, "bezier", np.float32)
+            label = f"warpquat {evaluation}, {data} keys, 100 frames/key"
+            if evaluation == "fitted":
+                label += fit_label(sampler)
+            add(label, "bezier", "float32", seconds, err, keys=keys.shape[0])
+            one_shot = median_time(lambda: fresh().sample_device(st, out), sync, max(1, repeats // 2))
+            # where a one-shot call's set-up goes: the constructor (key checks, handles), then
+            # the tables the first call builds (arc tables; fitted: the fit too)
+            start = time.perf_counter()
+            sampler = fresh()
+            sync()
+            built = time.perf_counter()
+            sampler._arc_tables()
+            if evaluation == "fitted":
+                sampler.fit_misses()
+            sync()
+            print(f"  set-up, {evaluation}, {data} keys: constructor {1e3 * (built - start):.2f} ms, tables "
+                  f"{1e3 * (time.perf_counter() - built):.2f} ms; one sampling call {1e3 * seconds:.2f} ms", flush=True)
+            add(f"warpquat {evaluation}, {data} keys, 100 frames/key, set-up + call", "bezier", "float32", one_shot,
+                None, keys=keys.shape[0])
 
 
 def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_at=(1_024, 100_000), methods=None):
