@@ -597,20 +597,22 @@ def bezier_fit(
     r23 = perp[k, j, 2]
     w = angle[k, j]
     width = 1.0 / wp.float32(pieces)
+    # the exact curve with the inner levels' short-arc branch (q_bezier_arcs): within float
+    # rounding of the fallback's q_bezier_arcs_full, and a quarter faster to build on the CPU
     prev = p0
     for p in range(pieces):
         start = wp.float32(p) * width
         y = _fit_matrix()
         for n in range(FIT_TERMS):
-            q = q_hemisphere(prev, q_bezier_arcs_full(p0, p1, p2, r01, r12, r23, w, start + node_u[n] * width))
+            q = q_hemisphere(prev, q_bezier_arcs(p0, p1, p2, r01, r12, r23, w, start + node_u[n] * width))
             prev = q
-            for e in range(4):
-                y[n, e] = wp.float64(q[e])
+            y[n] = wp.vec4d(wp.float64(q[0]), wp.float64(q[1]), wp.float64(q[2]), wp.float64(q[3]))
         c = _fit_matrix()
         for m in range(FIT_TERMS):
+            row_m = wp.vec4d()
             for n in range(FIT_TERMS):
-                for e in range(4):
-                    c[m, e] = c[m, e] + from_nodes[m, n] * y[n, e]
+                row_m = row_m + from_nodes[m, n] * y[n]
+            c[m] = row_m
         row = k * pieces + p
         for m in range(FIT_TERMS):
             coef[row, m, j] = _fit_row(c, m)
@@ -628,7 +630,7 @@ def bezier_fit(
         for i in range(check_x.shape[0]):
             x = check_x[i]
             fitted = q_fitted(c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, x)
-            exact = q_bezier_arcs_full(p0, p1, p2, r01, r12, r23, w, start + (x + 1.0) * 0.5 * width)
+            exact = q_bezier_arcs(p0, p1, p2, r01, r12, r23, w, start + (x + 1.0) * 0.5 * width)
             err = wp.max(err, wp.min(q_norm(fitted - exact), q_norm(fitted + exact)))
         if err <= tolerance:  # false for NaN too
             fit_ok[row, j] = 1
