@@ -566,6 +566,16 @@ def fit_piece(s: wp.float64, pieces: int):
     return p, wp.float64(2 * p + 1), end
 
 
+@wp.func
+def next_piece_frame(sample_times: wp.array(dtype=wp.float64), f: int, f_end: int, lo: wp.float64, hi: wp.float64,
+                     scale: wp.float64, end: wp.float64):
+    """next_frame within one piece of a segment: (f + 1, its time t, its s = (t - lo) *
+    scale, whether it is a frame of this thread in the piece, that is, s < end too)."""
+    f, t, more = next_frame(sample_times, f, f_end, lo, hi)
+    s = (t - lo) * scale
+    return f, t, s, more and s < end
+
+
 @wp.kernel
 def bezier_fit(
     keys: wp.array2d(dtype=wp.quatf), handle_out: wp.array2d(dtype=wp.quatf), handle_in: wp.array2d(dtype=wp.quatf),
@@ -718,9 +728,7 @@ def _bezier_fit_by_segment(*, store=store_plain, module=None, writes="all", regi
                 while more:
                     store(out, f, j, q_fitted(c0, c1, c2, c3, c4, c5, c6, c7, c8, c9,
                                               wp.float32(s * wp.float64(2.0) - b)))
-                    f, t, more = next_frame(sample_times, f, f_end, lo, hi)
-                    s = (t - lo) * scale
-                    more = more and s < end
+                    f, t, s, more = next_piece_frame(sample_times, f, f_end, lo, hi, scale, end)
             elif wp.static(exact_path) and not ok:
                 i1 = wp.min(i + 1, keys.shape[0] - 1)
                 p0 = keys[i, j]
@@ -732,12 +740,10 @@ def _bezier_fit_by_segment(*, store=store_plain, module=None, writes="all", regi
                 w = angle[i, j]
                 while more:
                     store(out, f, j, q_bezier_arcs_full(p0, p1, p2, r01, r12, r23, w, wp.float32((t - lo) * inv)))
-                    f, t, more = next_frame(sample_times, f, f_end, lo, hi)
-                    more = more and (t - lo) * scale < end
+                    f, t, s, more = next_piece_frame(sample_times, f, f_end, lo, hi, scale, end)
             else:  # a piece this kernel does not write
                 while more:
-                    f, t, more = next_frame(sample_times, f, f_end, lo, hi)
-                    more = more and (t - lo) * scale < end
+                    f, t, s, more = next_piece_frame(sample_times, f, f_end, lo, hi, scale, end)
 
     return sample_bezier_fit_by_segment
 

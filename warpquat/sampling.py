@@ -401,7 +401,8 @@ class Sampler:
         if pieces is None or total_frames < FIT_DENSITY * pieces * self.key_count:
             return False
         if self._fit_chosen is None:
-            self._fit_chosen = self.fit_misses()[0] <= FIT_MAX_MISSES * self.fit_misses()[1]
+            misses, pieces = self.fit_misses()
+            self._fit_chosen = misses <= FIT_MAX_MISSES * pieces
             if not self._fit_chosen:
                 self._fit = None  # the tables are not used: let them go
         return self._fit_chosen
