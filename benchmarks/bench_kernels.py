@@ -155,13 +155,11 @@ def densify_rows(device, joints, frames, repeats, add, sync, min_seconds):
     """Keys densified at 100 frames a key (bezier, float32), smooth keys and the wild ones,
     exact beside fitted: the sampling call alone (median), and one fresh sampler's set-up
     and first call together (its arc tables and, fitted, the fit), as a one-shot job pays."""
-    st = out = None
+    out = wp.empty((frames, joints), dtype=wp.quatf, device=device)
     for data in ("smooth", "wild"):
         keys, key_times, sample_times = make_data(np.random.default_rng(9), joints, frames, frames // 100,
                                                   smooth=data == "smooth")
-        if st is None:
-            st = wp.array(sample_times, dtype=wp.float64, device=device)
-            out = wp.empty((frames, joints), dtype=wp.quatf, device=device)
+        st = wp.array(sample_times, dtype=wp.float64, device=device)
         for evaluation in ("exact", "fitted"):
             def fresh():
                 return wq.Sampler(keys, key_times, method="bezier", device=device, bezier_evaluation=evaluation)
