@@ -187,8 +187,10 @@ def densify_rows(device, joints, frames, repeats, add, sync, min_seconds):
                 None, keys=keys.shape[0])
 
 
-def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_at=(1_024, 100_000), methods=None):
-    """methods: only these methods' rows (None: all); the peers run regardless."""
+def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_at=(1_024, 100_000), methods=None,
+                 lean=False):
+    """methods: only these methods' rows (None: all); the peers run regardless. lean: no
+    variants (block shapes, other forms, kernel variants), only the rows the targets read."""
     wanted = (lambda method: True) if methods is None else (lambda method: method in methods)  # noqa: E731
     rows = []
     is_cuda = device.is_cuda
@@ -217,14 +219,14 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
 
         for dtype in dtypes:
             k = keys.astype(dtype)
-            for method, form in [v for v in VARIANTS if wanted(v[0])]:
+            for method, form in [v for v in VARIANTS if wanted(v[0]) and not (lean and v[1] not in ("arc", "auto"))]:
                 if dtype == np.float64 and form in ("arc", "polynomial"):
                     continue
                 thread_counts = [None] if is_cuda or method in ("held", "nlerp") or form not in ("arc", "polynomial") else [1, None]
                 # on CUDA, also threads that write several consecutive frames of one joint
                 default_block = S.CUDA_BEZIER_BLOCK if method == "bezier" else S.CUDA_BLOCK
                 blocks = [None] + ([b for b in ((32, 1), (64, 1), (128, 1)) if b != default_block]
-                                   if is_cuda and form in ("arc", "auto") else [])
+                                   if is_cuda and form in ("arc", "auto") and not lean else [])
                 for threads, block in [(t, b) for t in thread_counts for b in blocks]:
                     sampler = wq.Sampler(k, key_times, method=method, device=device, slerp_form=form, threads=threads,
                                          block=block)
@@ -241,7 +243,8 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
         if (is_cuda or extra_at != (1_024, 100_000)) and (joints, frames) == extra_at:
             smooth = make_data(np.random.default_rng(7), joints, frames, smooth=True)
             dense = make_data(np.random.default_rng(8), joints, frames, dense=True)
-            for method, data, inner, variant in [r for r in variant_rows(is_cuda) if wanted(r[0])]:
+            for method, data, inner, variant in [r for r in variant_rows(is_cuda) if wanted(r[0])
+                                                 and not (lean and (r[3] is not None or r[2] in ("near", "full")))]:
                 k, kt = {"wild": (keys, key_times), "smooth": smooth[:2], "dense": dense[:2]}[data]
                 # the arc form for slerp and bezier also on the accuracy check's sparser frames
                 form = "arc" if method in ("slerp", "bezier") else "auto"
@@ -362,6 +365,8 @@ def main(argv=None) -> int:
     parser.add_argument("--stream", metavar="JxF", help="also stream J joints x F frames in chunks (e.g. 10000x1000000)")
     parser.add_argument("--sizes", metavar="JxF,...", help="only these sizes (e.g. 1024x100000)")
     parser.add_argument("--methods", metavar="M,...", help="only these methods' rows (e.g. bezier); peers still run")
+    parser.add_argument("--lean", action="store_true",
+                        help="each method's default kernel and the fitted Bezier's rows only, no variants (short runs)")
     args = parser.parse_args(argv)
     methods = set(args.methods.split(",")) if args.methods else None
     rng = np.random.default_rng(1)
@@ -380,7 +385,7 @@ def main(argv=None) -> int:
             sizes = [tuple(int(x) for x in s.lower().split("x")) for s in args.sizes.split(",")]
         dtypes = (np.float32,) if device.is_cuda else (np.float32, np.float64)
         rows, roof = bench_device(device, sizes, args.repeats, rng, dtypes=dtypes, with_peers=not args.no_peers,
-                                  methods=methods,
+                                  methods=methods, lean=args.lean,
                                   log=lambda s: print(s, flush=True))
         all_rows += rows
         rooflines.append(roof)
