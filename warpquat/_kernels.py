@@ -611,7 +611,6 @@ def bezier_fit(
     # rounding of the fallback's q_bezier_arcs_full, and a quarter faster to build on the CPU
     # the Lobatto nodes include both ends: a piece's first node is the one before it (the
     # segment's first, its key) and the segment's last is the next key, so neither is evaluated
-    p3 = q_hemisphere(p2, keys[k + 1, j])
     prev = p0
     for p in range(pieces):
         start = wp.float32(p) * width
@@ -619,7 +618,7 @@ def bezier_fit(
         for n in range(FIT_TERMS):
             q = prev
             if n == FIT_TERMS - 1 and p == pieces - 1:
-                q = q_hemisphere(prev, p3)
+                q = q_hemisphere(prev, keys[k + 1, j])
             elif n > 0:
                 q = q_hemisphere(prev, q_bezier_arcs(p0, p1, p2, r01, r12, r23, w, start + node_u[n] * width))
             prev = q
