@@ -607,10 +607,11 @@ def bezier_fit(
     r23 = perp[k, j, 2]
     w = angle[k, j]
     width = 1.0 / wp.float32(pieces)
-    # the exact curve with the inner levels' short-arc branch (q_bezier_arcs): within float
-    # rounding of the fallback's q_bezier_arcs_full, and a quarter faster to build on the CPU
-    # the Lobatto nodes include both ends: a piece's first node is the one before it (the
-    # segment's first, its key) and the segment's last is the next key, so neither is evaluated
+    # Nodes and checks use the exact curve with the inner levels' short-arc branch
+    # (q_bezier_arcs): within float rounding of the fallback's q_bezier_arcs_full, and a
+    # quarter faster to build on the CPU. The Lobatto nodes include both ends: a piece's
+    # first node is the one before it (at the segment's start, its key) and the segment's
+    # last is the next key, so neither is evaluated.
     prev = p0
     for p in range(pieces):
         start = wp.float32(p) * width
