@@ -2,7 +2,8 @@
 # One GPU session on a lent machine (see DEVELOPERS.md): unpack the carried Warp wheel,
 # then run the CUDA check and the kernel benchmark, saving their output under $OUT.
 # --quick (little device time left): the benchmark at the main size only;
-# --bezier: the same, the Bezier's rows only; --lean: those without the variants.
+# --bezier: the same, the Bezier's rows only; --lean: each method's default kernel and
+# the fitted Bezier's rows, without the variants (what the targets read).
 # --diag: then benchmarks/gpu_diag.sh (also a call of its own on the warm machine).
 set -u
 cp .gpu/b/* /tmp/wp/ && mkdir -p /tmp/site && cat /tmp/wp/part_* | xz -d -T0 | tar -C /tmp/site -xf - || exit 1
@@ -15,7 +16,7 @@ for arg in "$@"; do
     case $arg in
         --quick) bench=(--repeats 3 --sizes 1024x100000) ;;
         --bezier) bench=(--repeats 3 --sizes 1024x100000 --methods bezier) ;;
-        --lean) bench=(--repeats 3 --sizes 1024x100000 --methods bezier --lean) ;;
+        --lean) bench=(--repeats 3 --sizes 1024x100000 --lean) ;;
         --diag) diag=1 ;;
     esac
 done
