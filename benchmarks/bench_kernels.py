@@ -135,8 +135,10 @@ def variant_rows(is_cuda: bool):
         rows += [("bezier", "wild", inner, None) for inner in ("near", "fitted")]
         rows += [("bezier", data, inner, None) for data in ("smooth", "dense") for inner in ("exact", "fitted")]
         rows += [("bezier", "dense", "full", None)]
-        # the fitted kernel's halves alone (what a split into two launches would cost)
-        rows += [("bezier", data, "fitted", dict(seg, family="bezier_fit_fitted")) for data in ("smooth", "dense")]
+        # the fitted kernel's halves alone (what a split into two launches would cost; the
+        # fitted-only kernel needs no exact path's registers: 80 a thread against 112, Warp
+        # 1.19.0 for sm_90); --lean keeps the wild keys' one (LEAN_VARIANTS)
+        rows += [("bezier", data, "fitted", dict(seg, family="bezier_fit_fitted")) for data in ("wild", "smooth", "dense")]
         rows += [("bezier", "dense", "fitted", dict(seg, family="bezier_fit_exact"))]
         rows += [("bezier", "smooth", "fitted", dict(block=b)) for b in ((32, 1), (128, 1))]
         # a register cap (more warps an SM; the exact path may spill)
@@ -145,10 +147,17 @@ def variant_rows(is_cuda: bool):
     return rows
 
 
+#: variant rows that --lean keeps: the fitted Bezier's fitted-only half on the wild keys,
+#: which says whether a launch of its own (fewer registers) would beat the combined kernel
+LEAN_VARIANTS = [("bezier", "wild", "fitted", dict(by_segment=True, family="bezier_fit_fitted"))]
+
+
 def fit_label(sampler) -> str:
-    """A fitted Bezier row's label: pieces a segment, and the share of pieces evaluated exactly."""
+    """A fitted Bezier row's label: pieces a segment (on average), and the share of pieces
+    evaluated exactly."""
     misses, pieces = sampler.fit_misses()
-    return f" ({sampler._fit[2]} piece{'s' if sampler._fit[2] > 1 else ''}, {100 * misses / pieces:.2g}% exact)"
+    segments = (sampler.key_count - 1) * sampler.joint_count
+    return f" ({pieces / segments:.2f} pieces a segment, {100 * misses / pieces:.2g}% exact)"
 
 
 def densify_rows(device, joints, frames, repeats, add, sync, min_seconds):
@@ -190,7 +199,8 @@ def densify_rows(device, joints, frames, repeats, add, sync, min_seconds):
 def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_at=(1_024, 100_000), methods=None,
                  lean=False):
     """methods: only these methods' rows (None: all); the peers run regardless. lean: no
-    variants (block shapes, other forms, kernel variants), only the rows the targets read."""
+    variants (block shapes, other forms, kernel variants) but LEAN_VARIANTS, only the rows
+    the targets read."""
     wanted = (lambda method: True) if methods is None else (lambda method: method in methods)  # noqa: E731
     rows = []
     is_cuda = device.is_cuda
@@ -244,7 +254,8 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
             smooth = make_data(np.random.default_rng(7), joints, frames, smooth=True)
             dense = make_data(np.random.default_rng(8), joints, frames, dense=True)
             for method, data, inner, variant in [r for r in variant_rows(is_cuda) if wanted(r[0])
-                                                 and not (lean and (r[3] is not None or r[2] in ("near", "full")))]:
+                                                 and not (lean and r not in LEAN_VARIANTS
+                                                          and (r[3] is not None or r[2] in ("near", "full")))]:
                 k, kt = {"wild": (keys, key_times), "smooth": smooth[:2], "dense": dense[:2]}[data]
                 # the arc form for slerp and bezier also on the accuracy check's sparser frames
                 form = "arc" if method in ("slerp", "bezier") else "auto"
@@ -366,7 +377,8 @@ def main(argv=None) -> int:
     parser.add_argument("--sizes", metavar="JxF,...", help="only these sizes (e.g. 1024x100000)")
     parser.add_argument("--methods", metavar="M,...", help="only these methods' rows (e.g. bezier); peers still run")
     parser.add_argument("--lean", action="store_true",
-                        help="each method's default kernel and the fitted Bezier's rows only, no variants (short runs)")
+                        help="each method's default kernel and the fitted Bezier's rows only, no variants but the "
+                             "fitted-only half on wild keys (short runs)")
     args = parser.parse_args(argv)
     methods = set(args.methods.split(",")) if args.methods else None
     rng = np.random.default_rng(1)

@@ -77,7 +77,7 @@ def main(argv=None) -> int:
     failed |= not (diff <= 1e-5 and err <= 1e-5)
     print(f"bezier, smooth keys (inner levels: {on_gpu._bezier_inner}) cuda-vs-cpu {diff:.3e} rad  "
           f"cuda-vs-float64-ref {err:.3e} rad")
-    # the curve fitted once per segment (smooth keys: one piece; the random keys: two):
+    # the curve fitted once per segment (smooth keys: one piece; the random keys: one or two):
     # CUDA against the CPU's fit
     for name, k in (("smooth", smooth), ("random", keys)):
         fitted = wq.Sampler(k.astype(np.float32), key_times, method="bezier", device="cuda", bezier_evaluation="fitted")
@@ -88,7 +88,8 @@ def main(argv=None) -> int:
         err = float(R.rotation_angle(got, R.sample(k, key_times, sample_times, method="bezier")).max())
         misses, pieces = fitted.fit_misses()
         failed |= not (diff <= 1e-5 and err <= 2e-6)
-        print(f"bezier fitted, {name} keys ({fitted._fit[2]} pieces a segment, {misses}/{pieces} exact) "
+        per_segment = pieces / ((fitted.key_count - 1) * fitted.joint_count)
+        print(f"bezier fitted, {name} keys ({per_segment:.2f} pieces a segment, {misses}/{pieces} exact) "
               f"cuda-vs-cpu {diff:.3e} rad  cuda-vs-float64-ref {err:.3e} rad")
     sampler = wq.Sampler(keys.astype(np.float32), key_times, method="bezier", device="cuda")
     whole = sampler(sample_times)

@@ -46,15 +46,32 @@ def test_fitted_curve_is_continuous_across_keys(rng):
     assert R.rotation_angle(out[:, 1], keys[1:-1]).max() < 1e-6
 
 
-def test_independent_random_keys_fit_in_two_pieces(rng):
-    """Independent random keys (arcs up to 180 degrees 4D, long control legs): fitted in
-    two pieces a segment, which pass their checks, within the exact curve's accuracy."""
+def longest_legs(keys, key_times):
+    """Each segment's longest control leg (4D angle, rad) from the float64 reference handles."""
+    q, a, b = R.bezier_handles(keys, key_times)
+    legs = [(q[:-1], a[:-1]), (a[:-1], b[1:]), (b[1:], q[1:])]
+    return np.max([np.arccos(np.minimum(np.abs(R.dot(x, y)), 1.0)) for x, y in legs], axis=0)
+
+
+def test_independent_random_keys_fit_in_pieces_by_their_legs(rng):
+    """Independent random keys (arcs up to 180 degrees 4D, long control legs): where a
+    thread samples one joint, each segment is fitted in one piece where its control legs
+    are short, else in two halves; they pass their checks, within the exact curve's
+    accuracy. The CPU's frame loop cuts every segment in two."""
     keys = random_unit_quats(rng, (30, 32), np.float32)
     key_times = np.cumsum(rng.uniform(0.5, 1.5, size=30))
     times = np.concatenate([rng.uniform(key_times[0], key_times[-1], 6000), key_times])
-    sampler = wq.Sampler(keys, key_times, method="bezier", bezier_evaluation="fitted", device="cpu")
+    uniform = wq.Sampler(keys, key_times, method="bezier", bezier_evaluation="fitted", device="cpu")
+    assert uniform.fit_misses()[1] == 2 * 29 * 32 and (uniform._fit[2].numpy()[:-1] == 2).all()
+    sampler = wq.Sampler(keys, key_times, method="bezier", bezier_evaluation="fitted", device="cpu", block=(32, 1))
     misses, pieces = sampler.fit_misses()
-    assert pieces == 2 * 29 * 32 and misses <= 0.01 * pieces
+    (one, one_piece_leg), (two, _) = wq.sampling.FIT_PIECES
+    legs = longest_legs(keys, key_times)
+    expected = np.where(legs <= one_piece_leg, one, two)
+    chosen = sampler._fit[2].numpy()[:-1]  # the last key's row is not a segment
+    clear = np.abs(legs - one_piece_leg) > 1e-5  # float32 legs may fall either side of it
+    assert np.array_equal(chosen[clear], expected[clear]) and 0 < (expected == 1).sum() < expected.size
+    assert sampler._fit[3] == two and pieces == chosen.sum() and misses <= 0.01 * pieces
     out = sampler(times)
     ref = R.sample(keys.astype(np.float64), key_times, times, method="bezier")
     assert R.rotation_angle(out, ref).max() < 1e-6
@@ -100,26 +117,34 @@ def test_auto_fits_dense_calls_only(rng, monkeypatch):
     assert np.array_equal(sampler(dense), run(wild, "exact", dense))
     assert sampler._fit is None  # not built for that call
     assert np.array_equal(sampler(denser), run(wild, "fitted", denser))
-    assert sampler._fit[2] == 2
+    assert sampler._fit[3] == 2  # rows a segment: some segments take two pieces
     # with one piece a segment only, those legs mean the fit is not even built
     monkeypatch.setattr(wq.sampling, "FIT_PIECES", ((1, 0.6),))
     sampler = wq.Sampler(wild, key_times, method="bezier", device="cpu")
     assert np.array_equal(sampler(denser), run(wild, "exact", denser))
-    assert sampler._fit is None and sampler._fit_miss_count is None
+    assert sampler._fit is None and sampler._fit_counts is None
     misses, pieces = sampler.fit_misses()  # built on request, and indeed often failing
     assert misses > 0.2 * pieces
     assert sampler(denser).shape == denser.shape + (16, 4) and sampler.fit_misses() == (misses, pieces)
 
 
-def test_fitted_kernels_agree_bit_for_bit(rng):
-    """The frame-by-frame kernel (CPU default) and the segment-by-segment one (CUDA's)."""
+@pytest.mark.parametrize("per_segment", [False, True])
+def test_fitted_kernels_agree_bit_for_bit(rng, per_segment):
+    """The frame-by-frame kernel (CPU default) and the segment-by-segment one (CUDA's), on
+    the same tables: every segment in two pieces (the CPU's) or each in its own; sample
+    times that go back within a segment (from its second piece into its first) too."""
     keys, key_times = smooth_keys(rng, keys=10, joints=40)
-    keys[:, 20:] = random_unit_quats(rng, (10, 20), np.float32)  # two pieces a segment, some failing
-    times = np.sort(rng.uniform(key_times[0] - 1, key_times[-1] + 1, 3000))
+    keys[:, 20:] = random_unit_quats(rng, (10, 20), np.float32)  # one or two pieces a segment, some failing
+    ramp = np.sort(rng.uniform(key_times[0] - 1, key_times[-1] + 1, 1500))
+    times = np.concatenate([ramp, ramp[::-1], rng.uniform(key_times[0], key_times[-1], 500)])  # jumps back too
     samplers = [wq.Sampler(keys, key_times, method="bezier", bezier_evaluation="fitted", device="cpu", block=b,
                            handles="shoemake", handle_fraction=1.0) for b in (None, (32, 1), (7, 3))]
+    for sampler in samplers:
+        sampler._fit_per_segment = per_segment
     runs = [s(times) for s in samplers]
-    assert samplers[0]._fit[2] == 2 and samplers[0].fit_misses()[0] > 0
+    chosen = samplers[0]._fit[2].numpy()[:-1]
+    assert samplers[0]._fit[3] == 2 and samplers[0].fit_misses()[0] > 0
+    assert ((chosen == 1).any() and (chosen == 2).any()) if per_segment else (chosen == 2).all()
     assert np.array_equal(runs[0], runs[1]) and np.array_equal(runs[0], runs[2])
 
 
@@ -149,7 +174,7 @@ def test_the_benchmarks_two_halves_make_the_whole(rng):
     sampler = wq.Sampler(keys, key_times, method="bezier", bezier_evaluation="fitted", device="cpu", block=(32, 1),
                          handles="shoemake", handle_fraction=1.0)
     misses, pieces = sampler.fit_misses()
-    assert 0 < misses < pieces and sampler._fit[2] == 2
+    assert 0 < misses < pieces and sampler._fit[3] == 2
     whole = sampler.sample_device(times).numpy()
     halves = wp.zeros((1500, 40), dtype=wp.quatf, device="cpu")
     for family in ("bezier_fit_fitted", "bezier_fit_exact"):

@@ -247,7 +247,9 @@ def test_kernel_variants_the_benchmark_compares_give_the_same_bits(rng, method, 
     key_times = np.cumsum(rng.uniform(0.5, 2, 12))
     ramp = np.linspace(key_times[0] - 1, key_times[-1] + 1, 300)
     times = np.concatenate([ramp, ramp[::-1], rng.uniform(key_times[0], key_times[-1], 100)])
-    sampler = wq.Sampler(keys, key_times, method=method, device="cpu", block=(16, 1), slerp_form=form, threads=1)
+    exact = dict(bezier_evaluation="exact") if method == "bezier" else {}  # the variants are of the exact curve
+    sampler = wq.Sampler(keys, key_times, method=method, device="cpu", block=(16, 1), slerp_form=form, threads=1,
+                         **exact)
     want = sampler(times)
     sampler._kernel_override = K.sampling_variant(VARIANT_OF[method, form], by_segment=by_segment, store=store)
     np.testing.assert_array_equal(sampler(times), want)

@@ -387,10 +387,11 @@ def max_arc_angle(angle: wp.array2d(dtype=wp.vec3f), out: wp.array(dtype=wp.floa
 
 @wp.kernel
 def count_long_arcs(angle: wp.array2d(dtype=wp.vec3f), threshold: wp.float32, out: wp.array(dtype=wp.int32)):
-    """How many segments have a control leg longer than threshold, into out[0]."""
+    """How many segments (not the last key's row) have a control leg longer than
+    threshold, into out[0]."""
     k, j = wp.tid()
     w = angle[k, j]
-    if wp.max(w[0], wp.max(w[1], w[2])) > threshold:
+    if k < angle.shape[0] - 1 and wp.max(w[0], wp.max(w[1], w[2])) > threshold:
         wp.atomic_add(out, 0, 1)
 
 # ---------------------------------------------------------------- sampling, segment by segment
@@ -541,12 +542,16 @@ sample_bezier_arcs_full_by_segment = _bezier_arcs_by_segment(q_bezier_arcs_full)
 sample_bezier_arcs_short_by_segment = _bezier_arcs_by_segment(q_bezier_arcs_short)
 
 # ---------------------------------------------------------------- Bezier, fitted per segment
-# Once per segment and joint, bezier_fit cuts the segment into `pieces` equal pieces of u
-# (1 or 2: Sampler chooses) and in each evaluates the exact curve at ten points, fits them
-# with a degree-9 polynomial (q_fitted) and checks it against the curve at seven points
-# between them; a sample of a piece whose fit passed is then a Horner evaluation and a
-# normalisation (a fraction of the exact curve's arithmetic). Pieces whose fit did not
-# pass are evaluated exactly. The tables hold a row per piece: row i * pieces + p. float32.
+# Once per segment and joint, bezier_fit cuts the segment into n equal pieces of u and in
+# each evaluates the exact curve at ten points, fits them with a degree-9 polynomial
+# (q_fitted) and checks it against the curve at seven points between them; a sample of a
+# piece whose fit passed is then a Horner evaluation and a normalisation (a fraction of
+# the exact curve's arithmetic). Pieces whose fit did not pass are evaluated exactly. n
+# comes from the segment's longest control leg (the fewest of Sampler's FIT_PIECES that
+# may do) where a thread samples one joint; it is the same for every segment for the frame
+# loop, whose inner loop over joints then has no branch on it. The tables hold `pieces`
+# rows a segment (the most any segment takes), row i * pieces + p for its piece p, and
+# fit_pieces[i, j] its n: a segment of fewer pieces reads only its own rows. float32.
 _fit_matrix = wp.types.matrix(shape=(FIT_TERMS, 4), dtype=wp.float64)
 
 
@@ -557,8 +562,9 @@ def _fit_row(c: _fit_matrix, m: int):
 
 @wp.func
 def fit_piece(s: wp.float64, pieces: int):
-    """For s = u * pieces (u in [0, 1] along the segment): (the piece p holding it, 2p + 1,
-    the s where that piece ends); a sample's x in the piece is s * 2 - (2p + 1)."""
+    """For s = u * pieces (u in [0, 1] along the segment, cut in `pieces`): (the piece p
+    holding it, 2p + 1, the s where that piece ends); a sample's x in the piece is
+    s * 2 - (2p + 1)."""
     p = wp.min(int(s), pieces - 1)
     end = wp.float64(1.0e300)
     if p < pieces - 1:
@@ -568,12 +574,13 @@ def fit_piece(s: wp.float64, pieces: int):
 
 @wp.func
 def next_piece_frame(sample_times: wp.array(dtype=wp.float64), f: int, f_end: int, lo: wp.float64, hi: wp.float64,
-                     scale: wp.float64, end: wp.float64):
+                     scale: wp.float64, begin: wp.float64, end: wp.float64):
     """next_frame within one piece of a segment: (f + 1, its time t, its s = (t - lo) *
-    scale, whether it is a frame of this thread in the piece, that is, s < end too)."""
+    scale, whether it is a frame of this thread in the piece, that is, begin <= s < end
+    too: sample times need not be sorted)."""
     f, t, more = next_frame(sample_times, f, f_end, lo, hi)
     s = (t - lo) * scale
-    return f, t, s, more and s < end
+    return f, t, s, more and s >= begin and s < end
 
 
 @wp.kernel
@@ -581,54 +588,71 @@ def bezier_fit(
     keys: wp.array2d(dtype=wp.quatf), handle_out: wp.array2d(dtype=wp.quatf), handle_in: wp.array2d(dtype=wp.quatf),
     perp: wp.array3d(dtype=wp.quatf), angle: wp.array2d(dtype=wp.vec3f), node_u: wp.array(dtype=wp.float32),
     check_x: wp.array(dtype=wp.float32), from_nodes: wp.array2d(dtype=wp.float64), tolerance: wp.float32,
-    pieces: int, coef: wp.array3d(dtype=wp.quatf), fit_ok: wp.array2d(dtype=wp.int32), misses: wp.array(dtype=wp.int32),
+    piece_counts: wp.array(dtype=wp.int32), piece_legs: wp.array(dtype=wp.float32), pieces: int, uniform: int,
+    coef: wp.array3d(dtype=wp.quatf), fit_ok: wp.array2d(dtype=wp.int32), fit_pieces: wp.array2d(dtype=wp.int32),
+    counts: wp.array(dtype=wp.int32),
 ):
-    """Per segment k and joint j, for each piece p: coef[k * pieces + p, :, j], the monomial
-    coefficients in x of the polynomial through the exact curve at the nodes node_u of the
-    piece (each value in the hemisphere of the one before, across pieces too, so that the
-    fitted curve is continuous), from the node values by the matrix from_nodes (float64);
-    fit_ok[k * pieces + p, j] = 1 where the fit lies within `tolerance` (4D distance,
-    either sign) of the exact curve at every check_x, else 0 and misses[0] counts it. The
-    last key's rows are that key, constant."""
+    """Per segment k and joint j: its n pieces into fit_pieces[k, j], the first of
+    piece_counts whose piece_legs (rad) its longest control leg does not pass (else the
+    last), at most `pieces` (the rows a segment), and `pieces` itself where uniform is 1.
+    Then for each piece p < n: coef[k * pieces + p, :, j], the monomial coefficients in x
+    of the polynomial through the exact curve at the nodes node_u of the piece (each value
+    in the hemisphere of the one before, across pieces too, so that the fitted curve is
+    continuous), from the node values by the matrix from_nodes (float64); fit_ok[k *
+    pieces + p, j] = 1 where the fit lies within `tolerance` (4D distance, either sign) of
+    the exact curve at every check_x, else 0 and counts[0] counts it; counts[1] counts the
+    pieces. The last key is one piece, that key, constant (and not counted)."""
     k, j = wp.tid()
     last = keys.shape[0] - 1
     p0 = keys[k, j]
     if k == last:
-        for p in range(pieces):
-            coef[k * pieces + p, 0, j] = p0
-            for m in range(1, FIT_TERMS):
-                coef[k * pieces + p, m, j] = p0 * 0.0
-            fit_ok[k * pieces + p, j] = 1
+        coef[k * pieces, 0, j] = p0
+        for m in range(1, FIT_TERMS):
+            coef[k * pieces, m, j] = p0 * 0.0
+        fit_ok[k * pieces, j] = 1
+        fit_pieces[k, j] = 1
         return
+    w = angle[k, j]
+    longest = wp.max(w[0], wp.max(w[1], w[2]))
+    n = piece_counts[piece_counts.shape[0] - 1]
+    chosen = bool(False)
+    for e in range(piece_counts.shape[0]):
+        if not chosen and longest <= piece_legs[e]:  # false for NaN: the most pieces
+            n = piece_counts[e]
+            chosen = True
+    n = wp.min(n, pieces)
+    if uniform != 0:
+        n = pieces
+    fit_pieces[k, j] = n
+    wp.atomic_add(counts, 1, n)
     p1 = handle_out[k, j]
     p2 = handle_in[k + 1, j]
     r01 = perp[k, j, 0]
     r12 = perp[k, j, 1]
     r23 = perp[k, j, 2]
-    w = angle[k, j]
-    width = 1.0 / wp.float32(pieces)
+    width = 1.0 / wp.float32(n)
     # Nodes and checks use the exact curve with the inner levels' short-arc branch
     # (q_bezier_arcs): within float rounding of the fallback's q_bezier_arcs_full, and a
     # quarter faster to build on the CPU. The Lobatto nodes include both ends: a piece's
     # first node is the one before it (at the segment's start, its key) and the segment's
     # last is the next key, so neither is evaluated.
     prev = p0
-    for p in range(pieces):
+    for p in range(n):
         start = wp.float32(p) * width
         y = _fit_matrix()
-        for n in range(FIT_TERMS):
+        for i in range(FIT_TERMS):
             q = prev
-            if n == FIT_TERMS - 1 and p == pieces - 1:
+            if i == FIT_TERMS - 1 and p == n - 1:
                 q = q_hemisphere(prev, keys[k + 1, j])
-            elif n > 0:
-                q = q_hemisphere(prev, q_bezier_arcs(p0, p1, p2, r01, r12, r23, w, start + node_u[n] * width))
+            elif i > 0:
+                q = q_hemisphere(prev, q_bezier_arcs(p0, p1, p2, r01, r12, r23, w, start + node_u[i] * width))
             prev = q
-            y[n] = wp.vec4d(wp.float64(q[0]), wp.float64(q[1]), wp.float64(q[2]), wp.float64(q[3]))
+            y[i] = wp.vec4d(wp.float64(q[0]), wp.float64(q[1]), wp.float64(q[2]), wp.float64(q[3]))
         c = _fit_matrix()
         for m in range(FIT_TERMS):
             row_m = wp.vec4d()
-            for n in range(FIT_TERMS):
-                row_m = row_m + from_nodes[m, n] * y[n]
+            for i in range(FIT_TERMS):
+                row_m = row_m + from_nodes[m, i] * y[i]
             c[m] = row_m
         row = k * pieces + p
         for m in range(FIT_TERMS):
@@ -653,18 +677,21 @@ def bezier_fit(
             fit_ok[row, j] = 1
         else:
             fit_ok[row, j] = 0
-            wp.atomic_add(misses, 0, 1)
+            wp.atomic_add(counts, 0, 1)
 
 
-def _bezier_fit_kernel(*, store=store_plain, module=None):
-    """The fitted Bezier's sampling kernel, frame by frame (the CPU's block shape)."""
+def _bezier_fit_kernel(*, store=store_plain, module=None, per_segment=False):
+    """The fitted Bezier's sampling kernel, frame by frame (the CPU's block shape), for
+    tables whose segments are all cut in `pieces` (per_segment False: its inner loop over
+    joints reads no joint's own piece count) or each in its own."""
 
     @wp.kernel(module=module, enable_backward=False)
     def sample_bezier_fit(
         keys: wp.array2d(dtype=wp.quatf), handle_out: wp.array2d(dtype=wp.quatf), handle_in: wp.array2d(dtype=wp.quatf),
         perp: wp.array3d(dtype=wp.quatf), angle: wp.array2d(dtype=wp.vec3f), coef: wp.array3d(dtype=wp.quatf),
-        fit_ok: wp.array2d(dtype=wp.int32), pieces: int, key_times: wp.array(dtype=wp.float64),
-        sample_times: wp.array(dtype=wp.float64), fper: int, jper: int, out: wp.array2d(dtype=wp.quatf),
+        fit_ok: wp.array2d(dtype=wp.int32), fit_pieces: wp.array2d(dtype=wp.int32), pieces: int,
+        key_times: wp.array(dtype=wp.float64), sample_times: wp.array(dtype=wp.float64), fper: int, jper: int,
+        out: wp.array2d(dtype=wp.quatf),
     ):
         g, h = wp.tid()
         last = keys.shape[0] - 1
@@ -674,12 +701,24 @@ def _bezier_fit_kernel(*, store=store_plain, module=None):
             t = sample_times[f]
             i, lo, hi, inv = advance(key_times, t, i, lo, hi, inv)
             i1 = wp.min(i + 1, last)
+            u = wp.float32((t - lo) * inv)
+            # a segment cut in `pieces` (every one where the fit is uniform, the frame loop's
+            # own) needs nothing of the joint's own
             s = (t - lo) * (inv * wp.float64(pieces))
             p, b, end = fit_piece(s, pieces)
-            row = i * pieces + p
-            x = wp.float32(s * wp.float64(2.0) - b)
-            u = wp.float32((t - lo) * inv)
+            row_all = i * pieces + p
+            x_all = wp.float32(s * wp.float64(2.0) - b)
             for j in range(j0, wp.min(j0 + jper, out.shape[1])):
+                row = row_all
+                x = x_all
+                n = pieces
+                if wp.static(per_segment):
+                    n = fit_pieces[i, j]
+                if n != pieces:
+                    s_j = (t - lo) * (inv * wp.float64(n))
+                    p_j, b_j, end_j = fit_piece(s_j, n)
+                    row = i * pieces + p_j
+                    x = wp.float32(s_j * wp.float64(2.0) - b_j)
                 if fit_ok[row, j] != 0:
                     q = q_fitted(coef[row, 0, j], coef[row, 1, j], coef[row, 2, j], coef[row, 3, j],
                                  coef[row, 4, j], coef[row, 5, j], coef[row, 6, j], coef[row, 7, j],
@@ -703,8 +742,9 @@ def _bezier_fit_by_segment(*, store=store_plain, module=None, writes="all", regi
     def sample_bezier_fit_by_segment(
         keys: wp.array2d(dtype=wp.quatf), handle_out: wp.array2d(dtype=wp.quatf), handle_in: wp.array2d(dtype=wp.quatf),
         perp: wp.array3d(dtype=wp.quatf), angle: wp.array2d(dtype=wp.vec3f), coef: wp.array3d(dtype=wp.quatf),
-        fit_ok: wp.array2d(dtype=wp.int32), pieces: int, key_times: wp.array(dtype=wp.float64),
-        sample_times: wp.array(dtype=wp.float64), fper: int, jper: int, out: wp.array2d(dtype=wp.quatf),
+        fit_ok: wp.array2d(dtype=wp.int32), fit_pieces: wp.array2d(dtype=wp.int32), pieces: int,
+        key_times: wp.array(dtype=wp.float64), sample_times: wp.array(dtype=wp.float64), fper: int, jper: int,
+        out: wp.array2d(dtype=wp.quatf),
     ):
         g, j = wp.tid()
         f = g * fper
@@ -713,9 +753,11 @@ def _bezier_fit_by_segment(*, store=store_plain, module=None, writes="all", regi
         while f < f_end:
             t = sample_times[f]
             i, lo, hi, inv = segment_at(key_times, t, i)
-            scale = inv * wp.float64(pieces)
+            n = fit_pieces[i, j]
+            scale = inv * wp.float64(n)
             s = (t - lo) * scale
-            p, b, end = fit_piece(s, pieces)
+            p, b, end = fit_piece(s, n)
+            begin = wp.float64(p)
             row = i * pieces + p
             more = bool(True)
             ok = fit_ok[row, j] != 0
@@ -735,7 +777,7 @@ def _bezier_fit_by_segment(*, store=store_plain, module=None, writes="all", regi
                 while more:
                     store(out, f, j, q_fitted(c0, c1, c2, c3, c4, c5, c6, c7, c8, c9,
                                               wp.float32(s * wp.float64(2.0) - b)))
-                    f, t, s, more = next_piece_frame(sample_times, f, f_end, lo, hi, scale, end)
+                    f, t, s, more = next_piece_frame(sample_times, f, f_end, lo, hi, scale, begin, end)
             elif wp.static(exact_path) and not ok:
                 i1 = wp.min(i + 1, keys.shape[0] - 1)
                 p0 = keys[i, j]
@@ -747,15 +789,16 @@ def _bezier_fit_by_segment(*, store=store_plain, module=None, writes="all", regi
                 w = angle[i, j]
                 while more:
                     store(out, f, j, q_bezier_arcs_full(p0, p1, p2, r01, r12, r23, w, wp.float32((t - lo) * inv)))
-                    f, t, s, more = next_piece_frame(sample_times, f, f_end, lo, hi, scale, end)
+                    f, t, s, more = next_piece_frame(sample_times, f, f_end, lo, hi, scale, begin, end)
             else:  # a piece this kernel does not write
                 while more:
-                    f, t, s, more = next_piece_frame(sample_times, f, f_end, lo, hi, scale, end)
+                    f, t, s, more = next_piece_frame(sample_times, f, f_end, lo, hi, scale, begin, end)
 
     return sample_bezier_fit_by_segment
 
 
 sample_bezier_fit = _bezier_fit_kernel()
+sample_bezier_fit_per_segment = _bezier_fit_kernel(per_segment=True)
 sample_bezier_fit_by_segment = _bezier_fit_by_segment()
 
 #: the kernel families that sampling_variant rebuilds, with their factories

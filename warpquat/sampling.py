@@ -73,11 +73,13 @@ FIT_MAX_MISSES = 0.01
 #: whether "auto" fits on CUDA too (off until the fitted kernel is measured there)
 FIT_AUTO_ON_CUDA = False
 #: the pieces a segment's fit may be cut into, fewest first, each with the control leg
-#: (4D angle, rad) past which a segment's fit in that many pieces may fail: the fit takes
-#: the first where at most FIT_MAX_MISSES of the segments have a longer leg, and "auto"
-#: does not build it where none is so (float64 fits of the benchmark's wild keys: in one
-#: piece 8% fail from legs of 0.6 rad, 92% from 0.9; in two none, up to legs of 4 rad)
-FIT_PIECES = ((1, 0.6), (2, 2.0))
+#: (4D angle, rad) past which a segment's fit in that many pieces may fail: each segment
+#: takes the first its longest leg does not pass (else the last), and "auto" does not
+#: build the fit where more than FIT_MAX_MISSES of the segments pass the last. float64
+#: fits of the benchmark's wild keys: in one piece 8% fail from legs of 0.6 rad, 92% from
+#: 0.9; in two none, up to legs of 4 rad. Its float32 fits (1,024 joints x 1,000 keys) with
+#: one piece up to 0.5 rad: 1.12 pieces a segment, 4 of 1.15 million fail (0.6: 1.08, 153)
+FIT_PIECES = ((1, 0.5), (2, 2.0))
 #: a piece's fit passes where it lies this close (4D distance) to the exact curve at the
 #: checks (0.8e-6 rad of rotation; the exact float32 curve is within 3.7e-7 rad of float64)
 FIT_TOLERANCE = 4.0e-7
@@ -215,16 +217,19 @@ class Sampler:
         segment-by-segment kernels (BENCHMARKS.md has the measurements).
     bezier_evaluation : {"auto", "exact", "fitted"}, keyword-only
         How bezier evaluates its curve (float32). "exact": de Casteljau's six SLERPs at
-        every sample. "fitted": once per segment and joint, in one piece or, where the
-        control legs are long (over 0.6 rad), two halves, the exact curve at ten
-        Chebyshev-Lobatto points of the piece is fitted by a degree-9 polynomial, checked
-        against the curve at seven points between them; where the fit is within 1e-6 rad
-        there, a sample is the normalised polynomial (a fraction of the arithmetic),
-        elsewhere exact. Smooth animation passes everywhere in one piece; keys tens of
-        degrees apart, even independent random keys, nearly everywhere in two.
+        every sample. "fitted": once per segment and joint, in one piece or in two halves,
+        the exact curve at ten Chebyshev-Lobatto points of the piece is fitted by a
+        degree-9 polynomial, checked against the curve at seven points between them; where
+        the fit is within 1e-6 rad there, a sample is the normalised polynomial (a fraction
+        of the arithmetic), elsewhere exact. Halves where a segment's control legs are long
+        (over 0.5 rad): for that segment alone where a thread samples one joint (blocks of
+        one joint, CUDA's), for every segment where a thread writes many joints (the CPU's)
+        and more than 1% of the segments have such legs. Smooth animation passes everywhere
+        in one piece; keys tens of degrees apart, even independent random keys, nearly
+        everywhere in one or two.
         "auto" (default): on the CPU, "fitted" for calls of at least 32 frames per key and
-        piece when at most 1% of the pieces fail their check, else "exact"; "exact" on CUDA
-        (see FIT_AUTO_ON_CUDA and BENCHMARKS.md); "exact" on float64 and where
+        piece (on average) when at most 1% of the pieces fail their check, else "exact";
+        "exact" on CUDA (see FIT_AUTO_ON_CUDA and BENCHMARKS.md); "exact" on float64 and where
         slerp_form asks for the polynomial or trigonometric SLERP (the fit is built on the
         arc form, which also evaluates the segments whose check failed).
     check_keys : bool, keyword-only
@@ -322,32 +327,39 @@ class Sampler:
         if method == "bezier":
             self.handles = self._bezier_handles(handles, float(handle_fraction))
         self._arcs = None
-        self._fit = None  # (coefficients, fit_ok, pieces) while built and in use
-        self._fit_pieces = None  # pieces a segment (0: none will do), once chosen
-        self._fit_miss_count = None  # pieces whose fit failed, once it was built
+        self._fit = None  # (coefficients, fit_ok, pieces of each segment, rows a segment) while in use
+        # each segment in its own pieces where a thread samples one joint, else all in as many
+        self._fit_per_segment = self.block[1] == 1
+        self._fit_plan = None  # (rows a segment, pieces in all) or () where none will do, once planned
+        self._fit_counts = None  # (pieces whose fit failed, pieces), once it was built
         self._fit_chosen = None  # "auto"'s decision, once made
 
     def _fit_tables(self):
         """Per piece of a segment and joint, the fitted Bezier's coefficients and whether
-        its check passed (K.bezier_fit), and the pieces a segment; built on first use with
-        the arc tables it needs, in the fewest pieces that may do (else the most)."""
+        its check passed, each segment's pieces and the rows a segment the tables hold
+        (K.bezier_fit); built on first use with the arc tables it needs."""
         if self._fit is None:
-            pieces = self._fit_built_pieces()
+            layout = self._fit_layout()
+            rows = layout[0] if layout else FIT_PIECES[-1][0]
             arcs = self._arc_tables()
             shape, d = self._keys.shape, self.device
-            coef = wp.empty((shape[0] * pieces, FIT_TERMS, shape[1]), dtype=wp.quatf, device=d)
-            fit_ok = wp.empty((shape[0] * pieces, shape[1]), dtype=wp.int32, device=d)
-            # CPU: over slices of joints from the thread pool, each with a counter of its own
+            coef = wp.empty((shape[0] * rows, FIT_TERMS, shape[1]), dtype=wp.quatf, device=d)
+            fit_ok = wp.empty((shape[0] * rows, shape[1]), dtype=wp.int32, device=d)
+            fit_pieces = wp.empty(shape, dtype=wp.int32, device=d)
+            # CPU: over slices of joints from the thread pool, each with counters of its own
             parts = max(1, min(self.threads, self._keys.size * 16 // _MIN_SAMPLES_PER_THREAD, shape[1]))
-            misses = wp.zeros(parts, dtype=wp.int32, device=d)
-            constants = [wp.array(a, device=d) for a in _fit_constants()] + [wp.float32(FIT_TOLERANCE), pieces]
+            counts = wp.zeros(2 * parts, dtype=wp.int32, device=d)  # per part: misses, pieces
+            constants = [wp.array(a, device=d) for a in _fit_constants()] + [
+                wp.float32(FIT_TOLERANCE), wp.array([n for n, _ in FIT_PIECES], dtype=wp.int32, device=d),
+                wp.array([leg for _, leg in FIT_PIECES], dtype=wp.float32, device=d), rows,
+                0 if self._fit_per_segment else 1]
 
             def fit(part: int, first: int, stop: int) -> None:
                 """Joints first..stop-1 (every table is per key, then joint)."""
                 columns = [table[:, first:stop] for table in arcs]
                 wp.launch(K.bezier_fit, dim=(shape[0], stop - first), device=d,
                           inputs=columns + constants + [coef[:, :, first:stop], fit_ok[:, first:stop],
-                                                        misses[part : part + 1]])
+                                                        fit_pieces[:, first:stop], counts[2 * part : 2 * part + 2]])
 
             if self._keys.size:
                 bounds = np.linspace(0, shape[1], parts + 1).astype(int)
@@ -358,8 +370,9 @@ class Sampler:
                             for p, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:]))]
                     for job in jobs:
                         job.result()
-            self._fit = (coef, fit_ok, pieces)
-            self._fit_miss_count = int(misses.numpy().sum())
+            self._fit = (coef, fit_ok, fit_pieces, rows)
+            misses, pieces = counts.numpy().reshape(parts, 2).sum(axis=0)  # over segments, not the last key
+            self._fit_counts = (int(misses), int(pieces))
         return self._fit
 
     def fit_misses(self) -> tuple[int, int]:
@@ -367,20 +380,28 @@ class Sampler:
         builds the fit (method "bezier", float32) if it is not built yet."""
         if self.method != "bezier" or self.dtype != np.float32:
             raise ValueError("the fitted curve exists for float32 method='bezier' only")
-        if self._fit_miss_count is None:
+        if self._fit_counts is None:
             self._fit_tables()
-        return self._fit_miss_count, max(self.key_count - 1, 0) * self.joint_count * self._fit_built_pieces()
+        return self._fit_counts
 
-    def _fit_built_pieces(self) -> int:
-        """The pieces a segment the fit is built in: the fewest that may do, else the most."""
-        return self._fit_piece_count() or FIT_PIECES[-1][0]
-
-    def _fit_piece_count(self) -> int | None:
-        """The fewest pieces of FIT_PIECES whose long legs are few enough, None where none."""
-        if self._fit_pieces is None:
-            limit = FIT_MAX_MISSES * (self.key_count - 1) * self.joint_count
-            self._fit_pieces = next((p for p, leg in FIT_PIECES if self._long_arcs(leg) <= limit), 0)
-        return self._fit_pieces or None
+    def _fit_layout(self) -> tuple[int, int] | None:
+        """(rows a segment, pieces over every segment and joint) of the fit, from the
+        control legs and FIT_PIECES before it is built. The rows are the fewest pieces of
+        FIT_PIECES whose leg at most FIT_MAX_MISSES of the segments pass (the rest are cut
+        in that many pieces too, and may fail their check); None where none is so. Each
+        segment takes as few of them as its legs allow where _fit_per_segment, else all."""
+        if self._fit_plan is None:
+            segments = max(self.key_count - 1, 0) * self.joint_count
+            longer = [self._long_arcs(leg) for _, leg in FIT_PIECES]  # segments past each leg
+            counts = [n for n, _ in FIT_PIECES]
+            rows = next((n for n, c in zip(counts, longer) if c <= FIT_MAX_MISSES * segments), None)
+            if rows is None:
+                self._fit_plan = ()
+            else:
+                within = [segments - longer[0]] + [a - b for a, b in zip(longer, longer[1:])]
+                pieces = sum(min(n, rows) * m for n, m in zip(counts, within)) + min(counts[-1], rows) * longer[-1]
+                self._fit_plan = (rows, pieces if self._fit_per_segment else rows * segments)
+        return self._fit_plan or None
 
     def _long_arcs(self, threshold: float) -> int:
         """Segments with a control leg longer than threshold (4D angle, rad)."""
@@ -397,9 +418,10 @@ class Sampler:
         if self.bezier_evaluation != "auto" or self.key_count < 2 or (self.device.is_cuda and not FIT_AUTO_ON_CUDA):
             return False
         # where too many legs are long the fit is not even built; else built and counted
-        pieces = self._fit_piece_count()
-        if pieces is None or total_frames < FIT_DENSITY * pieces * self.key_count:
-            return False
+        layout = self._fit_layout()
+        segments = (self.key_count - 1) * self.joint_count
+        if layout is None or total_frames * segments < FIT_DENSITY * layout[1] * self.key_count:
+            return False  # fewer than FIT_DENSITY frames a piece on average
         if self._fit_chosen is None:
             misses, pieces = self.fit_misses()
             self._fit_chosen = misses <= FIT_MAX_MISSES * pieces
@@ -522,7 +544,8 @@ class Sampler:
         if self.method == "held":
             kernel, data = _SAMPLE_KERNELS[("held", False, single)], [self._keys]
         elif fit is not None:
-            kernel = K.sample_bezier_fit_by_segment if single else K.sample_bezier_fit
+            kernel = (K.sample_bezier_fit_by_segment if single else
+                      K.sample_bezier_fit_per_segment if self._fit_per_segment else K.sample_bezier_fit)
             data = list(arcs) + list(fit)
         elif arcs is not None:
             inner = self._bezier_inner if self.method == "bezier" else None
