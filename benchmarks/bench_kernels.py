@@ -142,14 +142,18 @@ def variant_rows(is_cuda: bool):
         rows += [("bezier", "dense", "fitted", dict(seg, family="bezier_fit_exact"))]
         rows += [("bezier", "smooth", "fitted", dict(block=b)) for b in ((32, 1), (128, 1))]
         # a register cap (more warps an SM; the exact path may spill)
-        rows += [("bezier", "smooth", "fitted", dict(seg, family="bezier_fit", registers=r)) for r in (64, 80)]
+        rows += [("bezier", data, "fitted", dict(seg, family="bezier_fit", registers=r))
+                 for data in ("wild", "smooth") for r in (64, 80)]
         rows += [("bezier", "wild", "full", dict(seg, registers=r)) for r in (80, 64)]
     return rows
 
 
-#: variant rows that --lean keeps: the fitted Bezier's fitted-only half on the wild keys,
-#: which says whether a launch of its own (fewer registers) would beat the combined kernel
-LEAN_VARIANTS = [("bezier", "wild", "fitted", dict(by_segment=True, family="bezier_fit_fitted"))]
+#: variant rows that --lean keeps: the fitted Bezier on the wild keys as its fitted-only
+#: half and capped at 80 registers, which say whether a launch of its own or more warps an
+#: SM (benchmarks/sass_report.py: 115 registers a thread, 80 with no spill in the fitted
+#: loop) would beat the combined kernel
+LEAN_VARIANTS = [("bezier", "wild", "fitted", dict(by_segment=True, family="bezier_fit_fitted")),
+                 ("bezier", "wild", "fitted", dict(by_segment=True, family="bezier_fit", registers=80))]
 
 
 def fit_label(sampler) -> str:
