@@ -5,9 +5,12 @@
 # --bezier: the same, the Bezier's rows only; --lean: each method's default kernel and
 # the fitted Bezier's rows, without the variants (what the targets read).
 # --diag: then benchmarks/gpu_diag.sh (also a call of its own on the warm machine).
+# Carry .gpu/cache too where benchmarks/gpu_cache.sh made it: less compiling on device time.
 set -u
 cp .gpu/b/* /tmp/wp/ && mkdir -p /tmp/site && cat /tmp/wp/part_* | xz -d -T0 | tar -C /tmp/site -xf - || exit 1
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
+# kernels built beforehand on the development machine (benchmarks/gpu_cache.sh), if carried
+if [ -d .gpu/cache ]; then export WARP_CACHE_PATH=$PWD/.gpu/cache; fi
 out=${OUT:-/tmp/out}
 mkdir -p "$out"
 bench=(--repeats 5 --stream 10000x1000000)

@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# Before a GPU session, on this machine (no GPU needed): fill .gpu/cache with what the
+# session's Warp (the carried pack, unpacked to /tmp/warp-pack) would otherwise compile
+# there, on device time: the CPU build of warpquat's kernels (cuda_check compares with it)
+# and sm_90 cubins (H100, H200) of the CUDA modules the lean benchmark loads. Carry
+# .gpu/cache with .gpu/a; gpu_session.sh uses it when it is there. A stale entry is
+# harmless: Warp finds modules by the hash of their source and compiles what it lacks.
+set -eu
+pack=/tmp/warp-pack
+if [ ! -d $pack/warp ]; then
+    mkdir -p $pack && cat .gpu/a/part_* .gpu/b/part_* | xz -d -T0 | tar -C $pack -xf -
+fi
+rm -rf .gpu/cache
+WARP_CACHE_PATH=$PWD/.gpu/cache PYTHONPATH=$pack:$PWD python3 - <<'PY'
+import sys
+import warp as wp
+wp.config.quiet = True
+wp.init()
+sys.path.insert(0, "benchmarks")
+import peers
+from warpquat import _kernels as K
+wp.load_module(K, device="cpu")
+for module in [K, peers] + [K.sampling_variant(f, registers=r).module
+                            for f, r in (("bezier_fit_fitted", None), ("bezier_fit", 80))]:
+    wp.compile_aot_module(module, arch=90, use_ptx=False)
+print(f"warp {wp.config.version}: cache in .gpu/cache")
+PY
+du -sh .gpu/cache
