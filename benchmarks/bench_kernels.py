@@ -296,39 +296,38 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
                     continue
                 add(label, method, "float32", seconds, err)
                 del out
-        if wanted("bezier") and ((joints, frames) == extra_at or (not is_cuda and (joints, frames) == CPU_SIZES[-1])):
-            densify_rows(device, joints, frames, repeats, add, sync, min_seconds)
         if dtype == np.float32 and is_cuda:
             # the hardware's own write: cudaMemset of the same output (what no kernel beats)
             out = wp.empty((frames, joints), dtype=wp.quatf, device=device)
             add("memset (write ceiling)", "held", "float32", median_time(out.zero_, sync, repeats, min_seconds=min_seconds), None)
             del out
-        if not with_peers:
-            continue
-        peer_list = [("wp.quat_slerp kernel", peers.warp_builtin_slerp)]
-        try:
-            import torch  # noqa: F401
-            peer_list.append(("torch vectorised", peers.torch_slerp))
-        except ImportError:
-            log("  (torch not importable: PyTorch peer skipped)")
-        if not is_cuda:
-            peer_list += list(peers.CPU_PEERS.items())
-        for name, make in peer_list:
-            # slow CPU peers run on a slice of the frames; rates are per sample
-            sub = sample_times
-            if name in ("scipy Slerp", "USD Attribute.Get", "numpy (vectorised, f64)", "numpy-quaternion", "torch vectorised") and not is_cuda:
-                sub = sample_times[: max(1, min(frames, 2_000_000 // joints))]
+        if with_peers:  # before the densify rows: a run cut short still has the peers' ratios
+            peer_list = [("wp.quat_slerp kernel", peers.warp_builtin_slerp)]
             try:
-                run, fetch = make(keys, key_times, sub, device)
-            except ImportError as exc:
-                log(f"  ({name} skipped: {exc})")
-                continue
-            seconds = median_time(run, sync, repeats if name not in ("scipy Slerp", "USD Attribute.Get") else 1,
-                                  min_seconds=min_seconds)
-            got = fetch()[:: max(1, sub.size // 2048), :256]
-            ref = R.sample(keys[:, :256].astype(np.float64), key_times, sub[:: max(1, sub.size // 2048)], method="slerp")
-            err = float(R.rotation_angle(got, ref).max())
-            add(name, "slerp", "float32", seconds * samples / (joints * sub.size), err)
+                import torch  # noqa: F401
+                peer_list.append(("torch vectorised", peers.torch_slerp))
+            except ImportError:
+                log("  (torch not importable: PyTorch peer skipped)")
+            if not is_cuda:
+                peer_list += list(peers.CPU_PEERS.items())
+            for name, make in peer_list:
+                # slow CPU peers run on a slice of the frames; rates are per sample
+                sub = sample_times
+                if name in ("scipy Slerp", "USD Attribute.Get", "numpy (vectorised, f64)", "numpy-quaternion", "torch vectorised") and not is_cuda:
+                    sub = sample_times[: max(1, min(frames, 2_000_000 // joints))]
+                try:
+                    run, fetch = make(keys, key_times, sub, device)
+                except ImportError as exc:
+                    log(f"  ({name} skipped: {exc})")
+                    continue
+                seconds = median_time(run, sync, repeats if name not in ("scipy Slerp", "USD Attribute.Get") else 1,
+                                      min_seconds=min_seconds)
+                got = fetch()[:: max(1, sub.size // 2048), :256]
+                ref = R.sample(keys[:, :256].astype(np.float64), key_times, sub[:: max(1, sub.size // 2048)], method="slerp")
+                err = float(R.rotation_angle(got, ref).max())
+                add(name, "slerp", "float32", seconds * samples / (joints * sub.size), err)
+        if wanted("bezier") and ((joints, frames) == extra_at or (not is_cuda and (joints, frames) == CPU_SIZES[-1])):
+            densify_rows(device, joints, frames, repeats, add, sync, min_seconds)
     return rows, dict(device=device.alias, card=device.name, copy_bytes_per_s=bw, floor_samples_per_s=floor)
 
 

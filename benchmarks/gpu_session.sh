@@ -4,6 +4,8 @@
 # --quick (little device time left): the benchmark at the main size only;
 # --bezier: the same, the Bezier's rows only; --lean: each method's default kernel and
 # the fitted Bezier's rows, without the variants (what the targets read).
+# --decide (the least device time): the Bezier's lean rows and the peers first, then the
+# CUDA check, so that a run cut short by the device budget still has the deciding rows.
 # --diag: then benchmarks/gpu_diag.sh (also a call of its own on the warm machine).
 # Carry .gpu/cache too where benchmarks/gpu_cache.sh made it: less compiling on device time.
 set -u
@@ -15,20 +17,24 @@ out=${OUT:-/tmp/out}
 mkdir -p "$out"
 bench=(--repeats 5 --stream 10000x1000000)
 diag=0
+check_first=1
 for arg in "$@"; do
     case $arg in
         --quick) bench=(--repeats 3 --sizes 1024x100000) ;;
         --bezier) bench=(--repeats 3 --sizes 1024x100000 --methods bezier) ;;
         --lean) bench=(--repeats 3 --sizes 1024x100000 --lean) ;;
+        --decide) bench=(--repeats 3 --sizes 1024x100000 --lean --methods bezier); check_first=0 ;;
         --diag) diag=1 ;;
     esac
 done
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader | tee "$out/gpu.txt"
 date -u | tee -a "$out/gpu.txt"
 python3 -c "import torch; print('torch', torch.__version__)" 2>&1 | tee -a "$out/gpu.txt"
-timeout 90 python3 benchmarks/cuda_check.py 2>&1 | tee "$out/cuda_check.txt"
+check() { timeout 90 python3 benchmarks/cuda_check.py 2>&1 | tee "$out/cuda_check.txt"; }
+if [ $check_first = 1 ]; then check; fi
 timeout 480 python3 benchmarks/bench_kernels.py --device cuda "${bench[@]}" --json "$out/gpu.json" \
     2>&1 | tee "$out/bench_gpu.txt"
+if [ $check_first = 0 ]; then check; fi
 if [ $diag = 1 ]; then
     bash benchmarks/gpu_diag.sh
 fi
