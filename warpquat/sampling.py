@@ -70,7 +70,9 @@ FIT_DENSITY = 32
 #: ... and the most pieces (fraction) whose fit may fail for "auto" to use it: those are
 #: evaluated exactly, and on CUDA a warp with one of them pays for both
 FIT_MAX_MISSES = 0.01
-#: whether "auto" fits on CUDA too (off until the fitted kernel is measured there)
+#: whether "auto" fits on CUDA too. Off: on an H200 (BENCHMARKS.md, run 10) the fitted
+#: curve samples 1.7-2.1x as fast as the exact one, but its build costs as much as 100-170
+#: exact samples a segment, so one call pays for it only from about 200-400 frames a key
 FIT_AUTO_ON_CUDA = False
 #: the pieces a segment's fit may be cut into, fewest first, each with the control leg
 #: (4D angle, rad) past which a segment's fit in that many pieces may fail: each segment
@@ -229,7 +231,8 @@ class Sampler:
         everywhere in one or two.
         "auto" (default): on the CPU, "fitted" for calls of at least 32 frames per key and
         piece (on average) when at most 1% of the pieces fail their check, else "exact";
-        "exact" on CUDA (see FIT_AUTO_ON_CUDA and BENCHMARKS.md); "exact" on float64 and where
+        "exact" on CUDA, where the fit's build is dear (FIT_AUTO_ON_CUDA: ask for "fitted"
+        for a sampler called more than a few times); "exact" on float64 and where
         slerp_form asks for the polynomial or trigonometric SLERP (the fit is built on the
         arc form, which also evaluates the segments whose check failed).
     check_keys : bool, keyword-only
