@@ -139,6 +139,7 @@ def variant_rows(is_cuda: bool):
         # fitted-only kernel needs no exact path's registers: 80 a thread against 112, Warp
         # 1.19.0 for sm_90); --lean keeps the wild keys' one (LEAN_VARIANTS)
         rows += [("bezier", data, "fitted", dict(seg, family="bezier_fit_fitted")) for data in ("wild", "smooth", "dense")]
+        rows += [("bezier", data, "fitted", dict(seg, family="bezier_fit_eager")) for data in ("wild", "smooth")]
         rows += [("bezier", "dense", "fitted", dict(seg, family="bezier_fit_exact"))]
         rows += [("bezier", "smooth", "fitted", dict(block=b)) for b in ((32, 1), (128, 1))]
         # a register cap (more warps an SM; the exact path may spill)
@@ -148,12 +149,19 @@ def variant_rows(is_cuda: bool):
     return rows
 
 
+#: the fitted Bezier's kernel variants: their labels, and those that write half the output
+FIT_FAMILY_LABELS = {"bezier_fit_fitted": " fitted-only", "bezier_fit_exact": " exact-only",
+                     "bezier_fit_eager": " eager"}
+HALVES = ("bezier_fit_fitted", "bezier_fit_exact")
 #: variant rows that --lean keeps: the fitted Bezier on the wild keys as its fitted-only
 #: half and capped at 80 registers, which say whether a launch of its own or more warps an
 #: SM (benchmarks/sass_report.py: 115 registers a thread, 80 with no spill in the fitted
-#: loop) would beat the combined kernel
+#: loop) would beat the combined kernel (run 10: the half did, by 14%; the cap did not);
+#: and with its coefficients loaded eagerly (a memory round trip fewer a piece)
 LEAN_VARIANTS = [("bezier", "wild", "fitted", dict(by_segment=True, family="bezier_fit_fitted")),
-                 ("bezier", "wild", "fitted", dict(by_segment=True, family="bezier_fit", registers=80))]
+                 ("bezier", "wild", "fitted", dict(by_segment=True, family="bezier_fit", registers=80)),
+                 ("bezier", "wild", "fitted", dict(by_segment=True, family="bezier_fit_eager")),
+                 ("bezier", "smooth", "fitted", dict(by_segment=True, family="bezier_fit_eager"))]
 
 
 def fit_label(sampler) -> str:
@@ -280,7 +288,7 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
                     label += (" seg" if options["by_segment"] else " frames") + \
                         (" v16" if options.get("store") == "vector" else "") + \
                         (f" {options['registers']} regs" if options.get("registers") else "") + \
-                        {"bezier_fit_fitted": " fitted-only", "bezier_fit_exact": " exact-only"}.get(family, "")
+                        FIT_FAMILY_LABELS.get(family, "")
                 if inner == "fitted":
                     label += fit_label(sampler)
                 label += "" if data == "wild" else f", {data}"
@@ -289,7 +297,7 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
                         sampler._kernel_override = wq._kernels.sampling_variant(family, **options)
                     out = wp.empty((frames, joints), dtype=wp.quatf, device=device)
                     seconds = median_time(lambda: sampler.sample_device(st, out), sync, repeats, min_seconds=min_seconds)
-                    err = None if variant is not None and family.startswith("bezier_fit_") else (  # a half writes half
+                    err = None if variant is not None and family in HALVES else (  # a half writes half
                         accuracy(sampler, k, kt, sample_times, method, np.float32) if method != "held" else 0.0)
                 except Exception as exc:  # a variant that does not build is reported, not fatal
                     log(f"  {label} {method}: failed: {type(exc).__name__}: {exc}")

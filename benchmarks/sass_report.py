@@ -47,7 +47,7 @@ def report(cuobjdump: str, cubin: Path, name: str) -> str:
     writing = [(n, mix) for n, mix in loops(sass) if mix["STG"]]
     n, mix = min(writing, key=lambda loop: loop[0]) if writing else (0, collections.Counter())
     top = ", ".join(f"{op} {c}" for op, c in mix.most_common(6))
-    top += f"; local loads/stores in it: {mix['LDL'] + mix['STL']}"
+    top += f"; global loads {mix['LDG']}, local loads/stores {mix['LDL'] + mix['STL']} in it"
     spill = int(found.group(2)) + int(found.group(3))  # stack frame and local memory, bytes
     return f"{found.group(1):>4} {spill:>5} {n:>6}   {top}"
 
@@ -72,6 +72,7 @@ def main(argv=None) -> int:
             ("bezier exact (arc, 4-term inner)", K.sample_bezier_arcs_short_by_segment),
             ("bezier fitted", K.sample_bezier_fit_by_segment),
             ("bezier fitted, fitted-only half", K.sampling_variant("bezier_fit_fitted")),
+            ("bezier fitted, eager coefficients", K.sampling_variant("bezier_fit_eager")),
             ("bezier fitted, 80 registers", K.sampling_variant("bezier_fit", registers=80))]
     print(f"warp {wp.config.version}, sm_{args.arch}; loop: the instructions of the loop that writes a sample")
     print(f"{'kernel':34s} {'regs':>4} {'spill':>5} {'loop':>6}   mix")

@@ -161,7 +161,8 @@ def test_fitted_is_float32_only_and_checked():
 
 def test_the_benchmarks_two_halves_make_the_whole(rng):
     """sampling_variant's fitted-only and exact-only kernels (a split into two launches)
-    together write exactly what the one fitted kernel writes."""
+    together write exactly what the one fitted kernel writes; so does the one that loads
+    the coefficients eagerly."""
     import warp as wp
 
     from warpquat import _kernels as K
@@ -181,6 +182,8 @@ def test_the_benchmarks_two_halves_make_the_whole(rng):
         sampler._kernel_override = K.sampling_variant(family)
         sampler.sample_device(times, halves)
     assert np.array_equal(halves.numpy(), whole)
+    sampler._kernel_override = K.sampling_variant("bezier_fit_eager")
+    assert np.array_equal(sampler.sample_device(times).numpy(), whole)
 
 
 def test_fit_built_over_threads_equals_one_thread(rng):

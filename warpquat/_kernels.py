@@ -731,11 +731,21 @@ def _bezier_fit_kernel(*, store=store_plain, module=None, per_segment=False):
     return sample_bezier_fit
 
 
-def _bezier_fit_by_segment(*, store=store_plain, module=None, writes="all", registers=None):
+@wp.func
+def fit_coefficients(coef: wp.array3d(dtype=wp.quatf), row: int, j: int):
+    """A piece's ten coefficients, loaded here (a tuple assignment of the array elements
+    themselves would leave Warp's loads where they are used: every frame of a loop)."""
+    return (coef[row, 0, j], coef[row, 1, j], coef[row, 2, j], coef[row, 3, j], coef[row, 4, j],
+            coef[row, 5, j], coef[row, 6, j], coef[row, 7, j], coef[row, 8, j], coef[row, 9, j])
+
+
+def _bezier_fit_by_segment(*, store=store_plain, module=None, writes="all", registers=None, eager=False):
     """The fitted Bezier's sampling kernel, segment by segment (threads of one joint), a
     piece of a segment at a time. writes "fitted" or "exact" makes a kernel that writes
     only the pieces whose fit passed or only those whose fit failed (the benchmark's split
-    into two launches, each with the registers of its own path)."""
+    into two launches, each with the registers of its own path). eager: a piece's
+    coefficients are loaded before its fit_ok is known, in parallel with it (one round trip
+    to memory fewer at each piece's start; the benchmark's variant)."""
     fitted_path, exact_path = writes != "exact", writes != "fitted"
 
     @wp.kernel(module=module, enable_backward=False, cuda_max_registers=registers)
@@ -760,20 +770,12 @@ def _bezier_fit_by_segment(*, store=store_plain, module=None, writes="all", regi
             begin = wp.float64(p)
             row = i * pieces + p
             more = bool(True)
+            if wp.static(eager and fitted_path):
+                c0, c1, c2, c3, c4, c5, c6, c7, c8, c9 = fit_coefficients(coef, row, j)
             ok = fit_ok[row, j] != 0
             if wp.static(fitted_path) and ok:
-                # one assignment a line: Warp loads a tuple assignment's array elements where
-                # they are used, which in the loop below would be every frame
-                c0 = coef[row, 0, j]
-                c1 = coef[row, 1, j]
-                c2 = coef[row, 2, j]
-                c3 = coef[row, 3, j]
-                c4 = coef[row, 4, j]
-                c5 = coef[row, 5, j]
-                c6 = coef[row, 6, j]
-                c7 = coef[row, 7, j]
-                c8 = coef[row, 8, j]
-                c9 = coef[row, 9, j]
+                if wp.static(not eager):
+                    c0, c1, c2, c3, c4, c5, c6, c7, c8, c9 = fit_coefficients(coef, row, j)
                 while more:
                     store(out, f, j, q_fitted(c0, c1, c2, c3, c4, c5, c6, c7, c8, c9,
                                               wp.float32(s * wp.float64(2.0) - b)))
@@ -821,6 +823,7 @@ _BY_SEGMENT = {
     "bezier_fit": lambda **o: _bezier_fit_by_segment(**o),
     "bezier_fit_fitted": lambda **o: _bezier_fit_by_segment(writes="fitted", **o),
     "bezier_fit_exact": lambda **o: _bezier_fit_by_segment(writes="exact", **o),
+    "bezier_fit_eager": lambda **o: _bezier_fit_by_segment(eager=True, **o),
 }
 
 
