@@ -139,7 +139,8 @@ def variant_rows(is_cuda: bool):
         # fitted-only kernel needs no exact path's registers: 80 a thread against 112, Warp
         # 1.19.0 for sm_90); --lean keeps the wild keys' one (LEAN_VARIANTS)
         rows += [("bezier", data, "fitted", dict(seg, family="bezier_fit_fitted")) for data in ("wild", "smooth", "dense")]
-        rows += [("bezier", data, "fitted", dict(seg, family="bezier_fit_eager")) for data in ("wild", "smooth")]
+        rows += [("bezier", data, "fitted", dict(seg, family=f)) for f in ("bezier_fit_eager", "bezier_fit_pairs")
+                 for data in ("wild", "smooth")]
         rows += [("bezier", "dense", "fitted", dict(seg, family="bezier_fit_exact"))]
         rows += [("bezier", "smooth", "fitted", dict(block=b)) for b in ((32, 1), (128, 1))]
         # a register cap (more warps an SM; the exact path may spill)
@@ -151,17 +152,20 @@ def variant_rows(is_cuda: bool):
 
 #: the fitted Bezier's kernel variants: their labels, and those that write half the output
 FIT_FAMILY_LABELS = {"bezier_fit_fitted": " fitted-only", "bezier_fit_exact": " exact-only",
-                     "bezier_fit_eager": " eager"}
+                     "bezier_fit_eager": " eager", "bezier_fit_pairs": " pairs"}
 HALVES = ("bezier_fit_fitted", "bezier_fit_exact")
 #: variant rows that --lean keeps: the fitted Bezier on the wild keys as its fitted-only
 #: half and capped at 80 registers, which say whether a launch of its own or more warps an
 #: SM (benchmarks/sass_report.py: 115 registers a thread, 80 with no spill in the fitted
 #: loop) would beat the combined kernel (run 10: the half did, by 14%; the cap did not);
-#: and with its coefficients loaded eagerly (a memory round trip fewer a piece)
+#: and with its coefficients loaded eagerly (a memory round trip fewer a piece) or two
+#: frames an iteration (two Horner chains in flight)
 LEAN_VARIANTS = [("bezier", "wild", "fitted", dict(by_segment=True, family="bezier_fit_fitted")),
                  ("bezier", "wild", "fitted", dict(by_segment=True, family="bezier_fit", registers=80)),
                  ("bezier", "wild", "fitted", dict(by_segment=True, family="bezier_fit_eager")),
-                 ("bezier", "smooth", "fitted", dict(by_segment=True, family="bezier_fit_eager"))]
+                 ("bezier", "smooth", "fitted", dict(by_segment=True, family="bezier_fit_eager")),
+                 ("bezier", "wild", "fitted", dict(by_segment=True, family="bezier_fit_pairs")),
+                 ("bezier", "smooth", "fitted", dict(by_segment=True, family="bezier_fit_pairs"))]
 
 
 def fit_label(sampler) -> str:

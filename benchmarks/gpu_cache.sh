@@ -20,7 +20,8 @@ sys.path.insert(0, "benchmarks")
 import peers
 from warpquat import _kernels as K
 wp.load_module(K, device="cpu")
-variants = (("bezier_fit_fitted", None), ("bezier_fit", 80), ("bezier_fit_eager", None))  # --lean's
+variants = (("bezier_fit_fitted", None), ("bezier_fit", 80), ("bezier_fit_eager", None),  # --lean's
+            ("bezier_fit_pairs", None))
 for module in [K, peers] + [K.sampling_variant(f, registers=r).module for f, r in variants]:
     wp.compile_aot_module(module, arch=90, use_ptx=False)
 print(f"warp {wp.config.version}: cache in .gpu/cache")

@@ -73,6 +73,7 @@ def main(argv=None) -> int:
             ("bezier fitted", K.sample_bezier_fit_by_segment),
             ("bezier fitted, fitted-only half", K.sampling_variant("bezier_fit_fitted")),
             ("bezier fitted, eager coefficients", K.sampling_variant("bezier_fit_eager")),
+            ("bezier fitted, two frames a loop", K.sampling_variant("bezier_fit_pairs")),
             ("bezier fitted, 80 registers", K.sampling_variant("bezier_fit", registers=80))]
     print(f"warp {wp.config.version}, sm_{args.arch}; loop: the instructions of the loop that writes a sample")
     print(f"{'kernel':34s} {'regs':>4} {'spill':>5} {'loop':>6}   mix")

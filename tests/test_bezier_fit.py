@@ -161,8 +161,8 @@ def test_fitted_is_float32_only_and_checked():
 
 def test_the_benchmarks_two_halves_make_the_whole(rng):
     """sampling_variant's fitted-only and exact-only kernels (a split into two launches)
-    together write exactly what the one fitted kernel writes; so does the one that loads
-    the coefficients eagerly."""
+    together write exactly what the one fitted kernel writes; so do the one that loads the
+    coefficients eagerly and the one that writes two frames an iteration."""
     import warp as wp
 
     from warpquat import _kernels as K
@@ -170,20 +170,23 @@ def test_the_benchmarks_two_halves_make_the_whole(rng):
     keys = random_unit_quats(rng, (12, 40), np.float32)
     keys[:, :20] = smooth_keys(rng, keys=12, joints=20)[0]  # half the joints fit, some of the rest not
     key_times = np.cumsum(rng.uniform(0.5, 1.5, size=12))
-    times = wp.array(np.linspace(key_times[0] - 1, key_times[-1] + 1, 1500), dtype=wp.float64, device="cpu")
+    ramp = np.linspace(key_times[0] - 1, key_times[-1] + 1, 1500)
+    times = wp.array(np.concatenate([ramp, ramp[::-1]]), dtype=wp.float64, device="cpu")  # and back
     # the paper's literal handles reach far: some of the random keys' pieces fail
     sampler = wq.Sampler(keys, key_times, method="bezier", bezier_evaluation="fitted", device="cpu", block=(32, 1),
                          handles="shoemake", handle_fraction=1.0)
     misses, pieces = sampler.fit_misses()
     assert 0 < misses < pieces and sampler._fit[3] == 2
     whole = sampler.sample_device(times).numpy()
-    halves = wp.zeros((1500, 40), dtype=wp.quatf, device="cpu")
+    halves = wp.zeros((3000, 40), dtype=wp.quatf, device="cpu")
     for family in ("bezier_fit_fitted", "bezier_fit_exact"):
         sampler._kernel_override = K.sampling_variant(family)
         sampler.sample_device(times, halves)
     assert np.array_equal(halves.numpy(), whole)
-    sampler._kernel_override = K.sampling_variant("bezier_fit_eager")
-    assert np.array_equal(sampler.sample_device(times).numpy(), whole)
+    for family in ("bezier_fit_eager", "bezier_fit_pairs"):
+        sampler._kernel_override = K.sampling_variant(family)
+        fresh = wp.zeros((3000, 40), dtype=wp.quatf, device="cpu")  # no earlier call's values in it
+        assert np.array_equal(sampler.sample_device(times, fresh).numpy(), whole)
 
 
 def test_fit_built_over_threads_equals_one_thread(rng):

@@ -252,7 +252,9 @@ def test_kernel_variants_the_benchmark_compares_give_the_same_bits(rng, method, 
                          **exact)
     want = sampler(times)
     sampler._kernel_override = K.sampling_variant(VARIANT_OF[method, form], by_segment=by_segment, store=store)
-    np.testing.assert_array_equal(sampler(times), want)
+    got = wp.array(np.full(want.shape, np.nan, dtype=np.float32), dtype=wp.quatf, device="cpu")  # unwritten: NaN
+    sampler.sample_device(wp.array(times, dtype=wp.float64, device="cpu"), got)
+    np.testing.assert_array_equal(got.numpy(), want)
 
 
 @pytest.mark.parametrize("method", ["held", "lerp", "nlerp", "slerp", "bezier"])

@@ -739,13 +739,16 @@ def fit_coefficients(coef: wp.array3d(dtype=wp.quatf), row: int, j: int):
             coef[row, 5, j], coef[row, 6, j], coef[row, 7, j], coef[row, 8, j], coef[row, 9, j])
 
 
-def _bezier_fit_by_segment(*, store=store_plain, module=None, writes="all", registers=None, eager=False):
+def _bezier_fit_by_segment(*, store=store_plain, module=None, writes="all", registers=None, eager=False,
+                           pairs=False):
     """The fitted Bezier's sampling kernel, segment by segment (threads of one joint), a
     piece of a segment at a time. writes "fitted" or "exact" makes a kernel that writes
     only the pieces whose fit passed or only those whose fit failed (the benchmark's split
     into two launches, each with the registers of its own path). eager: a piece's
     coefficients are loaded before its fit_ok is known, in parallel with it (one round trip
-    to memory fewer at each piece's start; the benchmark's variant)."""
+    to memory fewer at each piece's start); pairs: the fitted loop writes two frames an
+    iteration where both lie in the piece (two independent Horner chains in flight). Both
+    are the benchmark's variants, with the same results."""
     fitted_path, exact_path = writes != "exact", writes != "fitted"
 
     @wp.kernel(module=module, enable_backward=False, cuda_max_registers=registers)
@@ -777,9 +780,20 @@ def _bezier_fit_by_segment(*, store=store_plain, module=None, writes="all", regi
                 if wp.static(not eager):
                     c0, c1, c2, c3, c4, c5, c6, c7, c8, c9 = fit_coefficients(coef, row, j)
                 while more:
-                    store(out, f, j, q_fitted(c0, c1, c2, c3, c4, c5, c6, c7, c8, c9,
-                                              wp.float32(s * wp.float64(2.0) - b)))
-                    f, t, s, more = next_piece_frame(sample_times, f, f_end, lo, hi, scale, begin, end)
+                    x = wp.float32(s * wp.float64(2.0) - b)
+                    if wp.static(pairs):
+                        f2, t2, s2, more2 = next_piece_frame(sample_times, f, f_end, lo, hi, scale, begin, end)
+                        if more2:
+                            q2 = q_fitted(c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, wp.float32(s2 * wp.float64(2.0) - b))
+                            store(out, f, j, q_fitted(c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, x))
+                            store(out, f2, j, q2)
+                            f, t, s, more = next_piece_frame(sample_times, f2, f_end, lo, hi, scale, begin, end)
+                        else:
+                            store(out, f, j, q_fitted(c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, x))
+                            f, t, s, more = f2, t2, s2, more2
+                    else:
+                        store(out, f, j, q_fitted(c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, x))
+                        f, t, s, more = next_piece_frame(sample_times, f, f_end, lo, hi, scale, begin, end)
             elif wp.static(exact_path) and not ok:
                 i1 = wp.min(i + 1, keys.shape[0] - 1)
                 p0 = keys[i, j]
@@ -824,6 +838,7 @@ _BY_SEGMENT = {
     "bezier_fit_fitted": lambda **o: _bezier_fit_by_segment(writes="fitted", **o),
     "bezier_fit_exact": lambda **o: _bezier_fit_by_segment(writes="exact", **o),
     "bezier_fit_eager": lambda **o: _bezier_fit_by_segment(eager=True, **o),
+    "bezier_fit_pairs": lambda **o: _bezier_fit_by_segment(pairs=True, **o),
 }
 
 
