@@ -136,8 +136,8 @@ def variant_rows(is_cuda: bool):
         rows += [("bezier", data, inner, None) for data in ("smooth", "dense") for inner in ("exact", "fitted")]
         rows += [("bezier", "dense", "full", None)]
         # the fitted kernel's halves alone (what a split into two launches would cost; the
-        # fitted-only kernel needs no exact path's registers: 80 a thread against 112, Warp
-        # 1.19.0 for sm_90); --lean keeps the wild keys' one (LEAN_VARIANTS)
+        # fitted-only kernel needs no exact path's registers: 94 a thread against 115, Warp
+        # 1.19.0 for sm_90, sass_report.py); --lean keeps the wild keys' one (LEAN_VARIANTS)
         rows += [("bezier", data, "fitted", dict(seg, family="bezier_fit_fitted")) for data in ("wild", "smooth", "dense")]
         rows += [("bezier", data, "fitted", dict(seg, family=f)) for f in ("bezier_fit_eager", "bezier_fit_pairs")
                  for data in ("wild", "smooth")]
@@ -392,8 +392,8 @@ def main(argv=None) -> int:
     parser.add_argument("--sizes", metavar="JxF,...", help="only these sizes (e.g. 1024x100000)")
     parser.add_argument("--methods", metavar="M,...", help="only these methods' rows (e.g. bezier); peers still run")
     parser.add_argument("--lean", action="store_true",
-                        help="each method's default kernel and the fitted Bezier's rows only, no variants but the "
-                             "fitted-only half on wild keys (short runs)")
+                        help="each method's default kernel and the fitted Bezier's rows only, no variants but "
+                             "LEAN_VARIANTS (the fitted kernel's half, register cap, eager and pairs; short runs)")
     args = parser.parse_args(argv)
     methods = set(args.methods.split(",")) if args.methods else None
     rng = np.random.default_rng(1)

@@ -573,6 +573,15 @@ def fit_piece(s: wp.float64, pieces: int):
 
 
 @wp.func
+def fit_position(t: wp.float64, lo: wp.float64, inv: wp.float64, pieces: int):
+    """Where time t lies in a segment from lo (inv: its reciprocal length) cut in `pieces`:
+    (the piece p, x in [-1, 1] within it, float32)."""
+    s = (t - lo) * (inv * wp.float64(pieces))
+    p, b, end = fit_piece(s, pieces)
+    return p, wp.float32(s * wp.float64(2.0) - b)
+
+
+@wp.func
 def next_piece_frame(sample_times: wp.array(dtype=wp.float64), f: int, f_end: int, lo: wp.float64, hi: wp.float64,
                      scale: wp.float64, begin: wp.float64, end: wp.float64):
     """next_frame within one piece of a segment: (f + 1, its time t, its s = (t - lo) *
@@ -614,15 +623,15 @@ def bezier_fit(
         return
     w = angle[k, j]
     longest = wp.max(w[0], wp.max(w[1], w[2]))
-    n = piece_counts[piece_counts.shape[0] - 1]
-    chosen = bool(False)
-    for e in range(piece_counts.shape[0]):
-        if not chosen and longest <= piece_legs[e]:  # false for NaN: the most pieces
-            n = piece_counts[e]
-            chosen = True
-    n = wp.min(n, pieces)
-    if uniform != 0:
-        n = pieces
+    n = pieces
+    if uniform == 0:
+        n = piece_counts[piece_counts.shape[0] - 1]
+        chosen = bool(False)
+        for e in range(piece_counts.shape[0]):
+            if not chosen and longest <= piece_legs[e]:  # false for NaN: the most pieces
+                n = piece_counts[e]
+                chosen = True
+        n = wp.min(n, pieces)
     fit_pieces[k, j] = n
     wp.atomic_add(counts, 1, n)
     p1 = handle_out[k, j]
@@ -704,21 +713,15 @@ def _bezier_fit_kernel(*, store=store_plain, module=None, per_segment=False):
             u = wp.float32((t - lo) * inv)
             # a segment cut in `pieces` (every one where the fit is uniform, the frame loop's
             # own) needs nothing of the joint's own
-            s = (t - lo) * (inv * wp.float64(pieces))
-            p, b, end = fit_piece(s, pieces)
-            row_all = i * pieces + p
-            x_all = wp.float32(s * wp.float64(2.0) - b)
+            p_all, x_all = fit_position(t, lo, inv, pieces)
             for j in range(j0, wp.min(j0 + jper, out.shape[1])):
-                row = row_all
+                p = p_all
                 x = x_all
-                n = pieces
                 if wp.static(per_segment):
                     n = fit_pieces[i, j]
-                if n != pieces:
-                    s_j = (t - lo) * (inv * wp.float64(n))
-                    p_j, b_j, end_j = fit_piece(s_j, n)
-                    row = i * pieces + p_j
-                    x = wp.float32(s_j * wp.float64(2.0) - b_j)
+                    if n != pieces:
+                        p, x = fit_position(t, lo, inv, n)
+                row = i * pieces + p
                 if fit_ok[row, j] != 0:
                     q = q_fitted(coef[row, 0, j], coef[row, 1, j], coef[row, 2, j], coef[row, 3, j],
                                  coef[row, 4, j], coef[row, 5, j], coef[row, 6, j], coef[row, 7, j],
