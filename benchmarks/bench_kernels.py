@@ -139,8 +139,11 @@ def variant_rows(is_cuda: bool):
         # fitted-only kernel needs no exact path's registers: 94 a thread against 115, Warp
         # 1.19.0 for sm_90, sass_report.py); --lean keeps the wild keys' one (LEAN_VARIANTS)
         rows += [("bezier", data, "fitted", dict(seg, family="bezier_fit_fitted")) for data in ("wild", "smooth", "dense")]
-        rows += [("bezier", data, "fitted", dict(seg, family=f)) for f in ("bezier_fit_eager", "bezier_fit_pairs")
+        rows += [("bezier", data, "fitted", dict(seg, family=f)) for f in ("bezier_fit_lean", "bezier_fit_eager", "bezier_fit_pairs")
                  for data in ("wild", "smooth")]
+        rows += [("bezier", "dense", "fitted", dict(seg, family="bezier_fit_lean"))]
+        # short legs take the six-term fit: the ten-term one beside it
+        rows += [("bezier", data, "fitted", dict(terms=10)) for data in ("smooth", "dense")]
         rows += [("bezier", "dense", "fitted", dict(seg, family="bezier_fit_exact"))]
         rows += [("bezier", "smooth", "fitted", dict(block=b)) for b in ((32, 1), (128, 1))]
         # a register cap (more warps an SM; the exact path may spill)
@@ -152,15 +155,21 @@ def variant_rows(is_cuda: bool):
 
 #: the fitted Bezier's kernel variants: their labels, and those that write half the output
 FIT_FAMILY_LABELS = {"bezier_fit_fitted": " fitted-only", "bezier_fit_exact": " exact-only",
-                     "bezier_fit_eager": " eager", "bezier_fit_pairs": " pairs"}
+                     "bezier_fit_eager": " eager", "bezier_fit_pairs": " pairs", "bezier_fit_lean": " lean"}
 HALVES = ("bezier_fit_fitted", "bezier_fit_exact")
 #: variant rows that --lean keeps: the fitted Bezier on the wild keys as its fitted-only
 #: half and capped at 80 registers, which say whether a launch of its own or more warps an
 #: SM (benchmarks/sass_report.py: 115 registers a thread, 80 with no spill in the fitted
 #: loop) would beat the combined kernel (run 10: the half did, by 14%; the cap did not);
 #: and with its coefficients loaded eagerly (a memory round trip fewer a piece) or two
-#: frames an iteration (two Horner chains in flight)
-LEAN_VARIANTS = [("bezier", "wild", "fitted", dict(by_segment=True, family="bezier_fit_fitted")),
+#: frames an iteration (two Horner chains in flight); and its lean loop (75 instructions a
+#: sample against 100: the next frame's time read before the store, addresses from the
+#: arrays' pointers, one 16-byte store), first: the row that decides the default
+LEAN_VARIANTS = [("bezier", "wild", "fitted", dict(by_segment=True, family="bezier_fit_lean")),
+                 ("bezier", "smooth", "fitted", dict(by_segment=True, family="bezier_fit_lean")),
+                 ("bezier", "dense", "fitted", dict(by_segment=True, family="bezier_fit_lean")),
+                 ("bezier", "smooth", "fitted", dict(terms=10)), ("bezier", "dense", "fitted", dict(terms=10)),
+                 ("bezier", "wild", "fitted", dict(by_segment=True, family="bezier_fit_fitted")),
                  ("bezier", "wild", "fitted", dict(by_segment=True, family="bezier_fit", registers=80)),
                  ("bezier", "wild", "fitted", dict(by_segment=True, family="bezier_fit_eager")),
                  ("bezier", "smooth", "fitted", dict(by_segment=True, family="bezier_fit_eager")),
@@ -173,7 +182,8 @@ def fit_label(sampler) -> str:
     evaluated exactly."""
     misses, pieces = sampler.fit_misses()
     segments = (sampler.key_count - 1) * sampler.joint_count
-    return f" ({pieces / segments:.2f} pieces a segment, {100 * misses / pieces:.2g}% exact)"
+    terms = sampler._fit_tables()[4]
+    return f" ({terms} terms, {pieces / segments:.2f} pieces a segment, {100 * misses / pieces:.2g}% exact)"
 
 
 def densify_rows(device, joints, frames, repeats, add, sync, min_seconds):
@@ -276,14 +286,17 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
                 # the arc form for slerp and bezier also on the accuracy check's sparser frames
                 form = "arc" if method in ("slerp", "bezier") else "auto"
                 evaluation = "fitted" if inner == "fitted" else "exact"
-                block = (variant or {}).get("block")  # a variant of the block shape alone: the default kernel
-                if block is not None:
+                # a variant of the block shape or the fit's terms alone: the default kernel
+                block, terms = (variant or {}).get("block"), (variant or {}).get("terms")
+                if block is not None or terms is not None:
                     variant = None
                 sampler = wq.Sampler(k, kt, method=method, device=device, slerp_form=form, bezier_evaluation=evaluation,
                                      block=block)
+                sampler._fit_terms_forced = terms
                 if method == "bezier" and inner in ("near", "full", "short"):
                     sampler._bezier_inner = inner
                 label = "warpquat" + (f" {inner}" if inner else "") + (f" {block[0]}x{block[1]}/thread" if block else "")
+                label += f" {terms} terms only" if terms else ""
                 if variant is not None:
                     family = {"held": "held", "nlerp": "nlerp", "slerp": "slerp_arc"}.get(method, f"bezier_arcs_{inner}")
                     family = family.replace("_near", "") + ("_sqrt" if inner == "sqrt" else "")
@@ -298,6 +311,8 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
                 label += "" if data == "wild" else f", {data}"
                 try:
                     if variant is not None:
+                        if family.startswith("bezier_fit"):
+                            options["terms"] = sampler._fit_tables()[4]
                         sampler._kernel_override = wq._kernels.sampling_variant(family, **options)
                     out = wp.empty((frames, joints), dtype=wp.quatf, device=device)
                     seconds = median_time(lambda: sampler.sample_device(st, out), sync, repeats, min_seconds=min_seconds)

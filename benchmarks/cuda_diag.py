@@ -30,7 +30,7 @@ FAMILIES = {
 }
 # the fitted Bezier (smooth keys, segment by segment only): name -> sampling_variant family
 FIT_VARIANTS = {"seg": "bezier_fit", "fitted": "bezier_fit_fitted", "exact": "bezier_fit_exact",
-                "eager": "bezier_fit_eager", "pairs": "bezier_fit_pairs"}
+                "eager": "bezier_fit_eager", "pairs": "bezier_fit_pairs", "lean": "bezier_fit_lean"}
 # name -> sampling_variant options
 VARIANTS = {"frames": dict(by_segment=False), "frames-v16": dict(by_segment=False, store="vector"),
             "seg": dict(by_segment=True), "seg-v16": dict(by_segment=True, store="vector")}

@@ -21,8 +21,9 @@ import peers
 from warpquat import _kernels as K
 wp.load_module(K, device="cpu")
 variants = (("bezier_fit_fitted", None), ("bezier_fit", 80), ("bezier_fit_eager", None),  # --lean's
-            ("bezier_fit_pairs", None))
-for module in [K, peers] + [K.sampling_variant(f, registers=r).module for f, r in variants]:
+            ("bezier_fit_pairs", None), ("bezier_fit_lean", None))
+lean6 = K.sampling_variant("bezier_fit_lean", terms=6)  # --lean's on the smooth and dense keys (six terms)
+for module in [K, peers, lean6.module] + [K.sampling_variant(f, registers=r).module for f, r in variants]:
     wp.compile_aot_module(module, arch=90, use_ptx=False)
 print(f"warp {wp.config.version}: cache in .gpu/cache")
 PY

@@ -74,6 +74,9 @@ def main(argv=None) -> int:
             ("bezier fitted, fitted-only half", K.sampling_variant("bezier_fit_fitted")),
             ("bezier fitted, eager coefficients", K.sampling_variant("bezier_fit_eager")),
             ("bezier fitted, two frames a loop", K.sampling_variant("bezier_fit_pairs")),
+            ("bezier fitted, lean loop", K.sampling_variant("bezier_fit_lean")),
+            ("bezier fitted, 6 terms", K.FIT_KERNELS[6][3]),
+            ("bezier fitted, 6 terms, lean loop", K.sampling_variant("bezier_fit_lean", terms=6)),
             ("bezier fitted, 80 registers", K.sampling_variant("bezier_fit", registers=80))]
     print(f"warp {wp.config.version}, sm_{args.arch}; loop: the instructions of the loop that writes a sample")
     print(f"{'kernel':34s} {'regs':>4} {'spill':>5} {'loop':>6}   mix")

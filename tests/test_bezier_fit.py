@@ -24,8 +24,10 @@ def test_fitted_matches_the_float64_curve_on_smooth_keys(rng):
     out = sampler(times)
     ref = R.sample(keys.astype(np.float64), key_times, times, method="bezier")
     assert R.rotation_angle(out, ref).max() < 1e-6
-    misses, segments = sampler.fit_misses()
-    assert segments == (keys.shape[0] - 1) * keys.shape[1] and misses <= 0.01 * segments
+    misses, pieces = sampler.fit_misses()
+    # short legs: the six-term fit, every segment in as many pieces on the CPU's frame loop
+    assert sampler._fit[4] == wq.sampling.FIT_LOW_TERMS
+    assert pieces == sampler._fit[3] * (keys.shape[0] - 1) * keys.shape[1] and misses <= 0.01 * pieces
     np.testing.assert_allclose(np.linalg.norm(out, axis=-1), 1.0, atol=1e-6)
     # through every key, and the first and last key held outside the key range
     assert R.rotation_angle(out[5000:5000 + keys.shape[0]], keys).max() < 1e-6
@@ -183,10 +185,19 @@ def test_the_benchmarks_two_halves_make_the_whole(rng):
         sampler._kernel_override = K.sampling_variant(family)
         sampler.sample_device(times, halves)
     assert np.array_equal(halves.numpy(), whole)
-    for family in ("bezier_fit_eager", "bezier_fit_pairs"):
+    for family in ("bezier_fit_eager", "bezier_fit_pairs", "bezier_fit_lean"):
         sampler._kernel_override = K.sampling_variant(family)
         fresh = wp.zeros((3000, 40), dtype=wp.quatf, device="cpu")  # no earlier call's values in it
         assert np.array_equal(sampler.sample_device(times, fresh).numpy(), whole)
+    # short legs: the six-term fit, whose variants are built for six terms
+    smooth = wq.Sampler(smooth_keys(rng, keys=12, joints=40, step=0.03)[0], key_times, method="bezier",
+                        bezier_evaluation="fitted", device="cpu", block=(32, 1))
+    assert smooth.fit_misses()[0] == 0 and smooth._fit[4] == 6
+    whole = smooth.sample_device(times).numpy()
+    for family in ("bezier_fit_lean", "bezier_fit_pairs"):
+        smooth._kernel_override = K.sampling_variant(family, terms=6)
+        fresh = wp.zeros((3000, 40), dtype=wp.quatf, device="cpu")
+        assert np.array_equal(smooth.sample_device(times, fresh).numpy(), whole)
 
 
 def test_fit_built_over_threads_equals_one_thread(rng):

@@ -292,8 +292,9 @@ def test_bezier_with_short_control_legs_takes_the_branch_free_inner_levels(rng, 
     keys = keys.astype(np.float32)
     key_times = np.cumsum(rng.uniform(0.5, 1.5, 60))
     times = np.concatenate([np.linspace(key_times[0] - 1, key_times[-1] + 1, 1500), key_times[::-1]])
-    rows = wq.Sampler(keys, key_times, method="bezier", device="cpu", slerp_form="arc", block=(1, 8), threads=1)
-    one = wq.Sampler(keys, key_times, method="bezier", device="cpu", slerp_form="arc", block=(16, 1), threads=1)
+    # (the exact curve: at 25 frames a key "auto" would fit such short legs)
+    rows, one = (wq.Sampler(keys, key_times, method="bezier", device="cpu", slerp_form="arc", block=b, threads=1,
+                            bezier_evaluation="exact") for b in ((1, 8), (16, 1)))
     got = rows(times)
     np.testing.assert_array_equal(one(times), got)
     angle = rows._arc_tables()[-1].numpy()

@@ -22,7 +22,7 @@ from ._math import (  # noqa: E402
     q_bezier_arcs_short,
     q_bezier_poly,
     q_bisect,
-    q_fitted,
+    rsqrt_normal,
     FIT_TERMS,
     q_conj,
     q_dot,
@@ -184,6 +184,44 @@ def store_plain(out: wp.array2d(dtype=Any), f: int, j: int, q: Any):
 
 
 STORES = {"plain": store_plain, "vector": store_quat16}
+
+# The fitted Bezier's lean loop (its variant "bezier_fit_lean"): Warp's a[i] wraps a
+# negative index and recomputes the whole address each frame (about 20 integer
+# instructions of the fitted loop's 100 a sample, sm_90); these address the element from
+# the array's pointer and strides, for indices known to be in range.
+_LOAD_TIME = """
+#if defined(__CUDA_ARCH__)
+    return *reinterpret_cast<const double*>(reinterpret_cast<const char*>(times.data)
+                                            + static_cast<size_t>(static_cast<unsigned>(f)) * times.strides[0]);
+#else
+    return wp::index(times, f);
+#endif
+"""
+_STORE_QUATF_AT = """
+#if defined(__CUDA_ARCH__)
+    char* p = reinterpret_cast<char*>(out.data) + static_cast<size_t>(static_cast<unsigned>(f)) * out.strides[0]
+              + static_cast<size_t>(static_cast<unsigned>(j)) * out.strides[1];
+    float4 v;
+    v.x = q.x; v.y = q.y; v.z = q.z; v.w = q.w;
+    *reinterpret_cast<float4*>(p) = v;
+#else
+    wp::index(out, f, j) = q;
+#endif
+"""
+
+
+@wp.func_native(_LOAD_TIME)
+def load_time(times: wp.array(dtype=wp.float64), f: int) -> wp.float64:
+    """times[f] for 0 <= f < len(times), without the negative index's wrap."""
+    ...
+
+
+@wp.func_native(_STORE_QUATF_AT)
+def store_quat16_at(out: wp.array2d(dtype=wp.quatf), f: int, j: int, q: wp.quatf):
+    """out[f, j] = q for 0 <= f, j within out, addressed from its pointer and strides, on
+    CUDA as one 16-byte store: out's pointer and strides must be multiples of 16 bytes
+    (as Warp allocates them; Sampler checks a caller's)."""
+    ...
 
 
 # ---------------------------------------------------------------- sampling
@@ -543,21 +581,43 @@ sample_bezier_arcs_short_by_segment = _bezier_arcs_by_segment(q_bezier_arcs_shor
 
 # ---------------------------------------------------------------- Bezier, fitted per segment
 # Once per segment and joint, bezier_fit cuts the segment into n equal pieces of u and in
-# each evaluates the exact curve at ten points, fits them with a degree-9 polynomial
-# (q_fitted) and checks it against the curve at seven points between them; a sample of a
-# piece whose fit passed is then a Horner evaluation and a normalisation (a fraction of
-# the exact curve's arithmetic). Pieces whose fit did not pass are evaluated exactly. n
-# comes from the segment's longest control leg (the fewest of Sampler's FIT_PIECES that
-# may do) where a thread samples one joint; it is the same for every segment for the frame
-# loop, whose inner loop over joints then has no branch on it. The tables hold `pieces`
-# rows a segment (the most any segment takes), row i * pieces + p for its piece p, and
-# fit_pieces[i, j] its n: a segment of fewer pieces reads only its own rows. float32.
-_fit_matrix = wp.types.matrix(shape=(FIT_TERMS, 4), dtype=wp.float64)
+# each evaluates the exact curve at `terms` Chebyshev-Lobatto points, fits them with a
+# polynomial of degree terms - 1 (ten terms, or six where every control leg is short:
+# Sampler's FIT_SCHEMES) and checks it against the curve at terms - 3 points between them;
+# a sample of a piece whose fit passed is then a Horner evaluation and a normalisation (a
+# fraction of the exact curve's arithmetic). Pieces whose fit did not pass are evaluated
+# exactly. n comes from the segment's longest control leg (the fewest of the scheme's
+# pieces that may do) where a thread samples one joint; it is the same for every segment
+# for the frame loop, whose inner loop over joints then has no branch on it. The tables
+# hold `pieces` rows a segment (the most any segment takes), row i * pieces + p for its
+# piece p, and fit_pieces[i, j] its n: a segment of fewer pieces reads only its own rows.
+# float32. Each kernel below is built for one number of terms (FIT_TERM_CHOICES).
 
 
-@wp.func
-def _fit_row(c: _fit_matrix, m: int):
-    return wp.quatf(wp.float32(c[m, 0]), wp.float32(c[m, 1]), wp.float32(c[m, 2]), wp.float32(c[m, 3]))
+@functools.lru_cache(maxsize=None)
+def _fit_funcs(terms: int):
+    """(coefficient matrix type, fit_coefficients, fitted, fit_row) for `terms` terms."""
+    coefficients = wp.types.matrix(shape=(terms, 4), dtype=wp.float32)
+
+    @wp.func
+    def fit_coefficients(coef: wp.array3d(dtype=wp.quatf), row: int, j: int):
+        """A piece's coefficients (rows of a matrix that stays in registers: its indices
+        are constants once Warp unrolls the loop)."""
+        c = coefficients()
+        for m in range(wp.static(terms)):
+            q = coef[row, m, j]
+            c[m] = wp.vec4f(q[0], q[1], q[2], q[3])
+        return c
+
+    @wp.func
+    def fitted(c: coefficients, x: wp.float32):
+        """sum_m c_m x^m by Horner's rule, normalised: a fitted piece at x in [-1, 1]."""
+        q = c[terms - 1]
+        for k in range(wp.static(terms - 1)):
+            q = q * x + c[terms - 2 - k]
+        return wp.quatf(q[0], q[1], q[2], q[3]) * rsqrt_normal(wp.dot(q, q))
+
+    return coefficients, fit_coefficients, fitted
 
 
 @wp.func
@@ -592,107 +652,115 @@ def next_piece_frame(sample_times: wp.array(dtype=wp.float64), f: int, f_end: in
     return f, t, s, more and s >= begin and s < end
 
 
-@wp.kernel
-def bezier_fit(
-    keys: wp.array2d(dtype=wp.quatf), handle_out: wp.array2d(dtype=wp.quatf), handle_in: wp.array2d(dtype=wp.quatf),
-    perp: wp.array3d(dtype=wp.quatf), angle: wp.array2d(dtype=wp.vec3f), node_u: wp.array(dtype=wp.float32),
-    check_x: wp.array(dtype=wp.float32), from_nodes: wp.array2d(dtype=wp.float64), tolerance: wp.float32,
-    piece_counts: wp.array(dtype=wp.int32), piece_legs: wp.array(dtype=wp.float32), pieces: int, uniform: int,
-    coef: wp.array3d(dtype=wp.quatf), fit_ok: wp.array2d(dtype=wp.int32), fit_pieces: wp.array2d(dtype=wp.int32),
-    counts: wp.array(dtype=wp.int32),
-):
-    """Per segment k and joint j: its n pieces into fit_pieces[k, j], the first of
-    piece_counts whose piece_legs (rad) its longest control leg does not pass (else the
-    last), at most `pieces` (the rows a segment), and `pieces` itself where uniform is 1.
-    Then for each piece p < n: coef[k * pieces + p, :, j], the monomial coefficients in x
-    of the polynomial through the exact curve at the nodes node_u of the piece (each value
-    in the hemisphere of the one before, across pieces too, so that the fitted curve is
-    continuous), from the node values by the matrix from_nodes (float64); fit_ok[k *
-    pieces + p, j] = 1 where the fit lies within `tolerance` (4D distance, either sign) of
-    the exact curve at every check_x, else 0 and counts[0] counts it; counts[1] counts the
-    pieces. The last key is one piece, that key, constant (and not counted)."""
-    k, j = wp.tid()
-    last = keys.shape[0] - 1
-    p0 = keys[k, j]
-    if k == last:
-        coef[k * pieces, 0, j] = p0
-        for m in range(1, FIT_TERMS):
-            coef[k * pieces, m, j] = p0 * 0.0
-        fit_ok[k * pieces, j] = 1
-        fit_pieces[k, j] = 1
-        return
-    w = angle[k, j]
-    longest = wp.max(w[0], wp.max(w[1], w[2]))
-    n = pieces
-    if uniform == 0:
-        n = piece_counts[piece_counts.shape[0] - 1]
-        chosen = bool(False)
-        for e in range(piece_counts.shape[0]):
-            if not chosen and longest <= piece_legs[e]:  # false for NaN: the most pieces
-                n = piece_counts[e]
-                chosen = True
-        n = wp.min(n, pieces)
-    fit_pieces[k, j] = n
-    wp.atomic_add(counts, 1, n)
-    p1 = handle_out[k, j]
-    p2 = handle_in[k + 1, j]
-    r01 = perp[k, j, 0]
-    r12 = perp[k, j, 1]
-    r23 = perp[k, j, 2]
-    width = 1.0 / wp.float32(n)
-    # Nodes and checks use the exact curve with the inner levels' short-arc branch
-    # (q_bezier_arcs): within float rounding of the fallback's q_bezier_arcs_full, and a
-    # quarter faster to build on the CPU. The Lobatto nodes include both ends: a piece's
-    # first node is the one before it (at the segment's start, its key) and the segment's
-    # last is the next key, so neither is evaluated.
-    prev = p0
-    for p in range(n):
-        start = wp.float32(p) * width
-        y = _fit_matrix()
-        for i in range(FIT_TERMS):
-            q = prev
-            if i == FIT_TERMS - 1 and p == n - 1:
-                q = q_hemisphere(prev, keys[k + 1, j])
-            elif i > 0:
-                q = q_hemisphere(prev, q_bezier_arcs(p0, p1, p2, r01, r12, r23, w, start + node_u[i] * width))
-            prev = q
-            y[i] = wp.vec4d(wp.float64(q[0]), wp.float64(q[1]), wp.float64(q[2]), wp.float64(q[3]))
-        c = _fit_matrix()
-        for m in range(FIT_TERMS):
-            row_m = wp.vec4d()
-            for i in range(FIT_TERMS):
-                row_m = row_m + from_nodes[m, i] * y[i]
-            c[m] = row_m
-        row = k * pieces + p
-        for m in range(FIT_TERMS):
-            coef[row, m, j] = _fit_row(c, m)
-        c0 = _fit_row(c, 0)
-        c1 = _fit_row(c, 1)
-        c2 = _fit_row(c, 2)
-        c3 = _fit_row(c, 3)
-        c4 = _fit_row(c, 4)
-        c5 = _fit_row(c, 5)
-        c6 = _fit_row(c, 6)
-        c7 = _fit_row(c, 7)
-        c8 = _fit_row(c, 8)
-        c9 = _fit_row(c, 9)
-        err = wp.float32(0.0)
-        for i in range(check_x.shape[0]):
-            x = check_x[i]
-            fitted = q_fitted(c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, x)
-            exact = q_bezier_arcs(p0, p1, p2, r01, r12, r23, w, start + (x + 1.0) * 0.5 * width)
-            err = wp.max(err, wp.min(q_norm(fitted - exact), q_norm(fitted + exact)))
-        if err <= tolerance:  # false for NaN too
-            fit_ok[row, j] = 1
-        else:
-            fit_ok[row, j] = 0
-            wp.atomic_add(counts, 0, 1)
+@wp.func
+def next_piece_frame_at(sample_times: wp.array(dtype=wp.float64), f: int, f_end: int, lo: wp.float64,
+                        hi: wp.float64, scale: wp.float64, begin: wp.float64, end: wp.float64):
+    """next_piece_frame, its time read by load_time (the lean loop's)."""
+    f = f + 1
+    t = lo
+    if f < f_end:
+        t = load_time(sample_times, f)
+    s = (t - lo) * scale
+    return f, t, s, f < f_end and t >= lo and t < hi and s >= begin and s < end
 
 
-def _bezier_fit_kernel(*, store=store_plain, module=None, per_segment=False):
+def _bezier_fit_build(terms: int):
+    coefficients, _, fitted = _fit_funcs(terms)
+    nodes = wp.types.matrix(shape=(terms, 4), dtype=wp.float64)
+
+    @wp.kernel(enable_backward=False)
+    def bezier_fit(
+        keys: wp.array2d(dtype=wp.quatf), handle_out: wp.array2d(dtype=wp.quatf), handle_in: wp.array2d(dtype=wp.quatf),
+        perp: wp.array3d(dtype=wp.quatf), angle: wp.array2d(dtype=wp.vec3f), node_u: wp.array(dtype=wp.float32),
+        check_x: wp.array(dtype=wp.float32), from_nodes: wp.array2d(dtype=wp.float64), tolerance: wp.float32,
+        piece_counts: wp.array(dtype=wp.int32), piece_legs: wp.array(dtype=wp.float32), pieces: int, uniform: int,
+        coef: wp.array3d(dtype=wp.quatf), fit_ok: wp.array2d(dtype=wp.int32), fit_pieces: wp.array2d(dtype=wp.int32),
+        counts: wp.array(dtype=wp.int32),
+    ):
+        """Per segment k and joint j: its n pieces into fit_pieces[k, j], the first of
+        piece_counts whose piece_legs (rad) its longest control leg does not pass (else the
+        last), at most `pieces` (the rows a segment), and `pieces` itself where uniform is 1.
+        Then for each piece p < n: coef[k * pieces + p, :, j], the monomial coefficients in x
+        of the polynomial through the exact curve at the nodes node_u of the piece (each value
+        in the hemisphere of the one before, across pieces too, so that the fitted curve is
+        continuous), from the node values by the matrix from_nodes (float64); fit_ok[k *
+        pieces + p, j] = 1 where the fit lies within `tolerance` (4D distance, either sign) of
+        the exact curve at every check_x, else 0 and counts[0] counts it; counts[1] counts the
+        pieces. The last key is one piece, that key, constant (and not counted)."""
+        k, j = wp.tid()
+        last = keys.shape[0] - 1
+        p0 = keys[k, j]
+        if k == last:
+            coef[k * pieces, 0, j] = p0
+            for m in range(1, wp.static(terms)):
+                coef[k * pieces, m, j] = p0 * 0.0
+            fit_ok[k * pieces, j] = 1
+            fit_pieces[k, j] = 1
+            return
+        w = angle[k, j]
+        longest = wp.max(w[0], wp.max(w[1], w[2]))
+        n = pieces
+        if uniform == 0:
+            n = piece_counts[piece_counts.shape[0] - 1]
+            chosen = bool(False)
+            for e in range(piece_counts.shape[0]):
+                if not chosen and longest <= piece_legs[e]:  # false for NaN: the most pieces
+                    n = piece_counts[e]
+                    chosen = True
+            n = wp.min(n, pieces)
+        fit_pieces[k, j] = n
+        wp.atomic_add(counts, 1, n)
+        p1 = handle_out[k, j]
+        p2 = handle_in[k + 1, j]
+        r01 = perp[k, j, 0]
+        r12 = perp[k, j, 1]
+        r23 = perp[k, j, 2]
+        width = 1.0 / wp.float32(n)
+        # Nodes and checks use the exact curve with the inner levels' short-arc branch
+        # (q_bezier_arcs): within float rounding of the fallback's q_bezier_arcs_full, and a
+        # quarter faster to build on the CPU. The Lobatto nodes include both ends: a piece's
+        # first node is the one before it (at the segment's start, its key) and the segment's
+        # last is the next key, so neither is evaluated.
+        prev = p0
+        for p in range(n):
+            start = wp.float32(p) * width
+            y = nodes()
+            for i in range(wp.static(terms)):
+                q = prev
+                if i == terms - 1 and p == n - 1:
+                    q = q_hemisphere(prev, keys[k + 1, j])
+                elif i > 0:
+                    q = q_hemisphere(prev, q_bezier_arcs(p0, p1, p2, r01, r12, r23, w, start + node_u[i] * width))
+                prev = q
+                y[i] = wp.vec4d(wp.float64(q[0]), wp.float64(q[1]), wp.float64(q[2]), wp.float64(q[3]))
+            c = coefficients()
+            row = k * pieces + p
+            for m in range(wp.static(terms)):
+                row_m = wp.vec4d()
+                for i in range(wp.static(terms)):
+                    row_m = row_m + from_nodes[m, i] * y[i]
+                c[m] = wp.vec4f(wp.float32(row_m[0]), wp.float32(row_m[1]), wp.float32(row_m[2]), wp.float32(row_m[3]))
+                coef[row, m, j] = wp.quatf(c[m, 0], c[m, 1], c[m, 2], c[m, 3])
+            err = wp.float32(0.0)
+            for i in range(check_x.shape[0]):
+                x = check_x[i]
+                q = fitted(c, x)
+                exact = q_bezier_arcs(p0, p1, p2, r01, r12, r23, w, start + (x + 1.0) * 0.5 * width)
+                err = wp.max(err, wp.min(q_norm(q - exact), q_norm(q + exact)))
+            if err <= tolerance:  # false for NaN too
+                fit_ok[row, j] = 1
+            else:
+                fit_ok[row, j] = 0
+                wp.atomic_add(counts, 0, 1)
+
+    return bezier_fit
+
+
+def _bezier_fit_kernel(*, terms=FIT_TERMS, store=store_plain, module=None, per_segment=False):
     """The fitted Bezier's sampling kernel, frame by frame (the CPU's block shape), for
     tables whose segments are all cut in `pieces` (per_segment False: its inner loop over
     joints reads no joint's own piece count) or each in its own."""
+    _, fit_coefficients, fitted = _fit_funcs(terms)
 
     @wp.kernel(module=module, enable_backward=False)
     def sample_bezier_fit(
@@ -723,9 +791,7 @@ def _bezier_fit_kernel(*, store=store_plain, module=None, per_segment=False):
                         p, x = fit_position(t, lo, inv, n)
                 row = i * pieces + p
                 if fit_ok[row, j] != 0:
-                    q = q_fitted(coef[row, 0, j], coef[row, 1, j], coef[row, 2, j], coef[row, 3, j],
-                                 coef[row, 4, j], coef[row, 5, j], coef[row, 6, j], coef[row, 7, j],
-                                 coef[row, 8, j], coef[row, 9, j], x)
+                    q = fitted(fit_coefficients(coef, row, j), x)
                 else:
                     q = q_bezier_arcs_full(keys[i, j], handle_out[i, j], handle_in[i1, j], perp[i, j, 0],
                                            perp[i, j, 1], perp[i, j, 2], angle[i, j], u)
@@ -734,16 +800,8 @@ def _bezier_fit_kernel(*, store=store_plain, module=None, per_segment=False):
     return sample_bezier_fit
 
 
-@wp.func
-def fit_coefficients(coef: wp.array3d(dtype=wp.quatf), row: int, j: int):
-    """A piece's ten coefficients, loaded here (a tuple assignment of the array elements
-    themselves would leave Warp's loads where they are used: every frame of a loop)."""
-    return (coef[row, 0, j], coef[row, 1, j], coef[row, 2, j], coef[row, 3, j], coef[row, 4, j],
-            coef[row, 5, j], coef[row, 6, j], coef[row, 7, j], coef[row, 8, j], coef[row, 9, j])
-
-
-def _bezier_fit_by_segment(*, store=store_plain, module=None, writes="all", registers=None, eager=False,
-                           pairs=False):
+def _bezier_fit_by_segment(*, terms=FIT_TERMS, store=store_plain, module=None, writes="all", registers=None,
+                           eager=False, pairs=False, lean=False):
     """The fitted Bezier's sampling kernel, segment by segment (threads of one joint), a
     piece of a segment at a time. writes "fitted" or "exact" makes a kernel that writes
     only the pieces whose fit passed or only those whose fit failed (the benchmark's split
@@ -751,8 +809,12 @@ def _bezier_fit_by_segment(*, store=store_plain, module=None, writes="all", regi
     coefficients are loaded before its fit_ok is known, in parallel with it (one round trip
     to memory fewer at each piece's start); pairs: the fitted loop writes two frames an
     iteration where both lie in the piece (two independent Horner chains in flight). Both
-    are the benchmark's variants, with the same results."""
+    are the benchmark's variants, with the same results. lean: the fitted loop reads the
+    next frame's time before it stores this one's sample, and addresses both from the
+    arrays' pointers (load_time, store_quat16_at: no index wrap, one 16-byte store); the
+    same bits too."""
     fitted_path, exact_path = writes != "exact", writes != "fitted"
+    _, fit_coefficients, fitted = _fit_funcs(terms)
 
     @wp.kernel(module=module, enable_backward=False, cuda_max_registers=registers)
     def sample_bezier_fit_by_segment(
@@ -777,25 +839,30 @@ def _bezier_fit_by_segment(*, store=store_plain, module=None, writes="all", regi
             row = i * pieces + p
             more = bool(True)
             if wp.static(eager and fitted_path):
-                c0, c1, c2, c3, c4, c5, c6, c7, c8, c9 = fit_coefficients(coef, row, j)
+                c = fit_coefficients(coef, row, j)
             ok = fit_ok[row, j] != 0
             if wp.static(fitted_path) and ok:
                 if wp.static(not eager):
-                    c0, c1, c2, c3, c4, c5, c6, c7, c8, c9 = fit_coefficients(coef, row, j)
+                    c = fit_coefficients(coef, row, j)
                 while more:
                     x = wp.float32(s * wp.float64(2.0) - b)
-                    if wp.static(pairs):
+                    if wp.static(lean):
+                        q = fitted(c, x)
+                        f_at = f
+                        f, t, s, more = next_piece_frame_at(sample_times, f, f_end, lo, hi, scale, begin, end)
+                        store_quat16_at(out, f_at, j, q)
+                    elif wp.static(pairs):
                         f2, t2, s2, more2 = next_piece_frame(sample_times, f, f_end, lo, hi, scale, begin, end)
                         if more2:
-                            q2 = q_fitted(c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, wp.float32(s2 * wp.float64(2.0) - b))
-                            store(out, f, j, q_fitted(c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, x))
+                            q2 = fitted(c, wp.float32(s2 * wp.float64(2.0) - b))
+                            store(out, f, j, fitted(c, x))
                             store(out, f2, j, q2)
                             f, t, s, more = next_piece_frame(sample_times, f2, f_end, lo, hi, scale, begin, end)
                         else:
-                            store(out, f, j, q_fitted(c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, x))
+                            store(out, f, j, fitted(c, x))
                             f, t, s, more = f2, t2, s2, more2
                     else:
-                        store(out, f, j, q_fitted(c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, x))
+                        store(out, f, j, fitted(c, x))
                         f, t, s, more = next_piece_frame(sample_times, f, f_end, lo, hi, scale, begin, end)
             elif wp.static(exact_path) and not ok:
                 i1 = wp.min(i + 1, keys.shape[0] - 1)
@@ -816,9 +883,13 @@ def _bezier_fit_by_segment(*, store=store_plain, module=None, writes="all", regi
     return sample_bezier_fit_by_segment
 
 
-sample_bezier_fit = _bezier_fit_kernel()
-sample_bezier_fit_per_segment = _bezier_fit_kernel(per_segment=True)
-sample_bezier_fit_by_segment = _bezier_fit_by_segment()
+#: the numbers of terms a fit's polynomial may have (Sampler's FIT_SCHEMES), and for each
+#: its kernels: (build, frame by frame for tables cut alike, the same for a count per
+#: segment, segment by segment)
+FIT_TERM_CHOICES = (6, FIT_TERMS)
+FIT_KERNELS = {n: (_bezier_fit_build(n), _bezier_fit_kernel(terms=n), _bezier_fit_kernel(terms=n, per_segment=True),
+                   _bezier_fit_by_segment(terms=n)) for n in FIT_TERM_CHOICES}
+bezier_fit, sample_bezier_fit, sample_bezier_fit_per_segment, sample_bezier_fit_by_segment = FIT_KERNELS[FIT_TERMS]
 
 #: the kernel families that sampling_variant rebuilds, with their factories
 _VARIANT_FAMILIES = {
@@ -842,11 +913,13 @@ _BY_SEGMENT = {
     "bezier_fit_exact": lambda **o: _bezier_fit_by_segment(writes="exact", **o),
     "bezier_fit_eager": lambda **o: _bezier_fit_by_segment(eager=True, **o),
     "bezier_fit_pairs": lambda **o: _bezier_fit_by_segment(pairs=True, **o),
+    "bezier_fit_lean": lambda **o: _bezier_fit_by_segment(lean=True, **o),
 }
 
 
 @functools.lru_cache(maxsize=None)
-def sampling_variant(family: str, *, by_segment: bool = True, store: str = "plain", registers: int | None = None):
+def sampling_variant(family: str, *, by_segment: bool = True, store: str = "plain", registers: int | None = None,
+                     terms: int = FIT_TERMS):
     """The sampling kernel of `family` (a key of _VARIANT_FAMILIES) built with other options,
     in a Warp module of its own so that the library's module does not compile it: what the
     benchmark compares the defaults against. by_segment: the segment-by-segment loop (one
@@ -855,11 +928,14 @@ def sampling_variant(family: str, *, by_segment: bool = True, store: str = "plai
     "nlerp_sqrt" normalises by a square root and a division. "bezier_fit" (segment by
     segment only) and its halves "bezier_fit_fitted" / "bezier_fit_exact" are float32
     kernels with the fitted Bezier's arguments. registers (the Bezier families segment by
-    segment): CUDA's __maxnreg__ for the kernel, more threads an SM for spills elsewhere."""
+    segment): CUDA's __maxnreg__ for the kernel, more threads an SM for spills elsewhere.
+    terms (the "bezier_fit" families): the fit's number of terms (FIT_TERM_CHOICES)."""
     factories = _BY_SEGMENT if by_segment else _VARIANT_FAMILIES
     options = dict(store=STORES[store], module="unique")
     if registers is not None:
         options["registers"] = registers
+    if family.startswith("bezier_fit"):
+        options["terms"] = terms
     kernel = factories[family](**options)
     if family.startswith("bezier_fit"):
         return kernel  # typed already

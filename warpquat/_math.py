@@ -158,6 +158,21 @@ def q_nlerp(q0: Any, q1: Any, t: Any):
     return q * rsqrt(q_dot(q, q))
 
 
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+    float r;
+    asm("rsqrt.approx.ftz.f32 %0, %1;" : "=f"(r) : "f"(x));
+    return r;
+#else
+    return 1.0f / sqrtf(x);
+#endif
+""")
+def rsqrt_normal(x: wp.float32) -> wp.float32:
+    """rsqrt for a normal (not subnormal) x: on CUDA the same bits without rsqrtf's
+    rescaling of subnormal input (three instructions)."""
+    ...
+
+
 @wp.func
 def q_nlerp_sqrt(q0: Any, q1: Any, t: Any):
     """q_nlerp normalised by a square root and a division (the benchmark's comparison)."""
@@ -400,14 +415,7 @@ q_bezier_poly = de_casteljau(q_slerp_poly)
 
 
 # A Bezier segment's curve fitted once per segment, in one piece or in equal pieces of it:
-# in each piece, the degree-9 polynomial through the exact curve at ten Chebyshev-Lobatto
-# points of the piece, in x on [-1, 1] (kernel bezier_fit builds and checks it; Sampler's
-# bezier_evaluation says when it runs).
+# in each piece, the polynomial through the exact curve at Chebyshev-Lobatto points of the
+# piece, in x on [-1, 1]: of degree 9 (ten terms) unless every control leg is short
+# (warpquat._kernels builds and evaluates it; Sampler's bezier_evaluation says when it runs).
 FIT_TERMS = 10
-
-
-@wp.func
-def q_fitted(c0: Any, c1: Any, c2: Any, c3: Any, c4: Any, c5: Any, c6: Any, c7: Any, c8: Any, c9: Any, x: Any):
-    """sum_m c_m x^m by Horner's rule, normalised: a fitted piece at x in [-1, 1]."""
-    q = ((((((((c9 * x + c8) * x + c7) * x + c6) * x + c5) * x + c4) * x + c3) * x + c2) * x + c1) * x + c0
-    return q * rsqrt(q_dot(q, q))

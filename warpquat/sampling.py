@@ -63,9 +63,9 @@ _ARC_KERNELS = {
 }
 #: frames per key from which "auto" float32 slerp switches to the arc tables
 ARC_DENSITY = 4
-#: frames per key and piece from which "auto" bezier fits its segments (the fit costs
-#: seventeen exact samples a piece and joint, once per sampler; a fitted sample a fraction
-#: of one)
+#: frames per key and piece from which "auto" bezier fits its segments (a ten-term fit
+#: costs fifteen exact samples a piece and joint, once per sampler, a six-term one seven,
+#: and the density scales with it; a fitted sample costs a fraction of one)
 FIT_DENSITY = 32
 #: ... and the most pieces (fraction) whose fit may fail for "auto" to use it: those are
 #: evaluated exactly, and on CUDA a warp with one of them pays for both
@@ -82,6 +82,13 @@ FIT_AUTO_ON_CUDA = False
 #: 0.9; in two none, up to legs of 4 rad. Its float32 fits (1,024 joints x 1,000 keys) with
 #: one piece up to 0.5 rad: 1.12 pieces a segment, 4 of 1.15 million fail (0.6: 1.08, 153)
 FIT_PIECES = ((1, 0.5), (2, 2.0))
+#: the fit of fewer terms (a degree-5 polynomial: 16 fewer multiply-adds a sample, 16 fewer
+#: registers, a build of 7 exact samples a piece against 15) and its pieces, for keys whose
+#: control legs are all short, as motion capture's are. float64 fits of the benchmark's
+#: keys: in one piece 0.08% fail within legs of 0.05 rad, 3.8% within 0.1 (ten terms: none
+#: up to 0.5)
+FIT_LOW_TERMS = 6
+FIT_LOW_PIECES = ((1, 0.05), (2, 0.1))
 #: a piece's fit passes where it lies this close (4D distance) to the exact curve at the
 #: checks (0.8e-6 rad of rotation; the exact float32 curve is within 3.7e-7 rad of float64)
 FIT_TOLERANCE = 4.0e-7
@@ -93,19 +100,24 @@ CUDA_BEZIER_BLOCK = (64, 1)  # the Bezier, bound by arithmetic, gains from fewer
 _MIN_SAMPLES_PER_THREAD = 65_536
 
 
+def _fit_schemes():
+    """The fit's schemes, in the order tried: (terms, pieces of FIT_PIECES' form)."""
+    return ((FIT_LOW_TERMS, FIT_LOW_PIECES), (FIT_TERMS, FIT_PIECES))
+
+
 @functools.lru_cache(maxsize=None)
-def _fit_constants():
-    """(node_u, check_x, from_nodes) of the Bezier's fit of degree d = FIT_TERMS - 1: the
+def _fit_constants(terms: int):
+    """(node_u, check_x, from_nodes) of the Bezier's fit of degree d = terms - 1: the
     Chebyshev-Lobatto nodes x_n = -cos(n pi / d) as u = (x + 1) / 2 (float32), the checks
     (the interpolation error's d - 2 largest lobes, x = cos((2m + 1) pi / 2d), m = 1..d-2;
     on the benchmark's keys the error between them was at most 1.004 times the largest
     there) and the inverse of the nodes' Vandermonde matrix (float64), which takes node
     values to coefficients."""
-    degree = FIT_TERMS - 1
-    x = -np.cos(np.arange(FIT_TERMS) * np.pi / degree)
+    degree = terms - 1
+    x = -np.cos(np.arange(terms) * np.pi / degree)
     x[0], x[-1] = -1.0, 1.0
     checks = np.cos((2 * np.arange(1, degree - 1) + 1) * np.pi / (2 * degree))
-    from_nodes = np.linalg.inv(np.vander(x, FIT_TERMS, increasing=True))
+    from_nodes = np.linalg.inv(np.vander(x, terms, increasing=True))
     return ((x + 1.0) / 2.0).astype(np.float32), checks.astype(np.float32), from_nodes
 
 
@@ -330,10 +342,11 @@ class Sampler:
         if method == "bezier":
             self.handles = self._bezier_handles(handles, float(handle_fraction))
         self._arcs = None
-        self._fit = None  # (coefficients, fit_ok, pieces of each segment, rows a segment) while in use
+        self._fit = None  # (coefficients, fit_ok, pieces of each segment, rows a segment, terms) while in use
         # each segment in its own pieces where a thread samples one joint, else all in as many
         self._fit_per_segment = self.block[1] == 1
-        self._fit_plan = None  # (rows a segment, pieces in all) or () where none will do, once planned
+        self._fit_plan = None  # (terms, its pieces, rows a segment, pieces in all) or () where none will do
+        self._fit_terms_forced = None  # the benchmark's: one scheme's terms only
         self._fit_counts = None  # (pieces whose fit failed, pieces), once it was built
         self._fit_chosen = None  # "auto"'s decision, once made
 
@@ -343,24 +356,25 @@ class Sampler:
         (K.bezier_fit); built on first use with the arc tables it needs."""
         if self._fit is None:
             layout = self._fit_layout()
-            rows = layout[0] if layout else FIT_PIECES[-1][0]
+            terms, scheme = layout[:2] if layout else self._fit_candidates()[-1]
+            rows = layout[2] if layout else scheme[-1][0]
             arcs = self._arc_tables()
             shape, d = self._keys.shape, self.device
-            coef = wp.empty((shape[0] * rows, FIT_TERMS, shape[1]), dtype=wp.quatf, device=d)
+            coef = wp.empty((shape[0] * rows, terms, shape[1]), dtype=wp.quatf, device=d)
             fit_ok = wp.empty((shape[0] * rows, shape[1]), dtype=wp.int32, device=d)
             fit_pieces = wp.empty(shape, dtype=wp.int32, device=d)
             # CPU: over slices of joints from the thread pool, each with counters of its own
             parts = max(1, min(self.threads, self._keys.size * 16 // _MIN_SAMPLES_PER_THREAD, shape[1]))
             counts = wp.zeros(2 * parts, dtype=wp.int32, device=d)  # per part: misses, pieces
-            constants = [wp.array(a, device=d) for a in _fit_constants()] + [
-                wp.float32(FIT_TOLERANCE), wp.array([n for n, _ in FIT_PIECES], dtype=wp.int32, device=d),
-                wp.array([leg for _, leg in FIT_PIECES], dtype=wp.float32, device=d), rows,
+            constants = [wp.array(a, device=d) for a in _fit_constants(terms)] + [
+                wp.float32(FIT_TOLERANCE), wp.array([n for n, _ in scheme], dtype=wp.int32, device=d),
+                wp.array([leg for _, leg in scheme], dtype=wp.float32, device=d), rows,
                 0 if self._fit_per_segment else 1]
 
             def fit(part: int, first: int, stop: int) -> None:
                 """Joints first..stop-1 (every table is per key, then joint)."""
                 columns = [table[:, first:stop] for table in arcs]
-                wp.launch(K.bezier_fit, dim=(shape[0], stop - first), device=d,
+                wp.launch(K.FIT_KERNELS[terms][0], dim=(shape[0], stop - first), device=d,
                           inputs=columns + constants + [coef[:, :, first:stop], fit_ok[:, first:stop],
                                                         fit_pieces[:, first:stop], counts[2 * part : 2 * part + 2]])
 
@@ -373,7 +387,7 @@ class Sampler:
                             for p, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:]))]
                     for job in jobs:
                         job.result()
-            self._fit = (coef, fit_ok, fit_pieces, rows)
+            self._fit = (coef, fit_ok, fit_pieces, rows, terms)
             misses, pieces = counts.numpy().reshape(parts, 2).sum(axis=0)  # over segments, not the last key
             self._fit_counts = (int(misses), int(pieces))
         return self._fit
@@ -387,23 +401,30 @@ class Sampler:
             self._fit_tables()
         return self._fit_counts
 
-    def _fit_layout(self) -> tuple[int, int] | None:
-        """(rows a segment, pieces over every segment and joint) of the fit, from the
-        control legs and FIT_PIECES before it is built. The rows are the fewest pieces of
-        FIT_PIECES whose leg at most FIT_MAX_MISSES of the segments pass (the rest are cut
-        in that many pieces too, and may fail their check); None where none is so. Each
-        segment takes as few of them as its legs allow where _fit_per_segment, else all."""
+    def _fit_candidates(self):
+        """The schemes (terms, pieces) this sampler may fit with, in the order tried."""
+        return [c for c in _fit_schemes() if self._fit_terms_forced in (None, c[0])]
+
+    def _fit_layout(self) -> tuple | None:
+        """(terms, pieces, rows a segment, pieces over every segment and joint) of the fit,
+        from the control legs before it is built: the first of the schemes (_fit_schemes)
+        where at most FIT_MAX_MISSES of the segments pass one of its legs. The rows are the
+        fewest of its pieces whose leg at most that many pass (the rest are cut in that many
+        pieces too, and may fail their check); None where no scheme is so. Each segment
+        takes as few of them as its legs allow where _fit_per_segment, else all."""
         if self._fit_plan is None:
+            self._fit_plan = ()
             segments = max(self.key_count - 1, 0) * self.joint_count
-            longer = [self._long_arcs(leg) for _, leg in FIT_PIECES]  # segments past each leg
-            counts = [n for n, _ in FIT_PIECES]
-            rows = next((n for n, c in zip(counts, longer) if c <= FIT_MAX_MISSES * segments), None)
-            if rows is None:
-                self._fit_plan = ()
-            else:
-                within = [segments - longer[0]] + [a - b for a, b in zip(longer, longer[1:])]
-                pieces = sum(min(n, rows) * m for n, m in zip(counts, within)) + min(counts[-1], rows) * longer[-1]
-                self._fit_plan = (rows, pieces if self._fit_per_segment else rows * segments)
+            for terms, scheme in self._fit_candidates():
+                longer = [self._long_arcs(leg) for _, leg in scheme]  # segments past each leg
+                counts = [n for n, _ in scheme]
+                rows = next((n for n, c in zip(counts, longer) if c <= FIT_MAX_MISSES * segments), None)
+                if rows is not None:
+                    within = [segments - longer[0]] + [a - b for a, b in zip(longer, longer[1:])]
+                    pieces = (sum(min(n, rows) * m for n, m in zip(counts, within))
+                              + min(counts[-1], rows) * longer[-1])
+                    self._fit_plan = (terms, scheme, rows, pieces if self._fit_per_segment else rows * segments)
+                    break
         return self._fit_plan or None
 
     def _long_arcs(self, threshold: float) -> int:
@@ -423,8 +444,10 @@ class Sampler:
         # where too many legs are long the fit is not even built; else built and counted
         layout = self._fit_layout()
         segments = (self.key_count - 1) * self.joint_count
-        if layout is None or total_frames * segments < FIT_DENSITY * layout[1] * self.key_count:
-            return False  # fewer than FIT_DENSITY frames a piece on average
+        # a piece's build evaluates the exact curve at its 2 terms - 5 inner nodes and checks
+        cost = (2 * layout[0] - 5) / (2 * FIT_TERMS - 5) if layout else 0.0
+        if layout is None or total_frames * segments < FIT_DENSITY * cost * layout[3] * self.key_count:
+            return False  # fewer than FIT_DENSITY frames a ten-term piece (fewer for fewer terms) on average
         if self._fit_chosen is None:
             misses, pieces = self.fit_misses()
             self._fit_chosen = misses <= FIT_MAX_MISSES * pieces
@@ -547,9 +570,9 @@ class Sampler:
         if self.method == "held":
             kernel, data = _SAMPLE_KERNELS[("held", False, single)], [self._keys]
         elif fit is not None:
-            kernel = (K.sample_bezier_fit_by_segment if single else
-                      K.sample_bezier_fit_per_segment if self._fit_per_segment else K.sample_bezier_fit)
-            data = list(arcs) + list(fit)
+            _, frames_alike, frames_each, by_segment = K.FIT_KERNELS[fit[4]]
+            kernel = by_segment if single else frames_each if self._fit_per_segment else frames_alike
+            data = list(arcs) + list(fit[:4])
         elif arcs is not None:
             inner = self._bezier_inner if self.method == "bezier" else None
             kernel, data = _ARC_KERNELS[(self.method, inner, single)], list(arcs)
