@@ -16,6 +16,7 @@ import numpy as np
 import warp as wp
 
 import warpquat as wq
+from warpquat import _kernels as K
 from warpquat import reference as R
 
 
@@ -80,7 +81,8 @@ def main(argv=None) -> int:
     # the curve fitted once per segment (smooth keys: one piece; the random keys: one or two):
     # CUDA against the CPU's fit
     for name, k in (("smooth", smooth), ("random", keys)):
-        fitted = wq.Sampler(k.astype(np.float32), key_times, method="bezier", device="cuda", bezier_evaluation="fitted")
+        fitted = wq.Sampler(k.astype(np.float32), key_times, method="bezier", device="cuda", bezier_evaluation="fitted",
+                            block=wq.sampling.CUDA_BEZIER_BLOCK)  # (CUDA's default, named for the lean loop below)
         got = fitted(sample_times)
         cpu = wq.sample(k.astype(np.float32), key_times, sample_times, method="bezier", device="cpu",
                         bezier_evaluation="fitted")
@@ -89,8 +91,20 @@ def main(argv=None) -> int:
         misses, pieces = fitted.fit_misses()
         failed |= not (diff <= 1e-5 and err <= 2e-6)
         per_segment = pieces / ((fitted.key_count - 1) * fitted.joint_count)
-        print(f"bezier fitted, {name} keys ({per_segment:.2f} pieces a segment, {misses}/{pieces} exact) "
-              f"cuda-vs-cpu {diff:.3e} rad  cuda-vs-float64-ref {err:.3e} rad")
+        # the CPU's build with one joint a thread cuts the segments alike and counts alike
+        # (float rounding may put a leg on the other side of a threshold, or a check's error)
+        alike = wq.Sampler(k.astype(np.float32), key_times, method="bezier", device="cpu", bezier_evaluation="fitted",
+                           block=wq.sampling.CUDA_BEZIER_BLOCK)
+        cpu_misses, cpu_pieces = alike.fit_misses()
+        same_counts = abs(cpu_pieces - pieces) <= 2 + pieces // 1000 and abs(cpu_misses - misses) <= 2 + misses // 10
+        # the lean loop (pointer addressing, 16-byte stores: CUDA code of its own) writes the same bits
+        fitted._kernel_override = K.sampling_variant("bezier_fit_lean", terms=fitted._fit[4])
+        lean_same = bool(np.array_equal(fitted(sample_times), got))
+        fitted._kernel_override = None
+        failed |= not (same_counts and lean_same)
+        print(f"bezier fitted, {name} keys ({fitted._fit[4]} terms, {per_segment:.2f} pieces a segment, "
+              f"{misses}/{pieces} exact; the CPU's {cpu_misses}/{cpu_pieces}) "
+              f"cuda-vs-cpu {diff:.3e} rad  cuda-vs-float64-ref {err:.3e} rad  lean loop same bits: {lean_same}")
     sampler = wq.Sampler(keys.astype(np.float32), key_times, method="bezier", device="cuda")
     whole = sampler(sample_times)
     chunks = np.concatenate([b.copy() for _, _, b in sampler.iter_chunks(sample_times, chunk_frames=1000)])

@@ -675,7 +675,7 @@ def _bezier_fit_build(terms: int):
         check_x: wp.array(dtype=wp.float32), from_nodes: wp.array2d(dtype=wp.float64), tolerance: wp.float32,
         piece_counts: wp.array(dtype=wp.int32), piece_legs: wp.array(dtype=wp.float32), pieces: int, uniform: int,
         coef: wp.array3d(dtype=wp.quatf), fit_ok: wp.array2d(dtype=wp.int32), fit_pieces: wp.array2d(dtype=wp.int32),
-        counts: wp.array(dtype=wp.int32),
+        counts: wp.array2d(dtype=wp.int32),
     ):
         """Per segment k and joint j: its n pieces into fit_pieces[k, j], the first of
         piece_counts whose piece_legs (rad) its longest control leg does not pass (else the
@@ -685,8 +685,10 @@ def _bezier_fit_build(terms: int):
         in the hemisphere of the one before, across pieces too, so that the fitted curve is
         continuous), from the node values by the matrix from_nodes (float64); fit_ok[k *
         pieces + p, j] = 1 where the fit lies within `tolerance` (4D distance, either sign) of
-        the exact curve at every check_x, else 0 and counts[0] counts it; counts[1] counts the
-        pieces. The last key is one piece, that key, constant (and not counted)."""
+        the exact curve at every check_x, else 0 and counts[., 0] counts it; counts[., 1]
+        counts the pieces, in the row (k * joints + j) mod its rows (counters spread so that
+        a million threads do not queue on one address; their sum is the count). The last
+        key is one piece, that key, constant (and not counted)."""
         k, j = wp.tid()
         last = keys.shape[0] - 1
         p0 = keys[k, j]
@@ -709,7 +711,8 @@ def _bezier_fit_build(terms: int):
                     chosen = True
             n = wp.min(n, pieces)
         fit_pieces[k, j] = n
-        wp.atomic_add(counts, 1, n)
+        slot = (k * keys.shape[1] + j) % counts.shape[0]
+        wp.atomic_add(counts, slot, 1, n)
         p1 = handle_out[k, j]
         p2 = handle_in[k + 1, j]
         r01 = perp[k, j, 0]
@@ -751,7 +754,7 @@ def _bezier_fit_build(terms: int):
                 fit_ok[row, j] = 1
             else:
                 fit_ok[row, j] = 0
-                wp.atomic_add(counts, 0, 1)
+                wp.atomic_add(counts, slot, 0, 1)
 
     return bezier_fit
 

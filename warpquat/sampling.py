@@ -238,9 +238,12 @@ class Sampler:
         of the arithmetic), elsewhere exact. Halves where a segment's control legs are long
         (over 0.5 rad): for that segment alone where a thread samples one joint (blocks of
         one joint, CUDA's), for every segment where a thread writes many joints (the CPU's)
-        and more than 1% of the segments have such legs. Smooth animation passes everywhere
-        in one piece; keys tens of degrees apart, even independent random keys, nearly
-        everywhere in one or two.
+        and more than 1% of the segments have such legs. Where at most 1% of the segments
+        have a control leg over 0.1 rad (motion capture's keys, smooth animation), a
+        degree-5 polynomial through six points, checked at three, instead: in one piece
+        up to legs of 0.05 rad, else in halves (FIT_LOW_PIECES); its samples take 16
+        fewer multiply-adds. Smooth animation passes everywhere; keys tens of degrees
+        apart, even independent random keys, nearly everywhere in one or two pieces.
         "auto" (default): on the CPU, "fitted" for calls of at least 32 frames per key and
         piece (on average) when at most 1% of the pieces fail their check, else "exact";
         "exact" on CUDA, where the fit's build is dear (FIT_AUTO_ON_CUDA: ask for "fitted"
@@ -365,7 +368,8 @@ class Sampler:
             fit_pieces = wp.empty(shape, dtype=wp.int32, device=d)
             # CPU: over slices of joints from the thread pool, each with counters of its own
             parts = max(1, min(self.threads, self._keys.size * 16 // _MIN_SAMPLES_PER_THREAD, shape[1]))
-            counts = wp.zeros(2 * parts, dtype=wp.int32, device=d)  # per part: misses, pieces
+            slots = 512  # per part: rows of (misses, pieces), summed after
+            counts = wp.zeros((parts * slots, 2), dtype=wp.int32, device=d)
             constants = [wp.array(a, device=d) for a in _fit_constants(terms)] + [
                 wp.float32(FIT_TOLERANCE), wp.array([n for n, _ in scheme], dtype=wp.int32, device=d),
                 wp.array([leg for _, leg in scheme], dtype=wp.float32, device=d), rows,
@@ -376,7 +380,7 @@ class Sampler:
                 columns = [table[:, first:stop] for table in arcs]
                 wp.launch(K.FIT_KERNELS[terms][0], dim=(shape[0], stop - first), device=d,
                           inputs=columns + constants + [coef[:, :, first:stop], fit_ok[:, first:stop],
-                                                        fit_pieces[:, first:stop], counts[2 * part : 2 * part + 2]])
+                                                        fit_pieces[:, first:stop], counts[part * slots : (part + 1) * slots]])
 
             if self._keys.size:
                 bounds = np.linspace(0, shape[1], parts + 1).astype(int)
@@ -388,7 +392,7 @@ class Sampler:
                     for job in jobs:
                         job.result()
             self._fit = (coef, fit_ok, fit_pieces, rows, terms)
-            misses, pieces = counts.numpy().reshape(parts, 2).sum(axis=0)  # over segments, not the last key
+            misses, pieces = counts.numpy().sum(axis=0)  # over segments, not the last key
             self._fit_counts = (int(misses), int(pieces))
         return self._fit
 
