@@ -135,6 +135,10 @@ def variant_rows(is_cuda: bool):
         rows += [("bezier", "wild", inner, None) for inner in ("near", "fitted")]
         rows += [("bezier", data, inner, None) for data in ("smooth", "dense") for inner in ("exact", "fitted")]
         rows += [("bezier", "dense", "full", None)]
+        # the split (no exact path where no piece failed; else a second launch for the joints
+        # with failed pieces), with the lean loop or without
+        rows += [("bezier", data, "fitted", o) for o in (dict(lean=True, split=True), dict(split=True))
+                 for data in ("wild", "smooth", "dense")]
         # the fitted kernel's halves alone (what a split into two launches would cost; the
         # fitted-only kernel needs no exact path's registers: 94 a thread against 115, Warp
         # 1.19.0 for sm_90, sass_report.py); --lean keeps the wild keys' one (LEAN_VARIANTS)
@@ -163,9 +167,12 @@ HALVES = ("bezier_fit_fitted", "bezier_fit_exact")
 #: loop) would beat the combined kernel (run 10: the half did, by 14%; the cap did not);
 #: and with its coefficients loaded eagerly (a memory round trip fewer a piece) or two
 #: frames an iteration (two Horner chains in flight); and its lean loop (75 instructions a
-#: sample against 100: the next frame's time read before the store, addresses from the
-#: arrays' pointers, one 16-byte store), first: the row that decides the default
-LEAN_VARIANTS = [("bezier", "wild", "fitted", dict(by_segment=True, family="bezier_fit_lean")),
+#: sample against 97: the next frame's time read before the store, addresses from the
+#: arrays' pointers, one 16-byte store) and the split launches (Sampler._fit_split_launch),
+#: first: the rows that decide the defaults; the ten-term fit beside the six-term one
+LEAN_VARIANTS = [("bezier", data, "fitted", dict(lean=True, split=True)) for data in ("wild", "smooth", "dense")] + [
+                 ("bezier", "wild", "fitted", dict(split=True)),
+                 ("bezier", "wild", "fitted", dict(by_segment=True, family="bezier_fit_lean")),
                  ("bezier", "smooth", "fitted", dict(by_segment=True, family="bezier_fit_lean")),
                  ("bezier", "dense", "fitted", dict(by_segment=True, family="bezier_fit_lean")),
                  ("bezier", "smooth", "fitted", dict(terms=10)), ("bezier", "dense", "fitted", dict(terms=10)),
@@ -286,17 +293,21 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
                 # the arc form for slerp and bezier also on the accuracy check's sparser frames
                 form = "arc" if method in ("slerp", "bezier") else "auto"
                 evaluation = "fitted" if inner == "fitted" else "exact"
-                # a variant of the block shape or the fit's terms alone: the default kernel
-                block, terms = (variant or {}).get("block"), (variant or {}).get("terms")
-                if block is not None or terms is not None:
+                # a variant of the sampler's own (the block shape, the fit's terms, its lean loop or
+                # split launches; no other kernel)
+                own = {key: (variant or {}).get(key) for key in ("block", "terms", "lean", "split")}
+                block, terms = own["block"], own["terms"]
+                if any(v is not None for v in own.values()):
                     variant = None
                 sampler = wq.Sampler(k, kt, method=method, device=device, slerp_form=form, bezier_evaluation=evaluation,
                                      block=block)
                 sampler._fit_terms_forced = terms
+                sampler._fit_lean, sampler._fit_split = bool(own["lean"]), bool(own["split"])
                 if method == "bezier" and inner in ("near", "full", "short"):
                     sampler._bezier_inner = inner
                 label = "warpquat" + (f" {inner}" if inner else "") + (f" {block[0]}x{block[1]}/thread" if block else "")
                 label += f" {terms} terms only" if terms else ""
+                label += " lean" * bool(own["lean"]) + " split" * bool(own["split"])
                 if variant is not None:
                     family = {"held": "held", "nlerp": "nlerp", "slerp": "slerp_arc"}.get(method, f"bezier_arcs_{inner}")
                     family = family.replace("_near", "") + ("_sqrt" if inner == "sqrt" else "")

@@ -20,10 +20,14 @@ sys.path.insert(0, "benchmarks")
 import peers
 from warpquat import _kernels as K
 wp.load_module(K, device="cpu")
-variants = (("bezier_fit_fitted", None), ("bezier_fit", 80), ("bezier_fit_eager", None),  # --lean's
-            ("bezier_fit_pairs", None), ("bezier_fit_lean", None))
-lean6 = K.sampling_variant("bezier_fit_lean", terms=6)  # --lean's on the smooth and dense keys (six terms)
-for module in [K, peers, lean6.module] + [K.sampling_variant(f, registers=r).module for f, r in variants]:
+# --lean's kernel variants: (family, register cap, terms); the six-term fit is the smooth
+# and dense keys', the ten-term one the wild keys' (and the smooth keys' "10 terms only")
+variants = [("bezier_fit_fitted", None, 10), ("bezier_fit", 80, 10), ("bezier_fit_eager", None, 10),
+            ("bezier_fit_pairs", None, 10)]
+variants += [(f, None, n) for f in ("bezier_fit_lean", "bezier_fit_fitted_lean", "bezier_fit_fitted",
+                                    "bezier_fit_exact") for n in (6, 10)]
+variants += [(f, None, 6) for f in ("bezier_fit_eager", "bezier_fit_pairs")]
+for module in [K, peers] + [K.sampling_variant(f, registers=r, terms=n).module for f, r, n in variants]:
     wp.compile_aot_module(module, arch=90, use_ptx=False)
 print(f"warp {wp.config.version}: cache in .gpu/cache")
 PY

@@ -208,3 +208,34 @@ def test_fit_built_over_threads_equals_one_thread(rng):
                 for n in (1, 2))
     assert np.array_equal(one(times), two(times))
     assert one.fit_misses() == two.fit_misses()
+
+
+@pytest.mark.parametrize("lean", [False, True])
+def test_split_launches_write_what_the_one_kernel_writes(rng, lean):
+    """One joint a thread (CUDA's block), the split: where no piece failed the kernel
+    without the exact path alone; where a few joints have failed pieces, it and then, for
+    those joints only, the exact path's kernel; where many do, the kernel with both. Each
+    writes the same bits as the one kernel, into outputs that hold no earlier values."""
+    import warp as wp
+
+    keys, key_times = smooth_keys(rng, keys=12, joints=40, step=0.03)
+    ramp = np.linspace(key_times[0] - 1, key_times[-1] + 1, 1200)
+    times = wp.array(np.concatenate([ramp, ramp[::-1]]), dtype=wp.float64, device="cpu")  # and back
+    few = keys.copy()
+    few[:, 3] = random_unit_quats(rng, (12,), np.float32)  # one joint of random keys: a few pieces fail
+    many = random_unit_quats(rng, (12, 40), np.float32)
+    for k, joints_missing in ((keys, 0), (few, 1), (many, None)):
+        options = dict(method="bezier", bezier_evaluation="fitted", device="cpu", block=(32, 1))
+        if k is not keys:
+            options.update(handles="shoemake", handle_fraction=1.0)  # the literal handles: far-reaching legs
+        one = wq.Sampler(k, key_times, **options)
+        whole = one.sample_device(times).numpy()
+        split = wq.Sampler(k, key_times, **options)
+        split._fit_split, split._fit_lean = True, lean
+        got = split.sample_device(times, wp.full((2400, 40), wp.quatf(np.nan, np.nan, np.nan, np.nan), device="cpu"))
+        assert np.array_equal(got.numpy(), whole)
+        if joints_missing is not None:
+            assert split._fit_joints_missing == joints_missing
+        else:
+            assert split._fit_joints_missing * 4 > 40  # the one kernel
+    assert one.fit_misses()[0] > 0

@@ -675,7 +675,7 @@ def _bezier_fit_build(terms: int):
         check_x: wp.array(dtype=wp.float32), from_nodes: wp.array2d(dtype=wp.float64), tolerance: wp.float32,
         piece_counts: wp.array(dtype=wp.int32), piece_legs: wp.array(dtype=wp.float32), pieces: int, uniform: int,
         coef: wp.array3d(dtype=wp.quatf), fit_ok: wp.array2d(dtype=wp.int32), fit_pieces: wp.array2d(dtype=wp.int32),
-        counts: wp.array2d(dtype=wp.int32),
+        counts: wp.array2d(dtype=wp.int32), joint_misses: wp.array(dtype=wp.int32),
     ):
         """Per segment k and joint j: its n pieces into fit_pieces[k, j], the first of
         piece_counts whose piece_legs (rad) its longest control leg does not pass (else the
@@ -687,8 +687,9 @@ def _bezier_fit_build(terms: int):
         pieces + p, j] = 1 where the fit lies within `tolerance` (4D distance, either sign) of
         the exact curve at every check_x, else 0 and counts[., 0] counts it; counts[., 1]
         counts the pieces, in the row (k * joints + j) mod its rows (counters spread so that
-        a million threads do not queue on one address; their sum is the count). The last
-        key is one piece, that key, constant (and not counted)."""
+        a million threads do not queue on one address; their sum is the count), and
+        joint_misses[j] counts joint j's failed pieces. The last key is one piece, that key,
+        constant (and not counted)."""
         k, j = wp.tid()
         last = keys.shape[0] - 1
         p0 = keys[k, j]
@@ -755,6 +756,7 @@ def _bezier_fit_build(terms: int):
             else:
                 fit_ok[row, j] = 0
                 wp.atomic_add(counts, slot, 0, 1)
+                wp.atomic_add(joint_misses, j, 1)
 
     return bezier_fit
 
@@ -770,7 +772,7 @@ def _bezier_fit_kernel(*, terms=FIT_TERMS, store=store_plain, module=None, per_s
         keys: wp.array2d(dtype=wp.quatf), handle_out: wp.array2d(dtype=wp.quatf), handle_in: wp.array2d(dtype=wp.quatf),
         perp: wp.array3d(dtype=wp.quatf), angle: wp.array2d(dtype=wp.vec3f), coef: wp.array3d(dtype=wp.quatf),
         fit_ok: wp.array2d(dtype=wp.int32), fit_pieces: wp.array2d(dtype=wp.int32), pieces: int,
-        key_times: wp.array(dtype=wp.float64), sample_times: wp.array(dtype=wp.float64), fper: int, jper: int,
+        joint_misses: wp.array(dtype=wp.int32), key_times: wp.array(dtype=wp.float64), sample_times: wp.array(dtype=wp.float64), fper: int, jper: int,
         out: wp.array2d(dtype=wp.quatf),
     ):
         g, h = wp.tid()
@@ -824,12 +826,15 @@ def _bezier_fit_by_segment(*, terms=FIT_TERMS, store=store_plain, module=None, w
         keys: wp.array2d(dtype=wp.quatf), handle_out: wp.array2d(dtype=wp.quatf), handle_in: wp.array2d(dtype=wp.quatf),
         perp: wp.array3d(dtype=wp.quatf), angle: wp.array2d(dtype=wp.vec3f), coef: wp.array3d(dtype=wp.quatf),
         fit_ok: wp.array2d(dtype=wp.int32), fit_pieces: wp.array2d(dtype=wp.int32), pieces: int,
-        key_times: wp.array(dtype=wp.float64), sample_times: wp.array(dtype=wp.float64), fper: int, jper: int,
+        joint_misses: wp.array(dtype=wp.int32), key_times: wp.array(dtype=wp.float64), sample_times: wp.array(dtype=wp.float64), fper: int, jper: int,
         out: wp.array2d(dtype=wp.quatf),
     ):
         g, j = wp.tid()
         f = g * fper
         f_end = wp.min(f + fper, out.shape[0])
+        if wp.static(not fitted_path):
+            if joint_misses[j] == 0:  # the second launch of a split: only joints with exact pieces
+                f = f_end
         i = int(0)
         while f < f_end:
             t = sample_times[f]
@@ -917,6 +922,7 @@ _BY_SEGMENT = {
     "bezier_fit_eager": lambda **o: _bezier_fit_by_segment(eager=True, **o),
     "bezier_fit_pairs": lambda **o: _bezier_fit_by_segment(pairs=True, **o),
     "bezier_fit_lean": lambda **o: _bezier_fit_by_segment(lean=True, **o),
+    "bezier_fit_fitted_lean": lambda **o: _bezier_fit_by_segment(writes="fitted", lean=True, **o),
 }
 
 

@@ -350,6 +350,9 @@ class Sampler:
         self._fit_per_segment = self.block[1] == 1
         self._fit_plan = None  # (terms, its pieces, rows a segment, pieces in all) or () where none will do
         self._fit_terms_forced = None  # the benchmark's: one scheme's terms only
+        self._fit_joints_missing = 0  # joints with a failed piece, once the fit is built
+        self._fit_lean = False  # the benchmark's options for one joint a thread (_fit_split_launch)
+        self._fit_split = False
         self._fit_counts = None  # (pieces whose fit failed, pieces), once it was built
         self._fit_chosen = None  # "auto"'s decision, once made
 
@@ -366,6 +369,7 @@ class Sampler:
             coef = wp.empty((shape[0] * rows, terms, shape[1]), dtype=wp.quatf, device=d)
             fit_ok = wp.empty((shape[0] * rows, shape[1]), dtype=wp.int32, device=d)
             fit_pieces = wp.empty(shape, dtype=wp.int32, device=d)
+            joint_misses = wp.zeros(shape[1], dtype=wp.int32, device=d)
             # CPU: over slices of joints from the thread pool, each with counters of its own
             parts = max(1, min(self.threads, self._keys.size * 16 // _MIN_SAMPLES_PER_THREAD, shape[1]))
             slots = 512  # per part: rows of (misses, pieces), summed after
@@ -380,7 +384,8 @@ class Sampler:
                 columns = [table[:, first:stop] for table in arcs]
                 wp.launch(K.FIT_KERNELS[terms][0], dim=(shape[0], stop - first), device=d,
                           inputs=columns + constants + [coef[:, :, first:stop], fit_ok[:, first:stop],
-                                                        fit_pieces[:, first:stop], counts[part * slots : (part + 1) * slots]])
+                                                        fit_pieces[:, first:stop], counts[part * slots : (part + 1) * slots],
+                                                        joint_misses[first:stop]])
 
             if self._keys.size:
                 bounds = np.linspace(0, shape[1], parts + 1).astype(int)
@@ -391,7 +396,8 @@ class Sampler:
                             for p, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:]))]
                     for job in jobs:
                         job.result()
-            self._fit = (coef, fit_ok, fit_pieces, rows, terms)
+            self._fit = (coef, fit_ok, fit_pieces, rows, terms, joint_misses)
+            self._fit_joints_missing = int(np.count_nonzero(joint_misses.numpy()))
             misses, pieces = counts.numpy().sum(axis=0)  # over segments, not the last key
             self._fit_counts = (int(misses), int(pieces))
         return self._fit
@@ -576,7 +582,9 @@ class Sampler:
         elif fit is not None:
             _, frames_alike, frames_each, by_segment = K.FIT_KERNELS[fit[4]]
             kernel = by_segment if single else frames_each if self._fit_per_segment else frames_alike
-            data = list(arcs) + list(fit[:4])
+            data = list(arcs) + list(fit[:4]) + [fit[5]]
+            if single and self._kernel_override is None:
+                kernel = self._fit_split_launch(kernel, data + rest, dim)
         elif arcs is not None:
             inner = self._bezier_inner if self.method == "bezier" else None
             kernel, data = _ARC_KERNELS[(self.method, inner, single)], list(arcs)
@@ -585,6 +593,25 @@ class Sampler:
             kernel = _SAMPLE_KERNELS[(self.method, polynomial, single)]
             data = list(self.handles) if self.method == "bezier" else [self._keys]
         wp.launch(self._kernel_override or kernel, dim=dim, inputs=data + rest, device=d)
+
+    def _fit_split_launch(self, kernel, args, dim):
+        """The fitted Bezier's kernel for one joint a thread, with the benchmark's options
+        (_fit_lean: the lean loop; _fit_split: where no piece failed, or few joints have
+        one, a kernel without the exact path, then for those joints alone one with only
+        it): the kernel for the caller to launch last (the split's first launch done)."""
+        terms = self._fit[4]
+        if self._fit_lean:
+            kernel = K.sampling_variant("bezier_fit_lean", terms=terms)
+        if not self._fit_split:
+            return kernel
+        if self._fit_joints_missing * 4 > self.joint_count:
+            return kernel  # failed pieces everywhere: the kernel with both paths
+        fitted_only = K.sampling_variant("bezier_fit_fitted_lean" if self._fit_lean else "bezier_fit_fitted",
+                                         terms=terms)
+        if self._fit_joints_missing == 0:
+            return fitted_only
+        wp.launch(fitted_only, dim=dim, inputs=args, device=self.device)
+        return K.sampling_variant("bezier_fit_exact", terms=terms)
 
     def iter_chunks(self, sample_times, *, chunk_frames: int | None = None, chunk_bytes: int = 256 << 20):
         """Sample in chunks of frames with bounded memory: yields (start, stop, block).
