@@ -184,6 +184,10 @@ LEAN_VARIANTS = [("bezier", data, "fitted", dict(lean=True, split=True)) for dat
                  ("bezier", "smooth", "fitted", dict(by_segment=True, family="bezier_fit_pairs"))]
 
 
+#: the first of them, which decide the defaults (--few: the shortest run)
+DECIDING = LEAN_VARIANTS[:4]
+
+
 def fit_label(sampler) -> str:
     """A fitted Bezier row's label: pieces a segment (on average), and the share of pieces
     evaluated exactly."""
@@ -230,10 +234,11 @@ def densify_rows(device, joints, frames, repeats, add, sync, min_seconds):
 
 
 def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_at=(1_024, 100_000), methods=None,
-                 lean=False):
+                 lean=False, few=False):
     """methods: only these methods' rows (None: all); the peers run regardless. lean: no
     variants (block shapes, other forms, kernel variants) but LEAN_VARIANTS, only the rows
-    the targets read."""
+    the targets read; few: of those only DECIDING."""
+    kept = DECIDING if few else LEAN_VARIANTS
     wanted = (lambda method: True) if methods is None else (lambda method: method in methods)  # noqa: E731
     rows = []
     is_cuda = device.is_cuda
@@ -287,7 +292,7 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
             smooth = make_data(np.random.default_rng(7), joints, frames, smooth=True)
             dense = make_data(np.random.default_rng(8), joints, frames, dense=True)
             for method, data, inner, variant in [r for r in variant_rows(is_cuda) if wanted(r[0])
-                                                 and not (lean and r not in LEAN_VARIANTS
+                                                 and not (lean and r not in kept
                                                           and (r[3] is not None or r[2] in ("near", "full")))]:
                 k, kt = {"wild": (keys, key_times), "smooth": smooth[:2], "dense": dense[:2]}[data]
                 # the arc form for slerp and bezier also on the accuracy check's sparser frames
@@ -420,6 +425,8 @@ def main(argv=None) -> int:
     parser.add_argument("--lean", action="store_true",
                         help="each method's default kernel and the fitted Bezier's rows only, no variants but "
                              "LEAN_VARIANTS (the fitted kernel's half, register cap, eager and pairs; short runs)")
+    parser.add_argument("--few", action="store_true", help="with --lean: of its variants only the lean loop with "
+                        "the split and the split alone (DECIDING; the shortest run)")
     args = parser.parse_args(argv)
     methods = set(args.methods.split(",")) if args.methods else None
     rng = np.random.default_rng(1)
@@ -438,7 +445,7 @@ def main(argv=None) -> int:
             sizes = [tuple(int(x) for x in s.lower().split("x")) for s in args.sizes.split(",")]
         dtypes = (np.float32,) if device.is_cuda else (np.float32, np.float64)
         rows, roof = bench_device(device, sizes, args.repeats, rng, dtypes=dtypes, with_peers=not args.no_peers,
-                                  methods=methods, lean=args.lean,
+                                  methods=methods, lean=args.lean, few=args.few,
                                   log=lambda s: print(s, flush=True))
         all_rows += rows
         rooflines.append(roof)

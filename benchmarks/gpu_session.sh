@@ -4,8 +4,9 @@
 # --quick (little device time left): the benchmark at the main size only;
 # --bezier: the same, the Bezier's rows only; --lean: each method's default kernel and
 # the fitted Bezier's rows, without the variants (what the targets read).
-# --decide (the least device time): the Bezier's lean rows and the peers first, then the
-# CUDA check, so that a run cut short by the device budget still has the deciding rows.
+# --decide (little device time): the Bezier's lean rows and the peers first, then the
+# CUDA check, so that a run cut short by the device budget still has the deciding rows;
+# --few (the least): the same with only the variants that decide the defaults (DECIDING).
 # --diag: then benchmarks/gpu_diag.sh (also a call of its own on the warm machine).
 # Carry .gpu/cache too where benchmarks/gpu_cache.sh made it: less compiling on device time.
 set -u
@@ -24,6 +25,7 @@ for arg in "$@"; do
         --bezier) bench=(--repeats 3 --sizes 1024x100000 --methods bezier) ;;
         --lean) bench=(--repeats 3 --sizes 1024x100000 --lean) ;;
         --decide) bench=(--repeats 3 --sizes 1024x100000 --lean --methods bezier); check_first=0 ;;
+        --few) bench=(--repeats 3 --sizes 1024x100000 --lean --few --methods bezier); check_first=0 ;;
         --diag) diag=1 ;;
     esac
 done
