@@ -600,13 +600,15 @@ class Sampler:
         one, a kernel without the exact path, then for those joints alone one with only
         it): the kernel for the caller to launch last (the split's first launch done)."""
         terms = self._fit[4]
-        if self._fit_lean:
+        out = args[-1]
+        lean = self._fit_lean and out.ptr % 16 == 0 and all(stride % 16 == 0 for stride in out.strides)
+        if lean:  # (its 16-byte stores need 16-byte aligned rows, as Warp allocates them)
             kernel = K.sampling_variant("bezier_fit_lean", terms=terms)
         if not self._fit_split:
             return kernel
         if self._fit_joints_missing * 4 > self.joint_count:
             return kernel  # failed pieces everywhere: the kernel with both paths
-        fitted_only = K.sampling_variant("bezier_fit_fitted_lean" if self._fit_lean else "bezier_fit_fitted",
+        fitted_only = K.sampling_variant("bezier_fit_fitted_lean" if lean else "bezier_fit_fitted",
                                          terms=terms)
         if self._fit_joints_missing == 0:
             return fitted_only
