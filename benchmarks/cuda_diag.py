@@ -86,6 +86,8 @@ def main(argv=None) -> int:
                         help=f"only launch this kernel (for ncu); variants {list(VARIANTS)}; "
                              f"bezier-fit:{'|'.join(FIT_VARIANTS)} (smooth keys)")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--terms", type=int, choices=(6, 10), help="the fitted Bezier's terms (default: the "
+                        "sampler's choice, six for these smooth keys)")
     parser.add_argument("--size", default="1024x100000")
     args = parser.parse_args(argv)
     import warp as wp
@@ -108,7 +110,8 @@ def main(argv=None) -> int:
         if method == "bezier-fit":
             sampler, sample_times = make_sampler(wq, "bezier", dict(method="bezier", bezier_evaluation="fitted"),
                                                  joints, frames, smooth=True)
-            sampler._kernel_override = K.sampling_variant(FIT_VARIANTS[variant])
+            sampler._fit_terms_forced = args.terms
+            sampler._kernel_override = K.sampling_variant(FIT_VARIANTS[variant], terms=sampler._fit_tables()[4])
         else:
             family, options = FAMILIES[method]
             sampler, sample_times = make_sampler(wq, method, options, joints, frames)
@@ -137,7 +140,10 @@ def main(argv=None) -> int:
     sampler, sample_times = make_sampler(wq, "bezier", dict(method="bezier", bezier_evaluation="fitted"), 64, 1000,
                                          smooth=True)
     st = wp.array(sample_times, dtype=wp.float64, device=device)
-    for name, kernel in [("build", K.bezier_fit)] + [(v, K.sampling_variant(f)) for v, f in FIT_VARIANTS.items()]:
+    sampler._fit_terms_forced = args.terms
+    terms = sampler._fit_tables()[4]  # smooth keys: six terms, unless --terms
+    for name, kernel in [("build", K.FIT_KERNELS[terms][0])] + [(v, K.sampling_variant(f, terms=terms))
+                                                                for v, f in FIT_VARIANTS.items()]:
         if name != "build":
             sampler._kernel_override = kernel
         sampler.sample_device(st)  # loads the kernel's module (the first call also builds the fit)
