@@ -424,7 +424,8 @@ def main(argv=None) -> int:
     parser.add_argument("--methods", metavar="M,...", help="only these methods' rows (e.g. bezier); peers still run")
     parser.add_argument("--lean", action="store_true",
                         help="each method's default kernel and the fitted Bezier's rows only, no variants but "
-                             "LEAN_VARIANTS (the fitted kernel's half, register cap, eager and pairs; short runs)")
+                             "LEAN_VARIANTS (the fitted Bezier's lean loop and split, its six terms against ten, its "
+                             "half, register cap, eager and pairs; short runs)")
     parser.add_argument("--few", action="store_true", help="with --lean: of its variants only the lean loop with "
                         "the split and the split alone (DECIDING; the shortest run)")
     args = parser.parse_args(argv)

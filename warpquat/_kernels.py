@@ -583,7 +583,7 @@ sample_bezier_arcs_short_by_segment = _bezier_arcs_by_segment(q_bezier_arcs_shor
 # Once per segment and joint, bezier_fit cuts the segment into n equal pieces of u and in
 # each evaluates the exact curve at `terms` Chebyshev-Lobatto points, fits them with a
 # polynomial of degree terms - 1 (ten terms, or six where every control leg is short:
-# Sampler's FIT_SCHEMES) and checks it against the curve at terms - 3 points between them;
+# sampling._fit_schemes) and checks it against the curve at terms - 3 points between them;
 # a sample of a piece whose fit passed is then a Horner evaluation and a normalisation (a
 # fraction of the exact curve's arithmetic). Pieces whose fit did not pass are evaluated
 # exactly. n comes from the segment's longest control leg (the fewest of the scheme's
@@ -596,7 +596,7 @@ sample_bezier_arcs_short_by_segment = _bezier_arcs_by_segment(q_bezier_arcs_shor
 
 @functools.lru_cache(maxsize=None)
 def _fit_funcs(terms: int):
-    """(coefficient matrix type, fit_coefficients, fitted, fit_row) for `terms` terms."""
+    """(coefficient matrix type, fit_coefficients, fitted) for `terms` terms."""
     coefficients = wp.types.matrix(shape=(terms, 4), dtype=wp.float32)
 
     @wp.func
@@ -772,8 +772,8 @@ def _bezier_fit_kernel(*, terms=FIT_TERMS, store=store_plain, module=None, per_s
         keys: wp.array2d(dtype=wp.quatf), handle_out: wp.array2d(dtype=wp.quatf), handle_in: wp.array2d(dtype=wp.quatf),
         perp: wp.array3d(dtype=wp.quatf), angle: wp.array2d(dtype=wp.vec3f), coef: wp.array3d(dtype=wp.quatf),
         fit_ok: wp.array2d(dtype=wp.int32), fit_pieces: wp.array2d(dtype=wp.int32), pieces: int,
-        joint_misses: wp.array(dtype=wp.int32), key_times: wp.array(dtype=wp.float64), sample_times: wp.array(dtype=wp.float64), fper: int, jper: int,
-        out: wp.array2d(dtype=wp.quatf),
+        joint_misses: wp.array(dtype=wp.int32), key_times: wp.array(dtype=wp.float64),
+        sample_times: wp.array(dtype=wp.float64), fper: int, jper: int, out: wp.array2d(dtype=wp.quatf),
     ):
         g, h = wp.tid()
         last = keys.shape[0] - 1
@@ -826,8 +826,8 @@ def _bezier_fit_by_segment(*, terms=FIT_TERMS, store=store_plain, module=None, w
         keys: wp.array2d(dtype=wp.quatf), handle_out: wp.array2d(dtype=wp.quatf), handle_in: wp.array2d(dtype=wp.quatf),
         perp: wp.array3d(dtype=wp.quatf), angle: wp.array2d(dtype=wp.vec3f), coef: wp.array3d(dtype=wp.quatf),
         fit_ok: wp.array2d(dtype=wp.int32), fit_pieces: wp.array2d(dtype=wp.int32), pieces: int,
-        joint_misses: wp.array(dtype=wp.int32), key_times: wp.array(dtype=wp.float64), sample_times: wp.array(dtype=wp.float64), fper: int, jper: int,
-        out: wp.array2d(dtype=wp.quatf),
+        joint_misses: wp.array(dtype=wp.int32), key_times: wp.array(dtype=wp.float64),
+        sample_times: wp.array(dtype=wp.float64), fper: int, jper: int, out: wp.array2d(dtype=wp.quatf),
     ):
         g, j = wp.tid()
         f = g * fper
@@ -891,7 +891,7 @@ def _bezier_fit_by_segment(*, terms=FIT_TERMS, store=store_plain, module=None, w
     return sample_bezier_fit_by_segment
 
 
-#: the numbers of terms a fit's polynomial may have (Sampler's FIT_SCHEMES), and for each
+#: the numbers of terms a fit's polynomial may have (sampling._fit_schemes), and for each
 #: its kernels: (build, frame by frame for tables cut alike, the same for a count per
 #: segment, segment by segment)
 FIT_TERM_CHOICES = (6, FIT_TERMS)
