@@ -193,7 +193,7 @@ def fit_label(sampler) -> str:
     evaluated exactly."""
     misses, pieces = sampler.fit_misses()
     segments = (sampler.key_count - 1) * sampler.joint_count
-    terms = sampler._fit_tables()[4]
+    terms = sampler._fit_tables().terms
     return f" ({terms} terms, {pieces / segments:.2f} pieces a segment, {100 * misses / pieces:.2g}% exact)"
 
 
@@ -328,7 +328,7 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
                 try:
                     if variant is not None:
                         if family.startswith("bezier_fit"):
-                            options["terms"] = sampler._fit_tables()[4]
+                            options["terms"] = sampler._fit_tables().terms
                         sampler._kernel_override = wq._kernels.sampling_variant(family, **options)
                     out = wp.empty((frames, joints), dtype=wp.quatf, device=device)
                     seconds = median_time(lambda: sampler.sample_device(st, out), sync, repeats, min_seconds=min_seconds)

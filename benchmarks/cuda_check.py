@@ -98,11 +98,11 @@ def main(argv=None) -> int:
         cpu_misses, cpu_pieces = alike.fit_misses()
         same_counts = abs(cpu_pieces - pieces) <= 2 + pieces // 1000 and abs(cpu_misses - misses) <= 2 + misses // 10
         # the lean loop (pointer addressing, 16-byte stores: CUDA code of its own) writes the same bits
-        fitted._kernel_override = K.sampling_variant("bezier_fit_lean", terms=fitted._fit[4])
+        fitted._kernel_override = K.sampling_variant("bezier_fit_lean", terms=fitted._fit.terms)
         lean_same = bool(np.array_equal(fitted(sample_times), got))
         fitted._kernel_override = None
         failed |= not (same_counts and lean_same)
-        print(f"bezier fitted, {name} keys ({fitted._fit[4]} terms, {per_segment:.2f} pieces a segment, "
+        print(f"bezier fitted, {name} keys ({fitted._fit.terms} terms, {per_segment:.2f} pieces a segment, "
               f"{misses}/{pieces} exact; the CPU's {cpu_misses}/{cpu_pieces}) "
               f"cuda-vs-cpu {diff:.3e} rad  cuda-vs-float64-ref {err:.3e} rad  lean loop same bits: {lean_same}")
     sampler = wq.Sampler(keys.astype(np.float32), key_times, method="bezier", device="cuda")

@@ -111,7 +111,7 @@ def main(argv=None) -> int:
             sampler, sample_times = make_sampler(wq, "bezier", dict(method="bezier", bezier_evaluation="fitted"),
                                                  joints, frames, smooth=True)
             sampler._fit_terms_forced = args.terms
-            sampler._kernel_override = K.sampling_variant(FIT_VARIANTS[variant], terms=sampler._fit_tables()[4])
+            sampler._kernel_override = K.sampling_variant(FIT_VARIANTS[variant], terms=sampler._fit_tables().terms)
         else:
             family, options = FAMILIES[method]
             sampler, sample_times = make_sampler(wq, method, options, joints, frames)
@@ -141,7 +141,7 @@ def main(argv=None) -> int:
                                          smooth=True)
     st = wp.array(sample_times, dtype=wp.float64, device=device)
     sampler._fit_terms_forced = args.terms
-    terms = sampler._fit_tables()[4]  # smooth keys: six terms, unless --terms
+    terms = sampler._fit_tables().terms  # smooth keys: six terms, unless --terms
     for name, kernel in [("build", K.FIT_KERNELS[terms][0])] + [(v, K.sampling_variant(f, terms=terms))
                                                                 for v, f in FIT_VARIANTS.items()]:
         if name != "build":

@@ -26,8 +26,8 @@ def test_fitted_matches_the_float64_curve_on_smooth_keys(rng):
     assert R.rotation_angle(out, ref).max() < 1e-6
     misses, pieces = sampler.fit_misses()
     # short legs: the six-term fit, every segment in as many pieces on the CPU's frame loop
-    assert sampler._fit[4] == wq.sampling.FIT_LOW_TERMS
-    assert pieces == sampler._fit[3] * (keys.shape[0] - 1) * keys.shape[1] and misses <= 0.01 * pieces
+    assert sampler._fit.terms == wq.sampling.FIT_LOW_TERMS
+    assert pieces == sampler._fit.rows * (keys.shape[0] - 1) * keys.shape[1] and misses <= 0.01 * pieces
     np.testing.assert_allclose(np.linalg.norm(out, axis=-1), 1.0, atol=1e-6)
     # through every key, and the first and last key held outside the key range
     assert R.rotation_angle(out[5000:5000 + keys.shape[0]], keys).max() < 1e-6
@@ -64,16 +64,16 @@ def test_independent_random_keys_fit_in_pieces_by_their_legs(rng):
     key_times = np.cumsum(rng.uniform(0.5, 1.5, size=30))
     times = np.concatenate([rng.uniform(key_times[0], key_times[-1], 6000), key_times])
     uniform = wq.Sampler(keys, key_times, method="bezier", bezier_evaluation="fitted", device="cpu")
-    assert uniform.fit_misses()[1] == 2 * 29 * 32 and (uniform._fit[2].numpy()[:-1] == 2).all()
+    assert uniform.fit_misses()[1] == 2 * 29 * 32 and (uniform._fit.fit_pieces.numpy()[:-1] == 2).all()
     sampler = wq.Sampler(keys, key_times, method="bezier", bezier_evaluation="fitted", device="cpu", block=(32, 1))
     misses, pieces = sampler.fit_misses()
     (one, one_piece_leg), (two, _) = wq.sampling.FIT_PIECES
     legs = longest_legs(keys, key_times)
     expected = np.where(legs <= one_piece_leg, one, two)
-    chosen = sampler._fit[2].numpy()[:-1]  # the last key's row is not a segment
+    chosen = sampler._fit.fit_pieces.numpy()[:-1]  # the last key's row is not a segment
     clear = np.abs(legs - one_piece_leg) > 1e-5  # float32 legs may fall either side of it
     assert np.array_equal(chosen[clear], expected[clear]) and 0 < (expected == 1).sum() < expected.size
-    assert sampler._fit[3] == two and pieces == chosen.sum() and misses <= 0.01 * pieces
+    assert sampler._fit.rows == two and pieces == chosen.sum() and misses <= 0.01 * pieces
     out = sampler(times)
     ref = R.sample(keys.astype(np.float64), key_times, times, method="bezier")
     assert R.rotation_angle(out, ref).max() < 1e-6
@@ -119,7 +119,7 @@ def test_auto_fits_dense_calls_only(rng, monkeypatch):
     assert np.array_equal(sampler(dense), run(wild, "exact", dense))
     assert sampler._fit is None  # not built for that call
     assert np.array_equal(sampler(denser), run(wild, "fitted", denser))
-    assert sampler._fit[3] == 2  # rows a segment: some segments take two pieces
+    assert sampler._fit.rows == 2  # rows a segment: some segments take two pieces
     # with one piece a segment only, those legs mean the fit is not even built
     monkeypatch.setattr(wq.sampling, "FIT_PIECES", ((1, 0.6),))
     sampler = wq.Sampler(wild, key_times, method="bezier", device="cpu")
@@ -144,8 +144,8 @@ def test_fitted_kernels_agree_bit_for_bit(rng, per_segment):
     for sampler in samplers:
         sampler._fit_per_segment = per_segment
     runs = [s(times) for s in samplers]
-    chosen = samplers[0]._fit[2].numpy()[:-1]
-    assert samplers[0]._fit[3] == 2 and samplers[0].fit_misses()[0] > 0
+    chosen = samplers[0]._fit.fit_pieces.numpy()[:-1]
+    assert samplers[0]._fit.rows == 2 and samplers[0].fit_misses()[0] > 0
     assert ((chosen == 1).any() and (chosen == 2).any()) if per_segment else (chosen == 2).all()
     assert np.array_equal(runs[0], runs[1]) and np.array_equal(runs[0], runs[2])
 
@@ -178,7 +178,7 @@ def test_the_benchmarks_two_halves_make_the_whole(rng):
     sampler = wq.Sampler(keys, key_times, method="bezier", bezier_evaluation="fitted", device="cpu", block=(32, 1),
                          handles="shoemake", handle_fraction=1.0)
     misses, pieces = sampler.fit_misses()
-    assert 0 < misses < pieces and sampler._fit[3] == 2
+    assert 0 < misses < pieces and sampler._fit.rows == 2
     whole = sampler.sample_device(times).numpy()
     halves = wp.zeros((3000, 40), dtype=wp.quatf, device="cpu")
     for family in ("bezier_fit_fitted", "bezier_fit_exact"):
@@ -192,7 +192,7 @@ def test_the_benchmarks_two_halves_make_the_whole(rng):
     # short legs: the six-term fit, whose variants are built for six terms
     smooth = wq.Sampler(smooth_keys(rng, keys=12, joints=40, step=0.03)[0], key_times, method="bezier",
                         bezier_evaluation="fitted", device="cpu", block=(32, 1))
-    assert smooth.fit_misses()[0] == 0 and smooth._fit[4] == 6
+    assert smooth.fit_misses()[0] == 0 and smooth._fit.terms == 6
     whole = smooth.sample_device(times).numpy()
     for family in ("bezier_fit_lean", "bezier_fit_pairs"):
         smooth._kernel_override = K.sampling_variant(family, terms=6)

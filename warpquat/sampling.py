@@ -5,7 +5,7 @@ from __future__ import annotations
 import functools
 import os
 from concurrent.futures import ThreadPoolExecutor
-from typing import Literal, get_args
+from typing import Literal, NamedTuple, get_args
 
 import numpy as np
 import warp as wp
@@ -103,6 +103,29 @@ _MIN_SAMPLES_PER_THREAD = 65_536
 def _fit_schemes():
     """The fit's schemes, in the order tried: (terms, pieces of FIT_PIECES' form)."""
     return ((FIT_LOW_TERMS, FIT_LOW_PIECES), (FIT_TERMS, FIT_PIECES))
+
+
+class _FitLayout(NamedTuple):
+    """The fit's plan, from the control legs before it is built (Sampler._fit_layout)."""
+
+    terms: int
+    scheme: tuple  # its pieces, of FIT_PIECES' form
+    rows: int  # rows a segment in the tables
+    pieces: int  # pieces over every segment and joint
+
+
+class _FitTables(NamedTuple):
+    """The fit's tables (Sampler._fit_tables), in the order the fitted kernels take them."""
+
+    coef: wp.array  # (keys * rows, terms, joints) monomial coefficients of each piece
+    fit_ok: wp.array  # (keys * rows, joints) 1 where the piece's check passed
+    fit_pieces: wp.array  # (keys, joints) each segment's pieces
+    rows: int  # rows a segment
+    joint_misses: wp.array  # (joints,) each joint's failed pieces
+
+    @property
+    def terms(self) -> int:
+        return self.coef.shape[1]
 
 
 @functools.lru_cache(maxsize=None)
@@ -345,10 +368,10 @@ class Sampler:
         if method == "bezier":
             self.handles = self._bezier_handles(handles, float(handle_fraction))
         self._arcs = None
-        self._fit = None  # (coefficients, fit_ok, pieces of each segment, rows a segment, terms) while in use
+        self._fit = None  # _FitTables while in use
         # each segment in its own pieces where a thread samples one joint, else all in as many
         self._fit_per_segment = self.block[1] == 1
-        self._fit_plan = None  # (terms, its pieces, rows a segment, pieces in all) or () where none will do
+        self._fit_plan = None  # _FitLayout, or () where none will do
         self._fit_terms_forced = None  # the benchmark's: one scheme's terms only
         self._fit_joints_missing = 0  # joints with a failed piece, once the fit is built
         self._fit_lean = False  # the benchmark's options for one joint a thread (_fit_split_launch)
@@ -356,14 +379,15 @@ class Sampler:
         self._fit_counts = None  # (pieces whose fit failed, pieces), once it was built
         self._fit_chosen = None  # "auto"'s decision, once made
 
-    def _fit_tables(self):
+    def _fit_tables(self) -> _FitTables:
         """Per piece of a segment and joint, the fitted Bezier's coefficients and whether
-        its check passed, each segment's pieces and the rows a segment the tables hold
-        (K.bezier_fit); built on first use with the arc tables it needs."""
+        its check passed, each segment's pieces, the rows a segment the tables hold and
+        each joint's failed pieces (K.bezier_fit); built on first use with the arc tables
+        it needs."""
         if self._fit is None:
             layout = self._fit_layout()
-            terms, scheme = layout[:2] if layout else self._fit_candidates()[-1]
-            rows = layout[2] if layout else scheme[-1][0]
+            terms, scheme = (layout.terms, layout.scheme) if layout else self._fit_candidates()[-1]
+            rows = layout.rows if layout else scheme[-1][0]
             arcs = self._arc_tables()
             shape, d = self._keys.shape, self.device
             coef = wp.empty((shape[0] * rows, terms, shape[1]), dtype=wp.quatf, device=d)
@@ -396,7 +420,7 @@ class Sampler:
                             for p, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:]))]
                     for job in jobs:
                         job.result()
-            self._fit = (coef, fit_ok, fit_pieces, rows, terms, joint_misses)
+            self._fit = _FitTables(coef, fit_ok, fit_pieces, rows, joint_misses)
             self._fit_joints_missing = int(np.count_nonzero(joint_misses.numpy()))
             misses, pieces = counts.numpy().sum(axis=0)  # over segments, not the last key
             self._fit_counts = (int(misses), int(pieces))
@@ -415,8 +439,8 @@ class Sampler:
         """The schemes (terms, pieces) this sampler may fit with, in the order tried."""
         return [c for c in _fit_schemes() if self._fit_terms_forced in (None, c[0])]
 
-    def _fit_layout(self) -> tuple | None:
-        """(terms, pieces, rows a segment, pieces over every segment and joint) of the fit,
+    def _fit_layout(self) -> _FitLayout | None:
+        """The fit's terms, pieces, rows a segment and pieces over every segment and joint,
         from the control legs before it is built: the first of the schemes (_fit_schemes)
         where at most FIT_MAX_MISSES of the segments pass one of its legs. The rows are the
         fewest of its pieces whose leg at most that many pass (the rest are cut in that many
@@ -433,7 +457,8 @@ class Sampler:
                     within = [segments - longer[0]] + [a - b for a, b in zip(longer, longer[1:])]
                     pieces = (sum(min(n, rows) * m for n, m in zip(counts, within))
                               + min(counts[-1], rows) * longer[-1])
-                    self._fit_plan = (terms, scheme, rows, pieces if self._fit_per_segment else rows * segments)
+                    self._fit_plan = _FitLayout(terms, scheme, rows,
+                                                pieces if self._fit_per_segment else rows * segments)
                     break
         return self._fit_plan or None
 
@@ -453,10 +478,12 @@ class Sampler:
             return False
         # where too many legs are long the fit is not even built; else built and counted
         layout = self._fit_layout()
+        if layout is None:
+            return False
         segments = (self.key_count - 1) * self.joint_count
         # a piece's build evaluates the exact curve at its 2 terms - 5 inner nodes and checks
-        cost = (2 * layout[0] - 5) / (2 * FIT_TERMS - 5) if layout else 0.0
-        if layout is None or total_frames * segments < FIT_DENSITY * cost * layout[3] * self.key_count:
+        cost = (2 * layout.terms - 5) / (2 * FIT_TERMS - 5)
+        if total_frames * segments < FIT_DENSITY * cost * layout.pieces * self.key_count:
             return False  # fewer than FIT_DENSITY frames a ten-term piece (fewer for fewer terms) on average
         if self._fit_chosen is None:
             misses, pieces = self.fit_misses()
@@ -580,9 +607,9 @@ class Sampler:
         if self.method == "held":
             kernel, data = _SAMPLE_KERNELS[("held", False, single)], [self._keys]
         elif fit is not None:
-            _, frames_alike, frames_each, by_segment = K.FIT_KERNELS[fit[4]]
+            _, frames_alike, frames_each, by_segment = K.FIT_KERNELS[fit.terms]
             kernel = by_segment if single else frames_each if self._fit_per_segment else frames_alike
-            data = list(arcs) + list(fit[:4]) + [fit[5]]
+            data = list(arcs) + list(fit)
             if single and self._kernel_override is None:
                 kernel = self._fit_split_launch(kernel, data + rest, dim)
         elif arcs is not None:
@@ -599,7 +626,7 @@ class Sampler:
         (_fit_lean: the lean loop; _fit_split: where no piece failed, or few joints have
         one, a kernel without the exact path, then for those joints alone one with only
         it): the kernel for the caller to launch last (the split's first launch done)."""
-        terms = self._fit[4]
+        terms = self._fit.terms
         out = args[-1]
         lean = self._fit_lean and out.ptr % 16 == 0 and all(stride % 16 == 0 for stride in out.strides)
         if lean:  # (its 16-byte stores need 16-byte aligned rows, as Warp allocates them)
