@@ -386,8 +386,11 @@ class Sampler:
         it needs."""
         if self._fit is None:
             layout = self._fit_layout()
-            terms, scheme = (layout.terms, layout.scheme) if layout else self._fit_candidates()[-1]
-            rows = layout.rows if layout else scheme[-1][0]
+            if layout:
+                terms, scheme, rows = layout.terms, layout.scheme, layout.rows
+            else:  # no scheme's legs fit (fitted on request): the last scheme, in its most pieces
+                terms, scheme = self._fit_candidates()[-1]
+                rows = scheme[-1][0]
             arcs = self._arc_tables()
             shape, d = self._keys.shape, self.device
             coef = wp.empty((shape[0] * rows, terms, shape[1]), dtype=wp.quatf, device=d)
