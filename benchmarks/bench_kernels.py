@@ -139,6 +139,8 @@ def variant_rows(is_cuda: bool):
         # with failed pieces), with the lean loop or without
         rows += [("bezier", data, "fitted", o) for o in (dict(lean=True, split=True), dict(split=True))
                  for data in ("wild", "smooth", "dense")]
+        # the lean loop's piece switch in place
+        rows += [("bezier", data, "fitted", dict(switch=True)) for data in ("wild", "smooth", "dense")]
         # the fitted kernel's halves alone (what a split into two launches would cost; the
         # fitted-only kernel needs no exact path's registers: 94 a thread against 115, Warp
         # 1.19.0 for sm_90, sass_report.py); --lean keeps the wild keys' one (LEAN_VARIANTS)
@@ -154,38 +156,36 @@ def variant_rows(is_cuda: bool):
         rows += [("bezier", data, "fitted", dict(seg, family="bezier_fit", registers=r))
                  for data in ("wild", "smooth") for r in (64, 80)]
         rows += [("bezier", "wild", "full", dict(seg, registers=r)) for r in (80, 64)]
+        rows += [r for r in LEAN_VARIANTS if r not in rows]
     return rows
 
 
 #: the fitted Bezier's kernel variants: their labels, and those that write half the output
 FIT_FAMILY_LABELS = {"bezier_fit_fitted": " fitted-only", "bezier_fit_exact": " exact-only",
-                     "bezier_fit_eager": " eager", "bezier_fit_pairs": " pairs", "bezier_fit_lean": " lean"}
+                     "bezier_fit_eager": " eager", "bezier_fit_pairs": " pairs", "bezier_fit_lean": " lean",
+                     "bezier_fit_fitted_lean": " fitted-only lean", "bezier_fit_switch": " switch"}
 HALVES = ("bezier_fit_fitted", "bezier_fit_exact")
-#: variant rows that --lean keeps: the fitted Bezier on the wild keys as its fitted-only
-#: half and capped at 80 registers, which say whether a launch of its own or more warps an
-#: SM (benchmarks/sass_report.py: 115 registers a thread, 80 with no spill in the fitted
-#: loop) would beat the combined kernel (run 10: the half did, by 14%; the cap did not);
-#: and with its coefficients loaded eagerly (a memory round trip fewer a piece) or two
-#: frames an iteration (two Horner chains in flight); and its lean loop (75 instructions a
-#: sample against 97: the next frame's time read before the store, addresses from the
-#: arrays' pointers, one 16-byte store) and the split launches (Sampler._fit_split_launch),
-#: first: the rows that decide the defaults; the ten-term fit beside the six-term one
-LEAN_VARIANTS = [("bezier", data, "fitted", dict(lean=True, split=True)) for data in ("wild", "smooth", "dense")] + [
-                 ("bezier", "wild", "fitted", dict(split=True)),
-                 ("bezier", "wild", "fitted", dict(by_segment=True, family="bezier_fit_lean")),
-                 ("bezier", "smooth", "fitted", dict(by_segment=True, family="bezier_fit_lean")),
-                 ("bezier", "dense", "fitted", dict(by_segment=True, family="bezier_fit_lean")),
+#: variant rows that --lean keeps, the rows that decide the defaults first (an H100,
+#: 2026-12-17, BENCHMARKS.md: the lean loop, now the default, was 1.08-1.29x the plain one;
+#: the split launches lost). The lean loop's piece switch in place (switch: a warp whose
+#: joints cut a segment in different pieces, 98% of the wild keys' warps, stays on one
+#: frame); the ten-term fit on the keys where the six-term one is chosen (on that H100 the
+#: ten-term kernel on smooth keys ran 1.24x the six-term one, both plain: fewer pieces cut
+#: in two); the plain loop beside the lean default; the fitted-only lean half on the wild
+#: keys (what no exact path at all would give); then the older variants: capped at 80
+#: registers, the coefficients loaded eagerly, two frames an iteration.
+LEAN_VARIANTS = [("bezier", data, "fitted", dict(switch=True)) for data in ("wild", "smooth", "dense")] + [
                  ("bezier", "smooth", "fitted", dict(terms=10)), ("bezier", "dense", "fitted", dict(terms=10)),
-                 ("bezier", "wild", "fitted", dict(by_segment=True, family="bezier_fit_fitted")),
+                 ("bezier", "smooth", "fitted", dict(terms=10, switch=True)),
+                 ("bezier", "wild", "fitted", dict(lean=False)),
+                 ("bezier", "wild", "fitted", dict(by_segment=True, family="bezier_fit_fitted_lean")),
                  ("bezier", "wild", "fitted", dict(by_segment=True, family="bezier_fit", registers=80)),
                  ("bezier", "wild", "fitted", dict(by_segment=True, family="bezier_fit_eager")),
-                 ("bezier", "smooth", "fitted", dict(by_segment=True, family="bezier_fit_eager")),
-                 ("bezier", "wild", "fitted", dict(by_segment=True, family="bezier_fit_pairs")),
-                 ("bezier", "smooth", "fitted", dict(by_segment=True, family="bezier_fit_pairs"))]
+                 ("bezier", "wild", "fitted", dict(by_segment=True, family="bezier_fit_pairs"))]
 
 
 #: the first of them, which decide the defaults (--few: the shortest run)
-DECIDING = LEAN_VARIANTS[:4]
+DECIDING = LEAN_VARIANTS[:7]
 
 
 def fit_label(sampler) -> str:
@@ -300,19 +300,22 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
                 evaluation = "fitted" if inner == "fitted" else "exact"
                 # a variant of the sampler's own (the block shape, the fit's terms, its lean loop or
                 # split launches; no other kernel)
-                own = {key: (variant or {}).get(key) for key in ("block", "terms", "lean", "split")}
+                own = {key: (variant or {}).get(key) for key in ("block", "terms", "lean", "switch", "split")}
                 block, terms = own["block"], own["terms"]
                 if any(v is not None for v in own.values()):
                     variant = None
                 sampler = wq.Sampler(k, kt, method=method, device=device, slerp_form=form, bezier_evaluation=evaluation,
                                      block=block)
                 sampler._fit_terms_forced = terms
-                sampler._fit_lean, sampler._fit_split = bool(own["lean"]), bool(own["split"])
+                for key in ("lean", "switch", "split"):  # else the sampler's defaults
+                    if own[key] is not None:
+                        setattr(sampler, f"_fit_{key}", own[key])
                 if method == "bezier" and inner in ("near", "full", "short"):
                     sampler._bezier_inner = inner
                 label = "warpquat" + (f" {inner}" if inner else "") + (f" {block[0]}x{block[1]}/thread" if block else "")
                 label += f" {terms} terms only" if terms else ""
-                label += " lean" * bool(own["lean"]) + " split" * bool(own["split"])
+                label += "".join(f" {key}" if own[key] else f" no {key}" if own[key] is False else ""
+                                 for key in ("lean", "switch", "split"))
                 if variant is not None:
                     family = {"held": "held", "nlerp": "nlerp", "slerp": "slerp_arc"}.get(method, f"bezier_arcs_{inner}")
                     family = family.replace("_near", "") + ("_sqrt" if inner == "sqrt" else "")
@@ -424,10 +427,10 @@ def main(argv=None) -> int:
     parser.add_argument("--methods", metavar="M,...", help="only these methods' rows (e.g. bezier); peers still run")
     parser.add_argument("--lean", action="store_true",
                         help="each method's default kernel and the fitted Bezier's rows only, no variants but "
-                             "LEAN_VARIANTS (the fitted Bezier's lean loop and split, its six terms against ten, its "
+                             "LEAN_VARIANTS (the fitted Bezier's piece switch, its ten terms against six, the plain loop, its "
                              "half, register cap, eager and pairs; short runs)")
-    parser.add_argument("--few", action="store_true", help="with --lean: of its variants only the lean loop with "
-                        "the split and the split alone (DECIDING; the shortest run)")
+    parser.add_argument("--few", action="store_true", help="with --lean: of its variants only those that decide "
+                        "the defaults (DECIDING: the piece switch, ten terms; the shortest run)")
     args = parser.parse_args(argv)
     methods = set(args.methods.split(",")) if args.methods else None
     rng = np.random.default_rng(1)

@@ -97,14 +97,17 @@ def main(argv=None) -> int:
                            block=wq.sampling.CUDA_BEZIER_BLOCK)
         cpu_misses, cpu_pieces = alike.fit_misses()
         same_counts = abs(cpu_pieces - pieces) <= 2 + pieces // 1000 and abs(cpu_misses - misses) <= 2 + misses // 10
-        # the lean loop (pointer addressing, 16-byte stores: CUDA code of its own) writes the same bits
-        fitted._kernel_override = K.sampling_variant("bezier_fit_lean", terms=fitted._fit.terms)
-        lean_same = bool(np.array_equal(fitted(sample_times), got))
+        # the default lean loop (pointer addressing, 16-byte stores: CUDA code of its own), the
+        # plain loop and the lean loop's piece switch in place write the same bits
+        lean_same = True
+        for family in ("bezier_fit", "bezier_fit_switch"):
+            fitted._kernel_override = K.sampling_variant(family, terms=fitted._fit.terms)
+            lean_same &= bool(np.array_equal(fitted(sample_times), got))
         fitted._kernel_override = None
         failed |= not (same_counts and lean_same)
         print(f"bezier fitted, {name} keys ({fitted._fit.terms} terms, {per_segment:.2f} pieces a segment, "
               f"{misses}/{pieces} exact; the CPU's {cpu_misses}/{cpu_pieces}) "
-              f"cuda-vs-cpu {diff:.3e} rad  cuda-vs-float64-ref {err:.3e} rad  lean loop same bits: {lean_same}")
+              f"cuda-vs-cpu {diff:.3e} rad  cuda-vs-float64-ref {err:.3e} rad  plain, lean and switch loops same bits: {lean_same}")
     sampler = wq.Sampler(keys.astype(np.float32), key_times, method="bezier", device="cuda")
     whole = sampler(sample_times)
     chunks = np.concatenate([b.copy() for _, _, b in sampler.iter_chunks(sample_times, chunk_frames=1000)])

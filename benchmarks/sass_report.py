@@ -75,6 +75,7 @@ def main(argv=None) -> int:
             ("bezier fitted, eager coefficients", K.sampling_variant("bezier_fit_eager")),
             ("bezier fitted, two frames a loop", K.sampling_variant("bezier_fit_pairs")),
             ("bezier fitted, lean loop", K.sampling_variant("bezier_fit_lean")),
+            ("bezier fitted, lean loop, piece switch", K.sampling_variant("bezier_fit_switch")),
             ("bezier fitted, 6 terms", K.FIT_KERNELS[6][3]),
             ("bezier fitted, 6 terms, lean loop", K.sampling_variant("bezier_fit_lean", terms=6)),
             ("bezier fitted, 80 registers", K.sampling_variant("bezier_fit", registers=80))]

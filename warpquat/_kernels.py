@@ -806,7 +806,7 @@ def _bezier_fit_kernel(*, terms=FIT_TERMS, store=store_plain, module=None, per_s
 
 
 def _bezier_fit_by_segment(*, terms=FIT_TERMS, store=store_plain, module=None, writes="all", registers=None,
-                           eager=False, pairs=False, lean=False):
+                           eager=False, pairs=False, lean=False, switch=False):
     """The fitted Bezier's sampling kernel, segment by segment (threads of one joint), a
     piece of a segment at a time. writes "fitted" or "exact" makes a kernel that writes
     only the pieces whose fit passed or only those whose fit failed (the benchmark's split
@@ -817,7 +817,11 @@ def _bezier_fit_by_segment(*, terms=FIT_TERMS, store=store_plain, module=None, w
     are the benchmark's variants, with the same results. lean: the fitted loop reads the
     next frame's time before it stores this one's sample, and addresses both from the
     arrays' pointers (load_time, store_quat16_at: no index wrap, one 16-byte store); the
-    same bits too."""
+    same bits too. switch (with lean): the fitted loop runs to the segment's end and takes
+    the next piece's coefficients in place where a frame crosses into it (leaving the loop
+    only where that piece's fit failed), so that a warp whose joints cut one segment in
+    different pieces stays on the same frame instead of parting at each piece's end; the
+    same bits again."""
     fitted_path, exact_path = writes != "exact", writes != "fitted"
     _, fit_coefficients, fitted = _fit_funcs(terms)
 
@@ -854,7 +858,21 @@ def _bezier_fit_by_segment(*, terms=FIT_TERMS, store=store_plain, module=None, w
                     c = fit_coefficients(coef, row, j)
                 while more:
                     x = wp.float32(s * wp.float64(2.0) - b)
-                    if wp.static(lean):
+                    if wp.static(lean and switch):
+                        q = fitted(c, x)
+                        f_at = f
+                        f, t, s, more = next_piece_frame_at(sample_times, f, f_end, lo, hi, scale, wp.float64(-1.0e300),
+                                                            wp.float64(1.0e300))
+                        store_quat16_at(out, f_at, j, q)
+                        if more and (s < begin or s >= end):  # another piece of this segment
+                            p, b, end = fit_piece(s, n)
+                            begin = wp.float64(p)
+                            row = i * pieces + p
+                            if fit_ok[row, j] != 0:
+                                c = fit_coefficients(coef, row, j)
+                            else:  # the outer loop evaluates it exactly
+                                more = False
+                    elif wp.static(lean):
                         q = fitted(c, x)
                         f_at = f
                         f, t, s, more = next_piece_frame_at(sample_times, f, f_end, lo, hi, scale, begin, end)
@@ -923,6 +941,7 @@ _BY_SEGMENT = {
     "bezier_fit_pairs": lambda **o: _bezier_fit_by_segment(pairs=True, **o),
     "bezier_fit_lean": lambda **o: _bezier_fit_by_segment(lean=True, **o),
     "bezier_fit_fitted_lean": lambda **o: _bezier_fit_by_segment(writes="fitted", lean=True, **o),
+    "bezier_fit_switch": lambda **o: _bezier_fit_by_segment(lean=True, switch=True, **o),
 }
 
 

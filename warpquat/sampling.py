@@ -374,7 +374,10 @@ class Sampler:
         self._fit_plan = None  # _FitLayout, or () where none will do
         self._fit_terms_forced = None  # the benchmark's: one scheme's terms only
         self._fit_joints_missing = 0  # joints with a failed piece, once the fit is built
-        self._fit_lean = False  # the benchmark's options for one joint a thread (_fit_split_launch)
+        # the fitted kernel's options for one joint a thread (_fit_split_launch): the lean loop
+        # (an H100, 2026-12-17: 1.08-1.29x the plain one), its piece switch in place, the split
+        self._fit_lean = True
+        self._fit_switch = False
         self._fit_split = False
         self._fit_counts = None  # (pieces whose fit failed, pieces), once it was built
         self._fit_chosen = None  # "auto"'s decision, once made
@@ -633,7 +636,7 @@ class Sampler:
         out = args[-1]
         lean = self._fit_lean and out.ptr % 16 == 0 and all(stride % 16 == 0 for stride in out.strides)
         if lean:  # (its 16-byte stores need 16-byte aligned rows, as Warp allocates them)
-            kernel = K.sampling_variant("bezier_fit_lean", terms=terms)
+            kernel = K.sampling_variant("bezier_fit_switch" if self._fit_switch else "bezier_fit_lean", terms=terms)
         if not self._fit_split:
             return kernel
         if self._fit_joints_missing * 4 > self.joint_count:
