@@ -850,6 +850,7 @@ def _bezier_fit_by_segment(*, terms=FIT_TERMS, store=store_plain, module=None, w
             begin = wp.float64(p)
             row = i * pieces + p
             more = bool(True)
+            span = wp.vec3d(begin, b, end)  # (the piece switch's)
             if wp.static(eager and fitted_path):
                 c = fit_coefficients(coef, row, j)
             ok = fit_ok[row, j] != 0
@@ -859,17 +860,24 @@ def _bezier_fit_by_segment(*, terms=FIT_TERMS, store=store_plain, module=None, w
                 while more:
                     x = wp.float32(s * wp.float64(2.0) - b)
                     if wp.static(lean and switch):
-                        q = fitted(c, x)
+                        # the piece's (begin, 2p + 1, end) and its coefficients change in place: a
+                        # name assigned again in a branch makes Warp select between its two
+                        # values every frame (for the coefficients, 211 registers and 95 moves)
+                        q = fitted(c, wp.float32(s * wp.float64(2.0) - span[1]))
                         f_at = f
                         f, t, s, more = next_piece_frame_at(sample_times, f, f_end, lo, hi, scale, wp.float64(-1.0e300),
                                                             wp.float64(1.0e300))
                         store_quat16_at(out, f_at, j, q)
-                        if more and (s < begin or s >= end):  # another piece of this segment
-                            p, b, end = fit_piece(s, n)
-                            begin = wp.float64(p)
-                            row = i * pieces + p
-                            if fit_ok[row, j] != 0:
-                                c = fit_coefficients(coef, row, j)
+                        if more and (s < span[0] or s >= span[2]):  # another piece of this segment
+                            p_next, b_next, end_next = fit_piece(s, n)
+                            row_next = i * pieces + p_next
+                            if fit_ok[row_next, j] != 0:
+                                span[0] = wp.float64(p_next)
+                                span[1] = b_next
+                                span[2] = end_next
+                                for m in range(wp.static(terms)):
+                                    coefficient = coef[row_next, m, j]
+                                    c[m] = wp.vec4f(coefficient[0], coefficient[1], coefficient[2], coefficient[3])
                             else:  # the outer loop evaluates it exactly
                                 more = False
                     elif wp.static(lean):
