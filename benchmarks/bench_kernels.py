@@ -139,8 +139,8 @@ def variant_rows(is_cuda: bool):
         # with failed pieces), with the lean loop or without
         rows += [("bezier", data, "fitted", o) for o in (dict(lean=True, split=True), dict(split=True))
                  for data in ("wild", "smooth", "dense")]
-        # the lean loop's piece switch in place
-        rows += [("bezier", data, "fitted", dict(switch=True)) for data in ("wild", "smooth", "dense")]
+        # the lean loop without its piece switch in place (the default)
+        rows += [("bezier", data, "fitted", dict(switch=False)) for data in ("wild", "smooth", "dense")]
         # the fitted kernel's halves alone (what a split into two launches would cost; the
         # fitted-only kernel needs no exact path's registers: 94 a thread against 115, Warp
         # 1.19.0 for sm_90, sass_report.py); --lean keeps the wild keys' one (LEAN_VARIANTS)
@@ -164,19 +164,19 @@ def variant_rows(is_cuda: bool):
 FIT_FAMILY_LABELS = {"bezier_fit_fitted": " fitted-only", "bezier_fit_exact": " exact-only",
                      "bezier_fit_eager": " eager", "bezier_fit_pairs": " pairs", "bezier_fit_lean": " lean",
                      "bezier_fit_fitted_lean": " fitted-only lean", "bezier_fit_switch": " switch"}
-HALVES = ("bezier_fit_fitted", "bezier_fit_exact")
-#: variant rows that --lean keeps, the rows that decide the defaults first (an H100,
-#: 2026-12-17, BENCHMARKS.md: the lean loop, now the default, was 1.08-1.29x the plain one;
-#: the split launches lost). The lean loop's piece switch in place (switch: a warp whose
-#: joints cut a segment in different pieces, 98% of the wild keys' warps, stays on one
-#: frame); the ten-term fit on the keys where the six-term one is chosen (on that H100 the
-#: ten-term kernel on smooth keys ran 1.24x the six-term one, both plain: fewer pieces cut
-#: in two); the plain loop beside the lean default; the fitted-only lean half on the wild
-#: keys (what no exact path at all would give); then the older variants: capped at 80
-#: registers, the coefficients loaded eagerly, two frames an iteration.
-LEAN_VARIANTS = [("bezier", data, "fitted", dict(switch=True)) for data in ("wild", "smooth", "dense")] + [
+HALVES = ("bezier_fit_fitted", "bezier_fit_exact", "bezier_fit_fitted_lean")
+#: variant rows that --lean keeps, the rows that decide the defaults first. On an H100
+#: (runs 11-12, 2026-12-17, BENCHMARKS.md) the lean loop was 1.08-1.29x the plain one and
+#: its piece switch in place (a warp whose joints cut a segment in different pieces, 98% of
+#: the wild keys' warps, stays on one frame) 1.28x the lean loop on the wild keys, 1.15x
+#: on smooth keys: both are the default now, and the split launches lost. So: the lean
+#: loop without the switch; the ten-term fit on the keys where the six-term one is chosen
+#: (level with six terms once the switch keeps the warps together); the plain loop; the
+#: fitted-only lean half on the wild keys (what no exact path at all would give: run 12,
+#: as fast as the kernel with both); then the older variants: capped at 80 registers, the
+#: coefficients loaded eagerly, two frames an iteration.
+LEAN_VARIANTS = [("bezier", data, "fitted", dict(switch=False)) for data in ("wild", "smooth", "dense")] + [
                  ("bezier", "smooth", "fitted", dict(terms=10)), ("bezier", "dense", "fitted", dict(terms=10)),
-                 ("bezier", "smooth", "fitted", dict(terms=10, switch=True)),
                  ("bezier", "wild", "fitted", dict(lean=False)),
                  ("bezier", "wild", "fitted", dict(by_segment=True, family="bezier_fit_fitted_lean")),
                  ("bezier", "wild", "fitted", dict(by_segment=True, family="bezier_fit", registers=80)),
@@ -185,7 +185,7 @@ LEAN_VARIANTS = [("bezier", data, "fitted", dict(switch=True)) for data in ("wil
 
 
 #: the first of them, which decide the defaults (--few: the shortest run)
-DECIDING = LEAN_VARIANTS[:7]
+DECIDING = LEAN_VARIANTS[:5]
 
 
 def fit_label(sampler) -> str:
@@ -427,10 +427,10 @@ def main(argv=None) -> int:
     parser.add_argument("--methods", metavar="M,...", help="only these methods' rows (e.g. bezier); peers still run")
     parser.add_argument("--lean", action="store_true",
                         help="each method's default kernel and the fitted Bezier's rows only, no variants but "
-                             "LEAN_VARIANTS (the fitted Bezier's piece switch, its ten terms against six, the plain loop, its "
+                             "LEAN_VARIANTS (the fitted Bezier without its piece switch, ten terms against six, the plain loop, its "
                              "half, register cap, eager and pairs; short runs)")
     parser.add_argument("--few", action="store_true", help="with --lean: of its variants only those that decide "
-                        "the defaults (DECIDING: the piece switch, ten terms; the shortest run)")
+                        "the defaults (DECIDING: the lean loop without its piece switch, ten terms; the shortest run)")
     args = parser.parse_args(argv)
     methods = set(args.methods.split(",")) if args.methods else None
     rng = np.random.default_rng(1)

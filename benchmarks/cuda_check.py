@@ -97,10 +97,11 @@ def main(argv=None) -> int:
                            block=wq.sampling.CUDA_BEZIER_BLOCK)
         cpu_misses, cpu_pieces = alike.fit_misses()
         same_counts = abs(cpu_pieces - pieces) <= 2 + pieces // 1000 and abs(cpu_misses - misses) <= 2 + misses // 10
-        # the default lean loop (pointer addressing, 16-byte stores: CUDA code of its own), the
-        # plain loop and the lean loop's piece switch in place write the same bits
+        # the default, the lean loop (pointer addressing, 16-byte stores: CUDA code of its own)
+        # with its piece switch in place, writes the bits of the plain loop and of the lean
+        # loop without the switch
         lean_same = True
-        for family in ("bezier_fit", "bezier_fit_switch"):
+        for family in ("bezier_fit", "bezier_fit_lean"):
             fitted._kernel_override = K.sampling_variant(family, terms=fitted._fit.terms)
             lean_same &= bool(np.array_equal(fitted(sample_times), got))
         fitted._kernel_override = None

@@ -70,8 +70,8 @@ FIT_DENSITY = 32
 #: ... and the most pieces (fraction) whose fit may fail for "auto" to use it: those are
 #: evaluated exactly, and on CUDA a warp with one of them pays for both
 FIT_MAX_MISSES = 0.01
-#: whether "auto" fits on CUDA too. Off: on an H200 (BENCHMARKS.md, run 10) the fitted
-#: curve samples 1.7-2.1x as fast as the exact one, but its build costs as much as 100-170
+#: whether "auto" fits on CUDA too. Off: on an H100 (BENCHMARKS.md, run 12) the fitted
+#: curve samples 1.6-2.3x as fast as the exact one, but its build costs as much as 100-200
 #: exact samples a segment, so one call pays for it only from about 200-400 frames a key
 FIT_AUTO_ON_CUDA = False
 #: the pieces a segment's fit may be cut into, fewest first, each with the control leg
@@ -375,9 +375,10 @@ class Sampler:
         self._fit_terms_forced = None  # the benchmark's: one scheme's terms only
         self._fit_joints_missing = 0  # joints with a failed piece, once the fit is built
         # the fitted kernel's options for one joint a thread (_fit_split_launch): the lean loop
-        # (an H100, 2026-12-17: 1.08-1.29x the plain one), its piece switch in place, the split
+        # and its piece switch in place (an H100, BENCHMARKS.md runs 11-12: 1.08-1.29x the
+        # plain loop, then 1.28x on the wild keys), the split launches (slower: off)
         self._fit_lean = True
-        self._fit_switch = False
+        self._fit_switch = True
         self._fit_split = False
         self._fit_counts = None  # (pieces whose fit failed, pieces), once it was built
         self._fit_chosen = None  # "auto"'s decision, once made
@@ -628,10 +629,11 @@ class Sampler:
         wp.launch(self._kernel_override or kernel, dim=dim, inputs=data + rest, device=d)
 
     def _fit_split_launch(self, kernel, args, dim):
-        """The fitted Bezier's kernel for one joint a thread, with the benchmark's options
-        (_fit_lean: the lean loop; _fit_split: where no piece failed, or few joints have
-        one, a kernel without the exact path, then for those joints alone one with only
-        it): the kernel for the caller to launch last (the split's first launch done)."""
+        """The fitted Bezier's kernel for one joint a thread, with its options (_fit_lean:
+        the lean loop, and _fit_switch: its piece switch in place, both on; _fit_split, the
+        benchmark's: where no piece failed, or few joints have one, a kernel without the
+        exact path, then for those joints alone one with only it): the kernel for the caller
+        to launch last (the split's first launch done)."""
         terms = self._fit.terms
         out = args[-1]
         lean = self._fit_lean and out.ptr % 16 == 0 and all(stride % 16 == 0 for stride in out.strides)
