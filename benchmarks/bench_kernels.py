@@ -163,7 +163,7 @@ def variant_rows(is_cuda: bool):
 #: the fitted Bezier's kernel variants: their labels, and those that write half the output
 FIT_FAMILY_LABELS = {"bezier_fit_fitted": " fitted-only", "bezier_fit_exact": " exact-only",
                      "bezier_fit_eager": " eager", "bezier_fit_pairs": " pairs", "bezier_fit_lean": " lean",
-                     "bezier_fit_fitted_lean": " fitted-only lean", "bezier_fit_switch": " switch"}
+                     "bezier_fit_fitted_lean": " fitted-only lean"}
 HALVES = ("bezier_fit_fitted", "bezier_fit_exact", "bezier_fit_fitted_lean")
 #: variant rows that --lean keeps, the rows that decide the defaults first. On an H100
 #: (runs 11-12, 2026-12-17, BENCHMARKS.md) the lean loop was 1.08-1.29x the plain one and

@@ -24,7 +24,7 @@ wp.load_module(K, device="cpu")
 # and dense keys', the ten-term one the wild keys' (and the smooth keys' "10 terms only")
 variants = [("bezier_fit_fitted", None, 10), ("bezier_fit", 80, 10), ("bezier_fit_eager", None, 10),
             ("bezier_fit_pairs", None, 10)]
-variants += [(f, None, n) for f in ("bezier_fit", "bezier_fit_lean", "bezier_fit_switch", "bezier_fit_fitted_lean", "bezier_fit_fitted",
+variants += [(f, None, n) for f in ("bezier_fit", "bezier_fit_lean", "bezier_fit_fitted_lean", "bezier_fit_fitted",
                                     "bezier_fit_exact") for n in (6, 10)]
 variants += [(f, None, 6) for f in ("bezier_fit_eager", "bezier_fit_pairs")]
 for module in [K, peers] + [K.sampling_variant(f, registers=r, terms=n).module for f, r, n in variants]:

@@ -70,13 +70,14 @@ def main(argv=None) -> int:
             ("slerp (arc)", K.sample_slerp_arc_by_segment), ("bezier exact (arc, 8-term inner)",
                                                              K.sample_bezier_arcs_full_by_segment),
             ("bezier exact (arc, 4-term inner)", K.sample_bezier_arcs_short_by_segment),
-            ("bezier fitted", K.sample_bezier_fit_by_segment),
+            ("bezier fitted, plain loop", K.sampling_variant("bezier_fit")),
             ("bezier fitted, fitted-only half", K.sampling_variant("bezier_fit_fitted")),
             ("bezier fitted, eager coefficients", K.sampling_variant("bezier_fit_eager")),
             ("bezier fitted, two frames a loop", K.sampling_variant("bezier_fit_pairs")),
             ("bezier fitted, lean loop", K.sampling_variant("bezier_fit_lean")),
-            ("bezier fitted, lean loop, piece switch", K.sampling_variant("bezier_fit_switch")),
-            ("bezier fitted, 6 terms", K.FIT_KERNELS[6][3]),
+            ("bezier fitted, lean loop, piece switch (default)", K.sample_bezier_fit_by_segment),
+            ("bezier fitted, 6 terms, plain loop", K.sampling_variant("bezier_fit", terms=6)),
+            ("bezier fitted, 6 terms, piece switch (default)", K.FIT_KERNELS[6][3]),
             ("bezier fitted, 6 terms, lean loop", K.sampling_variant("bezier_fit_lean", terms=6)),
             ("bezier fitted, 80 registers", K.sampling_variant("bezier_fit", registers=80))]
     print(f"warp {wp.config.version}, sm_{args.arch}; loop: the instructions of the loop that writes a sample")

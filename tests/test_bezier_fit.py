@@ -163,8 +163,9 @@ def test_fitted_is_float32_only_and_checked():
 
 def test_the_benchmarks_two_halves_make_the_whole(rng):
     """sampling_variant's fitted-only and exact-only kernels (a split into two launches)
-    together write exactly what the one fitted kernel writes; so do the one that loads the
-    coefficients eagerly and the one that writes two frames an iteration."""
+    together write exactly what the one fitted kernel (the lean loop with its piece switch)
+    writes; so do the plain loop, the one that loads the coefficients eagerly, the one that
+    writes two frames an iteration and the lean loop without the switch."""
     import warp as wp
 
     from warpquat import _kernels as K
@@ -185,7 +186,7 @@ def test_the_benchmarks_two_halves_make_the_whole(rng):
         sampler._kernel_override = K.sampling_variant(family)
         sampler.sample_device(times, halves)
     assert np.array_equal(halves.numpy(), whole)
-    for family in ("bezier_fit_eager", "bezier_fit_pairs", "bezier_fit_lean", "bezier_fit_switch"):
+    for family in ("bezier_fit", "bezier_fit_eager", "bezier_fit_pairs", "bezier_fit_lean"):
         sampler._kernel_override = K.sampling_variant(family)
         fresh = wp.zeros((3000, 40), dtype=wp.quatf, device="cpu")  # no earlier call's values in it
         assert np.array_equal(sampler.sample_device(times, fresh).numpy(), whole)
@@ -194,7 +195,7 @@ def test_the_benchmarks_two_halves_make_the_whole(rng):
                         bezier_evaluation="fitted", device="cpu", block=(32, 1))
     assert smooth.fit_misses()[0] == 0 and smooth._fit.terms == 6
     whole = smooth.sample_device(times).numpy()
-    for family in ("bezier_fit_lean", "bezier_fit_switch", "bezier_fit_pairs"):
+    for family in ("bezier_fit", "bezier_fit_lean", "bezier_fit_pairs"):
         smooth._kernel_override = K.sampling_variant(family, terms=6)
         fresh = wp.zeros((3000, 40), dtype=wp.quatf, device="cpu")
         assert np.array_equal(smooth.sample_device(times, fresh).numpy(), whole)

@@ -919,10 +919,11 @@ def _bezier_fit_by_segment(*, terms=FIT_TERMS, store=store_plain, module=None, w
 
 #: the numbers of terms a fit's polynomial may have (sampling._fit_schemes), and for each
 #: its kernels: (build, frame by frame for tables cut alike, the same for a count per
-#: segment, segment by segment)
+#: segment, segment by segment: its lean loop with the piece switch, for outputs whose
+#: rows are 16-byte aligned; the plain loop is sampling_variant's "bezier_fit")
 FIT_TERM_CHOICES = (6, FIT_TERMS)
 FIT_KERNELS = {n: (_bezier_fit_build(n), _bezier_fit_kernel(terms=n), _bezier_fit_kernel(terms=n, per_segment=True),
-                   _bezier_fit_by_segment(terms=n)) for n in FIT_TERM_CHOICES}
+                   _bezier_fit_by_segment(terms=n, lean=True, switch=True)) for n in FIT_TERM_CHOICES}
 bezier_fit, sample_bezier_fit, sample_bezier_fit_per_segment, sample_bezier_fit_by_segment = FIT_KERNELS[FIT_TERMS]
 
 #: the kernel families that sampling_variant rebuilds, with their factories
@@ -949,7 +950,6 @@ _BY_SEGMENT = {
     "bezier_fit_pairs": lambda **o: _bezier_fit_by_segment(pairs=True, **o),
     "bezier_fit_lean": lambda **o: _bezier_fit_by_segment(lean=True, **o),
     "bezier_fit_fitted_lean": lambda **o: _bezier_fit_by_segment(writes="fitted", lean=True, **o),
-    "bezier_fit_switch": lambda **o: _bezier_fit_by_segment(lean=True, switch=True, **o),
 }
 
 

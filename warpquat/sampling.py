@@ -636,9 +636,13 @@ class Sampler:
         to launch last (the split's first launch done)."""
         terms = self._fit.terms
         out = args[-1]
+        # kernel: the lean loop with the piece switch, whose 16-byte stores need 16-byte
+        # aligned rows (as Warp allocates them); else the plain loop
         lean = self._fit_lean and out.ptr % 16 == 0 and all(stride % 16 == 0 for stride in out.strides)
-        if lean:  # (its 16-byte stores need 16-byte aligned rows, as Warp allocates them)
-            kernel = K.sampling_variant("bezier_fit_switch" if self._fit_switch else "bezier_fit_lean", terms=terms)
+        if not lean:
+            kernel = K.sampling_variant("bezier_fit", terms=terms)
+        elif not self._fit_switch:
+            kernel = K.sampling_variant("bezier_fit_lean", terms=terms)
         if not self._fit_split:
             return kernel
         if self._fit_joints_missing * 4 > self.joint_count:
