@@ -51,7 +51,7 @@ def main(argv=None) -> int:
     parser.add_argument("--fps", type=float, default=60)
     args = parser.parse_args(argv)
     rng = np.random.default_rng(11)
-    exe = [sys.executable, "-m", "warpquat.cli"]
+    exe = [sys.executable, "-m", "warpquat"]
     with tempfile.TemporaryDirectory(dir="/dev/shm" if Path("/dev/shm").is_dir() else None) as tmp:
         tmp = Path(tmp)
         lib = tmp / "lib"

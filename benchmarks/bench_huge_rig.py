@@ -98,7 +98,7 @@ def main(argv=None) -> int:
         print(f"built {src} ({src.stat().st_size / 1e6:.0f} MB) in {time.perf_counter() - t0:.1f} s", flush=True)
     dst = args.workdir / "out.usdc"
     stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    cmd = [sys.executable, "-m", "warpquat.cli", "resample", str(src), str(dst), "--fps", "24", "--device", args.device]
+    cmd = [sys.executable, "-m", "warpquat", "resample", str(src), str(dst), "--fps", "24", "--device", args.device]
     print(f"huge rig, {stamp}; {platform.processor() or platform.machine()}, {os.cpu_count()} cores; "
           f"command: {' '.join(cmd)}", flush=True)
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))

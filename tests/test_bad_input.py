@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from pxr import Usd, Vt
 
-from warpquat import cli
+from usd_io import cli
 
 from .conftest import random_unit_quats, shared_file
 from .usd_helpers import write_animation
@@ -127,8 +127,9 @@ def test_usage_errors_and_help(capsys):
     assert "the value USD itself shows" in text and "--method" in text and "timeCodesPerSecond" in text
     assert cli.main(["--help"]) == 0
     assert "resample" in capsys.readouterr().out
-    assert cli.main(["resample", "a.usda", "b.usda", "--fps", "-3"]) == 1
-    assert "--fps must be a positive number" in capsys.readouterr().err
+    for bad in ("-3", "0", "nan", "inf", "abc"):
+        assert cli.main(["resample", "a.usda", "b.usda", "--fps", bad]) == 2
+        assert "argument --fps:" in capsys.readouterr().err
 
 
 def test_animations_inside_instances_are_not_edited(tmp_path, rng, capsys):

@@ -9,7 +9,7 @@ import pytest
 from pxr import Usd, Vt
 
 from usd_io import batch
-from warpquat import cli
+from usd_io import cli
 from warpquat import reference as R
 
 from .conftest import random_unit_quats

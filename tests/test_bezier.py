@@ -52,12 +52,15 @@ def angular_velocity(q_a, q_b, dt):
 
 
 def velocity_jumps(keys, key_times, **options):
-    h = 1e-6
+    """Relative jump of angular velocity across each inner key: one-sided derivatives from
+    steps h and 2h, Richardson-extrapolated (2 D(h) - D(2h), error O(h^2)). h lies past the
+    sampler's snap to key times (wq.snap_times: 2**-22 |t|, under 4e-6 here)."""
+    h = 1e-5
     jumps = []
     for t in key_times[1:-1]:
-        q = wq.sample(keys, key_times, [t - h, t, t + h], method="bezier", device="cpu", **options)
-        left = angular_velocity(q[0], q[1], h)
-        right = angular_velocity(q[1], q[2], h)
+        q = wq.sample(keys, key_times, t + h * np.arange(-2, 3), method="bezier", device="cpu", **options)
+        left = 2 * angular_velocity(q[1], q[2], h) - angular_velocity(q[0], q[2], 2 * h)
+        right = 2 * angular_velocity(q[2], q[3], h) - angular_velocity(q[2], q[4], 2 * h)
         scale = np.linalg.norm(left + right, axis=-1) / 2
         jumps.append(np.linalg.norm(left - right, axis=-1) / scale)
     return np.array(jumps)
@@ -137,8 +140,9 @@ def test_values_linear_matches_numpy_interp_and_cubic_is_c1(rng):
     line = 2.0 + 3.0 * key_times
     np.testing.assert_allclose(wq.sample_values(line, key_times, times, method="cubic", device="cpu"),
                                2.0 + 3.0 * np.clip(times, key_times[0], key_times[-1]), atol=1e-10)
-    h = 1e-6
+    h = 1e-5  # past the snap to key times; Richardson-extrapolated slopes, as in velocity_jumps
     for t in key_times[1:-1]:
-        v = wq.sample_values(values, key_times, [t - h, t, t + h], method="cubic", device="cpu")
-        left, right = (v[1] - v[0]) / h, (v[2] - v[1]) / h
+        v = wq.sample_values(values, key_times, t + h * np.arange(-2, 3), method="cubic", device="cpu")
+        left = 2 * (v[2] - v[1]) / h - (v[2] - v[0]) / (2 * h)
+        right = 2 * (v[3] - v[2]) / h - (v[4] - v[2]) / (2 * h)
         assert np.abs(left - right).max() < 1e-4 * max(1.0, np.abs(left).max())

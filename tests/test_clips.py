@@ -10,9 +10,9 @@ import pytest
 from pxr import Usd
 
 import usd_io
-from usd_io import clips
+from usd_io import clips, pipeline
 from warpquat import reference as R
-from warpquat.cli import main
+from usd_io.cli import main
 
 from .conftest import random_unit_quats
 from .usd_helpers import usd_values, write_animation
@@ -85,7 +85,7 @@ def test_auto_switches_to_clips_for_large_output(tmp_path, rng, monkeypatch):
     monkeypatch.setattr(clips, "AUTO_CLIP_BYTES", total - 1)
     monkeypatch.setattr(clips, "CLIP_BYTES", 20 * 50 * 16)
     assert clips.auto_clip_frames(anim_file, 24) == 20
-    summary = clips.resample_and_write(anim_file, tmp_path / "out.usda", fps=24, device="cpu")
+    summary = pipeline.resample_and_write(anim_file, tmp_path / "out.usda", fps=24, device="cpu")
     assert summary["clips"] == 4 and summary["samples"] == 73 * 50
 
 
@@ -109,7 +109,7 @@ def test_memory_stays_bounded_by_a_clip(tmp_path):
     peaks = {}
     for frames in ("200", "0"):
         # a warm-up run loads (or compiles) the kernels; then the peak-RSS mark is reset
-        code = ("import sys; from warpquat.cli import main; "
+        code = ("import sys; from usd_io.cli import main; "
                 f"main(['resample', {str(small)!r}, {str(tmp_path / 'w.usda')!r}, '--fps', '24', '--device', 'cpu', '-q']); "
                 "open('/proc/self/clear_refs', 'w').write('5'); "
                 f"rc = main(['resample', {str(src)!r}, {str(tmp_path / ('o' + frames + '.usdc'))!r}, '--fps', '120', "

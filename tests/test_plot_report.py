@@ -7,7 +7,7 @@ import pytest
 
 import usd_io
 from usd_io import analysis, plot
-from warpquat import cli
+from usd_io import cli
 from warpquat import reference as R
 
 from .conftest import random_unit_quats, shared_file
@@ -66,9 +66,13 @@ def test_plot_errors(tmp_path, capsys):
     # the animation drives only the elbow of the skeleton's three joints
     assert cli.main(["plot", str(src), "--joint", "Hand", "-o", str(tmp_path / "a.png")]) == 1
     assert "no joint 'Hand' in any SkelAnimation; joints: Elbow" in capsys.readouterr().err
-    assert cli.main(["plot", str(src), "--joint", "Elbow", "--methods", "cubic", "-o", str(tmp_path / "a.png")]) == 1
+    assert cli.main(["plot", str(src), "--joint", "Elbow", "--methods", "cubic", "-o", str(tmp_path / "a.png")]) == 2
     assert "'cubic' is not one of" in capsys.readouterr().err
-    assert cli.main(["plot", str(src), "--joint", "Elbow", "-o", str(tmp_path / "a.jpg")]) == 1
+    assert cli.main(["plot", str(src), "--joint", "Elbow", "-o", str(tmp_path / "a.jpg")]) == 2
+    # a folder that does not exist is named before any work, with no traceback
+    assert cli.main(["plot", str(src), "--joint", "Elbow", "-o", str(tmp_path / "no" / "a.png")]) == 1
+    err = capsys.readouterr().err
+    assert f"directory {tmp_path / 'no'} does not exist" in err and "Traceback" not in err
     assert not list(tmp_path.iterdir())
 
 
@@ -81,16 +85,16 @@ def test_report_angles_equal_a_direct_computation(tmp_path, rng, capsys):
     capsys.readouterr()
     assert cli.main(["report", str(src), str(out), "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
-    out_times = usd_io.output_sample_times(0, 24, 24, 10)
+    out_times = usd_io.output_sample_times(0, 24, 24, 10)  # 24 is on the 2.4-code grid
     got = usd_values(out, "/Root/Skel/Anim", "rotations", out_times)
     want = usd_values(src, "/Root/Skel/Anim", "rotations", out_times)  # what USD shows for the input
     direct = np.degrees(R.rotation_angle(got, want).max(axis=0))
     at_keys = np.degrees(R.rotation_angle(usd_values(out, "/Root/Skel/Anim", "rotations", key_times), keys).max(axis=0))
     rows = {r["joint_index"]: r for r in result["joints"]}
     for j in range(5):
-        assert rows[j]["max_angle_deg"] == pytest.approx(direct[j], rel=1e-9, abs=1e-12)
-        assert rows[j]["max_key_angle_deg"] == pytest.approx(at_keys[j], rel=1e-9, abs=1e-12)
-    worst = [r["max_angle_deg"] for r in result["joints"]]
+        assert rows[j]["max_sample_error_deg"] == pytest.approx(direct[j], rel=1e-9, abs=1e-12)
+        assert rows[j]["max_key_loss_deg"] == pytest.approx(at_keys[j], rel=1e-9, abs=1e-12)
+    worst = [r["max_sample_error_deg"] for r in result["joints"]]
     assert worst == sorted(worst, reverse=True) and worst[0] > 1.0  # bezier differs from USD's slerp
     assert result["animations"]["/Root/Skel/Anim"]["even"] is False
     # gating: exit 3 above the threshold, 0 under it

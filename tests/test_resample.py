@@ -9,7 +9,7 @@ import pytest
 from pxr import Sdf, Usd, UsdSkel
 
 import usd_io
-from warpquat import cli
+from usd_io import cli
 from warpquat import reference as R
 
 from .conftest import random_unit_quats, shared_file
@@ -33,7 +33,7 @@ def expected_times(stage, fps):
                     t0, t1 = min(t0, ts[0]), max(t1, ts[-1])
     step = stage.GetTimeCodesPerSecond() / fps
     times = [t0]
-    while times[-1] + step <= t1 + 1e-9:
+    while times[-1] < t1 - 1e-9:  # on to the first grid point at or after t1: the last pose is reached
         times.append(t0 + len(times) * step)
     return np.array(times)
 
@@ -130,8 +130,11 @@ def test_diff_shows_only_resampled_attributes_and_timing(name, tmp_path):
     animated = set()
     for key in changed:
         path, field = key
-        if path == "/":
-            assert field in ("framesPerSecond", "timeCodesPerSecond"), key
+        if path == "/" and field == "customLayerData":  # only the stamp is added
+            rest = {k: v for k, v in after[key].items() if k != "warpquat"}
+            assert rest == (before.get(key) or {}) and after[key]["warpquat"]["options"]["method"] == "bezier"
+        elif path == "/":
+            assert field in ("framesPerSecond", "timeCodesPerSecond", "endTimeCode"), key
         else:
             assert field == "timeSamples" and path.rsplit(".", 1)[-1] in usd_io.TRACKS, key
             animated.add(path)

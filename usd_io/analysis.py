@@ -5,12 +5,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from pxr import Usd, UsdSkel
+from pxr import Tf, Usd, UsdSkel
 
 import warpquat as wq
 from warpquat import reference as R
 
-from .errors import InputError
+from .errors import InputError, tf_reason
 from .info import describe_track
 from .reader import AnimationFile, read_animations
 from .resample import output_sample_times
@@ -87,42 +87,84 @@ def joint_series(anim_file: AnimationFile, joint: str, *, methods=("slerp", "nle
     return series
 
 
-def _usd_values(attr: Usd.Attribute, times) -> np.ndarray:
+def _usd_values(attr: Usd.Attribute, times, file) -> np.ndarray:
+    """What USD shows for `attr` at `times`, (F, N, C) float64; a corrupt sample is an InputError."""
     query = Usd.AttributeQuery(attr)
-    return np.stack([np.asarray(query.Get(float(t)), dtype=np.float64) for t in times])
+    rows = []
+    for t in times:
+        try:
+            value = query.Get(float(t))
+        except Tf.ErrorException as exc:
+            raise InputError(f"the value cannot be read (corrupt file?): {tf_reason(exc)}", file=file,
+                             prim=attr.GetPrim().GetPath(), attribute=attr.GetName(), time=float(t)) from None
+        if value is None:
+            raise InputError("has no value", file=file, prim=attr.GetPrim().GetPath(), attribute=attr.GetName(),
+                             time=float(t))
+        rows.append(np.asarray(value, dtype=np.float64))
+    return np.stack(rows)
+
+
+def _output_animation(out_stage: Usd.Stage, anim, output_path):
+    """OUTPUT's rotations attribute for the input's animation `anim`, checked to exist and
+    to hold the same joints in the same order."""
+    prim = out_stage.GetPrimAtPath(anim.path)
+    if not prim or not prim.IsA(UsdSkel.Animation):
+        what = f"a {prim.GetTypeName() or 'untyped prim'}" if prim else "nothing"
+        raise InputError(f"OUTPUT has {what} there; the INPUT has a SkelAnimation, so nothing can be compared",
+                         file=output_path, prim=anim.path)
+    joints = [str(j) for j in (UsdSkel.Animation(prim).GetJointsAttr().Get() or [])]
+    if joints != anim.joints:
+        missing = [j for j in anim.joints if j not in joints]
+        detail = (f"lacks {len(missing)} of the INPUT's joints (first: {missing[0]})" if missing
+                  else f"has {len(joints)} joints in another order or with others added; the INPUT has "
+                       f"{anim.joint_count}")
+        raise InputError(detail, file=output_path, prim=anim.path, attribute="joints")
+    attr = prim.GetAttribute("rotations")
+    if not attr or not attr.HasValue():
+        raise InputError("OUTPUT has no rotations; the INPUT has", file=output_path, prim=anim.path,
+                         attribute="rotations")
+    return attr
 
 
 def compare(input_path, output_path) -> dict:
     """Per animation and joint: how far OUTPUT is from what USD shows for INPUT.
 
-    max_angle_deg: at OUTPUT's sample times, against INPUT's own value resolution;
-    max_key_angle_deg: OUTPUT (as USD shows it) at INPUT's key times, against the keys;
+    max_sample_error_deg: the error of the resampled samples, the largest angle between
+    OUTPUT's samples and what USD shows for INPUT at the same times (what a viewer would
+    have shown);
+    max_key_loss_deg: the loss of resampling at the input's keys, the largest angle
+    between what USD shows for OUTPUT at INPUT's key times (between OUTPUT's samples) and
+    the keys themselves: what the lower rate or another curve no longer shows;
     max_velocity_jump_deg_s: the largest change of OUTPUT's angular velocity across an
     input key (one-sided differences of its samples); plus info's counts for the input.
-    Joints are sorted worst first.
+    Joints are sorted worst first. Every animation of INPUT with rotation keys must be in
+    OUTPUT with the same joints and rotations, else InputError: nothing unchecked passes.
     """
+    from .reader import open_stage
+
     src = read_animations(input_path)
-    out_stage = Usd.Stage.Open(str(output_path))
-    if out_stage is None:
-        raise InputError("cannot be opened as USD", file=output_path)
+    out_stage = open_stage(output_path)
     rows = []
     for anim in src.animations:
         track = anim.tracks.get("rotations")
-        prim = out_stage.GetPrimAtPath(anim.path)
-        if track is None or not prim or not prim.IsA(UsdSkel.Animation):
+        if track is None:
             continue
-        out_attr = prim.GetAttribute("rotations")
-        out_times = np.asarray(out_attr.GetTimeSamples(), dtype=np.float64)
-        if out_times.size == 0:
-            continue
+        out_attr = _output_animation(out_stage, anim, output_path)
+        try:
+            out_times = np.asarray(out_attr.GetTimeSamples(), dtype=np.float64)
+        except Tf.ErrorException as exc:
+            raise InputError(f"its time samples cannot be read (corrupt file?): {tf_reason(exc)}", file=output_path,
+                             prim=anim.path, attribute="rotations") from None
+        if out_times.size == 0:  # copied as a default (the input had one key): compare at the keys
+            out_times = track.times
         in_attr = src.stage.GetPrimAtPath(anim.path).GetAttribute("rotations")
-        got = _usd_values(out_attr, out_times)
+        got = _usd_values(out_attr, out_times, output_path)
         if got.shape[1] != anim.joint_count:
-            raise InputError(f"has {got.shape[1]} joints; the input has {anim.joint_count}", file=output_path,
-                             prim=anim.path, attribute="rotations")
-        want = _usd_values(in_attr, out_times)
-        angle = R.rotation_angle(got, want).max(axis=0)
-        at_keys = R.rotation_angle(_usd_values(out_attr, track.times), track.values).max(axis=0)
+            raise InputError(f"has {got.shape[1]} entries; the INPUT has {anim.joint_count} joints", file=output_path,
+                             prim=anim.path, attribute="rotations", time=float(out_times[0]))
+        want = _usd_values(in_attr, out_times, input_path)
+        error = R.rotation_angle(got, want).max(axis=0)
+        loss = R.rotation_angle(_usd_values(out_attr, track.times, output_path), track.values).max(axis=0)
         jump = np.zeros(anim.joint_count)
         tcps = src.time_codes_per_second
         if out_times.size > 2:
@@ -133,15 +175,16 @@ def compare(input_path, output_path) -> dict:
                 before = i - 1 if on_sample else i - 2  # the last interval ending at or before the key
                 if before >= 0 and i < omega.shape[0]:
                     jump = np.maximum(jump, np.linalg.norm(omega[i] - omega[before], axis=-1))
-        counts = describe_track(track)
         for j, name in enumerate(anim.joints):
             rows.append({
                 "prim": str(anim.path), "joint": name, "joint_index": j,
-                "max_angle_deg": float(np.degrees(angle[j])),
-                "max_key_angle_deg": float(np.degrees(at_keys[j])),
+                "max_sample_error_deg": float(np.degrees(error[j])),
+                "max_key_loss_deg": float(np.degrees(loss[j])),
                 "max_velocity_jump_deg_s": float(np.degrees(jump[j])),
             })
-    rows.sort(key=lambda r: (r["max_angle_deg"], r["max_key_angle_deg"]), reverse=True)
+    if not rows:
+        raise InputError("has no SkelAnimation with rotation keys to compare", file=input_path)
+    rows.sort(key=lambda r: (r["max_sample_error_deg"], r["max_key_loss_deg"]), reverse=True)
     info = {str(a.path): {k: v for k, v in describe_track(a.tracks["rotations"]).items()
                           if k in ("keys", "even", "min_step", "max_step", "sign_flips", "non_unit")}
             for a in src.animations if "rotations" in a.tracks}

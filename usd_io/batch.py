@@ -1,8 +1,9 @@
 """Batch resampling of many files on Dask distributed: a local cluster or a farm's scheduler.
 
 One task per file (read, resample, write, return a summary). A bad file becomes a failed
-summary, not a failed batch; a worker that dies has its tasks rerun elsewhere; outputs are
-atomic, so an existing output is complete and a rerun skips it unless forced.
+summary, not a failed batch; a worker that dies has its tasks rerun elsewhere. Outputs are
+atomic and stamped with what made them (usd_io.stamp), so a rerun skips exactly the
+outputs made from the same input content with the same options by the same version.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ FORMATS = ("usda", "usdc", "usdz")
 class FileResult:
     input: str
     output: str
-    status: str  # "done", "skipped" or "failed"
+    status: str  # "done", "skipped", "failed" or "interrupted" (not finished when the batch was stopped)
     animations: int = 0
     joints: int = 0
     samples: int = 0
@@ -36,6 +37,19 @@ class FileResult:
 class BatchPlan:
     jobs: list[tuple[Path, Path]] = field(default_factory=list)
     missing: list[str] = field(default_factory=list)  # inputs that matched nothing
+    #: output paths that more than one input maps to: (output, [inputs])
+    collisions: list[tuple[Path, list[Path]]] = field(default_factory=list)
+    #: inputs skipped because they lie inside the output directory (earlier outputs)
+    inside_out: int = 0
+
+
+class BatchInterrupted(KeyboardInterrupt):
+    """A batch stopped by Ctrl-C or a signal: ``results`` holds every file, the unfinished
+    ones as "interrupted"; ``reason`` is the KeyboardInterrupt that stopped it."""
+
+    def __init__(self, results, reason):
+        super().__init__(str(reason))
+        self.results, self.reason = results, reason
 
 
 def _is_usd(path: Path) -> bool:
@@ -57,9 +71,12 @@ def plan(inputs: list[str], out_dir, *, fmt: str | None = None) -> BatchPlan:
     """Expand files, directories (recursively) and glob patterns into (input, output) pairs.
 
     Outputs mirror each input's tree under `out_dir` with the same names, or the
-    extension of `fmt`. A file named twice is done once.
+    extension of `fmt`. A file named twice is done once; files inside `out_dir` (outputs of
+    an earlier run) are not inputs. Two inputs that would write one output are listed in
+    `collisions` (compared without case, as some file systems do), for the caller to refuse.
     """
     out_dir = Path(out_dir)
+    out_root = out_dir.resolve()
     result, seen = BatchPlan(), set()
 
     def add(src: Path, root: Path) -> None:
@@ -67,6 +84,9 @@ def plan(inputs: list[str], out_dir, *, fmt: str | None = None) -> BatchPlan:
         if key in seen:
             return
         seen.add(key)
+        if key.is_relative_to(out_root):
+            result.inside_out += 1
+            return
         rel = src.relative_to(root) if root != src else Path(src.name)
         dst = out_dir / rel
         if fmt:
@@ -92,12 +112,19 @@ def plan(inputs: list[str], out_dir, *, fmt: str | None = None) -> BatchPlan:
                 add(p, root)
         else:
             result.missing.append(f"{item} (no such file or directory)")
+    by_output: dict[str, list[tuple[Path, Path]]] = {}
+    for src, dst in result.jobs:
+        by_output.setdefault(str(dst.resolve()).casefold(), []).append((src, dst))
+    result.collisions = [(group[0][1], [src for src, _ in group]) for group in by_output.values() if len(group) > 1]
     return result
 
 
-def is_complete(src: Path, dst: Path) -> bool:
-    """Writes are atomic, so an output that exists and is not older than its input is done."""
-    return dst.exists() and dst.stat().st_mtime >= src.stat().st_mtime
+def is_complete(src: Path, dst: Path, options: dict) -> bool:
+    """Whether `dst` was made from `src`'s present content with `options` by this version
+    (its stamp says so; usd_io.stamp)."""
+    from .stamp import why_not_current
+
+    return why_not_current(src, dst, options) is None
 
 
 def pick_gpu(worker_name, gpu_count: int) -> int | None:
@@ -120,10 +147,9 @@ def worker_device(requested: str, worker_name, gpu_count: int) -> str:
 
 def resample_one(src: str, dst: str, options: dict) -> dict:
     """The task: resample one file; failures come back as a summary with the reason."""
-    from warpquat._host import init_warp
-
     from . import InputError, OutputError, check_output, read_animations
-    from .clips import resample_and_write
+    from .pipeline import resample_and_write
+    from .warp_setup import init_warp
 
     init_warp()
     started = time.perf_counter()
@@ -153,59 +179,83 @@ def resample_one(src: str, dst: str, options: dict) -> dict:
         result.samples = summary["samples"]
     except (InputError, OutputError, ValueError, TypeError, OSError) as exc:
         result.error = str(exc)
+    except Exception as exc:  # anything else is one line of the table too, never a worker's traceback
+        from .errors import tf_reason
+
+        result.error = f"{src}: {type(exc).__name__}: {tf_reason(exc)}"
     result.seconds = time.perf_counter() - started
     return asdict(result)
 
 
 def run_batch(jobs: list[tuple[Path, Path]], options: dict, *, workers: int | None = None, scheduler: str | None = None,
               force: bool = False, progress=None, on_result=None) -> list[FileResult]:
-    """Submit one task per file that is not already complete; gather the summaries.
+    """Submit one task per file whose output is not current; gather the summaries.
 
-    progress(done, failed, total) is called as results come in; on_result(result, client)
-    too (tests use it to kill a worker mid-batch). Tasks of a worker that dies are
-    retried on the others (up to 3 times).
+    progress(done, failed, total) is called once the current outputs are counted (as
+    done) and then as results come in; on_result(result, client) too (tests use it to
+    kill a worker mid-batch). Tasks of a worker that dies are retried on the others (up
+    to 3 times). Ctrl-C (or a signal the command line turns into KeyboardInterrupt)
+    cancels what is left and raises BatchInterrupted with every file's result.
     """
     from distributed import Client, LocalCluster, as_completed
 
     results: list[FileResult] = []
     todo = []
     for src, dst in jobs:
-        if not force and is_complete(src, dst):
+        if not force and is_complete(src, dst, options):
             results.append(FileResult(input=str(src), output=str(dst), status="skipped"))
         else:
             todo.append((src, dst))
+    done = failed = 0
+    if progress:
+        progress(len(results), 0, len(jobs))
+    order = {str(s): i for i, (s, _) in enumerate(jobs)}
     if not todo:
         return results
-    cluster = None
-    if scheduler:
-        client = Client(scheduler, timeout="30s")
-    else:
-        count = workers or os.cpu_count() or 1
-        cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True, dashboard_address=":0",
-                               silence_logs=40)
-        client = Client(cluster)
+    cluster = client = None
     try:
-        futures = [client.submit(resample_one, str(s), str(d), options, key=f"resample-{i}-{s.name}", retries=3, pure=False)
-                   for i, (s, d) in enumerate(todo)]
-        done = failed = 0
+        if scheduler:
+            client = Client(scheduler, timeout="30s")
+        else:
+            count = workers or os.cpu_count() or 1
+            cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True, dashboard_address=":0",
+                                   silence_logs=50)
+            client = Client(cluster)
+        futures = [client.submit(resample_one, str(s), str(d), options, key=f"resample-{i}-{s.name}", retries=3,
+                                 pure=False) for i, (s, d) in enumerate(todo)]
         for future in as_completed(futures):
             try:
                 summary = FileResult(**future.result())
             except Exception as exc:  # the task itself could not run (worker lost too often, ...)
                 index = futures.index(future)
                 summary = FileResult(input=str(todo[index][0]), output=str(todo[index][1]), status="failed",
-                                     error=f"task failed: {type(exc).__name__}: {exc}")
+                                     error=f"task failed: {type(exc).__name__}: {' '.join(str(exc).split())[:300]}")
             results.append(summary)
             done += 1
             failed += summary.status == "failed"
             if progress:
-                progress(done, failed, len(todo))
+                progress(len(jobs) - len(todo) + done, failed, len(jobs))
             if on_result:
                 on_result(summary, client)
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
-    order = {str(s): i for i, (s, _) in enumerate(jobs)}
+    except KeyboardInterrupt as exc:
+        finished = {r.input for r in results}
+        results += [FileResult(input=str(s), output=str(d), status="interrupted") for s, d in todo
+                    if str(s) not in finished]
+        results.sort(key=lambda r: order.get(r.input, 0))
+        _close(client, cluster)
+        raise BatchInterrupted(results, exc) from None
+    _close(client, cluster)
     results.sort(key=lambda r: order.get(r.input, 0))
     return results
+
+
+def _close(client, cluster) -> None:
+    """Close the client and the local cluster, quietly (also while interrupted)."""
+    import contextlib
+    import logging
+
+    logging.getLogger("distributed").setLevel(logging.CRITICAL)
+    for closing in (client, cluster):
+        if closing is not None:
+            with contextlib.suppress(Exception):
+                closing.close()

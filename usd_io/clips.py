@@ -21,26 +21,28 @@ from __future__ import annotations
 import math
 import os
 import shutil
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from pxr import Sdf, Tf, Vt
+from pxr import Sdf, Vt
 
 import warpquat as wq
 
 from .errors import OutputError
 from .reader import AnimationFile
-from .resample import output_sample_times
+from .resample import output_frame_count, output_sample_times
 from .writer import (
-    _export,
     _reanchor_asset_paths,
+    atomic_output,
     copy_root_layer,
     ensure_attribute_specs,
-    pin_frame_rate,
+    export_layer,
+    output_format,
+    pin_timing,
     set_time_samples,
+    stamp_layer,
 )
 
 #: "auto" writes clips once the resampled samples of a file exceed this many bytes
@@ -62,16 +64,15 @@ class ClipSummary:
 
 
 def _plan(anim_file: AnimationFile, fps: float):
-    """(animation, sample times, names of the tracks to resample) for every animation."""
+    """(animation, output frame count, names of the tracks to resample) for every animation
+    that has tracks to resample; the frames are counted, not made (a huge --fps is refused
+    from this count before anything is allocated)."""
     plan = []
     for anim in anim_file.animations:
         span = anim.key_range()
-        if span is None:
-            continue
-        times = output_sample_times(span[0], span[1], anim_file.time_codes_per_second, fps)
         names = [n for n, t in anim.tracks.items() if t.key_count >= 2]
-        if names:
-            plan.append((anim, times, names))
+        if span is not None and names:
+            plan.append((anim, output_frame_count(span[0], span[1], anim_file.time_codes_per_second, fps), names))
     return plan
 
 
@@ -81,7 +82,7 @@ def _row_bytes(anim, names) -> int:
 
 
 def _plan_bytes(plan) -> int:
-    return sum(times.size * _row_bytes(anim, names) for anim, times, names in plan)
+    return sum(frames * _row_bytes(anim, names) for anim, frames, names in plan)
 
 
 def resampled_bytes(anim_file: AnimationFile, fps: float) -> int:
@@ -154,7 +155,7 @@ def _write_clip(path: Path, anim, times: np.ndarray, values: dict, seam: tuple |
 
 
 def write_clipped(anim_file: AnimationFile, output_path, *, fps: float, method: str = "slerp", device=None,
-                  clip_frames: int, progress=None) -> ClipSummary:
+                  clip_frames: int, progress=None, stamp: dict | None = None) -> ClipSummary:
     """Resample `anim_file` to `fps` and write `output_path` with its samples in value clips.
 
     Parameters
@@ -163,6 +164,8 @@ def write_clipped(anim_file: AnimationFile, output_path, *, fps: float, method: 
         Frames per clip layer (at least 2).
     progress : callable, optional
         progress(clips_written, clips_total) after each clip.
+    stamp : dict, optional
+        What made the output (usd_io.stamp), for the root layer's customLayerData.
     """
     dst = Path(output_path)
     ext = dst.suffix.lower().lstrip(".")
@@ -170,22 +173,22 @@ def write_clipped(anim_file: AnimationFile, output_path, *, fps: float, method: 
         raise OutputError(f"{dst}: value clips cannot go into a .usdz package; write .usd, .usda or .usdc")
     if not (isinstance(clip_frames, int) and clip_frames >= 2):
         raise ValueError(f"clip_frames must be an integer of at least 2; got {clip_frames!r}")
-    source_fmt = anim_file.stage.GetRootLayer().GetFileFormat().formatId
-    fmt = ext if ext in ("usda", "usdc") else ("usda" if source_fmt == "usda" else "usdc")
+    fmt = output_format(anim_file, dst)
+    tcps = anim_file.time_codes_per_second
     plan = _plan(anim_file, fps)
-    total = sum(math.ceil(times.size / clip_frames) for _, times, _ in plan)
+    total = sum(math.ceil(frames / clip_frames) for _, frames, _ in plan)
     parent = dst.parent if str(dst.parent) else Path(".")
     clip_name = f"{dst.stem}.clips-{time.time_ns():x}"
-    tmp_dir = Path(tempfile.mkdtemp(prefix=".warpquat-", dir=parent))
     written = 0
-    try:
+    with atomic_output(dst) as tmp_dir:
         clip_dir = tmp_dir / clip_name
         clip_dir.mkdir()
         layer = copy_root_layer(anim_file, fmt)
         _reanchor_asset_paths(layer, anim_file.path, parent)  # before our clip paths go in
         manifest = Sdf.Layer.CreateNew(str(clip_dir / "manifest.usda"))
         clip_sets = []
-        for index, (anim, times, names) in enumerate(plan):
+        for index, (anim, _, names) in enumerate(plan):
+            times = output_sample_times(*anim.key_range(), tcps, fps)
             ensure_attribute_specs(manifest, anim.path, {n: anim.tracks[n] for n in names})
             assets, active = [], []
             chunks = _chunks(anim, times, names, clip_frames=clip_frames, method=method, device=device)
@@ -199,7 +202,7 @@ def write_clipped(anim_file: AnimationFile, output_path, *, fps: float, method: 
                     progress(written, total)
             clip_sets.append((anim, names, assets, active, (float(times[0]), float(times[-1]))))
         if not manifest.Save():
-            raise OutputError(f"{clip_dir / 'manifest.usda'}: USD could not write the manifest")
+            raise OutputError(f"{dst}: USD could not write the clips' manifest; nothing was written")
         for anim, names, _, _, _ in clip_sets:
             ensure_attribute_specs(layer, anim.path, {n: anim.tracks[n] for n in names})
         with Sdf.ChangeBlock():
@@ -215,26 +218,20 @@ def write_clipped(anim_file: AnimationFile, output_path, *, fps: float, method: 
                     "times": Vt.Vec2dArray([(t0, t0), (t1, t1)]),
                     "manifestAssetPath": Sdf.AssetPath(f"./{clip_name}/manifest.usda"),
                 }})
-            pin_frame_rate(layer, anim_file, fps)
+            pin_timing(layer, anim_file, fps, max((c[4][1] for c in clip_sets), default=None))
+            stamp_layer(layer, stamp)
         tmp_out = tmp_dir / ("out." + (ext or fmt))
-        try:
-            _export(layer, tmp_out, fmt)
-        except Tf.ErrorException as exc:
-            raise OutputError(f"{dst}: USD could not write: {' '.join(str(exc).split())}") from None
+        export_layer(layer, tmp_out, fmt, dst)
         # clips first, the root layer last (the moment the new output exists), then the old clips
         os.replace(clip_dir, parent / clip_name)
         os.replace(tmp_out, dst)
         for stale in os.listdir(parent):
             if stale.startswith(f"{dst.stem}.clips-") and stale != clip_name and (parent / stale).is_dir():
                 shutil.rmtree(parent / stale, ignore_errors=True)
-    except Tf.ErrorException as exc:
-        raise OutputError(f"{dst}: USD could not write: {' '.join(str(exc).split())}") from None
-    finally:
-        shutil.rmtree(tmp_dir, ignore_errors=True)
-    frames = max((times.size for _, times, _ in plan), default=0)
     return ClipSummary(
-        animations=len(plan), joints=sum(a.joint_count for a, _, _ in plan), frames=frames, clips=written,
-        samples=sum(times.size * a.joint_count for a, times, _ in plan), clip_dir=parent / clip_name,
+        animations=len(plan), joints=sum(a.joint_count for a, _, _ in plan),
+        frames=max((frames for _, frames, _ in plan), default=0), clips=written,
+        samples=sum(frames * a.joint_count for a, frames, _ in plan), clip_dir=parent / clip_name,
     )
 
 
@@ -249,29 +246,3 @@ def parse_clip_frames(value) -> int | str:
     if frames < 0 or frames == 1:
         raise ValueError(f"--clip-frames must be auto, 0 or a number of frames of at least 2; got {value!r}")
     return frames
-
-
-def resample_and_write(anim_file: AnimationFile, output_path, *, fps: float, method: str = "slerp", device=None,
-                       clip_frames="auto", progress=None) -> dict:
-    """Resample and write, as one layer or (huge output, or clip_frames > 0) as value clips.
-
-    Returns a summary: animations, joints, frames, samples, clips (0 for one layer).
-    """
-    from .resample import resample_file
-    from .writer import write_resampled
-
-    clip_frames = parse_clip_frames(clip_frames)
-    if clip_frames == "auto":
-        clip_frames = auto_clip_frames(anim_file, fps)
-        if clip_frames and Path(output_path).suffix.lower() == ".usdz":
-            clip_frames = 0  # a package holds one layer: the user asked for .usdz
-    if clip_frames:
-        s = write_clipped(anim_file, output_path, fps=fps, method=method, device=device, clip_frames=clip_frames,
-                          progress=progress)
-        return dict(animations=s.animations, joints=s.joints, frames=s.frames, samples=s.samples, clips=s.clips,
-                    clip_dir=str(s.clip_dir))
-    results = resample_file(anim_file, fps=fps, method=method, device=device)
-    write_resampled(anim_file, results, output_path, fps=fps)
-    return dict(animations=len(results), joints=sum(r.animation.joint_count for r in results),
-                frames=max((r.sample_times.size for r in results), default=0),
-                samples=sum(r.sample_times.size * r.animation.joint_count for r in results), clips=0, clip_dir="")

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import errno
+import re
+
 
 class UsdIoError(Exception):
     """Base of every usd_io error; ``str()`` is the full message."""
@@ -29,3 +32,37 @@ class InputError(UsdIoError, ValueError):
 
 class OutputError(UsdIoError):
     """The output cannot be written where asked."""
+
+
+#: the longest reason a message quotes from USD or the operating system
+REASON_CHARS = 300
+
+
+def tf_reason(exc: Exception) -> str:
+    """The quoted reasons of a Tf error, each once, without C++ function names and source
+    lines, cut to REASON_CHARS (a full disk repeats its reason thousands of times)."""
+    text = " ".join(str(exc).split())
+    reasons = re.findall(r" : '(.*?)'(?= Error in |$)", text)
+    text = "; ".join(dict.fromkeys(reasons)) or text
+    return text if len(text) <= REASON_CHARS else text[: REASON_CHARS - 3] + "..."
+
+
+def is_disk_full(exc: BaseException) -> bool:
+    """An OSError for a full disk or quota, or a USD error that says so."""
+    if isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EDQUOT):
+        return True
+    return "No space left on device" in str(exc) or "Disk quota exceeded" in str(exc)
+
+
+def write_failure(dst, exc: BaseException) -> OutputError:
+    """The one-line OutputError for a write of `dst` that failed with `exc` (an OSError or a
+    Tf error): a full disk says so once; the previous output is kept either way."""
+    if is_disk_full(exc):
+        reason = "no space left on the device"
+    elif isinstance(exc, OSError):
+        reason = exc.strerror or str(exc)
+        if exc.filename and str(exc.filename) != str(dst):
+            reason += f" ({exc.filename})"
+    else:
+        reason = f"USD could not write it: {tf_reason(exc)}"
+    return OutputError(f"{dst}: {reason}; nothing was written, and a previous output there is kept")

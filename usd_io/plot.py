@@ -50,15 +50,15 @@ def figure(series: list[JointSeries]):
 def save(series: list[JointSeries], path) -> Path:
     """PNG or SVG by extension, written atomically."""
     import os
-    import tempfile
+
+    from .tempfiles import make_temp_file
 
     path = Path(path)
     fmt = path.suffix.lower().lstrip(".")
     if fmt not in ("png", "svg"):
         raise ValueError(f"{path}: plot output must end in .png or .svg")
     fig = figure(series)
-    fd, tmp = tempfile.mkstemp(prefix=".warpquat-", suffix=path.suffix, dir=path.parent if str(path.parent) else ".")
-    os.close(fd)
+    tmp = make_temp_file(path.parent, suffix=path.suffix)
     try:
         fig.savefig(tmp, format=fmt, dpi=110)
         os.replace(tmp, path)

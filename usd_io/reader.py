@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 from pxr import Sdf, Tf, Usd, UsdSkel
 
-from .errors import InputError
+from .errors import InputError, tf_reason
 
 #: animated SkelAnimation attributes: name -> (channels per element, what one element is)
 TRACKS = {"rotations": 4, "translations": 3, "scales": 3, "blendShapeWeights": 1}
@@ -71,15 +71,7 @@ class AnimationFile:
     start_time_code: float
     end_time_code: float
     animations: list[Animation]
-
-
-def tf_reason(exc: Exception) -> str:
-    """The quoted reasons of a Tf error, without its C++ function names and source lines."""
-    import re
-
-    text = " ".join(str(exc).split())
-    reasons = re.findall(r" : '(.*?)'(?= Error in |$)", text)
-    return "; ".join(dict.fromkeys(reasons)) or text
+    prim: str | None = None  # the one SkelAnimation asked for, None for every one
 
 
 def _check_crate(data_head: bytes, size: int, file, what: str = "file") -> None:
@@ -169,13 +161,23 @@ def find_animations(stage: Usd.Stage, file, prim: str | None = None) -> list[Usd
 
 
 def _read_track(attr: Usd.Attribute, name: str, elements: int, element_names: list[str], file) -> Track | None:
-    times = np.asarray(attr.GetTimeSamples(), dtype=np.float64)
+    prim = attr.GetPrim().GetPath()
+    try:
+        times = np.asarray(attr.GetTimeSamples(), dtype=np.float64)
+    except Tf.ErrorException as exc:
+        raise InputError(f"its time samples cannot be read (corrupt file?): {tf_reason(exc)}", file=file, prim=prim,
+                         attribute=name) from None
     if times.size == 0:
         return None
-    prim = attr.GetPrim().GetPath()
     channels = TRACKS[name]
     query = Usd.AttributeQuery(attr)  # value resolution cached once for the attribute
-    raw = [query.Get(t) for t in times.tolist()]
+    raw = []
+    for t in times.tolist():
+        try:
+            raw.append(query.Get(t))
+        except Tf.ErrorException as exc:
+            raise InputError(f"the time sample cannot be read (corrupt file?): {tf_reason(exc)}", file=file,
+                             prim=prim, attribute=name, time=t) from None
     for k, value in enumerate(raw):
         if value is None:
             raise InputError("the time sample is blocked or empty; expected an array", file=file, prim=prim,
@@ -194,7 +196,9 @@ def _read_track(attr: Usd.Attribute, name: str, elements: int, element_names: li
                          prim=prim, attribute=name, time=times[k], joint=j, joint_name=element_names[j])
     track = Track(name=name, type_name=attr.GetTypeName(), times=times, values=values)
     if name == "rotations":
-        norms = np.sqrt(np.einsum("kjc,kjc->kj", values, values))
+        # in float64: the squares of float32 values past 1.8e19 (corrupt data) overflow float32
+        wide = values.astype(np.float64)
+        norms = np.sqrt(np.einsum("kjc,kjc->kj", wide, wide))
         zero = norms <= 1e-6
         if zero.any():
             k, j = (int(i) for i in np.argwhere(zero)[0])
@@ -203,14 +207,18 @@ def _read_track(attr: Usd.Attribute, name: str, elements: int, element_names: li
         off = np.abs(norms - 1.0) > NON_UNIT_TOLERANCE
         track.non_unit = int(off.sum())
         # only keys off unit length are rewritten, so unit keys read back bit for bit
-        values[off] = (values[off] / norms[off][:, None]).astype(np.float32)
+        values[off] = (wide[off] / norms[off][:, None]).astype(np.float32)
     return track
 
 
 def read_animation(prim: Usd.Prim, file) -> Animation:
     anim = UsdSkel.Animation(prim)
-    joints = [str(j) for j in (anim.GetJointsAttr().Get() or [])]
-    shapes = [str(b) for b in (anim.GetBlendShapesAttr().Get() or [])]
+    try:
+        joints = [str(j) for j in (anim.GetJointsAttr().Get() or [])]
+        shapes = [str(b) for b in (anim.GetBlendShapesAttr().Get() or [])]
+    except Tf.ErrorException as exc:
+        raise InputError(f"its joints cannot be read (corrupt file?): {tf_reason(exc)}", file=file,
+                         prim=prim.GetPath()) from None
     result = Animation(path=prim.GetPath(), joints=joints, blend_shapes=shapes)
     for name in TRACKS:
         attr = prim.GetAttribute(name)
@@ -235,7 +243,10 @@ def read_animations(path, *, prim: str | None = None, stage: Usd.Stage | None = 
     """
     path = Path(path)
     stage = stage or open_stage(path)
-    animations = [read_animation(p, path) for p in find_animations(stage, path, prim)]
+    try:
+        animations = [read_animation(p, path) for p in find_animations(stage, path, prim)]
+    except Tf.ErrorException as exc:  # a corrupt prim or spec that no step above names
+        raise InputError(f"cannot be read (corrupt file?): {tf_reason(exc)}", file=path) from None
     return AnimationFile(
         path=path,
         stage=stage,
@@ -244,4 +255,5 @@ def read_animations(path, *, prim: str | None = None, stage: Usd.Stage | None = 
         start_time_code=stage.GetStartTimeCode(),
         end_time_code=stage.GetEndTimeCode(),
         animations=animations,
+        prim=prim,
     )

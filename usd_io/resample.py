@@ -12,15 +12,30 @@ import warpquat as wq
 from .reader import Animation, AnimationFile
 
 
-def output_sample_times(t0: float, t1: float, time_codes_per_second: float, fps: float) -> np.ndarray:
-    """t0 + k * (time_codes_per_second / fps) for k = 0, 1, ... up to the last not after t1."""
+#: a grid point within this fraction of a step of t1 counts as t1 (time codes are doubles
+#: computed as t0 + k * step, whose rounding is far below it)
+_GRID_SLACK = 1e-9
+
+
+def output_frame_count(t0: float, t1: float, time_codes_per_second: float, fps: float) -> int:
+    """How many samples :func:`output_sample_times` returns, without making them."""
     if not (math.isfinite(fps) and fps > 0):
         raise ValueError(f"fps must be a positive number; got {fps}")
-    step = time_codes_per_second / fps
-    steps = (t1 - t0) / step
-    # a relative slack of 1e-9 keeps t1 itself when `steps` is an integer up to rounding
-    count = int(math.floor(steps + 1e-9 * max(1.0, steps))) + 1
-    return t0 + step * np.arange(count, dtype=np.float64)
+    steps = (t1 - t0) / (time_codes_per_second / fps)
+    if not math.isfinite(steps):
+        raise ValueError(f"fps {fps:g} gives more samples than can be counted over time codes {t0:g}..{t1:g}")
+    # the first grid point at or after t1, so that the last key (which USD holds past t1) is reached
+    return int(math.ceil(steps - _GRID_SLACK * max(1.0, steps))) + 1
+
+
+def output_sample_times(t0: float, t1: float, time_codes_per_second: float, fps: float) -> np.ndarray:
+    """t0 + k * (time_codes_per_second / fps) for k = 0, 1, ... up to the first at or after t1.
+
+    The last sample lies at t1 or up to one output frame past it, where USD holds the last
+    key: the resampled clip always ends on the input's final pose.
+    """
+    count = output_frame_count(t0, t1, time_codes_per_second, fps)
+    return t0 + (time_codes_per_second / fps) * np.arange(count, dtype=np.float64)
 
 
 @dataclass

@@ -4,17 +4,18 @@ unless asked."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
 from pxr import Sdf, Tf, UsdUtils, Vt
 
-from .errors import OutputError
+from .errors import OutputError, write_failure
 from .reader import USD_EXTENSIONS, AnimationFile
 from .resample import ResampledAnimation
+from .tempfiles import make_temp_dir
 
 # type name -> (Vt array class, NumPy dtype of its memory, element shape)
 _VT_ARRAY = {
@@ -100,15 +101,37 @@ def set_time_samples(layer: Sdf.Layer, attr_path: Sdf.Path, type_name: str, time
         set_sample(attr_path, t, from_numpy(v))
 
 
-def pin_frame_rate(layer: Sdf.Layer, anim_file: AnimationFile, fps: float) -> None:
+def pin_timing(layer: Sdf.Layer, anim_file: AnimationFile, fps: float, last_time: float | None) -> None:
+    """framesPerSecond becomes `fps`; timeCodesPerSecond is pinned where it was implied;
+    an authored endTimeCode is moved out to `last_time`, the last output sample, where it
+    ended before it."""
     # USD falls back to framesPerSecond for an unauthored timeCodesPerSecond: pin it, or
     # every time code would change meaning
     if not layer.HasTimeCodesPerSecond():
         layer.timeCodesPerSecond = float(anim_file.time_codes_per_second)
     layer.framesPerSecond = float(fps)
+    if last_time is not None and layer.HasEndTimeCode() and layer.endTimeCode < last_time:
+        layer.endTimeCode = float(last_time)
 
 
-def edited_root_layer(anim_file: AnimationFile, results: list[ResampledAnimation], fps: float, fmt: str) -> Sdf.Layer:
+def last_sample_time(results) -> float | None:
+    """The latest output sample time over `results` (ResampledAnimation), None if none."""
+    ends = [float(r.sample_times[-1]) for r in results if r.sample_times.size and r.tracks]
+    return max(ends, default=None)
+
+
+def stamp_layer(layer: Sdf.Layer, stamp: dict | None) -> None:
+    """Record `stamp` (what made the output: usd_io.stamp) in the layer's customLayerData."""
+    if stamp:
+        from .stamp import STAMP_KEY
+
+        data = dict(layer.customLayerData)
+        data[STAMP_KEY] = stamp
+        layer.customLayerData = data
+
+
+def edited_root_layer(anim_file: AnimationFile, results: list[ResampledAnimation], fps: float, fmt: str,
+                      stamp: dict | None = None) -> Sdf.Layer:
     """An anonymous copy of the root layer with the resampled time samples in place."""
     layer = copy_root_layer(anim_file, fmt)
     # specs first, then one change block
@@ -119,17 +142,36 @@ def edited_root_layer(anim_file: AnimationFile, results: list[ResampledAnimation
             for name, values in res.tracks.items():
                 attr_path = res.animation.path.AppendProperty(name)
                 set_time_samples(layer, attr_path, str(res.animation.tracks[name].type_name), res.sample_times, values)
-        pin_frame_rate(layer, anim_file, fps)
+        pin_timing(layer, anim_file, fps, last_sample_time(results))
+        stamp_layer(layer, stamp)
     return layer
 
 
-def _export(layer: Sdf.Layer, path: Path, fmt: str) -> None:
+def export_layer(layer: Sdf.Layer, path: Path, fmt: str, dst: Path) -> None:
+    """Export `layer` to the temporary `path` in `fmt`; a failure names `dst`, the output."""
     ok = layer.Export(str(path), args={"format": fmt}) if path.suffix == ".usd" else layer.Export(str(path))
     if not ok:
-        raise OutputError(f"{path}: USD could not write the layer")
+        raise OutputError(f"{dst}: USD could not write the layer; nothing was written, and a previous output there "
+                          "is kept")
 
 
-def _write_usdz(layer: Sdf.Layer, anim_file: AnimationFile, tmp_dir: Path, tmp_out: Path) -> None:
+@contextlib.contextmanager
+def quiet_stderr():
+    """Silence what USD's C++ code prints on file descriptor 2 (its warnings) for a while."""
+    import sys
+
+    sys.stderr.flush()
+    saved, null = os.dup(2), os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(null, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(null)
+
+
+def _write_usdz(layer: Sdf.Layer, anim_file: AnimationFile, tmp_dir: Path, tmp_out: Path, dst: Path) -> None:
     """A package like the input's: the edited root layer first, then every other file as it was."""
     src = anim_file.path
     writer = Sdf.ZipFileWriter.CreateNew(str(tmp_out))
@@ -137,7 +179,7 @@ def _write_usdz(layer: Sdf.Layer, anim_file: AnimationFile, tmp_dir: Path, tmp_o
         package = Sdf.ZipFile.Open(str(src))
         names = package.GetFileNames()
         root_name = names[0]
-        _export(layer, tmp_dir / root_name, Path(root_name).suffix.lstrip(".") or "usdc")
+        export_layer(layer, tmp_dir / root_name, Path(root_name).suffix.lstrip(".") or "usdc", dst)
         writer.AddFile(str(tmp_dir / root_name), root_name)
         for name in names[1:]:
             dest = tmp_dir / "files" / name
@@ -149,33 +191,77 @@ def _write_usdz(layer: Sdf.Layer, anim_file: AnimationFile, tmp_dir: Path, tmp_o
     writer.Discard()
     root = tmp_dir / (src.stem + ".usdc")
     _reanchor_asset_paths(layer, src, tmp_dir)
-    _export(layer, root, "usdc")
-    if not UsdUtils.CreateNewUsdzPackage(str(root), str(tmp_out)):
-        raise OutputError(f"{tmp_out}: USD could not build the package")
+    export_layer(layer, root, "usdc", dst)
+    with quiet_stderr():  # USD warns once per missing asset, twice
+        _, _, unresolved = UsdUtils.ComputeAllDependencies(str(root))
+        missing = sorted({os.path.relpath(p, src.parent.resolve()) if os.path.isabs(p) else p for p in unresolved})
+        if missing:
+            raise OutputError(
+                f"{dst}: a .usdz package must hold every asset the layer uses, and {len(missing)} cannot be found "
+                f"from {src}: {', '.join(missing[:8])}{' ...' if len(missing) > 8 else ''}; write a .usda or "
+                ".usdc OUTPUT instead (it refers to the assets where they are)")
+        if not UsdUtils.CreateNewUsdzPackage(str(root), str(tmp_out)):
+            raise OutputError(f"{dst}: USD could not build the package")
 
 
-def write_resampled(anim_file: AnimationFile, results: list[ResampledAnimation], output_path, *, fps: float) -> Path:
+def write_text_atomic(path, text: str) -> Path:
+    """Write a small text file (a report) atomically, beside itself."""
+    path = Path(path)
+    from .tempfiles import make_temp_file
+
+    tmp = make_temp_file(path.parent, suffix=".tmp")
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
+def output_format(anim_file: AnimationFile, dst: Path) -> str:
+    """The layer format to export for `dst`: its extension's, and for .usd (or .usdz's root
+    layer) the input's text or crate format."""
+    ext = dst.suffix.lower().lstrip(".")
+    if ext in ("usda", "usdc"):
+        return ext
+    return "usda" if anim_file.stage.GetRootLayer().GetFileFormat().formatId == "usda" else "usdc"
+
+
+@contextlib.contextmanager
+def atomic_output(dst: Path):
+    """A temporary folder beside `dst` for the write (removed afterwards, whatever happens);
+    USD's and the system's write errors become one-line OutputErrors."""
+    parent = dst.parent if str(dst.parent) else Path(".")
+    try:
+        tmp_dir = make_temp_dir(parent)
+    except OSError as exc:
+        raise write_failure(dst, exc) from None
+    try:
+        yield tmp_dir
+    except (Tf.ErrorException, OSError) as exc:
+        raise write_failure(dst, exc) from None
+    finally:
+        shutil.rmtree(tmp_dir, ignore_errors=True)
+
+
+def write_resampled(anim_file: AnimationFile, results: list[ResampledAnimation], output_path, *, fps: float,
+                    stamp: dict | None = None) -> Path:
     """Write the resampled stage to `output_path` atomically (temporary file, then rename).
 
     The format follows the extension (.usda, .usdc, .usdz; .usd keeps the input's format).
+    `stamp` (usd_io.stamp.make_stamp) goes into the root layer's customLayerData.
     """
     dst = Path(output_path)
     ext = dst.suffix.lower().lstrip(".")
-    source_fmt = anim_file.stage.GetRootLayer().GetFileFormat().formatId
-    fmt = ext if ext in ("usda", "usdc") else ("usda" if source_fmt == "usda" else "usdc")
-    tmp_dir = Path(tempfile.mkdtemp(prefix=".warpquat-", dir=dst.parent if str(dst.parent) else "."))
-    try:
-        layer = edited_root_layer(anim_file, results, fps, fmt)
+    fmt = output_format(anim_file, dst)
+    with atomic_output(dst) as tmp_dir:
+        layer = edited_root_layer(anim_file, results, fps, fmt, stamp)
         tmp_out = tmp_dir / ("out." + (ext or "usdc"))
-        try:
-            if ext == "usdz":
-                _write_usdz(layer, anim_file, tmp_dir, tmp_out)
-            else:
-                _reanchor_asset_paths(layer, anim_file.path, dst.parent)
-                _export(layer, tmp_out, fmt)
-        except Tf.ErrorException as exc:
-            raise OutputError(f"{dst}: USD could not write: {' '.join(str(exc).split())}") from None
+        if ext == "usdz":
+            _write_usdz(layer, anim_file, tmp_dir, tmp_out, dst)
+        else:
+            _reanchor_asset_paths(layer, anim_file.path, dst.parent)
+            export_layer(layer, tmp_out, fmt, dst)
         os.replace(tmp_out, dst)
-    finally:
-        shutil.rmtree(tmp_dir, ignore_errors=True)
     return dst

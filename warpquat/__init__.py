@@ -3,13 +3,9 @@
 Quaternions are (x, y, z, w) everywhere.
 """
 
-import warp as _wp
-
-# no banner or per-module load lines; warnings and errors still show
-_wp.config.log_level = max(_wp.config.log_level, _wp.LOG_WARNING)
-
-from . import reference  # noqa: E402
-from .algebra import (  # noqa: E402
+from . import reference
+from ._host import resolve_device
+from .algebra import (
     bezier_point,
     bisect,
     conjugate,
@@ -29,7 +25,19 @@ from .algebra import (  # noqa: E402
     slerp,
     to_axis_angle,
 )
-from .sampling import BEZIER_EVALUATIONS, HANDLE_RULES, METHODS, SLERP_FORMS, VALUE_METHOD_FOR, VALUE_METHODS, Sampler, bezier_handles, sample, sample_values
+from .sampling import (
+    BEZIER_EVALUATIONS,
+    HANDLE_RULES,
+    METHODS,
+    SLERP_FORMS,
+    VALUE_METHOD_FOR,
+    VALUE_METHODS,
+    Sampler,
+    bezier_handles,
+    sample,
+    sample_values,
+    snap_times,
+)
 
 __version__ = "0.1.0"
 
@@ -58,10 +66,12 @@ __all__ = [
     "normalize",
     "power",
     "reference",
+    "resolve_device",
     "rotate_vectors",
     "sample",
     "sample_values",
     "slerp",
+    "snap_times",
     "to_axis_angle",
     "__version__",
 ]

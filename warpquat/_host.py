@@ -5,32 +5,10 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-wp.config.quiet = True
-
 QUAT_OF = {np.dtype(np.float32): wp.quatf, np.dtype(np.float64): wp.quatd}
 VEC3_OF = {np.dtype(np.float32): wp.vec3f, np.dtype(np.float64): wp.vec3d}
 SCALAR_OF = {np.dtype(np.float32): wp.float32, np.dtype(np.float64): wp.float64}
 NP_OF_QUAT = {wp.quatf: np.dtype(np.float32), wp.quatd: np.dtype(np.float64)}
-
-
-def init_warp() -> None:
-    """Initialise Warp; on a machine with no CUDA driver at all, without the one-line
-    "Could not find or load the NVIDIA CUDA driver" warning that Warp's C code prints
-    (the command line calls this; library users keep Warp's own behaviour)."""
-    import ctypes.util
-    import os
-
-    if ctypes.util.find_library("cuda") is not None or os.environ.get("WARPQUAT_VERBOSE"):
-        wp.init()
-        return
-    saved, null = os.dup(2), os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(null, 2)
-        wp.init()
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
-        os.close(null)
 
 
 def resolve_device(device=None) -> wp.Device:

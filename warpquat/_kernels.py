@@ -149,6 +149,37 @@ def segments(
     frac[f] = frac.dtype(u)
 
 
+#: a sample time this close to a key time counts as that key time (exporters write key
+#: times with float drift, such as 1.0000000521540642 * k): two float32 steps of the key
+#: time's magnitude (2**-22 |t|), but at least 1e-6 and at most 1e-3 of the interval
+SNAP_TIME_RELATIVE = wp.constant(wp.float64(2.0**-22))
+SNAP_INTERVAL_MIN = wp.constant(wp.float64(1.0e-6))
+SNAP_INTERVAL_MAX = wp.constant(wp.float64(1.0e-3))
+
+
+@wp.func
+def snap_tolerance(key_time: wp.float64, interval: wp.float64):
+    return wp.clamp(SNAP_TIME_RELATIVE * wp.abs(key_time), SNAP_INTERVAL_MIN * interval, SNAP_INTERVAL_MAX * interval)
+
+
+@wp.kernel
+def snap_to_keys(key_times: wp.array(dtype=wp.float64), times: wp.array(dtype=wp.float64),
+                 out: wp.array(dtype=wp.float64)):
+    """Each time, or the key time of its interval that it lies within snap_tolerance of."""
+    f = wp.tid()
+    t = times[f]
+    out[f] = t
+    last = key_times.shape[0] - 1
+    if last >= 1 and t >= key_times[0] and t < key_times[last]:
+        i = interval_of(key_times, t, 0)
+        lo = key_times[i]
+        hi = key_times[i + 1]
+        if t - lo <= snap_tolerance(lo, hi - lo):
+            out[f] = lo
+        elif hi - t <= snap_tolerance(hi, hi - lo):
+            out[f] = hi
+
+
 # ---------------------------------------------------------------- output stores
 # Warp's quaternion is a plain struct of four floats (4-byte alignment), so `out[f, j] = q`
 # compiles to four 4-byte stores. store_quat16 writes a float32 quaternion as one 16-byte

@@ -168,6 +168,40 @@ def _over_frame_ranges(launch, frames: int, width: int, threads: int, *arrays) -
         job.result()
 
 
+def _snapped(key_times: wp.array, sample_times: wp.array) -> wp.array:
+    """A copy of float64 `sample_times` with the times within a float drift of a key time
+    set to that key time (K.snap_to_keys), on their device."""
+    out = wp.empty_like(sample_times)
+    if sample_times.shape[0]:
+        wp.launch(K.snap_to_keys, dim=sample_times.shape, inputs=[key_times, sample_times, out],
+                  device=sample_times.device)
+    return out
+
+
+def snap_times(sample_times, key_times) -> np.ndarray:
+    """`sample_times` with each time that lies within a float drift of a key time set to it.
+
+    Exporters write key times with float drift (1.0000000521540642 * k for a 60 fps clip
+    baked through float32 seconds), so a sample meant to land on a key falls a hair before
+    it, and "held" would give the previous key. Every sampling entry point applies this
+    rule: a time within max(2**-22 |key time|, 1e-6 of the interval), capped at 1e-3 of the
+    interval, of a key time counts as that key time.
+
+    Parameters
+    ----------
+    sample_times : array_like, shape (F,)
+    key_times : array_like, shape (K,), strictly increasing
+
+    Returns
+    -------
+    ndarray, shape (F,), float64
+    """
+    cpu = wp.get_device("cpu")
+    kt = _times_on_device(key_times, "key_times", cpu, strictly_increasing=True)
+    st = _times_on_device(sample_times, "sample_times", cpu, strictly_increasing=False)
+    return _snapped(kt, st).numpy()
+
+
 def _check_choice(value, name: str, choices: tuple[str, ...]) -> None:
     if value not in choices:
         raise ValueError(f"{name} must be one of {', '.join(choices)}; got {value!r}")
@@ -585,13 +619,15 @@ class Sampler:
         The fast path (no validation of sample_times, no host copies), for benchmarks and
         for callers that stream chunks. `total_frames` (default F) is the size of the whole
         job that this call is a chunk of: "auto" picks its SLERP form from it, so that every
-        chunk of one job is computed alike.
+        chunk of one job is computed alike. Like every entry point, it takes a sample time
+        within a float drift of a key time as that key time (:func:`snap_times`).
         """
         frames = sample_times.shape[0]
         if out is None:
             out = wp.empty((frames, self.joint_count), dtype=self._keys.dtype, device=self.device)
         if frames == 0 or self.joint_count == 0:
             return out
+        sample_times = _snapped(self._key_times, sample_times)
         total = total_frames or frames
         dense = total >= ARC_DENSITY * self.key_count
         use_arcs = self.slerp_form == "arc" or (self._arc_when_dense and dense)
@@ -818,7 +854,7 @@ def sample_values(values, key_times, sample_times, *, method: ValueMethod = "lin
     kt = _times_on_device(key_times, "key_times", dev, strictly_increasing=True)
     if kt.shape[0] != arr.shape[0]:
         raise ValueError(f"key_times must have one entry per key ({arr.shape[0]}); got {kt.shape[0]}")
-    st = _times_on_device(sample_times, "sample_times", dev, strictly_increasing=False)
+    st = _snapped(kt, _times_on_device(sample_times, "sample_times", dev, strictly_increasing=False))
     frames, tail = st.shape[0], arr.shape[1:]
     # (K, elements, channels): one thread per element, looping over up to 4 channels
     channels = tail[-1] if len(tail) >= 2 and tail[-1] <= 4 else 1

@@ -1,0 +1,504 @@
+"""The ``warpquat`` command line: resample UsdSkel animations, inspect them.
+
+main() returns an exit code: 0 success, 1 bad input or a failed write, 2 bad usage, 3 a
+report gate exceeded, 128 + N on signal N (130 for Ctrl-C, 143 for SIGTERM, 129 for
+SIGHUP), each after the same clean-up: no temporary left, no output half-written. Errors
+go to stderr prefixed with the program's name, one line, with no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+PROG = "warpquat"
+
+RESAMPLE_HELP = """\
+Resample every SkelAnimation of INPUT (or the one --prim names) to --fps and write OUTPUT.
+
+Output sample times, in the stage's time codes: t0 + k * timeCodesPerSecond / FPS for
+k = 0, 1, ... up to the first one at or after t1, where [t0, t1] is the animation's key
+range over all its attributes: the clip always ends on its last pose (USD holds it past t1),
+and an authored endTimeCode is moved out to the last sample. framesPerSecond becomes FPS.
+A sample time within float drift of a key time (exporters write 1.0000000521540642 * k)
+counts as that key time, for every method.
+
+Rotations use --method. The default, slerp, is the value USD itself shows between two
+quatf samples, so the bake matches what any USD viewer displays. Translations, scales
+and blend shape weights are linear for lerp/nlerp/slerp, held for held, and a C1 cubic
+for bezier. Attributes with a single sample or only a default are copied unchanged.
+
+OUTPUT is INPUT with only those time samples and framesPerSecond changed; everything
+else (prims, attributes, relationships, metadata, variants, sublayers) is kept. The
+format follows OUTPUT's extension (.usda, .usdc, .usdz; .usd keeps the input's). The
+write is atomic and the input is never modified (OUTPUT = INPUT needs --in-place): an
+interrupted run (Ctrl-C, SIGTERM, SIGHUP, a full disk) leaves the previous OUTPUT, and a
+killed one's temporary is removed by the next run into the same folder. The output's size
+is estimated first; a rate whose output cannot fit the free disk (or, in one layer,
+memory) is refused with the estimate. Outputs of over 1 GiB of samples (huge rigs) are
+written as USD value clips in a folder beside OUTPUT, in bounded memory; see --clip-frames.
+The root layer's customLayerData records what made it (warpquat: version, options, the
+input's SHA-256), which batch reruns compare.
+"""
+
+BATCH_HELP = """\
+Resample every USD file that INPUTS name (files, directories searched recursively, glob
+patterns) into DIR, mirroring the input tree below each directory or pattern (a file named
+on its own goes to DIR/NAME). Two inputs that would write the same output are refused
+before any work, naming them. Files inside DIR are not inputs.
+
+One Dask task per file; without --scheduler a local cluster of --jobs worker processes
+runs them. A bad file does not stop the batch: it is one line of the final table with its
+reason, and the exit code is 1. Ctrl-C (or SIGTERM) stops it: the table of what finished
+is printed and --report written, exit 130 (143).
+
+Reruns: an output is current when its stamp (customLayerData, written by resample and
+batch) says it was made from the same input content (SHA-256; the input's size and
+modification time, when both match, stand in for it) with the same --fps, --method,
+--prim and --clip-frames by the same warpquat version. Current outputs are skipped, every
+other one is made again; --force redoes them all. An interrupted batch resumes there.
+
+Where GPUs are present each local worker is pinned to one (worker i to GPU i mod count);
+a farm's workers use GPU 0 of what CUDA_VISIBLE_DEVICES shows.
+"""
+
+REPORT_HELP = """\
+Compare a resampled OUTPUT with its INPUT, per animation and joint, worst first:
+
+  sample error  the largest angle between OUTPUT's samples and what USD shows for INPUT at
+                the same times: is each output sample what a viewer showed before?
+  key loss      the largest angle between what USD shows for OUTPUT at INPUT's key times
+                and the keys: what resampling lost (a lower rate, or another curve, cuts
+                the corners the keys made); a Bezier passes through every key it samples,
+                yet loses what lies between its samples
+  vel. jump     the largest jump of OUTPUT's angular velocity at the input's keys
+
+Gates: exit 3 when any joint exceeds --max-sample-error or --max-key-loss (degrees). Every
+animation of INPUT with rotation keys must be in OUTPUT with the same joints; anything
+that cannot be compared is an error (exit 1), never a pass.
+"""
+
+METHOD_HELP = {
+    "held": "the key at or before each time (stepped)",
+    "lerp": "component-wise, shortest path, not unit length",
+    "nlerp": "normalised lerp: cheap, speeds up mid-interval",
+    "slerp": "great arc at constant angular speed; what USD shows (default)",
+    "bezier": "Shoemake's Bezier of SLERPs: passes through the keys, C1 in time",
+}
+
+
+class _Formatter(argparse.RawDescriptionHelpFormatter):
+    pass
+
+
+def _fps(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of frames per second; got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive finite number; got {text}")
+    return value
+
+
+def _degrees(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of degrees; got {text!r}") from None
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number of degrees, 0 or more; got {text}")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number; got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1; got {value}")
+    return value
+
+
+def _add_device(parser):
+    parser.add_argument("--device", default="auto", metavar="auto|cpu|cuda[:i]",
+                        help="where the kernels run: auto (CUDA if present, else CPU; default), cpu, cuda, cuda:1 ...")
+
+
+def _add_method(parser):
+    methods = "; ".join(f"{k}: {v}" for k, v in METHOD_HELP.items())
+    parser.add_argument("--method", default="slerp", choices=list(METHOD_HELP), help=f"rotation interpolation ({methods})")
+
+
+def _add_resample_options(parser):
+    """The options that `resample` and `batch` share."""
+    parser.add_argument("--fps", type=_fps, required=True, help="output frame rate, frames per second (e.g. 24, 30, 60)")
+    _add_method(parser)
+    _add_device(parser)
+    parser.add_argument("--prim", metavar="PATH", help="resample only this SkelAnimation prim (in every file)")
+    parser.add_argument("--clip-frames", default="auto", metavar="auto|0|N",
+                        help="huge rigs: write the time samples as USD value clips of N frames each, in a folder "
+                             "OUTPUT_STEM.clips-*/ beside OUTPUT, so that memory stays bounded by one clip; auto "
+                             "(default) does so when the resampled samples exceed 1 GiB (clips of about 256 MiB); "
+                             "0 always writes one layer")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=PROG,
+        description="Quaternion keyframes to dense, smooth joint rotations (NVIDIA Warp kernels, UsdSkel I/O).",
+        formatter_class=_Formatter,
+    )
+    from warpquat import __version__
+
+    parser.add_argument("--version", action="version", version=f"{PROG} {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser("resample", help="resample SkelAnimations to a frame rate", description=RESAMPLE_HELP,
+                       formatter_class=_Formatter)
+    p.add_argument("input", metavar="INPUT", help=".usd, .usda, .usdc or .usdz file")
+    p.add_argument("output", metavar="OUTPUT", help="file to write (format by extension)")
+    _add_resample_options(p)
+    p.add_argument("--in-place", action="store_true", help="allow OUTPUT to be INPUT (still written atomically)")
+    p.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
+
+    p = sub.add_parser("batch", help="resample many files on Dask (local cluster or a farm's scheduler)",
+                       formatter_class=_Formatter, description=BATCH_HELP)
+    p.add_argument("inputs", nargs="+", metavar="INPUTS", help="files, directories or glob patterns ('clips/**/*.usd')")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory (created if missing)")
+    _add_resample_options(p)
+    p.add_argument("--format", choices=["usda", "usdc", "usdz"], help="output extension (default: the input's)")
+    p.add_argument("--jobs", type=_positive_int, metavar="N", help="local worker processes (default: one per core)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="submit to this Dask scheduler (tcp://host:8786) instead")
+    p.add_argument("--force", action="store_true", help="redo every output, current or not")
+    p.add_argument("--report", type=Path, metavar="FILE", help="also write the per-file results as JSON")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+
+    p = sub.add_parser(
+        "plot", help="plot quaternion components and angular speed of joints", formatter_class=_Formatter,
+        description="For each --joint: its quaternion components and its angular speed (deg/s) over time, for the "
+                    "source keys (markers) and each of --methods resampled at --fps. Angular speed is where SLERP's "
+                    "constancy, NLERP's mid-interval peak and the Bezier's smoothness show, and where a sign flip or "
+                    "a stutter jumps out. PNG or SVG by OUTPUT's extension.")
+    p.add_argument("input", metavar="INPUT")
+    p.add_argument("--joint", action="append", required=True, metavar="NAME",
+                   help="joint path or its last element; repeat for several")
+    p.add_argument("--prim", metavar="PATH", help="the SkelAnimation to read (default: every one)")
+    p.add_argument("--methods", default="slerp,nlerp,bezier", help="comma-separated (default: slerp,nlerp,bezier)")
+    p.add_argument("--fps", type=_fps, help="resampling rate of the curves (default: 4x the stage's)")
+    p.add_argument("-o", "--output", required=True, metavar="OUT.png", help=".png or .svg")
+
+    p = sub.add_parser("report", help="compare a resampled OUTPUT with its INPUT", formatter_class=_Formatter,
+                       description=REPORT_HELP)
+    p.add_argument("input", metavar="INPUT")
+    p.add_argument("output", metavar="OUTPUT")
+    p.add_argument("--json", action="store_true", help="JSON instead of a table")
+    p.add_argument("--max-sample-error", "--max-angle", dest="max_sample_error", type=_degrees, metavar="DEG",
+                   help="fail (exit 3) where a sample error exceeds DEG degrees (--max-angle is the old name)")
+    p.add_argument("--max-key-loss", type=_degrees, metavar="DEG",
+                   help="fail (exit 3) where the loss at the input's keys exceeds DEG degrees")
+    p.add_argument("--top", type=int, default=20, help="joints shown in the table (default 20; JSON has all)")
+
+    p = sub.add_parser("info", help="describe the SkelAnimations of a file",
+                       description="Per animation: prim path, joint count, and per attribute its key count, time range, "
+                                   "key spacing, sign flips between consecutive keys, non-unit quaternions and the "
+                                   "largest step angle; the stage's timeCodesPerSecond and framesPerSecond.",
+                       formatter_class=_Formatter)
+    p.add_argument("input", metavar="INPUT")
+    p.add_argument("--prim", metavar="PATH", help="describe only this SkelAnimation prim")
+    p.add_argument("--json", action="store_true", help="JSON instead of a table")
+    return parser
+
+
+def _error(message: str) -> int:
+    print(f"{PROG}: error: {message}", file=sys.stderr)
+    return 1
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP, raised like Ctrl-C's KeyboardInterrupt so that every clean-up
+    (temporaries, the batch's cluster) runs the same way; exit code 128 + signum."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def _raise_terminated(signum, frame):
+    raise Terminated(signum)
+
+
+def _interrupt_code(exc: KeyboardInterrupt) -> int:
+    return 128 + getattr(exc, "signum", signal.SIGINT)
+
+
+def _needs(module: str, extra: str):
+    """Import an optional dependency, or raise a one-line UsageError naming the pip extra."""
+    import importlib
+
+    try:
+        return importlib.import_module(module)
+    except ImportError:
+        raise _Missing(f"this command needs {module}: pip install 'warpquat[{extra}]'") from None
+
+
+class _Missing(Exception):
+    pass
+
+
+def cmd_resample(args) -> int:
+    from warpquat import resolve_device
+
+    from . import check_output, read_animations
+    from .clips import parse_clip_frames
+    from .pipeline import resample_and_write
+
+    started = time.perf_counter()
+    check_output(args.input, args.output, in_place=args.in_place)
+    clip_frames = parse_clip_frames(args.clip_frames)  # bad usage fails before the read
+    device = resolve_device(args.device)  # so does an unknown device
+    anim_file = read_animations(args.input, prim=args.prim)
+    read_s = time.perf_counter()
+    summary = resample_and_write(anim_file, args.output, fps=args.fps, method=args.method, device=device,
+                                 clip_frames=clip_frames, progress=None if args.quiet else _clip_progress())
+    done = time.perf_counter()
+    if not args.quiet:
+        clips = f"; {summary['clips']} value clips in {summary['clip_dir']}" if summary["clips"] else ""
+        print(
+            f"{args.output}: {summary['animations']} animation(s), {summary['joints']} joints, {summary['frames']} "
+            f"samples at {args.fps:g} fps ({args.method}, {device.alias}); "
+            f"read {read_s - started:.2f} s, resample and write {done - read_s:.2f} s{clips}"
+        )
+    return 0
+
+
+def _clip_progress():
+    """progress(done, total) for clip writing: a line on stderr every tenth of the way."""
+    started = time.perf_counter()
+    shown = [-1]
+
+    def progress(done, total):
+        tenth = done * 10 // max(total, 1)
+        if tenth != shown[0]:
+            shown[0] = tenth
+            rate = done / max(time.perf_counter() - started, 1e-9)
+            print(f"{PROG}: clip {done}/{total} written ({rate:.1f} clips/s)", file=sys.stderr, flush=True)
+
+    return progress
+
+
+def cmd_info(args) -> int:
+    from . import describe_file, read_animations
+    from .info import format_table
+
+    summary = describe_file(read_animations(args.input, prim=args.prim))
+    print(json.dumps(summary, indent=2) if args.json else format_table(summary))
+    return 0
+
+
+def cmd_batch(args) -> int:
+    from dataclasses import asdict
+
+    from . import batch
+    from .clips import parse_clip_frames
+
+    _needs("distributed", "batch")
+    tqdm = None if args.quiet else _needs("tqdm", "batch").tqdm
+    clip_frames = parse_clip_frames(args.clip_frames)
+    out = Path(args.out)
+    work = batch.plan(args.inputs, out, fmt=args.format)
+    for missing in work.missing:
+        print(f"{PROG}: warning: {missing}", file=sys.stderr)
+    if work.collisions:
+        for dst, sources in work.collisions[:10]:
+            print(f"{PROG}: error: {dst} would be written by {len(sources)} inputs: {', '.join(map(str, sources))}",
+                  file=sys.stderr)
+        more = f" (and {len(work.collisions) - 10} more)" if len(work.collisions) > 10 else ""
+        print(f"{PROG}: error: {len(work.collisions)} outputs collide{more}; nothing was done: name a common parent "
+              "directory as the input (outputs mirror the tree below it) or batch the inputs separately",
+              file=sys.stderr)
+        return 2
+    if work.inside_out:
+        print(f"{PROG}: warning: {work.inside_out} files inside --out {out} are not inputs", file=sys.stderr)
+    if not work.jobs:
+        return _error("no USD files to resample")
+    if args.report and not (args.report.parent if str(args.report.parent) else Path(".")).is_dir():
+        return _error(f"--report {args.report}: directory {args.report.parent} does not exist")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        from .tempfiles import make_temp_file
+
+        make_temp_file(out).unlink()
+    except OSError as exc:
+        return _error(f"output directory {out} is not writable: {exc.strerror or exc}")
+    options = {"fps": args.fps, "method": args.method, "device": args.device, "prim": args.prim,
+               "clip_frames": clip_frames}
+    bar = None if tqdm is None else tqdm(total=len(work.jobs), unit="file", desc="resample", file=sys.stderr,
+                                         dynamic_ncols=True)
+
+    def progress(done, failed, total):
+        if bar is not None:
+            bar.n = done
+            bar.set_postfix(failed=failed)
+            bar.refresh()
+
+    started = time.perf_counter()
+    code = 0
+    try:
+        results = batch.run_batch(work.jobs, options, workers=args.jobs, scheduler=args.scheduler, force=args.force,
+                                  progress=progress)
+    except batch.BatchInterrupted as stopped:
+        results, code = stopped.results, _interrupt_code(stopped.reason)
+    elapsed = time.perf_counter() - started
+    if bar is not None:
+        bar.close()
+    print(batch_table(results, elapsed))
+    if args.report:
+        from .writer import write_text_atomic
+
+        write_text_atomic(args.report, json.dumps({"seconds": elapsed, "options": options, "interrupted": bool(code),
+                                                   "files": [asdict(r) for r in results]}, indent=2))
+    if code:
+        print(f"{PROG}: interrupted; the table lists what finished, a rerun resumes", file=sys.stderr)
+        return code
+    return 1 if any(r.status == "failed" for r in results) else 0
+
+
+def batch_table(results, elapsed: float) -> str:
+    done = [r for r in results if r.status == "done"]
+    lines = [f"{'file':40s} {'status':11s} {'anims':>5s} {'joints':>7s} {'samples':>11s} {'seconds':>8s}  device"]
+    for r in results:
+        name = r.input if len(r.input) <= 40 else "..." + r.input[-37:]
+        lines.append(f"{name:40s} {r.status:11s} {r.animations:5d} {r.joints:7d} {r.samples:11d} {r.seconds:8.2f}  "
+                     f"{r.device}")
+    failed = [r for r in results if r.status == "failed"]
+    skipped = sum(r.status == "skipped" for r in results)
+    interrupted = sum(r.status == "interrupted" for r in results)
+    lines.append(f"{len(done)} done, {skipped} skipped (current), {len(failed)} failed"
+                 + (f", {interrupted} interrupted" if interrupted else "") + f" in {elapsed:.1f} s"
+                 + (f" ({len(done) / elapsed:.1f} files/s)" if done and elapsed > 0 else ""))
+    for r in failed:
+        lines.append(f"FAILED {r.error if r.error.startswith(r.input) else r.input + ': ' + r.error}")
+    return "\n".join(lines)
+
+
+def cmd_plot(args) -> int:
+    from warpquat import METHODS
+
+    from . import analysis, read_animations
+
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    for m in methods:
+        if m not in METHODS:
+            print(f"{PROG}: error: --methods: {m!r} is not one of {', '.join(METHODS)}", file=sys.stderr)
+            return 2
+    out = Path(args.output)
+    if out.suffix.lower() not in (".png", ".svg"):
+        print(f"{PROG}: error: -o {out}: plot output must end in .png or .svg", file=sys.stderr)
+        return 2
+    parent = out.parent if str(out.parent) else Path(".")
+    if not parent.is_dir():
+        return _error(f"-o {out}: directory {parent} does not exist")
+    if out.is_dir():
+        return _error(f"-o {out}: is a directory")
+    _needs("matplotlib", "plot")
+    from . import plot
+
+    anim_file = read_animations(args.input, prim=args.prim)
+    series = [analysis.joint_series(anim_file, j, methods=methods, fps=args.fps) for j in args.joint]
+    plot.save(series, out)
+    print(f"{out}: {len(series)} joint(s), methods {', '.join(methods)}")
+    return 0
+
+
+def cmd_report(args) -> int:
+    from . import analysis
+
+    result = analysis.compare(args.input, args.output)
+    rows = result["joints"]
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        print(f"{args.output} against {args.input} (what USD shows for it); worst first")
+        print(f"{'prim':32s} {'joint':30s} {'sample error':>13s} {'key loss':>11s} {'vel. jump':>12s}")
+        for r in rows[: args.top]:
+            joint = r["joint"] if len(r["joint"]) <= 30 else "..." + r["joint"][-27:]
+            print(f"{r['prim']:32s} {joint:30s} {r['max_sample_error_deg']:11.2e} ° {r['max_key_loss_deg']:9.2e} ° "
+                  f"{r['max_velocity_jump_deg_s']:8.2f} °/s")
+        for prim, c in result["animations"].items():
+            spacing = "even" if c["even"] else f"uneven {c['min_step']:g}..{c['max_step']:g}"
+            print(f"{prim}: {c['keys']} keys, {spacing}, {c['sign_flips']} sign flips, {c['non_unit']} non-unit")
+    failed = False
+    for key, flag, limit in (("max_sample_error_deg", "--max-sample-error", args.max_sample_error),
+                             ("max_key_loss_deg", "--max-key-loss", args.max_key_loss)):
+        if limit is None:
+            continue
+        over = [r for r in rows if not r[key] <= limit]  # NaN counts as over
+        if over:
+            worst = max(over, key=lambda r: r[key] if r[key] == r[key] else math.inf)
+            print(f"{PROG}: {len(over)} joints exceed {flag} {limit:g}; worst {worst[key]:.3g} deg at "
+                  f"{worst['prim']} joint {worst['joint']}", file=sys.stderr)
+            failed = True
+    return 3 if failed else 0
+
+
+COMMANDS = {"resample": cmd_resample, "batch": cmd_batch, "plot": cmd_plot, "report": cmd_report, "info": cmd_info}
+
+
+def main(argv: list[str] | None = None) -> int:
+    previous = {sig: signal.signal(sig, _raise_terminated) for sig in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        return _main(argv)
+    except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM or SIGHUP, wherever it came
+        name = str(exc) if isinstance(exc, Terminated) else "SIGINT"
+        print(f"{PROG}: interrupted ({name}); no output was half-written", file=sys.stderr)
+        return _interrupt_code(exc)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _main(argv) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse exits 2 on bad usage, 0 for --help
+        return int(exc.code or 0)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    try:
+        from pxr import Tf
+    except ImportError as exc:
+        return _error(f"this command needs usd-core (pip install usd-core): {exc}")
+    from . import UsdIoError
+    from .errors import is_disk_full, tf_reason
+    from .warp_setup import init_warp
+
+    try:
+        init_warp()
+        return COMMANDS[args.command](args)
+    except _Missing as exc:
+        return _error(str(exc))
+    except (UsdIoError, ValueError, TypeError) as exc:
+        return _error(str(exc))
+    except Tf.ErrorException as exc:  # a USD error that no step above names
+        return _error(f"{getattr(args, 'input', '')}: USD: {tf_reason(exc)}")
+    except BrokenPipeError:  # `warpquat info ... | head`: the reader has gone, as usdcat does
+        sys.stdout = open(os.devnull, "w")  # noqa: SIM115 (no flush error at exit)
+        return 0
+    except OSError as exc:  # an error no step above names: the file and the system's reason, once
+        name = exc.filename or getattr(args, "output", None) or getattr(args, "input", "")
+        reason = "no space left on the device" if is_disk_full(exc) else (exc.strerror or str(exc))
+        return _error(f"{name}: {reason}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

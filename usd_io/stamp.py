@@ -1,0 +1,89 @@
+"""What made an output: recorded in its root layer, so that a rerun knows whether it is current.
+
+The stamp sits in the root layer's customLayerData under ``warpquat``: the warpquat
+version, the options that change the result (fps, method, prim, clip frames) and the
+input file's SHA-256 digest, size and modification time. An output is up to date for an
+input and options when its stamp has the same version and options and the input has the
+same digest; where the input's size and modification time (in nanoseconds) both match the
+stamp's, the digest is taken as matching without reading the input again.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+from pxr import Sdf, Tf
+
+STAMP_KEY = "warpquat"
+#: the options that change an output's content (the device does not, beyond float rounding)
+STAMPED_OPTIONS = ("fps", "method", "prim", "clip_frames")
+
+
+def file_digest(path) -> str:
+    """SHA-256 of the file's bytes, hex."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def stamped_options(options: dict) -> dict:
+    """The options that change the result, as USD dictionary values (strings and floats)."""
+    return {
+        "fps": float(options["fps"]),
+        "method": str(options.get("method", "slerp")),
+        "prim": str(options.get("prim") or ""),
+        "clip_frames": str(options.get("clip_frames", "auto")),
+    }
+
+
+def make_stamp(input_path, options: dict) -> dict:
+    """The stamp for an output made from `input_path` with `options` (fps, method, ...)."""
+    from warpquat import __version__
+
+    stat = Path(input_path).stat()
+    return {
+        "version": __version__,
+        "input_sha256": file_digest(input_path),
+        "input_size": str(stat.st_size),  # strings: USD dictionaries hold ints of 32 bits or 64
+        "input_mtime_ns": str(stat.st_mtime_ns),
+        "options": stamped_options(options),
+    }
+
+
+def read_stamp(output_path) -> dict | None:
+    """The stamp of an output file, or None where there is none or the file is unreadable."""
+    path = Path(output_path)
+    if not path.is_file():
+        return None
+    try:
+        layer = Sdf.Layer.OpenAsAnonymous(str(path), True)  # metadata only
+    except Tf.ErrorException:
+        return None
+    if layer is None:
+        return None
+    stamp = dict(layer.customLayerData).get(STAMP_KEY)
+    return dict(stamp) if stamp else None
+
+
+def why_not_current(input_path, output_path, options: dict) -> str | None:
+    """None where `output_path` was made from this input's content with these options by
+    this version; else why it must be made again."""
+    from warpquat import __version__
+
+    stamp = read_stamp(output_path)
+    if stamp is None:
+        return "no output" if not Path(output_path).exists() else "the output has no warpquat stamp"
+    if stamp.get("version") != __version__:
+        return f"made by warpquat {stamp.get('version')}"
+    if dict(stamp.get("options", {})) != stamped_options(options):
+        return "made with other options"
+    stat = os.stat(input_path)
+    if stamp.get("input_size") == str(stat.st_size) and stamp.get("input_mtime_ns") == str(stat.st_mtime_ns):
+        return None
+    if stamp.get("input_sha256") != file_digest(input_path):
+        return "the input changed"
+    return None
