@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from tests.usd_helpers import write_animation  # noqa: E402
-from warpquat import reference as R  # noqa: E402
+from tests.usd_helpers import write_animation
+from warpquat import reference as R
 
 
 def run(cmd: list[str]) -> float:
@@ -60,9 +60,12 @@ def main(argv=None) -> int:
             sub.mkdir(parents=True, exist_ok=True)
             q = R.normalize(rng.normal(size=(args.keys, args.joints, 4))).astype(np.float32)
             write_animation(sub / f"clip{i:04d}.usda", q, np.arange(args.keys, dtype=float), extra=False)
-        print(f"warpquat batch benchmark, {_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M UTC}; {args.clips} clips of "
-              f"{args.joints} joints x {args.keys} keys at 24 tcps -> {args.fps:g} fps slerp on CPU; {os.cpu_count()} cores; "
-              f"command: {' '.join(sys.argv)}")
+        print(
+            f"warpquat batch benchmark, {_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M UTC}; {args.clips} clips of "
+            f"{args.joints} joints x {args.keys} keys at 24 tcps -> {args.fps:g} fps slerp on CPU; "
+            f"{os.cpu_count()} cores; "
+            f"command: {' '.join(sys.argv)}"
+        )
         rows = []
         for jobs in (1, 2):
             out = tmp / f"out{jobs}"
@@ -88,8 +91,22 @@ def main(argv=None) -> int:
 
             with Client(f"tcp://127.0.0.1:{port}", timeout="60s") as client:
                 client.wait_for_workers(2, timeout=60)
-            seconds = run(exe + ["batch", str(lib), "--out", str(tmp / "outs"), "--fps", str(args.fps), "--device", "cpu",
-                                 "--scheduler", f"tcp://127.0.0.1:{port}", "-q"])
+            seconds = run(
+                exe
+                + [
+                    "batch",
+                    str(lib),
+                    "--out",
+                    str(tmp / "outs"),
+                    "--fps",
+                    str(args.fps),
+                    "--device",
+                    "cpu",
+                    "--scheduler",
+                    f"tcp://127.0.0.1:{port}",
+                    "-q",
+                ]
+            )
             rows.append(("dask scheduler + 2 dask workers (loopback)", seconds))
         finally:
             for p in workers + [sched]:
@@ -98,7 +115,10 @@ def main(argv=None) -> int:
                 p.wait(timeout=30)
         base = rows[0][1]
         for name, seconds in rows:
-            print(f"  {name:44s} {seconds:7.2f} s  {args.clips / seconds:7.1f} files/s  ratio to --jobs 1: {base / seconds:5.2f}x")
+            print(
+                f"  {name:44s} {seconds:7.2f} s  {args.clips / seconds:7.1f} files/s  "
+                f"ratio to --jobs 1: {base / seconds:5.2f}x"
+            )
         print("  (times are whole commands: start-up of the cluster and the kernels' first load included)")
     return 0
 

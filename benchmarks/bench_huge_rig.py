@@ -109,7 +109,9 @@ def main(argv=None) -> int:
         print(f"resample failed with exit code {done.returncode}", file=sys.stderr)
         return 1
     peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024
-    out_bytes = dst.stat().st_size + sum(f.stat().st_size for d in args.workdir.glob("out.clips-*") for f in d.iterdir())
+    out_bytes = dst.stat().st_size + sum(
+        f.stat().st_size for d in args.workdir.glob("out.clips-*") for f in d.iterdir()
+    )
     samples = args.joints * args.frames
     row = dict(date=stamp, device=args.device, joints=args.joints, frames=args.frames, wall_s=wall,
                peak_rss_bytes=peak, output_bytes=out_bytes, samples_per_s=samples / wall,

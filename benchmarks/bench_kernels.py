@@ -31,8 +31,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import peers  # noqa: E402
 
 import warpquat as wq  # noqa: E402
-from warpquat import sampling as S  # noqa: E402
 from warpquat import reference as R  # noqa: E402
+from warpquat import sampling as S  # noqa: E402
 
 # (method, slerp_form): the default form first, then the forms it replaced, side by side
 VARIANTS = [("held", "auto"), ("nlerp", "auto"), ("slerp", "arc"), ("slerp", "polynomial"), ("slerp", "trigonometric"),
@@ -120,8 +120,8 @@ def variant_rows(is_cuda: bool):
     Data "smooth": keys where the Bezier's inner SLERPs all take their short branch.
     Inner (bezier) "fitted": the curve fitted once per segment (bezier_evaluation), "exact":
     de Casteljau at every sample with the inner levels chosen from the data, "near" /
-    "full": exact with those inner levels. Inner "sqrt" (nlerp): normalised by a square root and a division instead of the
-    reciprocal square root. The CPU (whose threads write runs of joints) gets the frame
+    "full": exact with those inner levels. Inner "sqrt" (nlerp): normalised by a square root
+    and a division instead of the reciprocal square root. The CPU (whose threads write runs of joints) gets the frame
     loop's variants only."""
     inner_of = {"bezier": "full" if is_cuda else "near"}
     seg, frames = dict(by_segment=True), dict(by_segment=False)
@@ -144,9 +144,14 @@ def variant_rows(is_cuda: bool):
         # the fitted kernel's halves alone (what a split into two launches would cost; the
         # fitted-only kernel needs no exact path's registers: 94 a thread against 115, Warp
         # 1.19.0 for sm_90, sass_report.py); --lean keeps the wild keys' one (LEAN_VARIANTS)
-        rows += [("bezier", data, "fitted", dict(seg, family="bezier_fit_fitted")) for data in ("wild", "smooth", "dense")]
-        rows += [("bezier", data, "fitted", dict(seg, family=f)) for f in ("bezier_fit_lean", "bezier_fit_eager", "bezier_fit_pairs")
-                 for data in ("wild", "smooth")]
+        rows += [
+            ("bezier", data, "fitted", dict(seg, family="bezier_fit_fitted")) for data in ("wild", "smooth", "dense")
+        ]
+        rows += [
+            ("bezier", data, "fitted", dict(seg, family=f))
+            for f in ("bezier_fit_lean", "bezier_fit_eager", "bezier_fit_pairs")
+            for data in ("wild", "smooth")
+        ]
         rows += [("bezier", "dense", "fitted", dict(seg, family="bezier_fit_lean"))]
         # short legs take the six-term fit: the ten-term one beside it
         rows += [("bezier", data, "fitted", dict(terms=10)) for data in ("smooth", "dense")]
@@ -207,16 +212,18 @@ def densify_rows(device, joints, frames, repeats, add, sync, min_seconds):
                                                   smooth=data == "smooth")
         st = wp.array(sample_times, dtype=wp.float64, device=device)
         for evaluation in ("exact", "fitted"):
-            def fresh():
+            def fresh(keys=keys, key_times=key_times, evaluation=evaluation):
                 return wq.Sampler(keys, key_times, method="bezier", device=device, bezier_evaluation=evaluation)
             sampler = fresh()
-            seconds = median_time(lambda: sampler.sample_device(st, out), sync, repeats, min_seconds=min_seconds)
+            seconds = median_time(lambda sampler=sampler, st=st: sampler.sample_device(st, out), sync, repeats,
+                                  min_seconds=min_seconds)
             err = accuracy(sampler, keys, key_times, sample_times, "bezier", np.float32)
             label = f"warpquat {evaluation}, {data} keys, 100 frames/key"
             if evaluation == "fitted":
                 label += fit_label(sampler)
             add(label, "bezier", "float32", seconds, err, keys=keys.shape[0])
-            one_shot = median_time(lambda: fresh().sample_device(st, out), sync, max(1, repeats // 2))
+            one_shot = median_time(lambda fresh=fresh, st=st: fresh().sample_device(st, out), sync,
+                                   max(1, repeats // 2))
             # where a one-shot call's set-up goes: the constructor (key checks, handles), then
             # the tables the first call builds (arc tables; fitted: the fit too)
             start = time.perf_counter()
@@ -239,22 +246,27 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
     variants (block shapes, other forms, kernel variants) but LEAN_VARIANTS, only the rows
     the targets read; few: of those only DECIDING."""
     kept = DECIDING if few else LEAN_VARIANTS
-    wanted = (lambda method: True) if methods is None else (lambda method: method in methods)  # noqa: E731
+    wanted = (lambda method: True) if methods is None else (lambda method: method in methods)
     rows = []
     is_cuda = device.is_cuda
-    sync = (lambda: wp.synchronize_device(device))
+    def sync():
+        wp.synchronize_device(device)
+
     min_seconds = 0.02 if is_cuda else 0.0  # back-to-back calls on CUDA (see median_time)
     bw = copy_bandwidth(device, (1 << 30) if is_cuda else (1 << 28))
     # a write-only kernel may spend all the bandwidth that a copy splits between its reads
     # and its writes: the floor is the copy's bytes/s (read + write) over 16 bytes a sample
     floor = bw / 16
-    log(f"[{device.alias}] {device.name}: copy {bw / 1e9:.1f} GB/s (read+write) -> write-only floor {floor / 1e9:.2f} G samples/s")
+    log(
+        f"[{device.alias}] {device.name}: copy {bw / 1e9:.1f} GB/s (read+write) -> write-only floor "
+        f"{floor / 1e9:.2f} G samples/s"
+    )
     for joints, frames in sizes:
         keys, key_times, sample_times = make_data(rng, joints, frames)
         samples = joints * frames
         st = wp.array(sample_times, dtype=wp.float64, device=device)
 
-        def add(impl, method, dtype, seconds, err, keys=KEYS):
+        def add(impl, method, dtype, seconds, err, keys=KEYS, samples=samples, joints=joints, frames=frames):
             rate = samples / seconds
             row = dict(device=device.alias, card=device.name, impl=impl, method=method, dtype=dtype,
                        joints=joints, frames=frames, keys=keys, seconds=seconds, samples_per_s=rate,
@@ -270,7 +282,9 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
             for method, form in [v for v in VARIANTS if wanted(v[0]) and not (lean and v[1] not in ("arc", "auto"))]:
                 if dtype == np.float64 and form in ("arc", "polynomial"):
                     continue
-                thread_counts = [None] if is_cuda or method in ("held", "nlerp") or form not in ("arc", "polynomial") else [1, None]
+                thread_counts = (
+                    [None] if is_cuda or method in ("held", "nlerp") or form not in ("arc", "polynomial") else [1, None]
+                )
                 # on CUDA, also threads that write several consecutive frames of one joint
                 default_block = S.CUDA_BEZIER_BLOCK if method == "bezier" else S.CUDA_BLOCK
                 blocks = [None] + ([b for b in ((32, 1), (64, 1), (128, 1)) if b != default_block]
@@ -279,7 +293,10 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
                     sampler = wq.Sampler(k, key_times, method=method, device=device, slerp_form=form, threads=threads,
                                          block=block)
                     out = wp.empty((frames, joints), dtype=wp.quatf if dtype == np.float32 else wp.quatd, device=device)
-                    seconds = median_time(lambda: sampler.sample_device(st, out), sync, repeats, min_seconds=min_seconds)
+                    seconds = median_time(
+                        lambda sampler=sampler, st=st, out=out: sampler.sample_device(st, out), sync, repeats,
+                        min_seconds=min_seconds,
+                    )
                     err = accuracy(sampler, keys, key_times, sample_times, method, dtype) if method != "held" else 0.0
                     label = "warpquat" if form == "auto" else f"warpquat {form}"
                     if not is_cuda:
@@ -312,12 +329,16 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
                         setattr(sampler, f"_fit_{key}", own[key])
                 if method == "bezier" and inner in ("near", "full", "short"):
                     sampler._bezier_inner = inner
-                label = "warpquat" + (f" {inner}" if inner else "") + (f" {block[0]}x{block[1]}/thread" if block else "")
+                label = (
+                    "warpquat" + (f" {inner}" if inner else "") + (f" {block[0]}x{block[1]}/thread" if block else "")
+                )
                 label += f" {terms} terms only" if terms else ""
                 label += "".join(f" {key}" if own[key] else f" no {key}" if own[key] is False else ""
                                  for key in ("lean", "switch", "split"))
                 if variant is not None:
-                    family = {"held": "held", "nlerp": "nlerp", "slerp": "slerp_arc"}.get(method, f"bezier_arcs_{inner}")
+                    family = {"held": "held", "nlerp": "nlerp", "slerp": "slerp_arc"}.get(
+                        method, f"bezier_arcs_{inner}"
+                    )
                     family = family.replace("_near", "") + ("_sqrt" if inner == "sqrt" else "")
                     options = dict(variant)
                     family = options.pop("family", family)
@@ -334,7 +355,10 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
                             options["terms"] = sampler._fit_tables().terms
                         sampler._kernel_override = wq._kernels.sampling_variant(family, **options)
                     out = wp.empty((frames, joints), dtype=wp.quatf, device=device)
-                    seconds = median_time(lambda: sampler.sample_device(st, out), sync, repeats, min_seconds=min_seconds)
+                    seconds = median_time(
+                        lambda sampler=sampler, st=st, out=out: sampler.sample_device(st, out), sync, repeats,
+                        min_seconds=min_seconds,
+                    )
                     err = None if variant is not None and family in HALVES else (  # a half writes half
                         accuracy(sampler, k, kt, sample_times, method, np.float32) if method != "held" else 0.0)
                 except Exception as exc:  # a variant that does not build is reported, not fatal
@@ -345,7 +369,13 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
         if dtype == np.float32 and is_cuda:
             # the hardware's own write: cudaMemset of the same output (what no kernel beats)
             out = wp.empty((frames, joints), dtype=wp.quatf, device=device)
-            add("memset (write ceiling)", "held", "float32", median_time(out.zero_, sync, repeats, min_seconds=min_seconds), None)
+            add(
+                "memset (write ceiling)",
+                "held",
+                "float32",
+                median_time(out.zero_, sync, repeats, min_seconds=min_seconds),
+                None,
+            )
             del out
         if with_peers:  # before the densify rows: a run cut short still has the peers' ratios
             peer_list = [("wp.quat_slerp kernel", peers.warp_builtin_slerp)]
@@ -359,7 +389,17 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
             for name, make in peer_list:
                 # slow CPU peers run on a slice of the frames; rates are per sample
                 sub = sample_times
-                if name in ("scipy Slerp", "USD Attribute.Get", "numpy (vectorised, f64)", "numpy-quaternion", "torch vectorised") and not is_cuda:
+                if (
+                    name
+                    in (
+                        "scipy Slerp",
+                        "USD Attribute.Get",
+                        "numpy (vectorised, f64)",
+                        "numpy-quaternion",
+                        "torch vectorised",
+                    )
+                    and not is_cuda
+                ):
                     sub = sample_times[: max(1, min(frames, 2_000_000 // joints))]
                 try:
                     run, fetch = make(keys, key_times, sub, device)
@@ -369,7 +409,9 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
                 seconds = median_time(run, sync, repeats if name not in ("scipy Slerp", "USD Attribute.Get") else 1,
                                       min_seconds=min_seconds)
                 got = fetch()[:: max(1, sub.size // 2048), :256]
-                ref = R.sample(keys[:, :256].astype(np.float64), key_times, sub[:: max(1, sub.size // 2048)], method="slerp")
+                ref = R.sample(
+                    keys[:, :256].astype(np.float64), key_times, sub[:: max(1, sub.size // 2048)], method="slerp"
+                )
                 err = float(R.rotation_angle(got, ref).max())
                 add(name, "slerp", "float32", seconds * samples / (joints * sub.size), err)
         if wanted("bezier") and ((joints, frames) == extra_at or (not is_cuda and (joints, frames) == CPU_SIZES[-1])):
@@ -384,15 +426,29 @@ def ratio_lines(rows):
         if not impl.startswith(("warpquat", "memset")) or dtype != "float32":
             continue
         name = f"{impl} {method}"
-        for peer in ("wp.quat_slerp kernel", "torch vectorised", "USD Attribute.Get", "numpy-quaternion", "scipy Slerp"):
+        for peer in (
+            "wp.quat_slerp kernel",
+            "torch vectorised",
+            "USD Attribute.Get",
+            "numpy-quaternion",
+            "scipy Slerp",
+        ):
             p = by.get((dev, j, f, peer, "slerp", "float32"))
             if p and method in ("slerp", "bezier", "nlerp"):
-                lines.append(f"{dev:6s} {j:>6} x {f:<7} {name:34s} / {peer:22s} = {r['samples_per_s'] / p['samples_per_s']:8.2f}x")
+                lines.append(
+                    f"{dev:6s} {j:>6} x {f:<7} {name:34s} / {peer:22s} = "
+                    f"{r['samples_per_s'] / p['samples_per_s']:8.2f}x"
+                )
         one = by.get((dev, j, f, impl.replace(f" x{os.cpu_count()}", " x1"), method, dtype))
         if one is not None and one is not r:
-            lines.append(f"{dev:6s} {j:>6} x {f:<7} {name:34s} / same on 1 thread       = {r['samples_per_s'] / one['samples_per_s']:8.2f}x")
+            lines.append(
+                f"{dev:6s} {j:>6} x {f:<7} {name:34s} / same on 1 thread       = "
+                f"{r['samples_per_s'] / one['samples_per_s']:8.2f}x"
+            )
         if r["floor_ratio"] is not None:
-            lines.append(f"{dev:6s} {j:>6} x {f:<7} {name:34s} / write-only floor       = {100 * r['floor_ratio']:7.1f}%")
+            lines.append(
+                f"{dev:6s} {j:>6} x {f:<7} {name:34s} / write-only floor       = {100 * r['floor_ratio']:7.1f}%"
+            )
     return lines
 
 
@@ -404,13 +460,16 @@ def stream_benchmark(device, joints, frames, log):
     times = np.linspace(key_times[0], key_times[-1], frames)
     checksum, chunks = 0.0, 0
     start = time.perf_counter()
-    for a, b, block in sampler.iter_chunks(times, chunk_bytes=1 << 30):
+    for _, _, block in sampler.iter_chunks(times, chunk_bytes=1 << 30):
         checksum += float(block[-1, 0, 3])  # touch each chunk, as a consumer would
         chunks += 1
     seconds = time.perf_counter() - start
     out_bytes = joints * frames * 16
-    log(f"[{device.alias}] stream {joints} x {frames} slerp float32: {out_bytes / 1e9:.0f} GB out in {chunks} chunks, "
-        f"{seconds:.1f} s, {joints * frames / seconds / 1e9:.2f} G samples/s, {out_bytes / seconds / 1e9:.1f} GB/s to host")
+    log(
+        f"[{device.alias}] stream {joints} x {frames} slerp float32: {out_bytes / 1e9:.0f} GB out in {chunks} chunks, "
+        f"{seconds:.1f} s, {joints * frames / seconds / 1e9:.2f} G samples/s, "
+        f"{out_bytes / seconds / 1e9:.1f} GB/s to host"
+    )
     return dict(device=device.alias, card=device.name, joints=joints, frames=frames, chunks=chunks, seconds=seconds,
                 samples_per_s=joints * frames / seconds, bytes_to_host_per_s=out_bytes / seconds)
 
@@ -422,13 +481,18 @@ def main(argv=None) -> int:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--no-peers", action="store_true")
     parser.add_argument("--json", type=Path, help="write every row here")
-    parser.add_argument("--stream", metavar="JxF", help="also stream J joints x F frames in chunks (e.g. 10000x1000000)")
+    parser.add_argument(
+        "--stream", metavar="JxF", help="also stream J joints x F frames in chunks (e.g. 10000x1000000)"
+    )
     parser.add_argument("--sizes", metavar="JxF,...", help="only these sizes (e.g. 1024x100000)")
     parser.add_argument("--methods", metavar="M,...", help="only these methods' rows (e.g. bezier); peers still run")
-    parser.add_argument("--lean", action="store_true",
-                        help="each method's default kernel and the fitted Bezier's rows only, no variants but "
-                             "LEAN_VARIANTS (the fitted Bezier without its piece switch, ten terms against six, the plain loop, its "
-                             "half, register cap, eager and pairs; short runs)")
+    parser.add_argument(
+        "--lean",
+        action="store_true",
+        help="each method's default kernel and the fitted Bezier's rows only, no variants but "
+        "LEAN_VARIANTS (the fitted Bezier without its piece switch, ten terms against six, the plain loop, its "
+        "half, register cap, eager and pairs; short runs)",
+    )
     parser.add_argument("--few", action="store_true", help="with --lean: of its variants only those that decide "
                         "the defaults (DECIDING: the lean loop without its piece switch, ten terms; the shortest run)")
     args = parser.parse_args(argv)
@@ -440,8 +504,11 @@ def main(argv=None) -> int:
     if args.device in ("all", "cuda") and wp.is_cuda_available():
         devices.append(wp.get_device("cuda"))
     stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    print(f"warpquat kernel benchmark, {stamp}; warp {wp.config.version}; {platform.processor() or platform.machine()}, "
-          f"{os.cpu_count()} cores; keys {KEYS}; command: {' '.join(sys.argv)}", flush=True)
+    print(
+        f"warpquat kernel benchmark, {stamp}; warp {wp.config.version}; {platform.processor() or platform.machine()}, "
+        f"{os.cpu_count()} cores; keys {KEYS}; command: {' '.join(sys.argv)}",
+        flush=True,
+    )
     all_rows, rooflines = [], []
     for device in devices:
         sizes = GPU_SIZES if (device.is_cuda or args.full) else CPU_SIZES
@@ -463,7 +530,9 @@ def main(argv=None) -> int:
     for line in ratio_lines(all_rows):
         print(" ", line)
     if args.json:
-        args.json.write_text(json.dumps(dict(date=stamp, rooflines=rooflines, rows=all_rows, streams=streams), indent=1))
+        args.json.write_text(
+            json.dumps(dict(date=stamp, rooflines=rooflines, rows=all_rows, streams=streams), indent=1)
+        )
     return 0
 
 

@@ -37,7 +37,9 @@ def new_rig(path: Path, joints: int):
 
 def make_clip(path: Path, joints: int, keys: int, rng) -> None:
     stage, anim = new_rig(path, joints)
-    q = R.normalize(np.cumsum(rng.normal(size=(keys, joints, 4)) * 0.1, axis=0) + rng.normal(size=(1, joints, 4))).astype(np.float32)
+    q = R.normalize(
+        np.cumsum(rng.normal(size=(keys, joints, 4)) * 0.1, axis=0) + rng.normal(size=(1, joints, 4))
+    ).astype(np.float32)
     t = np.cumsum(rng.normal(size=(keys, joints, 3)) * 0.01, axis=0).astype(np.float32)
     rot, tr = anim.GetRotationsAttr(), anim.GetTranslationsAttr()
     with Sdf.ChangeBlock():
@@ -105,9 +107,11 @@ def main(argv=None) -> int:
         src = tmp / "clip.usdc"
         make_clip(src, args.joints, args.keys, rng)
         fps = 24 * args.factor
-        print(f"warpquat end-to-end resample benchmark, {_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M UTC}; "
-              f"{args.joints} joints x {args.keys} keys ({src.stat().st_size / 1e6:.1f} MB .usdc) -> {fps:g} fps, slerp, "
-              f"device {args.device}; command: {' '.join(sys.argv)}")
+        print(
+            f"warpquat end-to-end resample benchmark, {_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M UTC}; "
+            f"{args.joints} joints x {args.keys} keys ({src.stat().st_size / 1e6:.1f} MB .usdc) -> {fps:g} fps, slerp, "
+            f"device {args.device}; command: {' '.join(sys.argv)}"
+        )
         runs = {"warpquat": [], "USD Get/Set loop": []}
         for r in range(args.repeats + 1):  # the first round warms up (kernel load, file cache)
             a = run_warpquat(src, tmp / f"ours{r}.usdc", fps, args.device)  # new files on both sides

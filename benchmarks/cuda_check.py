@@ -56,12 +56,17 @@ def main(argv=None) -> int:
             ok = diff <= limit and err <= limit
             failed |= not ok
             unit = "abs" if method == "lerp" else "rad"
-            print(f"{method:7s} {np.dtype(dtype).name:8s} cuda-vs-cpu {diff:.3e} {unit}  cuda-vs-float64-ref {err:.3e} {unit}  {'ok' if ok else 'FAIL'}")
+            print(
+                f"{method:7s} {np.dtype(dtype).name:8s} cuda-vs-cpu {diff:.3e} {unit}  "
+                f"cuda-vs-float64-ref {err:.3e} {unit}  {'ok' if ok else 'FAIL'}"
+            )
     # a wp.array in stays on the GPU
     wk = wp.array(keys.astype(np.float32), dtype=wp.quatf, device=cuda)
     out = wq.sample(wk, wp.array(key_times, dtype=wp.float64, device=cuda),
                     wp.array(sample_times, dtype=wp.float64, device=cuda), method="slerp")
-    same = float(R.rotation_angle(out.numpy(), wq.sample(keys.astype(np.float32), key_times, sample_times, device="cpu")).max())
+    same = float(
+        R.rotation_angle(out.numpy(), wq.sample(keys.astype(np.float32), key_times, sample_times, device="cpu")).max()
+    )
     print(f"wp.array path: out on {out.device}, dtype {out.dtype.__name__}, vs cpu {same:.3e} rad")
     for form in ("arc", "polynomial", "trigonometric"):
         got = wq.sample(keys.astype(np.float32), key_times, sample_times, slerp_form=form, device="cuda")
@@ -69,7 +74,9 @@ def main(argv=None) -> int:
         failed |= err > 2e-6
         print(f"slerp_form={form:13s} cuda-vs-float64-ref {err:.3e} rad")
     # smooth keys: the Bezier's branch-free inner levels (every control leg under SHORT_ARC)
-    smooth = R.normalize(rng.normal(size=(1, keys.shape[1], 4)) + np.cumsum(rng.normal(size=keys.shape) * 0.005, axis=0))
+    smooth = R.normalize(
+        rng.normal(size=(1, keys.shape[1], 4)) + np.cumsum(rng.normal(size=keys.shape) * 0.005, axis=0)
+    )
     on_gpu = wq.Sampler(smooth.astype(np.float32), key_times, method="bezier", device="cuda")
     got = on_gpu(sample_times)
     cpu = wq.sample(smooth.astype(np.float32), key_times, sample_times, method="bezier", device="cpu")
@@ -106,9 +113,12 @@ def main(argv=None) -> int:
             lean_same &= bool(np.array_equal(fitted(sample_times), got))
         fitted._kernel_override = None
         failed |= not (same_counts and lean_same)
-        print(f"bezier fitted, {name} keys ({fitted._fit.terms} terms, {per_segment:.2f} pieces a segment, "
-              f"{misses}/{pieces} exact; the CPU's {cpu_misses}/{cpu_pieces}) "
-              f"cuda-vs-cpu {diff:.3e} rad  cuda-vs-float64-ref {err:.3e} rad  plain, lean and switch loops same bits: {lean_same}")
+        print(
+            f"bezier fitted, {name} keys ({fitted._fit.terms} terms, {per_segment:.2f} pieces a segment, "
+            f"{misses}/{pieces} exact; the CPU's {cpu_misses}/{cpu_pieces}) "
+            f"cuda-vs-cpu {diff:.3e} rad  cuda-vs-float64-ref {err:.3e} rad  "
+            f"plain, lean and switch loops same bits: {lean_same}"
+        )
     sampler = wq.Sampler(keys.astype(np.float32), key_times, method="bezier", device="cuda")
     whole = sampler(sample_times)
     chunks = np.concatenate([b.copy() for _, _, b in sampler.iter_chunks(sample_times, chunk_frames=1000)])

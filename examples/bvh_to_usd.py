@@ -118,7 +118,9 @@ def to_usd(joints, frame_time, data, out_path: Path) -> None:
         for f in range(frames):
             rot_attr.Set(Vt.QuatfArray.FromNumpy(rotations[f].astype(np.float32)), float(f))
             tr_attr.Set(Vt.Vec3fArray.FromNumpy(translations[f].astype(np.float32)), float(f))
-    root.GetPrim().SetMetadata("comment", "CMU motion capture (free for any use), converted by warpquat's examples/bvh_to_usd.py")
+    root.GetPrim().SetMetadata(
+        "comment", "CMU motion capture (free for any use), converted by warpquat's examples/bvh_to_usd.py"
+    )
     stage.GetRootLayer().Save()
 
 

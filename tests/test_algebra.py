@@ -72,7 +72,9 @@ def test_every_operation_matches_float64_reference(rng, dtype):
     t = rng.uniform(-0.5, 1.5, size=300).astype(dtype)
     tol = TOL[dtype]
     for name in ("conjugate", "inverse", "normalize", "log", "exp"):
-        np.testing.assert_allclose(getattr(wq, name)(a), getattr(R, name)(a), rtol=tol * 10, atol=tol * 10, err_msg=name)
+        np.testing.assert_allclose(
+            getattr(wq, name)(a), getattr(R, name)(a), rtol=tol * 10, atol=tol * 10, err_msg=name
+        )
     for name in ("multiply", "bisect", "double"):
         np.testing.assert_allclose(getattr(wq, name)(a, b), getattr(R, name)(a, b), atol=tol * 30, err_msg=name)
     np.testing.assert_allclose(wq.norm(a), R.norm(a), rtol=tol)

@@ -20,7 +20,9 @@ def clip(tmp_path, rng):
 
 def set_sample(path, attribute, time, values, vt=Vt.QuatfArray):
     stage = Usd.Stage.Open(str(path))
-    stage.GetPrimAtPath("/Root/Skel/Anim").GetAttribute(attribute).Set(vt.FromNumpy(np.asarray(values, np.float32)), time)
+    stage.GetPrimAtPath("/Root/Skel/Anim").GetAttribute(attribute).Set(
+        vt.FromNumpy(np.asarray(values, np.float32)), time
+    )
     stage.GetRootLayer().Save()
 
 
@@ -56,7 +58,12 @@ def test_nan_translation(clip, capsys, tmp_path):
     attr.Set(Vt.Vec3fArray.FromNumpy(np.array([[0, 0, 0], [1, 2, 3], [0, np.nan, 0]], np.float32)), 5.0)
     attr.Set(Vt.Vec3fArray.FromNumpy(np.zeros((3, 3), np.float32)), 6.0)
     stage.GetRootLayer().Save()
-    fails(capsys, tmp_path, clip, match="Anim.translations at time code 5, joint 2 (j0/j2): value (0.0, nan, 0.0) is not finite")
+    fails(
+        capsys,
+        tmp_path,
+        clip,
+        match="Anim.translations at time code 5, joint 2 (j0/j2): value (0.0, nan, 0.0) is not finite",
+    )
 
 
 def test_zero_quaternion(clip, capsys, tmp_path, rng):

@@ -1,15 +1,14 @@
 """`warpquat batch` on a real Dask LocalCluster of two workers."""
 
 import json
+import math
 import os
-import time
 
 import numpy as np
 import pytest
-from pxr import Usd, Vt
+from pxr import Usd
 
-from usd_io import batch
-from usd_io import cli
+from usd_io import batch, cli
 from warpquat import reference as R
 
 from .conftest import random_unit_quats
@@ -39,7 +38,7 @@ def check_output(src, dst):
     attr = stage.GetPrimAtPath("/Root/Skel/Anim").GetAttribute("rotations")
     times = attr.GetTimeSamples()
     last_key = source.GetPrimAtPath("/Root/Skel/Anim").GetAttribute("rotations").GetTimeSamples()[-1]
-    assert len(times) == int(last_key * 30 / 24 + 1e-9) + 1  # keys from 0 at 24 tcps, sampled at 30 fps
+    assert len(times) == math.ceil(last_key * 30 / 24 - 1e-9) + 1  # from 0 at 24 tcps, at 30 fps, on past the last key
     got = np.stack([np.asarray(attr.Get(t), dtype=np.float64) for t in times])
     assert R.rotation_angle(got, usd_values(src, "/Root/Skel/Anim", "rotations", times)).max() < 2e-6
 
@@ -91,7 +90,9 @@ def test_worker_killed_mid_batch_still_finishes(tmp_path, rng):
                 killed.append(nanny.name)
                 os.kill(nanny.process.process.pid, 9)  # the worker process dies; its nanny restarts it
 
-        results = batch.run_batch(jobs, {"fps": 30, "device": "cpu"}, scheduler=cl.scheduler_address, on_result=kill_one)
+        results = batch.run_batch(
+            jobs, {"fps": 30, "device": "cpu"}, scheduler=cl.scheduler_address, on_result=kill_one
+        )
     assert killed
     assert [r.status for r in results] == ["done"] * len(good)
     for src, dst in jobs:
@@ -117,7 +118,14 @@ def test_unwritable_output_directory_is_a_clear_error(tmp_path, rng, capsys):
 
 def test_gpu_pinning_for_simulated_device_lists():
     assert batch.worker_device("auto", 0, 0) == "cpu"
-    assert [batch.worker_device("auto", w, 4) for w in range(6)] == ["cuda:0", "cuda:1", "cuda:2", "cuda:3", "cuda:0", "cuda:1"]
+    assert [batch.worker_device("auto", w, 4) for w in range(6)] == [
+        "cuda:0",
+        "cuda:1",
+        "cuda:2",
+        "cuda:3",
+        "cuda:0",
+        "cuda:1",
+    ]
     assert batch.worker_device("auto", "tcp://10.0.0.5:4242", 2) == "cuda:0"  # a farm worker: its visible GPU 0
     assert batch.worker_device("cuda:1", 0, 4) == "cuda:1"  # an explicit device wins
     assert batch.worker_device("cpu", 3, 8) == "cpu"

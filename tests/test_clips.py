@@ -11,8 +11,8 @@ from pxr import Usd
 
 import usd_io
 from usd_io import clips, pipeline
-from warpquat import reference as R
 from usd_io.cli import main
+from warpquat import reference as R
 
 from .conftest import random_unit_quats
 from .usd_helpers import usd_values, write_animation
@@ -109,12 +109,15 @@ def test_memory_stays_bounded_by_a_clip(tmp_path):
     peaks = {}
     for frames in ("200", "0"):
         # a warm-up run loads (or compiles) the kernels; then the peak-RSS mark is reset
-        code = ("import sys; from usd_io.cli import main; "
-                f"main(['resample', {str(small)!r}, {str(tmp_path / 'w.usda')!r}, '--fps', '24', '--device', 'cpu', '-q']); "
-                "open('/proc/self/clear_refs', 'w').write('5'); "
-                f"rc = main(['resample', {str(src)!r}, {str(tmp_path / ('o' + frames + '.usdc'))!r}, '--fps', '120', "
-                f"'--device', 'cpu', '--clip-frames', {frames!r}, '-q']); "
-                "print([l for l in open('/proc/self/status') if l.startswith('VmHWM')][0].split()[1]); sys.exit(rc)")
+        code = (
+            "import sys; from usd_io.cli import main; "
+            f"main(['resample', {str(small)!r}, {str(tmp_path / 'w.usda')!r}, "
+            "'--fps', '24', '--device', 'cpu', '-q']); "
+            "open('/proc/self/clear_refs', 'w').write('5'); "
+            f"rc = main(['resample', {str(src)!r}, {str(tmp_path / ('o' + frames + '.usdc'))!r}, '--fps', '120', "
+            f"'--device', 'cpu', '--clip-frames', {frames!r}, '-q']); "
+            "print([l for l in open('/proc/self/status') if l.startswith('VmHWM')][0].split()[1]); sys.exit(rc)"
+        )
         done = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, cwd=root)
         peaks[frames] = int(done.stdout.split()[-1]) * 1024
     rotations = 3001 * 2000 * 16
@@ -155,7 +158,9 @@ def test_several_animations_with_their_own_times_in_clips(tmp_path, rng):
         anim = UsdSkel.Animation.Define(stage, path)
         anim.GetJointsAttr().Set([f"j{i}" for i in range(joints)])
         for t in times:
-            anim.GetRotationsAttr().Set(Vt.QuatfArray.FromNumpy(random_unit_quats(rng, (joints,), np.float32)), float(t))
+            anim.GetRotationsAttr().Set(
+                Vt.QuatfArray.FromNumpy(random_unit_quats(rng, (joints,), np.float32)), float(t)
+            )
     stage.GetRootLayer().Save()
     one, clipped = tmp_path / "one.usda", tmp_path / "clipped.usda"
     for out, frames in ((one, "0"), (clipped, "25")):
@@ -163,6 +168,8 @@ def test_several_animations_with_their_own_times_in_clips(tmp_path, rng):
                      "--clip-frames", frames, "-q"]) == 0
     for path, (times, _) in specs.items():
         at = np.linspace(times[0] - 1, times[-1] + 1, 777)
-        np.testing.assert_array_equal(usd_values(clipped, path, "rotations", at), usd_values(one, path, "rotations", at))
+        np.testing.assert_array_equal(
+            usd_values(clipped, path, "rotations", at), usd_values(one, path, "rotations", at)
+        )
     folder = next(p for p in tmp_path.iterdir() if p.name.startswith("clipped.clips-"))
     assert {p.name[:3] for p in folder.glob("*.usdc")} == {"000", "001"}

@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 
 import usd_io
-from usd_io import analysis, plot
-from usd_io import cli
+from usd_io import analysis, cli, plot
 from warpquat import reference as R
 
 from .conftest import random_unit_quats, shared_file
@@ -34,7 +33,9 @@ def test_plotted_speeds_equal_an_independent_computation():
     slerp = series.methods[0]
     # slerp: constant speed within each interval, equal to the keys' great-arc speed
     for k in range(4):
-        inside = (slerp.speed_seconds > series.key_seconds[k] + 0.02) & (slerp.speed_seconds < series.key_seconds[k + 1] - 0.02)
+        inside = (slerp.speed_seconds > series.key_seconds[k] + 0.02) & (
+            slerp.speed_seconds < series.key_seconds[k + 1] - 0.02
+        )
         arc = np.degrees(R.rotation_angle(keys[k], keys[k + 1])) / (series.key_seconds[k + 1] - series.key_seconds[k])
         np.testing.assert_allclose(slerp.speed_deg[inside], arc, rtol=1e-4)
         np.testing.assert_allclose(series.key_speed_deg[k], arc, rtol=1e-9)
@@ -43,7 +44,10 @@ def test_plotted_speeds_equal_an_independent_computation():
 def test_figure_has_the_expected_panels_and_lines(tmp_path):
     src = shared_file("usd", "CesiumMan.usdz")
     anim_file = usd_io.read_animations(src)
-    series = [analysis.joint_series(anim_file, j, methods=["slerp", "bezier"]) for j in ("Skeleton_torso_joint_2", "Skeleton_arm_joint_L__3_")]
+    series = [
+        analysis.joint_series(anim_file, j, methods=["slerp", "bezier"])
+        for j in ("Skeleton_torso_joint_2", "Skeleton_arm_joint_L__3_")
+    ]
     fig = plot.figure(series)
     axes = fig.get_axes()
     assert len(axes) == 4
@@ -108,7 +112,9 @@ def test_report_velocity_jump_is_small_for_bezier_and_large_for_slerp(tmp_path, 
     jumps = {}
     for method in ("slerp", "bezier"):
         out = tmp_path / f"{method}.usda"
-        assert cli.main(["resample", str(src), str(out), "--fps", "240", "--method", method, "-q", "--device", "cpu"]) == 0
+        assert (
+            cli.main(["resample", str(src), str(out), "--fps", "240", "--method", method, "-q", "--device", "cpu"]) == 0
+        )
         capsys.readouterr()
         assert cli.main(["report", str(src), str(out), "--json"]) == 0
         jumps[method] = max(r["max_velocity_jump_deg_s"] for r in json.loads(capsys.readouterr().out)["joints"])

@@ -57,7 +57,9 @@ def test_every_shared_file_every_method_and_rate(name, tmp_path):
                     continue
                 path = prim.GetPath()
                 out_prim = stage.GetPrimAtPath(path)
-                assert list(UsdSkel.Animation(out_prim).GetJointsAttr().Get()) == list(UsdSkel.Animation(prim).GetJointsAttr().Get())
+                assert list(UsdSkel.Animation(out_prim).GetJointsAttr().Get()) == list(
+                    UsdSkel.Animation(prim).GetJointsAttr().Get()
+                )
                 rot = out_prim.GetAttribute("rotations")
                 if len(prim.GetAttribute("rotations").GetTimeSamples()) < 2:
                     continue
@@ -111,7 +113,9 @@ def layer_fields(layer):
             return
         for key in spec.ListInfoKeys():
             if key == "timeSamples":
-                fields[(str(path), key)] = {t: layer.QueryTimeSample(path, t) for t in layer.ListTimeSamplesForPath(path)}
+                fields[(str(path), key)] = {
+                    t: layer.QueryTimeSample(path, t) for t in layer.ListTimeSamplesForPath(path)
+                }
             else:
                 fields[(str(path), key)] = spec.GetInfo(key)
 
@@ -167,7 +171,9 @@ def test_output_equal_to_input_is_refused_unless_in_place(tmp_path, rng, capsys)
     assert "OUTPUT is the INPUT; pass --in-place" in capsys.readouterr().err
     assert src.read_bytes() == digest
     assert run_cli("resample", src, src, "--fps", 48, "--in-place", "-q") == 0
-    assert len(Usd.Stage.Open(str(src)).GetPrimAtPath("/Root/Skel/Anim").GetAttribute("rotations").GetTimeSamples()) == 5
+    assert (
+        len(Usd.Stage.Open(str(src)).GetPrimAtPath("/Root/Skel/Anim").GetAttribute("rotations").GetTimeSamples()) == 5
+    )
 
 
 def test_info_table_and_json(capsys):
@@ -214,8 +220,12 @@ def test_several_animations_with_shared_and_own_key_times(tmp_path, rng):
         anim = UsdSkel.Animation.Define(stage, path)
         anim.GetJointsAttr().Set([f"j{i}" for i in range(joints)])
         for t in times:
-            anim.GetRotationsAttr().Set(Vt.QuatfArray.FromNumpy(random_unit_quats(rng, (joints,), np.float32)), float(t))
-            anim.GetTranslationsAttr().Set(Vt.Vec3fArray.FromNumpy(rng.normal(size=(joints, 3)).astype(np.float32)), float(t))
+            anim.GetRotationsAttr().Set(
+                Vt.QuatfArray.FromNumpy(random_unit_quats(rng, (joints,), np.float32)), float(t)
+            )
+            anim.GetTranslationsAttr().Set(
+                Vt.Vec3fArray.FromNumpy(rng.normal(size=(joints, 3)).astype(np.float32)), float(t)
+            )
     stage.GetRootLayer().Save()
     out = tmp_path / "out.usda"
     assert run_cli("resample", src, out, "--fps", 40, "--device", "cpu", "-q") == 0
@@ -252,6 +262,8 @@ def test_blend_shape_weights_and_half_scales_are_resampled(tmp_path, rng):
     got_s = usd_values(out, "/Face", "scales", times)
     assert Usd.Stage.Open(str(out)).GetPrimAtPath("/Face").GetAttribute("scales").GetTypeName() == "half3[]"
     np.testing.assert_allclose(got_s, usd_values(src, "/Face", "scales", times), rtol=2e-3)  # half precision
-    assert run_cli("resample", src, tmp_path / "b.usda", "--fps", 48, "--method", "bezier", "--device", "cpu", "-q") == 0
+    assert (
+        run_cli("resample", src, tmp_path / "b.usda", "--fps", 48, "--method", "bezier", "--device", "cpu", "-q") == 0
+    )
     keyed = usd_values(tmp_path / "b.usda", "/Face", "blendShapeWeights", [0.0, 4.0, 6.0, 12.0])
     np.testing.assert_allclose(keyed, weights, atol=1e-6)  # the cubic passes through the keys

@@ -155,7 +155,9 @@ def test_both_slerp_forms_within_2e6_rad_everywhere(rng, form):
     """Random pairs at every angle up to 180 degrees, including nearly equal and opposite."""
     q0 = random_unit_quats(rng, (3000,))
     axis = rng.normal(size=(3000, 3))
-    angle = np.concatenate([rng.uniform(0, np.pi, 2000), rng.uniform(np.pi - 1e-3, np.pi, 500), 10.0 ** rng.uniform(-8, -2, 500)])
+    angle = np.concatenate(
+        [rng.uniform(0, np.pi, 2000), rng.uniform(np.pi - 1e-3, np.pi, 500), 10.0 ** rng.uniform(-8, -2, 500)]
+    )
     q1 = R.multiply(q0, R.from_axis_angle(axis, angle))
     q1[::3] *= -1
     keys = np.stack([q0, q1]).astype(np.float32)

@@ -89,8 +89,12 @@ def test_wp_array_in_gives_wp_array_out_on_same_device(rng, good):
     times = rng.uniform(-1, 4, 50)
     for dtype, qtype in ((np.float32, wp.quatf), (np.float64, wp.quatd)):
         wk = wp.array(keys.astype(dtype), dtype=qtype, device="cpu")
-        out = wq.sample(wk, wp.array(kt, dtype=wp.float64, device="cpu"), wp.array(times, dtype=wp.float64, device="cpu"),
-                        method="bezier")
+        out = wq.sample(
+            wk,
+            wp.array(kt, dtype=wp.float64, device="cpu"),
+            wp.array(times, dtype=wp.float64, device="cpu"),
+            method="bezier",
+        )
         assert isinstance(out, wp.array) and out.dtype == qtype and out.device == wk.device and out.shape == (50, 3)
         expected = wq.sample(keys.astype(dtype), kt, times, method="bezier", device="cpu")
         assert R.rotation_angle(out.numpy(), expected).max() < (1e-6 if dtype == np.float32 else 1e-14)

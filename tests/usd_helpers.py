@@ -76,5 +76,7 @@ def max_non_unit(path):
     for prim in prims:
         attr = prim.GetAttribute("rotations")
         for t in attr.GetTimeSamples():
-            worst = max(worst, float(np.abs(np.linalg.norm(np.asarray(attr.Get(t), dtype=np.float64), axis=-1) - 1).max()))
+            worst = max(
+                worst, float(np.abs(np.linalg.norm(np.asarray(attr.Get(t), dtype=np.float64), axis=-1) - 1).max())
+            )
     return worst

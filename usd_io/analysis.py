@@ -12,7 +12,7 @@ from warpquat import reference as R
 
 from .errors import InputError, tf_reason
 from .info import describe_track
-from .reader import AnimationFile, read_animations
+from .reader import AnimationFile, read_animations, read_values
 from .resample import output_sample_times
 
 
@@ -51,13 +51,17 @@ class JointSeries:
 
 
 def _pick_animation(anim_file: AnimationFile, joint: str):
-    matches = [a for a in anim_file.animations if joint in a.joints or joint in [j.rsplit("/", 1)[-1] for j in a.joints]]
+    matches = [
+        a for a in anim_file.animations if joint in a.joints or joint in [j.rsplit("/", 1)[-1] for j in a.joints]
+    ]
     if not matches:
         names = sorted({j.rsplit("/", 1)[-1] for a in anim_file.animations for j in a.joints})
         shown = ", ".join(names[:12]) + (" ..." if len(names) > 12 else "")
         raise InputError(f"no joint {joint!r} in any SkelAnimation; joints: {shown}", file=anim_file.path)
     anim = matches[0]
-    index = anim.joints.index(joint) if joint in anim.joints else [j.rsplit("/", 1)[-1] for j in anim.joints].index(joint)
+    index = (
+        anim.joints.index(joint) if joint in anim.joints else [j.rsplit("/", 1)[-1] for j in anim.joints].index(joint)
+    )
     return anim, index
 
 
@@ -74,13 +78,21 @@ def joint_series(anim_file: AnimationFile, joint: str, *, methods=("slerp", "nle
     fps = fps or 4 * anim_file.frames_per_second
     keys = track.values[:, j].astype(np.float64)
     key_s = track.times / tcps
-    series = JointSeries(file=str(anim_file.path), prim=str(anim.path), joint=anim.joints[j], key_seconds=key_s, keys=keys,
-                         key_speed_seconds=(key_s[:-1] + key_s[1:]) / 2,
-                         key_speed_deg=np.degrees(angular_speed(keys, np.diff(key_s))))
+    series = JointSeries(
+        file=str(anim_file.path),
+        prim=str(anim.path),
+        joint=anim.joints[j],
+        key_seconds=key_s,
+        keys=keys,
+        key_speed_seconds=(key_s[:-1] + key_s[1:]) / 2,
+        key_speed_deg=np.degrees(angular_speed(keys, np.diff(key_s))),
+    )
     times = output_sample_times(track.times[0], track.times[-1], tcps, fps)
     seconds = times / tcps
     for method in methods:
-        q = wq.sample(track.values[:, j : j + 1], track.times, times, method=method, device=device)[:, 0].astype(np.float64)
+        q = wq.sample(track.values[:, j : j + 1], track.times, times, method=method, device=device)[:, 0].astype(
+            np.float64
+        )
         series.methods.append(MethodSeries(method=method, seconds=seconds, rotations=q,
                                            speed_seconds=(seconds[:-1] + seconds[1:]) / 2,
                                            speed_deg=np.degrees(angular_speed(q, np.diff(seconds)))))
@@ -89,14 +101,8 @@ def joint_series(anim_file: AnimationFile, joint: str, *, methods=("slerp", "nle
 
 def _usd_values(attr: Usd.Attribute, times, file) -> np.ndarray:
     """What USD shows for `attr` at `times`, (F, N, C) float64; a corrupt sample is an InputError."""
-    query = Usd.AttributeQuery(attr)
     rows = []
-    for t in times:
-        try:
-            value = query.Get(float(t))
-        except Tf.ErrorException as exc:
-            raise InputError(f"the value cannot be read (corrupt file?): {tf_reason(exc)}", file=file,
-                             prim=attr.GetPrim().GetPath(), attribute=attr.GetName(), time=float(t)) from None
+    for t, value in zip(times, read_values(attr, [float(t) for t in times], file)):
         if value is None:
             raise InputError("has no value", file=file, prim=attr.GetPrim().GetPath(), attribute=attr.GetName(),
                              time=float(t))

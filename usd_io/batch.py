@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import glob
 import os
+import signal
+import threading
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -218,8 +220,15 @@ def run_batch(jobs: list[tuple[Path, Path]], options: dict, *, workers: int | No
             client = Client(scheduler, timeout="30s")
         else:
             count = workers or os.cpu_count() or 1
-            cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True, dashboard_address=":0",
-                                   silence_logs=50)
+            # the workers start with Ctrl-C ignored (a disposition that processes inherit): a
+            # terminal's SIGINT reaches the whole process group, and this process alone stops them
+            ignored = signal.signal(signal.SIGINT, signal.SIG_IGN) if _main_thread() else None
+            try:
+                cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True, dashboard_address=":0",
+                                       silence_logs=50)
+            finally:
+                if ignored is not None:
+                    signal.signal(signal.SIGINT, ignored)
             client = Client(cluster)
         futures = [client.submit(resample_one, str(s), str(d), options, key=f"resample-{i}-{s.name}", retries=3,
                                  pure=False) for i, (s, d) in enumerate(todo)]
@@ -238,6 +247,12 @@ def run_batch(jobs: list[tuple[Path, Path]], options: dict, *, workers: int | No
             if on_result:
                 on_result(summary, client)
     except KeyboardInterrupt as exc:
+        for future, (src, _) in zip(futures if client is not None and "futures" in locals() else [], todo):
+            if future.status == "finished" and str(src) not in {r.input for r in results}:
+                try:  # done before the interrupt, not yet gathered
+                    results.append(FileResult(**future.result(timeout=1)))
+                except Exception:
+                    pass
         finished = {r.input for r in results}
         results += [FileResult(input=str(s), output=str(d), status="interrupted") for s, d in todo
                     if str(s) not in finished]
@@ -247,6 +262,10 @@ def run_batch(jobs: list[tuple[Path, Path]], options: dict, *, workers: int | No
     _close(client, cluster)
     results.sort(key=lambda r: order.get(r.input, 0))
     return results
+
+
+def _main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
 
 
 def _close(client, cluster) -> None:

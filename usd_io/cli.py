@@ -134,12 +134,16 @@ def _add_device(parser):
 
 def _add_method(parser):
     methods = "; ".join(f"{k}: {v}" for k, v in METHOD_HELP.items())
-    parser.add_argument("--method", default="slerp", choices=list(METHOD_HELP), help=f"rotation interpolation ({methods})")
+    parser.add_argument(
+        "--method", default="slerp", choices=list(METHOD_HELP), help=f"rotation interpolation ({methods})"
+    )
 
 
 def _add_resample_options(parser):
     """The options that `resample` and `batch` share."""
-    parser.add_argument("--fps", type=_fps, required=True, help="output frame rate, frames per second (e.g. 24, 30, 60)")
+    parser.add_argument(
+        "--fps", type=_fps, required=True, help="output frame rate, frames per second (e.g. 24, 30, 60)"
+    )
     _add_method(parser)
     _add_device(parser)
     parser.add_argument("--prim", metavar="PATH", help="resample only this SkelAnimation prim (in every file)")
@@ -206,11 +210,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="fail (exit 3) where the loss at the input's keys exceeds DEG degrees")
     p.add_argument("--top", type=int, default=20, help="joints shown in the table (default 20; JSON has all)")
 
-    p = sub.add_parser("info", help="describe the SkelAnimations of a file",
-                       description="Per animation: prim path, joint count, and per attribute its key count, time range, "
-                                   "key spacing, sign flips between consecutive keys, non-unit quaternions and the "
-                                   "largest step angle; the stage's timeCodesPerSecond and framesPerSecond.",
-                       formatter_class=_Formatter)
+    p = sub.add_parser(
+        "info",
+        help="describe the SkelAnimations of a file",
+        description="Per animation: prim path, joint count, and per attribute its key count, time range, "
+        "key spacing, sign flips between consecutive keys, non-unit quaternions and the "
+        "largest step angle; the stage's timeCodesPerSecond and framesPerSecond.",
+        formatter_class=_Formatter,
+    )
     p.add_argument("input", metavar="INPUT")
     p.add_argument("--prim", metavar="PATH", help="describe only this SkelAnimation prim")
     p.add_argument("--json", action="store_true", help="JSON instead of a table")
@@ -492,7 +499,7 @@ def _main(argv) -> int:
     except Tf.ErrorException as exc:  # a USD error that no step above names
         return _error(f"{getattr(args, 'input', '')}: USD: {tf_reason(exc)}")
     except BrokenPipeError:  # `warpquat info ... | head`: the reader has gone, as usdcat does
-        sys.stdout = open(os.devnull, "w")  # noqa: SIM115 (no flush error at exit)
+        sys.stdout = open(os.devnull, "w")
         return 0
     except OSError as exc:  # an error no step above names: the file and the system's reason, once
         name = exc.filename or getattr(args, "output", None) or getattr(args, "input", "")

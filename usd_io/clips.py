@@ -18,6 +18,7 @@ so the output is never half-written: an interrupted write leaves the previous ou
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import shutil
@@ -222,17 +223,36 @@ def write_clipped(anim_file: AnimationFile, output_path, *, fps: float, method: 
             stamp_layer(layer, stamp)
         tmp_out = tmp_dir / ("out." + (ext or fmt))
         export_layer(layer, tmp_out, fmt, dst)
-        # clips first, the root layer last (the moment the new output exists), then the old clips
-        os.replace(clip_dir, parent / clip_name)
-        os.replace(tmp_out, dst)
-        for stale in os.listdir(parent):
-            if stale.startswith(f"{dst.stem}.clips-") and stale != clip_name and (parent / stale).is_dir():
-                shutil.rmtree(parent / stale, ignore_errors=True)
+        # clips first, the root layer last (the moment the new output exists), then the old
+        # clips; under a lock of the folder, so that a concurrent write of the same OUTPUT
+        # cannot remove these clips between the two renames
+        with _folder_lock(parent):
+            os.replace(clip_dir, parent / clip_name)
+            os.replace(tmp_out, dst)
+            for stale in os.listdir(parent):
+                if stale.startswith(f"{dst.stem}.clips-") and stale != clip_name and (parent / stale).is_dir():
+                    shutil.rmtree(parent / stale, ignore_errors=True)
     return ClipSummary(
         animations=len(plan), joints=sum(a.joint_count for a, _, _ in plan),
         frames=max((frames for _, frames, _ in plan), default=0), clips=written,
         samples=sum(frames * a.joint_count for a, frames, _ in plan), clip_dir=parent / clip_name,
     )
+
+
+@contextlib.contextmanager
+def _folder_lock(folder: Path):
+    """An exclusive advisory lock (flock) on the folder itself, where the system has one."""
+    try:
+        import fcntl
+    except ImportError:  # no flock (Windows): the renames alone
+        yield
+        return
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
 
 
 def parse_clip_frames(value) -> int | str:

@@ -56,11 +56,16 @@ def describe_file(anim_file: AnimationFile) -> dict:
 def format_table(summary: dict) -> str:
     lines = [
         f"{summary['file']}: timeCodesPerSecond {summary['timeCodesPerSecond']:g}, "
-        f"framesPerSecond {summary['framesPerSecond']:g}, time codes {summary['startTimeCode']:g}..{summary['endTimeCode']:g}"
+        f"framesPerSecond {summary['framesPerSecond']:g}, "
+        f"time codes {summary['startTimeCode']:g}..{summary['endTimeCode']:g}"
     ]
-    header = f"  {'attribute':18s} {'keys':>6s} {'range':>17s} {'spacing':>20s} {'flips':>6s} {'non-unit':>8s} {'max step':>9s}"
+    header = (f"  {'attribute':18s} {'keys':>6s} {'range':>17s} {'spacing':>20s} {'flips':>6s} {'non-unit':>8s} "
+              f"{'max step':>9s}")
     for anim in summary["animations"]:
-        lines.append(f"{anim['prim']}: {anim['joints']} joints" + (f", {anim['blend_shapes']} blend shapes" if anim["blend_shapes"] else ""))
+        lines.append(
+            f"{anim['prim']}: {anim['joints']} joints"
+            + (f", {anim['blend_shapes']} blend shapes" if anim["blend_shapes"] else "")
+        )
         lines.append(header)
         for row in anim["attributes"]:
             span = f"{row['first_time']:g}..{row['last_time']:g}"
@@ -73,7 +78,10 @@ def format_table(summary: dict) -> str:
             flips = str(row.get("sign_flips", "")) if "sign_flips" in row else ""
             non_unit = str(row.get("non_unit", "")) if "non_unit" in row else ""
             step = f"{row['largest_step_deg']:.1f} deg" if "largest_step_deg" in row else ""
-            lines.append(f"  {row['attribute']:18s} {row['keys']:>6d} {span:>17s} {spacing:>20s} {flips:>6s} {non_unit:>8s} {step:>9s}")
+            lines.append(
+                f"  {row['attribute']:18s} {row['keys']:>6d} {span:>17s} {spacing:>20s} {flips:>6s} "
+                f"{non_unit:>8s} {step:>9s}"
+            )
         if not anim["attributes"]:
             lines.append("  (no time-sampled attributes)")
     return "\n".join(lines)

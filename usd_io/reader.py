@@ -160,6 +160,29 @@ def find_animations(stage: Usd.Stage, file, prim: str | None = None) -> list[Usd
     return found
 
 
+def read_values(attr: Usd.Attribute, times, file) -> list:
+    """What USD shows for `attr` at each of `times` (value resolution cached once for the
+    attribute); a sample USD cannot read is an InputError naming file, prim, attribute and
+    time, without the line Boost.Python prints to sys.stderr for the failed value."""
+    import contextlib
+    import io
+    import sys
+
+    query = Usd.AttributeQuery(attr)
+    noise = io.StringIO()
+    values = []
+    with contextlib.redirect_stderr(noise):
+        for t in times:
+            try:
+                values.append(query.Get(t))
+            except Tf.ErrorException as exc:
+                raise InputError(f"the time sample cannot be read (corrupt file?): {tf_reason(exc)}", file=file,
+                                 prim=attr.GetPrim().GetPath(), attribute=attr.GetName(), time=t) from None
+    if noise.getvalue():  # what USD said about readable samples still shows
+        sys.stderr.write(noise.getvalue())
+    return values
+
+
 def _read_track(attr: Usd.Attribute, name: str, elements: int, element_names: list[str], file) -> Track | None:
     prim = attr.GetPrim().GetPath()
     try:
@@ -170,14 +193,7 @@ def _read_track(attr: Usd.Attribute, name: str, elements: int, element_names: li
     if times.size == 0:
         return None
     channels = TRACKS[name]
-    query = Usd.AttributeQuery(attr)  # value resolution cached once for the attribute
-    raw = []
-    for t in times.tolist():
-        try:
-            raw.append(query.Get(t))
-        except Tf.ErrorException as exc:
-            raise InputError(f"the time sample cannot be read (corrupt file?): {tf_reason(exc)}", file=file,
-                             prim=prim, attribute=name, time=t) from None
+    raw = read_values(attr, times.tolist(), file)
     for k, value in enumerate(raw):
         if value is None:
             raise InputError("the time sample is blocked or empty; expected an array", file=file, prim=prim,

@@ -11,7 +11,6 @@ import warpquat as wq
 
 from .reader import Animation, AnimationFile
 
-
 #: a grid point within this fraction of a step of t1 counts as t1 (time codes are doubles
 #: computed as t0 + k * step, whose rounding is far below it)
 _GRID_SLACK = 1e-9
@@ -82,7 +81,9 @@ def resample_file(
             if name == "rotations":
                 rotation_groups.setdefault(key, []).append((res, track.times, track.values))
             else:  # grouped by channel count too, so that the kernel loops over a vector's channels
-                value_groups.setdefault(key + (track.values.shape[2],), []).append((res, name, track.times, track.values))
+                value_groups.setdefault(key + (track.values.shape[2],), []).append(
+                    (res, name, track.times, track.values)
+                )
     for members in rotation_groups.values():
         # all joints side by side (one member, the usual case, needs no copy)
         keys = members[0][2] if len(members) == 1 else np.concatenate([m[2] for m in members], axis=1)

@@ -55,7 +55,8 @@ def check_times(times: np.ndarray, name: str, *, strictly_increasing: bool, offs
             i = int(steps[0]) + 1
             n = i + offset
             raise ValueError(
-                f"{name} must be strictly increasing; got {name}[{n}] = {times[i]} after {name}[{n - 1}] = {times[i - 1]}"
+                f"{name} must be strictly increasing; got {name}[{n}] = {times[i]} "
+                f"after {name}[{n - 1}] = {times[i - 1]}"
             )
 
 

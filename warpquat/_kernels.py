@@ -16,14 +16,14 @@ import warp as wp
 wp.set_module_options({"enable_backward": False})
 
 from ._math import (  # noqa: E402
+    FIT_TERMS,
+    arc_perpendicular,
     q_bezier,
     q_bezier_arcs,
     q_bezier_arcs_full,
     q_bezier_arcs_short,
     q_bezier_poly,
     q_bisect,
-    rsqrt_normal,
-    FIT_TERMS,
     q_conj,
     q_dot,
     q_double,
@@ -39,13 +39,13 @@ from ._math import (  # noqa: E402
     q_norm,
     q_pow,
     q_rotate,
-    arc_perpendicular,
     q_slerp,
     q_slerp_arc,
     q_slerp_poly,
     q_slerp_power,
     q_to_axis_angle,
     q_unit,
+    rsqrt_normal,
 )
 
 # op codes of the element-wise kernels (host: warpquat.algebra)
@@ -625,7 +625,7 @@ sample_bezier_arcs_short_by_segment = _bezier_arcs_by_segment(q_bezier_arcs_shor
 # float32. Each kernel below is built for one number of terms (FIT_TERM_CHOICES).
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _fit_funcs(terms: int):
     """(coefficient matrix type, fit_coefficients, fitted) for `terms` terms."""
     coefficients = wp.types.matrix(shape=(terms, 4), dtype=wp.float32)
@@ -984,7 +984,7 @@ _BY_SEGMENT = {
 }
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def sampling_variant(family: str, *, by_segment: bool = True, store: str = "plain", registers: int | None = None,
                      terms: int = FIT_TERMS):
     """The sampling kernel of `family` (a key of _VARIANT_FAMILIES) built with other options,
@@ -1006,7 +1006,9 @@ def sampling_variant(family: str, *, by_segment: bool = True, store: str = "plai
     kernel = factories[family](**options)
     if family.startswith("bezier_fit"):
         return kernel  # typed already
-    data = {"slerp_arc": "slerp_arcs", "bezier_arcs": "bezier_arcs", "bezier_arcs_full": "bezier_arcs"}.get(family, "keys")
+    data = {"slerp_arc": "slerp_arcs", "bezier_arcs": "bezier_arcs", "bezier_arcs_full": "bezier_arcs"}.get(
+        family, "keys"
+    )
     for q in (wp.quatf,) if data != "keys" else (wp.quatf, wp.quatd):
         wp.overload(kernel, _sampling_args(data, q))
     return kernel
@@ -1015,7 +1017,9 @@ def sampling_variant(family: str, *, by_segment: bool = True, store: str = "plai
 
 # ---------------------------------------------------------------- key preparation
 @wp.kernel
-def normalize_keys(keys_in: wp.array2d(dtype=Any), keys_out: wp.array2d(dtype=Any), first_bad: wp.array(dtype=wp.int32)):
+def normalize_keys(
+    keys_in: wp.array2d(dtype=Any), keys_out: wp.array2d(dtype=Any), first_bad: wp.array(dtype=wp.int32)
+):
     """Unit keys out; the smallest flat index of a NaN, inf or (near) zero key goes to first_bad.
     The norm is taken in float64, so that float32 keys too large to square are normalised."""
     k, j = wp.tid()
@@ -1137,7 +1141,9 @@ VALUES_HELD, VALUES_LINEAR, VALUES_CUBIC = 0, 1, 2
 
 
 @wp.kernel
-def value_tangents(values: wp.array3d(dtype=Any), key_times: wp.array(dtype=wp.float64), tangents: wp.array3d(dtype=Any)):
+def value_tangents(
+    values: wp.array3d(dtype=Any), key_times: wp.array(dtype=wp.float64), tangents: wp.array3d(dtype=Any)
+):
     """Slope per key in time, the same rule as the rotation handles: the parabola through
     the key and its neighbours (the one neighbouring chord slope at an end)."""
     n, e = wp.tid()
@@ -1230,7 +1236,9 @@ def binary_quat(op: int, a: wp.array(dtype=Any), b: wp.array(dtype=Any), out: wp
 
 
 @wp.kernel
-def interp_pair(op: int, q0: wp.array(dtype=Any), q1: wp.array(dtype=Any), t: wp.array(dtype=Any), out: wp.array(dtype=Any)):
+def interp_pair(
+    op: int, q0: wp.array(dtype=Any), q1: wp.array(dtype=Any), t: wp.array(dtype=Any), out: wp.array(dtype=Any)
+):
     """Two-key interpolation element-wise; OP_POW ignores q1 and returns q0^t."""
     i = wp.tid()
     if op == OP_LERP:
@@ -1320,8 +1328,14 @@ def _declare_overloads():
             for k in (sample_slerp_arc, sample_slerp_arc_by_segment):
                 wp.overload(k, _sampling_args("slerp_arcs", q))
             wp.overload(bezier_arcs, _sampling_args("bezier_arcs", q)[:5])
-            for k in (sample_bezier_arcs, sample_bezier_arcs_full, sample_bezier_arcs_short, sample_bezier_arcs_by_segment,
-                      sample_bezier_arcs_full_by_segment, sample_bezier_arcs_short_by_segment):
+            for k in (
+                sample_bezier_arcs,
+                sample_bezier_arcs_full,
+                sample_bezier_arcs_short,
+                sample_bezier_arcs_by_segment,
+                sample_bezier_arcs_full_by_segment,
+                sample_bezier_arcs_short_by_segment,
+            ):
                 wp.overload(k, _sampling_args("bezier_arcs", q))
             for k in (sample_bezier_poly, sample_bezier_poly_by_segment):
                 wp.overload(k, _sampling_args("handles", q))

@@ -11,7 +11,6 @@ import numpy as np
 import warp as wp
 
 from . import _kernels as K
-from ._math import FIT_TERMS, SHORT_ARC
 from ._host import (
     NP_OF_QUAT,
     QUAT_OF,
@@ -22,6 +21,7 @@ from ._host import (
     float_array,
     resolve_device,
 )
+from ._math import FIT_TERMS, SHORT_ARC
 
 Method = Literal["held", "lerp", "nlerp", "slerp", "bezier"]
 HandleRule = Literal["time", "shoemake"]
@@ -128,7 +128,7 @@ class _FitTables(NamedTuple):
         return self.coef.shape[1]
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _fit_constants(terms: int):
     """(node_u, check_x, from_nodes) of the Bezier's fit of degree d = terms - 1: the
     Chebyshev-Lobatto nodes x_n = -cos(n pi / d) as u = (x + 1) / 2 (float32), the checks
@@ -144,7 +144,7 @@ def _fit_constants(terms: int):
     return ((x + 1.0) / 2.0).astype(np.float32), checks.astype(np.float32), from_nodes
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _thread_pool(workers: int) -> ThreadPoolExecutor:
     return ThreadPoolExecutor(max_workers=workers, thread_name_prefix="warpquat")
 
@@ -447,10 +447,20 @@ class Sampler:
             def fit(part: int, first: int, stop: int) -> None:
                 """Joints first..stop-1 (every table is per key, then joint)."""
                 columns = [table[:, first:stop] for table in arcs]
-                wp.launch(K.FIT_KERNELS[terms][0], dim=(shape[0], stop - first), device=d,
-                          inputs=columns + constants + [coef[:, :, first:stop], fit_ok[:, first:stop],
-                                                        fit_pieces[:, first:stop], counts[part * slots : (part + 1) * slots],
-                                                        joint_misses[first:stop]])
+                wp.launch(
+                    K.FIT_KERNELS[terms][0],
+                    dim=(shape[0], stop - first),
+                    device=d,
+                    inputs=columns
+                    + constants
+                    + [
+                        coef[:, :, first:stop],
+                        fit_ok[:, first:stop],
+                        fit_pieces[:, first:stop],
+                        counts[part * slots : (part + 1) * slots],
+                        joint_misses[first:stop],
+                    ],
+                )
 
             if self._keys.size:
                 bounds = np.linspace(0, shape[1], parts + 1).astype(int)
@@ -874,7 +884,9 @@ def sample_values(values, key_times, sample_times, *, method: ValueMethod = "lin
             seg = wp.empty(times.shape[0], dtype=wp.int32, device=dev)
             frac = wp.empty(times.shape[0], dtype=scalar, device=dev)
             wp.launch(K.segments, dim=times.shape[0], inputs=[kt, times, seg, frac], device=dev)
-            wp.launch(K.sample_values, dim=block.shape[:2], inputs=[mode, vals, tangents, kt, seg, frac, block], device=dev)
+            wp.launch(
+                K.sample_values, dim=block.shape[:2], inputs=[mode, vals, tangents, kt, seg, frac, block], device=dev
+            )
 
         _over_frame_ranges(launch, frames, elements * channels, 1 if dev.is_cuda else (os.cpu_count() or 1), st, out)
     return out.numpy().reshape((frames,) + tail)
