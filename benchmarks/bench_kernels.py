@@ -29,6 +29,7 @@ import warp as wp
 wp.config.log_level = wp.LOG_WARNING
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import peers  # noqa: E402
+from variants import HALVES, force_fit_terms, sample_with, sampling_variant  # noqa: E402
 
 import warpquat as wq  # noqa: E402
 from warpquat import reference as R  # noqa: E402
@@ -101,10 +102,14 @@ def make_data(rng, joints: int, frames: int, keys: int = KEYS, *, smooth: bool =
     return q, key_times, sample_times
 
 
-def accuracy(sampler, keys, key_times, sample_times, method, dtype) -> float:
-    """Max angle against the float64 reference on up to 256 joints x 2048 frames."""
+def accuracy(sampler, keys, key_times, sample_times, method, dtype, kernel=None) -> float:
+    """Max angle against the float64 reference on up to 256 joints x 2048 frames; with
+    `kernel` (a variant), of that kernel's output."""
     sub_t = sample_times[:: max(1, sample_times.size // 2048)]
-    out = sampler(sub_t) if sampler is not None else None
+    if kernel is None:
+        out = sampler(sub_t)
+    else:
+        out = sample_with(sampler, kernel, wp.array(sub_t, dtype=wp.float64, device=sampler.device)).numpy()
     out = np.asarray(out, dtype=np.float64)[:, :256]
     ref = R.sample(keys[:, :256].astype(np.float64), key_times, sub_t, method=method)
     return float(R.rotation_angle(out, ref).max())
@@ -113,7 +118,7 @@ def accuracy(sampler, keys, key_times, sample_times, method, dtype) -> float:
 def variant_rows(is_cuda: bool):
     """(method, data, inner, variant) rows beside the defaults at one size.
 
-    A variant is a dict of warpquat._kernels.sampling_variant's options (by_segment: the
+    A variant is a dict of variants.sampling_variant's options (by_segment: the
     segment-by-segment loop of the one-joint-a-thread default, else the frame-by-frame
     loop, which loads the segment data every sample; store "vector": one 16-byte store
     instead of quaternion assignment's four 4-byte ones); None is the default kernel.
@@ -135,10 +140,6 @@ def variant_rows(is_cuda: bool):
         rows += [("bezier", "wild", inner, None) for inner in ("near", "fitted")]
         rows += [("bezier", data, inner, None) for data in ("smooth", "dense") for inner in ("exact", "fitted")]
         rows += [("bezier", "dense", "full", None)]
-        # the split (no exact path where no piece failed; else a second launch for the joints
-        # with failed pieces), with the lean loop or without
-        rows += [("bezier", data, "fitted", o) for o in (dict(lean=True, split=True), dict(split=True))
-                 for data in ("wild", "smooth", "dense")]
         # the lean loop without its piece switch in place (the default)
         rows += [("bezier", data, "fitted", dict(switch=False)) for data in ("wild", "smooth", "dense")]
         # the fitted kernel's halves alone (what a split into two launches would cost; the
@@ -169,7 +170,6 @@ def variant_rows(is_cuda: bool):
 FIT_FAMILY_LABELS = {"bezier_fit_fitted": " fitted-only", "bezier_fit_exact": " exact-only",
                      "bezier_fit_eager": " eager", "bezier_fit_pairs": " pairs", "bezier_fit_lean": " lean",
                      "bezier_fit_fitted_lean": " fitted-only lean"}
-HALVES = ("bezier_fit_fitted", "bezier_fit_exact", "bezier_fit_fitted_lean")
 #: variant rows that --lean keeps, the rows that decide the defaults first. On an H100
 #: (runs 11-12, 2026-12-17, BENCHMARKS.md) the lean loop was 1.08-1.29x the plain one and
 #: its piece switch in place (a warp whose joints cut a segment in different pieces, 98% of
@@ -315,26 +315,28 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
                 # the arc form for slerp and bezier also on the accuracy check's sparser frames
                 form = "arc" if method in ("slerp", "bezier") else "auto"
                 evaluation = "fitted" if inner == "fitted" else "exact"
-                # a variant of the sampler's own (the block shape, the fit's terms, its lean loop or
-                # split launches; no other kernel)
-                own = {key: (variant or {}).get(key) for key in ("block", "terms", "lean", "switch", "split")}
+                # a variant of the sampler's own (its block shape, the fit's terms), or of the
+                # fitted kernel's loop (no lean loop: the plain one; no switch: the lean loop
+                # without its piece switch)
+                own = {key: (variant or {}).get(key) for key in ("block", "terms", "lean", "switch")}
                 block, terms = own["block"], own["terms"]
-                if any(v is not None for v in own.values()):
+                if own["lean"] is False:
+                    variant = dict(by_segment=True, family="bezier_fit")
+                elif own["switch"] is False:
+                    variant = dict(by_segment=True, family="bezier_fit_lean")
+                elif any(v is not None for v in own.values()):
                     variant = None
                 sampler = wq.Sampler(k, kt, method=method, device=device, slerp_form=form, bezier_evaluation=evaluation,
                                      block=block)
-                sampler._fit_terms_forced = terms
-                for key in ("lean", "switch", "split"):  # else the sampler's defaults
-                    if own[key] is not None:
-                        setattr(sampler, f"_fit_{key}", own[key])
+                if terms:
+                    force_fit_terms(sampler, terms)
                 if method == "bezier" and inner in ("near", "full", "short"):
                     sampler._bezier_inner = inner
                 label = (
                     "warpquat" + (f" {inner}" if inner else "") + (f" {block[0]}x{block[1]}/thread" if block else "")
                 )
                 label += f" {terms} terms only" if terms else ""
-                label += "".join(f" {key}" if own[key] else f" no {key}" if own[key] is False else ""
-                                 for key in ("lean", "switch", "split"))
+                label += "".join(f" no {key}" if own[key] is False else "" for key in ("lean", "switch"))
                 if variant is not None:
                     family = {"held": "held", "nlerp": "nlerp", "slerp": "slerp_arc"}.get(
                         method, f"bezier_arcs_{inner}"
@@ -350,17 +352,21 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
                     label += fit_label(sampler)
                 label += "" if data == "wild" else f", {data}"
                 try:
+                    kernel = None
                     if variant is not None:
                         if family.startswith("bezier_fit"):
                             options["terms"] = sampler._fit_tables().terms
-                        sampler._kernel_override = wq._kernels.sampling_variant(family, **options)
+                        kernel = sampling_variant(family, **options)
                     out = wp.empty((frames, joints), dtype=wp.quatf, device=device)
-                    seconds = median_time(
-                        lambda sampler=sampler, st=st, out=out: sampler.sample_device(st, out), sync, repeats,
-                        min_seconds=min_seconds,
-                    )
+                    if kernel is None:
+                        def call(sampler=sampler, st=st, out=out):
+                            sampler.sample_device(st, out)
+                    else:
+                        def call(sampler=sampler, kernel=kernel, st=st, out=out):
+                            sample_with(sampler, kernel, st, out)
+                    seconds = median_time(call, sync, repeats, min_seconds=min_seconds)
                     err = None if variant is not None and family in HALVES else (  # a half writes half
-                        accuracy(sampler, k, kt, sample_times, method, np.float32) if method != "held" else 0.0)
+                        accuracy(sampler, k, kt, sample_times, method, np.float32, kernel) if method != "held" else 0.0)
                 except Exception as exc:  # a variant that does not build is reported, not fatal
                     log(f"  {label} {method}: failed: {type(exc).__name__}: {exc}")
                     continue

@@ -14,9 +14,9 @@ import time
 
 import numpy as np
 import warp as wp
+from variants import sample_with, sampling_variant  # the script's folder is on sys.path
 
 import warpquat as wq
-from warpquat import _kernels as K
 from warpquat import reference as R
 
 
@@ -108,10 +108,10 @@ def main(argv=None) -> int:
         # with its piece switch in place, writes the bits of the plain loop and of the lean
         # loop without the switch
         lean_same = True
+        st = wp.array(sample_times, dtype=wp.float64, device=fitted.device)
         for family in ("bezier_fit", "bezier_fit_lean"):
-            fitted._kernel_override = K.sampling_variant(family, terms=fitted._fit.terms)
-            lean_same &= bool(np.array_equal(fitted(sample_times), got))
-        fitted._kernel_override = None
+            kernel = sampling_variant(family, terms=fitted._fit.terms)
+            lean_same &= bool(np.array_equal(sample_with(fitted, kernel, st).numpy(), got))
         failed |= not (same_counts and lean_same)
         print(
             f"bezier fitted, {name} keys ({fitted._fit.terms} terms, {per_segment:.2f} pieces a segment, "

@@ -97,8 +97,10 @@ def main(argv=None) -> int:
         wp.config.cuda_output = "ptx"
         wp.config.kernel_cache_dir = str(args.ptx)
     wp.init()
+    from variants import force_fit_terms, sample_with, sampling_variant
+
     import warpquat as wq
-    from warpquat import _kernels as K
+    from warpquat._kernels import fit as fit_k
 
     if not wp.is_cuda_available():
         print("cuda_diag: no CUDA device", file=sys.stderr)
@@ -110,16 +112,17 @@ def main(argv=None) -> int:
         if method == "bezier-fit":
             sampler, sample_times = make_sampler(wq, "bezier", dict(method="bezier", bezier_evaluation="fitted"),
                                                  joints, frames, smooth=True)
-            sampler._fit_terms_forced = args.terms
-            sampler._kernel_override = K.sampling_variant(FIT_VARIANTS[variant], terms=sampler._fit_tables().terms)
+            if args.terms:
+                force_fit_terms(sampler, args.terms)
+            kernel = sampling_variant(FIT_VARIANTS[variant], terms=sampler._fit_tables().terms)
         else:
             family, options = FAMILIES[method]
             sampler, sample_times = make_sampler(wq, method, options, joints, frames)
-            sampler._kernel_override = K.sampling_variant(family, **VARIANTS[variant])
+            kernel = sampling_variant(family, **VARIANTS[variant])
         st = wp.array(sample_times, dtype=wp.float64, device=device)
         out = wp.empty((frames, joints), dtype=wp.quatf, device=device)
         for _ in range(args.repeats):
-            sampler.sample_device(st, out)
+            sample_with(sampler, kernel, st, out)
         wp.synchronize_device(device)
         return 0
     print(f"cuda_diag: {device.name}, warp {wp.config.version}, arch sm_{device.arch}")
@@ -127,9 +130,8 @@ def main(argv=None) -> int:
         sampler, sample_times = make_sampler(wq, method, options, 64, 1000)
         st = wp.array(sample_times, dtype=wp.float64, device=device)
         for variant, variant_options in VARIANTS.items():
-            kernel = K.sampling_variant(family, **variant_options)
-            sampler._kernel_override = kernel
-            sampler.sample_device(st)
+            kernel = sampling_variant(family, **variant_options)
+            sample_with(sampler, kernel, st)
             for sig, ovl in kernel.overloads.items():
                 if "qf4" not in sig:  # the float32 overload
                     continue
@@ -140,13 +142,15 @@ def main(argv=None) -> int:
     sampler, sample_times = make_sampler(wq, "bezier", dict(method="bezier", bezier_evaluation="fitted"), 64, 1000,
                                          smooth=True)
     st = wp.array(sample_times, dtype=wp.float64, device=device)
-    sampler._fit_terms_forced = args.terms
+    if args.terms:
+        force_fit_terms(sampler, args.terms)
     terms = sampler._fit_tables().terms  # smooth keys: six terms, unless --terms
-    for name, kernel in [("build", K.FIT_KERNELS[terms][0])] + [(v, K.sampling_variant(f, terms=terms))
-                                                                for v, f in FIT_VARIANTS.items()]:
-        if name != "build":
-            sampler._kernel_override = kernel
-        sampler.sample_device(st)  # loads the kernel's module (the first call also builds the fit)
+    for name, kernel in [("build", fit_k.FIT_KERNELS[terms][0])] + [(v, sampling_variant(f, terms=terms))
+                                                                    for v, f in FIT_VARIANTS.items()]:
+        if name == "build":
+            sampler.sample_device(st)  # loads the kernel's module (the first call also builds the fit)
+        else:
+            sample_with(sampler, kernel, st)
         attrs = function_attributes(kernel.module.get_kernel_hooks(kernel, device).forward)
         print(f"  bezier-fit {name:7s} " + "  ".join(f"{k}={v}" for k, v in attrs.items()))
     wp.synchronize_device(device)

@@ -61,25 +61,26 @@ def main(argv=None) -> int:
         print("sass_report: error: no cuobjdump on PATH; pass --cuobjdump (see --help)", file=sys.stderr)
         return 2
     import warp as wp
+    from variants import sampling_variant
 
-    from warpquat import _kernels as K
+    from warpquat._kernels import bezier, fit, interpolate
 
     wp.config.quiet = True
     wp.init()
-    rows = [("held", K.sample_held_by_segment), ("nlerp", K.sample_nlerp_by_segment),
-            ("slerp (arc)", K.sample_slerp_arc_by_segment), ("bezier exact (arc, 8-term inner)",
-                                                             K.sample_bezier_arcs_full_by_segment),
-            ("bezier exact (arc, 4-term inner)", K.sample_bezier_arcs_short_by_segment),
-            ("bezier fitted, plain loop", K.sampling_variant("bezier_fit")),
-            ("bezier fitted, fitted-only half", K.sampling_variant("bezier_fit_fitted")),
-            ("bezier fitted, eager coefficients", K.sampling_variant("bezier_fit_eager")),
-            ("bezier fitted, two frames a loop", K.sampling_variant("bezier_fit_pairs")),
-            ("bezier fitted, lean loop", K.sampling_variant("bezier_fit_lean")),
-            ("bezier fitted, lean loop, piece switch (default)", K.sample_bezier_fit_by_segment),
-            ("bezier fitted, 6 terms, plain loop", K.sampling_variant("bezier_fit", terms=6)),
-            ("bezier fitted, 6 terms, piece switch (default)", K.FIT_KERNELS[6][3]),
-            ("bezier fitted, 6 terms, lean loop", K.sampling_variant("bezier_fit_lean", terms=6)),
-            ("bezier fitted, 80 registers", K.sampling_variant("bezier_fit", registers=80))]
+    rows = [("held", interpolate.sample_held_by_segment), ("nlerp", interpolate.sample_nlerp_by_segment),
+            ("slerp (arc)", interpolate.sample_slerp_arc_by_segment),
+            ("bezier exact (arc, 8-term inner)", bezier.sample_bezier_arcs_full_by_segment),
+            ("bezier exact (arc, 4-term inner)", bezier.sample_bezier_arcs_short_by_segment),
+            ("bezier fitted, plain loop (unaligned outputs)", fit.FIT_KERNELS[10][4]),
+            ("bezier fitted, fitted-only half", sampling_variant("bezier_fit_fitted")),
+            ("bezier fitted, eager coefficients", sampling_variant("bezier_fit_eager")),
+            ("bezier fitted, two frames a loop", sampling_variant("bezier_fit_pairs")),
+            ("bezier fitted, lean loop", sampling_variant("bezier_fit_lean")),
+            ("bezier fitted, lean loop, piece switch (default)", fit.FIT_KERNELS[10][3]),
+            ("bezier fitted, 6 terms, plain loop", fit.FIT_KERNELS[6][4]),
+            ("bezier fitted, 6 terms, piece switch (default)", fit.FIT_KERNELS[6][3]),
+            ("bezier fitted, 6 terms, lean loop", sampling_variant("bezier_fit_lean", terms=6)),
+            ("bezier fitted, 80 registers", sampling_variant("bezier_fit", registers=80))]
     print(f"warp {wp.config.version}, sm_{args.arch}; loop: the instructions of the loop that writes a sample")
     print(f"{'kernel':34s} {'regs':>4} {'spill':>5} {'loop':>6}   mix")
     with tempfile.TemporaryDirectory() as tmp:

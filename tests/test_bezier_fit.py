@@ -161,44 +161,31 @@ def test_fitted_is_float32_only_and_checked():
         wq.Sampler(keys, [0.0, 1.0, 2.0], method="bezier").fit_misses()
 
 
-def test_the_benchmarks_two_halves_make_the_whole(rng):
-    """sampling_variant's fitted-only and exact-only kernels (a split into two launches)
-    together write exactly what the one fitted kernel (the lean loop with its piece switch)
-    writes; so do the plain loop, the one that loads the coefficients eagerly, the one that
-    writes two frames an iteration and the lean loop without the switch."""
+def test_the_lean_loop_and_the_plain_loop_write_the_same_bits(rng):
+    """One joint a thread (CUDA's block): the lean loop with its piece switch (16-byte stores,
+    for outputs Warp allocates) and the plain loop (for a caller's output whose rows are not
+    16-byte aligned) write the same bits, on keys where some pieces fail their check, for
+    ten terms and six, over times that run forward and back."""
     import warp as wp
-
-    from warpquat import _kernels as K
 
     keys = random_unit_quats(rng, (12, 40), np.float32)
     keys[:, :20] = smooth_keys(rng, keys=12, joints=20)[0]  # half the joints fit, some of the rest not
     key_times = np.cumsum(rng.uniform(0.5, 1.5, size=12))
     ramp = np.linspace(key_times[0] - 1, key_times[-1] + 1, 1500)
-    times = wp.array(np.concatenate([ramp, ramp[::-1]]), dtype=wp.float64, device="cpu")  # and back
-    # the paper's literal handles reach far: some of the random keys' pieces fail
-    sampler = wq.Sampler(keys, key_times, method="bezier", bezier_evaluation="fitted", device="cpu", block=(32, 1),
-                         handles="shoemake", handle_fraction=1.0)
-    misses, pieces = sampler.fit_misses()
-    assert 0 < misses < pieces and sampler._fit.rows == 2
-    whole = sampler.sample_device(times).numpy()
-    halves = wp.zeros((3000, 40), dtype=wp.quatf, device="cpu")
-    for family in ("bezier_fit_fitted", "bezier_fit_exact"):
-        sampler._kernel_override = K.sampling_variant(family)
-        sampler.sample_device(times, halves)
-    assert np.array_equal(halves.numpy(), whole)
-    for family in ("bezier_fit", "bezier_fit_eager", "bezier_fit_pairs", "bezier_fit_lean"):
-        sampler._kernel_override = K.sampling_variant(family)
-        fresh = wp.zeros((3000, 40), dtype=wp.quatf, device="cpu")  # no earlier call's values in it
-        assert np.array_equal(sampler.sample_device(times, fresh).numpy(), whole)
-    # short legs: the six-term fit, whose variants are built for six terms
-    smooth = wq.Sampler(smooth_keys(rng, keys=12, joints=40, step=0.03)[0], key_times, method="bezier",
-                        bezier_evaluation="fitted", device="cpu", block=(32, 1))
-    assert smooth.fit_misses()[0] == 0 and smooth._fit.terms == 6
-    whole = smooth.sample_device(times).numpy()
-    for family in ("bezier_fit", "bezier_fit_lean", "bezier_fit_pairs"):
-        smooth._kernel_override = K.sampling_variant(family, terms=6)
-        fresh = wp.zeros((3000, 40), dtype=wp.quatf, device="cpu")
-        assert np.array_equal(smooth.sample_device(times, fresh).numpy(), whole)
+    times = wp.array(np.concatenate([ramp, ramp[::-1]]), dtype=wp.float64, device="cpu")
+    literal = dict(handles="shoemake", handle_fraction=1.0)  # far-reaching legs: some pieces fail
+    short = smooth_keys(rng, keys=12, joints=40, step=0.03)[0]
+    for sampler_keys, options, terms in ((keys, literal, 10), (short, {}, 6)):
+        sampler = wq.Sampler(sampler_keys, key_times, method="bezier", bezier_evaluation="fitted", device="cpu",
+                             block=(32, 1), **options)
+        misses, pieces = sampler.fit_misses()
+        assert sampler._fit.terms == terms and (misses > 0) == (terms == 10)
+        lean = sampler.sample_device(times).numpy()  # Warp's own allocation: aligned
+        backing = np.full(3000 * 40 * 4 + 1, np.nan, dtype=np.float32)[1:]  # 4 bytes past alignment
+        unaligned = wp.array(backing.reshape(3000, 40, 4), dtype=wp.quatf, device="cpu", copy=False)
+        assert unaligned.ptr % 16 != 0
+        plain = sampler.sample_device(times, unaligned).numpy()
+        assert np.array_equal(plain, lean)
 
 
 def test_fit_built_over_threads_equals_one_thread(rng):
@@ -209,34 +196,3 @@ def test_fit_built_over_threads_equals_one_thread(rng):
                 for n in (1, 2))
     assert np.array_equal(one(times), two(times))
     assert one.fit_misses() == two.fit_misses()
-
-
-@pytest.mark.parametrize("lean", [False, True])
-def test_split_launches_write_what_the_one_kernel_writes(rng, lean):
-    """One joint a thread (CUDA's block), the split: where no piece failed the kernel
-    without the exact path alone; where a few joints have failed pieces, it and then, for
-    those joints only, the exact path's kernel; where many do, the kernel with both. Each
-    writes the same bits as the one kernel, into outputs that hold no earlier values."""
-    import warp as wp
-
-    keys, key_times = smooth_keys(rng, keys=12, joints=40, step=0.03)
-    ramp = np.linspace(key_times[0] - 1, key_times[-1] + 1, 1200)
-    times = wp.array(np.concatenate([ramp, ramp[::-1]]), dtype=wp.float64, device="cpu")  # and back
-    few = keys.copy()
-    few[:, 3] = random_unit_quats(rng, (12,), np.float32)  # one joint of random keys: a few pieces fail
-    many = random_unit_quats(rng, (12, 40), np.float32)
-    for k, joints_missing in ((keys, 0), (few, 1), (many, None)):
-        options = dict(method="bezier", bezier_evaluation="fitted", device="cpu", block=(32, 1))
-        if k is not keys:
-            options.update(handles="shoemake", handle_fraction=1.0)  # the literal handles: far-reaching legs
-        one = wq.Sampler(k, key_times, **options)
-        whole = one.sample_device(times).numpy()
-        split = wq.Sampler(k, key_times, **options)
-        split._fit_split, split._fit_lean = True, lean
-        got = split.sample_device(times, wp.full((2400, 40), wp.quatf(np.nan, np.nan, np.nan, np.nan), device="cpu"))
-        assert np.array_equal(got.numpy(), whole)
-        if joints_missing is not None:
-            assert split._fit_joints_missing == joints_missing
-        else:
-            assert split._fit_joints_missing * 4 > 40  # the one kernel
-    assert one.fit_misses()[0] > 0

@@ -5,7 +5,6 @@ import pytest
 import warp as wp
 
 import warpquat as wq
-from warpquat import _kernels as K
 from warpquat import reference as R
 
 from .conftest import random_unit_quats
@@ -233,30 +232,6 @@ def test_frames_of_one_thread_cross_segments_correctly(rng, method, form):
     if method == "bezier" and form == "arc":
         sampler._bezier_inner = "full"
         assert R.rotation_angle(sampler(times), ref).max() < 1e-5
-
-
-VARIANT_OF = {("held", "auto"): "held", ("nlerp", "auto"): "nlerp", ("slerp", "arc"): "slerp_arc",
-              ("bezier", "arc"): "bezier_arcs"}
-
-
-@pytest.mark.parametrize("method,form", list(VARIANT_OF))
-@pytest.mark.parametrize("by_segment,store", [(False, "plain"), (False, "vector"), (True, "vector")])
-def test_kernel_variants_the_benchmark_compares_give_the_same_bits(rng, method, form, by_segment, store):
-    """The frame-by-frame loop and the 16-byte store, on the CUDA block shape (16 frames x
-    1 joint a thread, the segment-by-segment default): the same bits, across segments,
-    backward jumps and both clamped ends."""
-    keys = random_unit_quats(rng, (12, 5), np.float32)
-    key_times = np.cumsum(rng.uniform(0.5, 2, 12))
-    ramp = np.linspace(key_times[0] - 1, key_times[-1] + 1, 300)
-    times = np.concatenate([ramp, ramp[::-1], rng.uniform(key_times[0], key_times[-1], 100)])
-    exact = dict(bezier_evaluation="exact") if method == "bezier" else {}  # the variants are of the exact curve
-    sampler = wq.Sampler(keys, key_times, method=method, device="cpu", block=(16, 1), slerp_form=form, threads=1,
-                         **exact)
-    want = sampler(times)
-    sampler._kernel_override = K.sampling_variant(VARIANT_OF[method, form], by_segment=by_segment, store=store)
-    got = wp.array(np.full(want.shape, np.nan, dtype=np.float32), dtype=wp.quatf, device="cpu")  # unwritten: NaN
-    sampler.sample_device(wp.array(times, dtype=wp.float64, device="cpu"), got)
-    np.testing.assert_array_equal(got.numpy(), want)
 
 
 @pytest.mark.parametrize("method", ["held", "lerp", "nlerp", "slerp", "bezier"])

@@ -153,7 +153,7 @@ def q_lerp(q0: Any, q1: Any, t: Any):
 
 @wp.func
 def q_nlerp(q0: Any, q1: Any, t: Any):
-    """q_lerp normalised (by rsqrt: on CUDA within an ulp or two of q_nlerp_sqrt)."""
+    """q_lerp normalised (by rsqrt: on CUDA within an ulp or two of a square root and a division)."""
     q = q_lerp(q0, q1, t)
     return q * rsqrt(q_dot(q, q))
 
@@ -171,12 +171,6 @@ def rsqrt_normal(x: wp.float32) -> wp.float32:
     """rsqrt for a normal (not subnormal) x: on CUDA the same bits without rsqrtf's
     rescaling of subnormal input (three instructions)."""
     ...
-
-
-@wp.func
-def q_nlerp_sqrt(q0: Any, q1: Any, t: Any):
-    """q_nlerp normalised by a square root and a division (the benchmark's comparison)."""
-    return q_unit(q_lerp(q0, q1, t))
 
 
 @wp.func_native("""

@@ -12,8 +12,8 @@ from typing import Literal
 import numpy as np
 import warp as wp
 
-from . import _kernels as K
 from ._host import QUAT_OF, SCALAR_OF, VEC3_OF, float_array, resolve_device
+from ._kernels import elementwise as K
 
 _WIDTH = {"q": 4, "v": 3, "s": 0}
 _WP_TYPE = {"q": QUAT_OF, "v": VEC3_OF, "s": SCALAR_OF}

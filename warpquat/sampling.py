@@ -10,7 +10,6 @@ from typing import Literal, NamedTuple, get_args
 import numpy as np
 import warp as wp
 
-from . import _kernels as K
 from ._host import (
     NP_OF_QUAT,
     QUAT_OF,
@@ -21,6 +20,11 @@ from ._host import (
     float_array,
     resolve_device,
 )
+from ._kernels import bezier as bezier_k
+from ._kernels import fit as fit_k
+from ._kernels import interpolate as interp_k
+from ._kernels import prepare as prep_k
+from ._kernels import values as values_k
 from ._math import FIT_TERMS, SHORT_ARC
 
 Method = Literal["held", "lerp", "nlerp", "slerp", "bezier"]
@@ -35,31 +39,31 @@ BEZIER_EVALUATIONS: tuple[str, ...] = get_args(BezierEvaluation)
 # (method, polynomial SLERP?, one joint a thread?) -> kernel; held and bezier take other
 # arguments. Threads of one joint (the CUDA default) run the segment-by-segment kernels.
 _SAMPLE_KERNELS = {
-    ("held", False, False): K.sample_held,
-    ("lerp", False, False): K.sample_lerp,
-    ("nlerp", False, False): K.sample_nlerp,
-    ("slerp", False, False): K.sample_slerp,
-    ("slerp", True, False): K.sample_slerp_poly,
-    ("bezier", False, False): K.sample_bezier,
-    ("bezier", True, False): K.sample_bezier_poly,
-    ("held", False, True): K.sample_held_by_segment,
-    ("lerp", False, True): K.sample_lerp_by_segment,
-    ("nlerp", False, True): K.sample_nlerp_by_segment,
-    ("slerp", False, True): K.sample_slerp_by_segment,
-    ("slerp", True, True): K.sample_slerp_poly_by_segment,
-    ("bezier", False, True): K.sample_bezier_by_segment,
-    ("bezier", True, True): K.sample_bezier_poly_by_segment,
+    ("held", False, False): interp_k.sample_held,
+    ("lerp", False, False): interp_k.sample_lerp,
+    ("nlerp", False, False): interp_k.sample_nlerp,
+    ("slerp", False, False): interp_k.sample_slerp,
+    ("slerp", True, False): interp_k.sample_slerp_poly,
+    ("bezier", False, False): bezier_k.sample_bezier,
+    ("bezier", True, False): bezier_k.sample_bezier_poly,
+    ("held", False, True): interp_k.sample_held_by_segment,
+    ("lerp", False, True): interp_k.sample_lerp_by_segment,
+    ("nlerp", False, True): interp_k.sample_nlerp_by_segment,
+    ("slerp", False, True): interp_k.sample_slerp_by_segment,
+    ("slerp", True, True): interp_k.sample_slerp_poly_by_segment,
+    ("bezier", False, True): bezier_k.sample_bezier_by_segment,
+    ("bezier", True, True): bezier_k.sample_bezier_poly_by_segment,
 }
 # (method, Bezier inner levels, one joint a thread?) -> arc-table kernel
 _ARC_KERNELS = {
-    ("slerp", None, False): K.sample_slerp_arc,
-    ("bezier", "near", False): K.sample_bezier_arcs,
-    ("bezier", "full", False): K.sample_bezier_arcs_full,
-    ("bezier", "short", False): K.sample_bezier_arcs_short,
-    ("slerp", None, True): K.sample_slerp_arc_by_segment,
-    ("bezier", "near", True): K.sample_bezier_arcs_by_segment,
-    ("bezier", "full", True): K.sample_bezier_arcs_full_by_segment,
-    ("bezier", "short", True): K.sample_bezier_arcs_short_by_segment,
+    ("slerp", None, False): interp_k.sample_slerp_arc,
+    ("bezier", "near", False): bezier_k.sample_bezier_arcs,
+    ("bezier", "full", False): bezier_k.sample_bezier_arcs_full,
+    ("bezier", "short", False): bezier_k.sample_bezier_arcs_short,
+    ("slerp", None, True): interp_k.sample_slerp_arc_by_segment,
+    ("bezier", "near", True): bezier_k.sample_bezier_arcs_by_segment,
+    ("bezier", "full", True): bezier_k.sample_bezier_arcs_full_by_segment,
+    ("bezier", "short", True): bezier_k.sample_bezier_arcs_short_by_segment,
 }
 #: frames per key from which "auto" float32 slerp switches to the arc tables
 ARC_DENSITY = 4
@@ -170,10 +174,10 @@ def _over_frame_ranges(launch, frames: int, width: int, threads: int, *arrays) -
 
 def _snapped(key_times: wp.array, sample_times: wp.array) -> wp.array:
     """A copy of float64 `sample_times` with the times within a float drift of a key time
-    set to that key time (K.snap_to_keys), on their device."""
+    set to that key time (prep_k.snap_to_keys), on their device."""
     out = wp.empty_like(sample_times)
     if sample_times.shape[0]:
-        wp.launch(K.snap_to_keys, dim=sample_times.shape, inputs=[key_times, sample_times, out],
+        wp.launch(prep_k.snap_to_keys, dim=sample_times.shape, inputs=[key_times, sample_times, out],
                   device=sample_times.device)
     return out
 
@@ -219,10 +223,11 @@ def _times_on_device(times, name: str, device, *, strictly_increasing: bool) -> 
         t64 = times
         if times.dtype != wp.float64:
             t64 = wp.empty(times.shape, dtype=wp.float64, device=device)
-            wp.launch(K.to_float64, dim=times.shape, inputs=[times, t64], device=device)
+            wp.launch(prep_k.to_float64, dim=times.shape, inputs=[times, t64], device=device)
         if t64.shape[0]:
             first_bad = wp.full(1, np.iinfo(np.int32).max, dtype=wp.int32, device=device)
-            wp.launch(K.check_times, dim=t64.shape, inputs=[t64, int(strictly_increasing), first_bad], device=device)
+            wp.launch(prep_k.check_times, dim=t64.shape, inputs=[t64, int(strictly_increasing), first_bad],
+                      device=device)
             i = int(first_bad.numpy()[0])
             if i != np.iinfo(np.int32).max:
                 start = max(i - 1, 0)
@@ -390,8 +395,6 @@ class Sampler:
         # that short (decided when the arc tables are built), else four where they suffice
         # on the CPU and eight everywhere on CUDA (a warp taking both branches pays for both)
         self._bezier_inner = None
-        # the benchmark's comparisons: another build of the same kernel (K.sampling_variant)
-        self._kernel_override = None
         self.key_count, self.joint_count = self._keys.shape
         self._key_times = _times_on_device(key_times, "key_times", self.device, strictly_increasing=True)
         if self._key_times.shape[0] != self.key_count:
@@ -406,21 +409,13 @@ class Sampler:
         # each segment in its own pieces where a thread samples one joint, else all in as many
         self._fit_per_segment = self.block[1] == 1
         self._fit_plan = None  # _FitLayout, or () where none will do
-        self._fit_terms_forced = None  # the benchmark's: one scheme's terms only
-        self._fit_joints_missing = 0  # joints with a failed piece, once the fit is built
-        # the fitted kernel's options for one joint a thread (_fit_split_launch): the lean loop
-        # and its piece switch in place (an H100, BENCHMARKS.md runs 11-12: 1.08-1.29x the
-        # plain loop, then 1.28x on the wild keys), the split launches (slower: off)
-        self._fit_lean = True
-        self._fit_switch = True
-        self._fit_split = False
         self._fit_counts = None  # (pieces whose fit failed, pieces), once it was built
         self._fit_chosen = None  # "auto"'s decision, once made
 
     def _fit_tables(self) -> _FitTables:
         """Per piece of a segment and joint, the fitted Bezier's coefficients and whether
         its check passed, each segment's pieces, the rows a segment the tables hold and
-        each joint's failed pieces (K.bezier_fit); built on first use with the arc tables
+        each joint's failed pieces (fit_k.bezier_fit); built on first use with the arc tables
         it needs."""
         if self._fit is None:
             layout = self._fit_layout()
@@ -448,7 +443,7 @@ class Sampler:
                 """Joints first..stop-1 (every table is per key, then joint)."""
                 columns = [table[:, first:stop] for table in arcs]
                 wp.launch(
-                    K.FIT_KERNELS[terms][0],
+                    fit_k.FIT_KERNELS[terms][0],
                     dim=(shape[0], stop - first),
                     device=d,
                     inputs=columns
@@ -472,7 +467,6 @@ class Sampler:
                     for job in jobs:
                         job.result()
             self._fit = _FitTables(coef, fit_ok, fit_pieces, rows, joint_misses)
-            self._fit_joints_missing = int(np.count_nonzero(joint_misses.numpy()))
             misses, pieces = counts.numpy().sum(axis=0)  # over segments, not the last key
             self._fit_counts = (int(misses), int(pieces))
         return self._fit
@@ -488,7 +482,7 @@ class Sampler:
 
     def _fit_candidates(self):
         """The schemes (terms, pieces) this sampler may fit with, in the order tried."""
-        return [c for c in _fit_schemes() if self._fit_terms_forced in (None, c[0])]
+        return list(_fit_schemes())
 
     def _fit_layout(self) -> _FitLayout | None:
         """The fit's terms, pieces, rows a segment and pieces over every segment and joint,
@@ -518,7 +512,7 @@ class Sampler:
         angle = self._arc_tables()[4]
         count = wp.zeros(1, dtype=wp.int32, device=self.device)
         if self._keys.size:
-            wp.launch(K.count_long_arcs, dim=angle.shape, inputs=[angle, wp.float32(threshold), count],
+            wp.launch(bezier_k.count_long_arcs, dim=angle.shape, inputs=[angle, wp.float32(threshold), count],
                       device=self.device)
         return int(count.numpy()[0])
 
@@ -553,19 +547,19 @@ class Sampler:
                 perp = wp.empty(shape + (3,), dtype=wp.quatf, device=d)
                 angle = wp.empty(shape, dtype=wp.vec3f, device=d)
                 if self._keys.size:
-                    wp.launch(K.bezier_arcs, dim=shape, inputs=list(self.handles) + [perp, angle], device=d)
+                    wp.launch(bezier_k.bezier_arcs, dim=shape, inputs=list(self.handles) + [perp, angle], device=d)
                 self._arcs = tuple(self.handles) + (perp, angle)
                 if self._bezier_inner is None:  # unless chosen already (the benchmark's rows)
                     longest = wp.zeros(1, dtype=wp.float32, device=d)
                     if self._keys.size:
-                        wp.launch(K.max_arc_angle, dim=shape, inputs=[angle, longest], device=d)
+                        wp.launch(bezier_k.max_arc_angle, dim=shape, inputs=[angle, longest], device=d)
                     short = float(longest.numpy()[0]) < SHORT_ARC
                     self._bezier_inner = "short" if short else "full" if d.is_cuda else "near"
             else:
                 perp = wp.empty_like(self._keys)
                 angle = wp.empty(shape, dtype=wp.float32, device=d)
                 if self._keys.size:
-                    wp.launch(K.slerp_arcs, dim=shape, inputs=[self._keys, perp, angle], device=d)
+                    wp.launch(interp_k.slerp_arcs, dim=shape, inputs=[self._keys, perp, angle], device=d)
                 self._arcs = (self._keys, perp, angle)
         return self._arcs
 
@@ -579,7 +573,7 @@ class Sampler:
         out = wp.empty_like(keys)
         if keys.size:
             first_bad = wp.full(1, np.iinfo(np.int32).max, dtype=wp.int32, device=keys.device)
-            wp.launch(K.normalize_keys, dim=keys.shape, inputs=[keys, out, first_bad], device=keys.device)
+            wp.launch(prep_k.normalize_keys, dim=keys.shape, inputs=[keys, out, first_bad], device=keys.device)
             flat = int(first_bad.numpy()[0])
             if flat != np.iinfo(np.int32).max:
                 k, j = divmod(flat, keys.shape[1])
@@ -594,17 +588,17 @@ class Sampler:
         handle_in = wp.empty_like(self._keys)
         if self._keys.size:
             d = self.device
-            wp.launch(K.align_hemispheres, dim=self.joint_count, inputs=[self._keys, aligned], device=d)
+            wp.launch(bezier_k.align_hemispheres, dim=self.joint_count, inputs=[self._keys, aligned], device=d)
             if rule == "time":
                 wp.launch(
-                    K.bezier_handles_time,
+                    bezier_k.bezier_handles_time,
                     dim=self._keys.shape,
                     inputs=[aligned, self._key_times, wp.float64(fraction), handle_out, handle_in],
                     device=d,
                 )
             else:
                 wp.launch(
-                    K.bezier_handles_shoemake,
+                    bezier_k.bezier_handles_shoemake,
                     dim=self._keys.shape,
                     inputs=[aligned, wp.float64(fraction), handle_out, handle_in],
                     device=d,
@@ -660,11 +654,12 @@ class Sampler:
         if self.method == "held":
             kernel, data = _SAMPLE_KERNELS[("held", False, single)], [self._keys]
         elif fit is not None:
-            _, frames_alike, frames_each, by_segment = K.FIT_KERNELS[fit.terms]
-            kernel = by_segment if single else frames_each if self._fit_per_segment else frames_alike
+            _, frames_alike, frames_each, lean, plain = fit_k.FIT_KERNELS[fit.terms]
+            kernel = frames_each if self._fit_per_segment else frames_alike
+            if single:  # the lean loop's 16-byte stores need 16-byte aligned rows (as Warp allocates them)
+                aligned = out.ptr % 16 == 0 and all(stride % 16 == 0 for stride in out.strides)
+                kernel = lean if aligned else plain
             data = list(arcs) + list(fit)
-            if single and self._kernel_override is None:
-                kernel = self._fit_split_launch(kernel, data + rest, dim)
         elif arcs is not None:
             inner = self._bezier_inner if self.method == "bezier" else None
             kernel, data = _ARC_KERNELS[(self.method, inner, single)], list(arcs)
@@ -672,33 +667,7 @@ class Sampler:
             polynomial = self.slerp_form == "polynomial" and self.method in ("slerp", "bezier")
             kernel = _SAMPLE_KERNELS[(self.method, polynomial, single)]
             data = list(self.handles) if self.method == "bezier" else [self._keys]
-        wp.launch(self._kernel_override or kernel, dim=dim, inputs=data + rest, device=d)
-
-    def _fit_split_launch(self, kernel, args, dim):
-        """The fitted Bezier's kernel for one joint a thread, with its options (_fit_lean:
-        the lean loop, and _fit_switch: its piece switch in place, both on; _fit_split, the
-        benchmark's: where no piece failed, or few joints have one, a kernel without the
-        exact path, then for those joints alone one with only it): the kernel for the caller
-        to launch last (the split's first launch done)."""
-        terms = self._fit.terms
-        out = args[-1]
-        # kernel: the lean loop with the piece switch, whose 16-byte stores need 16-byte
-        # aligned rows (as Warp allocates them); else the plain loop
-        lean = self._fit_lean and out.ptr % 16 == 0 and all(stride % 16 == 0 for stride in out.strides)
-        if not lean:
-            kernel = K.sampling_variant("bezier_fit", terms=terms)
-        elif not self._fit_switch:
-            kernel = K.sampling_variant("bezier_fit_lean", terms=terms)
-        if not self._fit_split:
-            return kernel
-        if self._fit_joints_missing * 4 > self.joint_count:
-            return kernel  # failed pieces everywhere: the kernel with both paths
-        fitted_only = K.sampling_variant("bezier_fit_fitted_lean" if lean else "bezier_fit_fitted",
-                                         terms=terms)
-        if self._fit_joints_missing == 0:
-            return fitted_only
-        wp.launch(fitted_only, dim=dim, inputs=args, device=self.device)
-        return K.sampling_variant("bezier_fit_exact", terms=terms)
+        wp.launch(kernel, dim=dim, inputs=data + rest, device=d)
 
     def iter_chunks(self, sample_times, *, chunk_frames: int | None = None, chunk_bytes: int = 256 << 20):
         """Sample in chunks of frames with bounded memory: yields (start, stop, block).
@@ -877,16 +846,15 @@ def sample_values(values, key_times, sample_times, *, method: ValueMethod = "lin
         tangents = vals  # read by the cubic mode only
         if method == "cubic":
             tangents = wp.empty_like(vals)
-            wp.launch(K.value_tangents, dim=vals.shape[:2], inputs=[vals, kt, tangents], device=dev)
-        mode = {"held": K.VALUES_HELD, "linear": K.VALUES_LINEAR, "cubic": K.VALUES_CUBIC}[method]
+            wp.launch(values_k.value_tangents, dim=vals.shape[:2], inputs=[vals, kt, tangents], device=dev)
+        mode = {"held": values_k.VALUES_HELD, "linear": values_k.VALUES_LINEAR, "cubic": values_k.VALUES_CUBIC}[method]
 
         def launch(times, block):
             seg = wp.empty(times.shape[0], dtype=wp.int32, device=dev)
             frac = wp.empty(times.shape[0], dtype=scalar, device=dev)
-            wp.launch(K.segments, dim=times.shape[0], inputs=[kt, times, seg, frac], device=dev)
-            wp.launch(
-                K.sample_values, dim=block.shape[:2], inputs=[mode, vals, tangents, kt, seg, frac, block], device=dev
-            )
+            wp.launch(values_k.segments, dim=times.shape[0], inputs=[kt, times, seg, frac], device=dev)
+            wp.launch(values_k.sample_values, dim=block.shape[:2], inputs=[mode, vals, tangents, kt, seg, frac, block],
+                      device=dev)
 
         _over_frame_ranges(launch, frames, elements * channels, 1 if dev.is_cuda else (os.cpu_count() or 1), st, out)
     return out.numpy().reshape((frames,) + tail)

@@ -1,0 +1,307 @@
+"""The Bezier of SLERPs: hemisphere alignment, the handles, its arc tables and its exact
+sampling kernels (de Casteljau's six SLERPs a sample; the fitted curve is in .fit)."""
+
+from typing import Any
+
+import warp as wp
+
+from .._math import (
+    arc_perpendicular,
+    q_bezier,
+    q_bezier_arcs,
+    q_bezier_arcs_full,
+    q_bezier_arcs_short,
+    q_bezier_poly,
+    q_bisect,
+    q_conj,
+    q_double,
+    q_exp,
+    q_hemisphere,
+    q_log,
+    q_mul,
+    q_slerp,
+)
+from .lookup import advance, next_frame, sampling_args, segment_at, store_plain
+
+# forward-only kernels: no adjoints to generate, so the module compiles in about half the time
+wp.set_module_options({"enable_backward": False})
+
+
+def _bezier_kernel(bezier):
+    """A sampling kernel for a Bezier evaluation `bezier(p0, p1, p2, p3, t)`; segment i runs
+    q_i, a_i, b_{i+1}, q_{i+1} (keys already hemisphere-aligned)."""
+
+    @wp.kernel
+    def sample_bezier_segments(
+        keys: wp.array2d(dtype=Any), handle_out: wp.array2d(dtype=Any), handle_in: wp.array2d(dtype=Any),
+        key_times: wp.array(dtype=wp.float64), sample_times: wp.array(dtype=wp.float64), fper: int, jper: int,
+        out: wp.array2d(dtype=Any),
+    ):
+        g, h = wp.tid()
+        last = keys.shape[0] - 1
+        j0 = h * jper
+        i, lo, hi, inv = int(0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
+        for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
+            t = sample_times[f]
+            i, lo, hi, inv = advance(key_times, t, i, lo, hi, inv)
+            i1 = wp.min(i + 1, last)
+            for j in range(j0, wp.min(j0 + jper, out.shape[1])):
+                p0 = keys[i, j]
+                u = type(p0[3])((t - lo) * inv)
+                out[f, j] = bezier(p0, handle_out[i, j], handle_in[i1, j], keys[i1, j], u)
+
+    return sample_bezier_segments
+
+
+@wp.kernel
+def bezier_arcs(
+    keys: wp.array2d(dtype=Any),
+    handle_out: wp.array2d(dtype=Any),
+    handle_in: wp.array2d(dtype=Any),
+    perp: wp.array3d(dtype=Any),
+    angle: wp.array2d(dtype=Any),
+):
+    """Per segment and joint: the arc constants of the three first-level SLERPs
+    (q_n, a_n), (a_n, b_n+1), (b_n+1, q_n+1); angle holds (W01, W12, W23)."""
+    k, j = wp.tid()
+    k1 = wp.min(k + 1, keys.shape[0] - 1)
+    q0 = keys[k, j]
+    a = handle_out[k, j]
+    b = handle_in[k1, j]
+    p01, w01 = arc_perpendicular(q0, a)
+    p12, w12 = arc_perpendicular(a, b)
+    p23, w23 = arc_perpendicular(b, keys[k1, j])
+    perp[k, j, 0] = p01
+    perp[k, j, 1] = p12
+    perp[k, j, 2] = p23
+    angle[k, j] = wp.vector(w01, w12, w23)
+
+
+def _bezier_arcs_kernel(bezier_arcs, *, store=store_plain, module=None):
+    """The arc-table Bezier sampling kernel for one evaluation of its inner levels."""
+
+    @wp.kernel(module=module, enable_backward=False)
+    def sample_bezier_arcs(
+        keys: wp.array2d(dtype=Any),
+        handle_out: wp.array2d(dtype=Any),
+        handle_in: wp.array2d(dtype=Any),
+        perp: wp.array3d(dtype=Any),
+        angle: wp.array2d(dtype=Any),
+        key_times: wp.array(dtype=wp.float64),
+        sample_times: wp.array(dtype=wp.float64),
+        fper: int,
+        jper: int,
+        out: wp.array2d(dtype=Any),
+    ):
+        g, h = wp.tid()
+        last = keys.shape[0] - 1
+        j0 = h * jper
+        i, lo, hi, inv = int(0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
+        for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
+            t = sample_times[f]
+            i, lo, hi, inv = advance(key_times, t, i, lo, hi, inv)
+            i1 = wp.min(i + 1, last)
+            for j in range(j0, wp.min(j0 + jper, out.shape[1])):
+                p0 = keys[i, j]
+                u = type(p0[3])((t - lo) * inv)
+                q = bezier_arcs(p0, handle_out[i, j], handle_in[i1, j], perp[i, j, 0], perp[i, j, 1], perp[i, j, 2],
+                                angle[i, j], u)
+                store(out, f, j, q)
+
+    return sample_bezier_arcs
+
+
+@wp.kernel
+def max_arc_angle(angle: wp.array2d(dtype=wp.vec3f), out: wp.array(dtype=wp.float32)):
+    """The largest of the Bezier's control-leg angles (W01, W12, W23) into out[0]."""
+    k, j = wp.tid()
+    w = angle[k, j]
+    wp.atomic_max(out, 0, wp.max(w[0], wp.max(w[1], w[2])))
+
+
+@wp.kernel
+def count_long_arcs(angle: wp.array2d(dtype=wp.vec3f), threshold: wp.float32, out: wp.array(dtype=wp.int32)):
+    """How many segments (not the last key's row) have a control leg longer than
+    threshold, into out[0]."""
+    k, j = wp.tid()
+    w = angle[k, j]
+    if k < angle.shape[0] - 1 and wp.max(w[0], wp.max(w[1], w[2])) > threshold:
+        wp.atomic_add(out, 0, 1)
+
+
+def _bezier_arcs_by_segment(bezier_arcs, *, store=store_plain, module=None, registers=None):
+    @wp.kernel(module=module, enable_backward=False, cuda_max_registers=registers)
+    def sample_bezier_arcs_by_segment(
+        keys: wp.array2d(dtype=Any), handle_out: wp.array2d(dtype=Any), handle_in: wp.array2d(dtype=Any),
+        perp: wp.array3d(dtype=Any), angle: wp.array2d(dtype=Any), key_times: wp.array(dtype=wp.float64),
+        sample_times: wp.array(dtype=wp.float64), fper: int, jper: int, out: wp.array2d(dtype=Any),
+    ):
+        g, j = wp.tid()
+        f = g * fper
+        f_end = wp.min(f + fper, out.shape[0])
+        i = int(0)
+        while f < f_end:
+            t = sample_times[f]
+            i, lo, hi, inv = segment_at(key_times, t, i)
+            i1 = wp.min(i + 1, keys.shape[0] - 1)
+            p0 = keys[i, j]
+            p1 = handle_out[i, j]
+            p2 = handle_in[i1, j]
+            r01 = perp[i, j, 0]
+            r12 = perp[i, j, 1]
+            r23 = perp[i, j, 2]
+            w = angle[i, j]
+            more = bool(True)
+            while more:
+                store(out, f, j, bezier_arcs(p0, p1, p2, r01, r12, r23, w, type(p0[3])((t - lo) * inv)))
+                f, t, more = next_frame(sample_times, f, f_end, lo, hi)
+
+    return sample_bezier_arcs_by_segment
+
+
+
+def _bezier_by_segment(bezier, *, store=store_plain, module=None):
+    @wp.kernel(module=module, enable_backward=False)
+    def sample_bezier_by_segment(
+        keys: wp.array2d(dtype=Any), handle_out: wp.array2d(dtype=Any), handle_in: wp.array2d(dtype=Any),
+        key_times: wp.array(dtype=wp.float64), sample_times: wp.array(dtype=wp.float64), fper: int, jper: int,
+        out: wp.array2d(dtype=Any),
+    ):
+        g, j = wp.tid()
+        f = g * fper
+        f_end = wp.min(f + fper, out.shape[0])
+        i = int(0)
+        while f < f_end:
+            t = sample_times[f]
+            i, lo, hi, inv = segment_at(key_times, t, i)
+            i1 = wp.min(i + 1, keys.shape[0] - 1)
+            p0 = keys[i, j]
+            p1 = handle_out[i, j]
+            p2 = handle_in[i1, j]
+            p3 = keys[i1, j]
+            more = bool(True)
+            while more:
+                store(out, f, j, bezier(p0, p1, p2, p3, type(p0[3])((t - lo) * inv)))
+                f, t, more = next_frame(sample_times, f, f_end, lo, hi)
+
+    return sample_bezier_by_segment
+
+
+# the library's kernels for threads of one joint (the CUDA default)
+
+
+@wp.kernel
+def align_hemispheres(keys: wp.array2d(dtype=Any), aligned: wp.array2d(dtype=Any)):
+    """Per joint, flip each key into the hemisphere of the (aligned) key before it."""
+    j = wp.tid()
+    prev = keys[0, j]
+    aligned[0, j] = prev
+    for k in range(1, keys.shape[0]):
+        q = q_hemisphere(prev, keys[k, j])
+        aligned[k, j] = q
+        prev = q
+
+
+@wp.kernel
+def bezier_handles_time(
+    keys: wp.array2d(dtype=Any),
+    key_times: wp.array(dtype=wp.float64),
+    fraction: wp.float64,
+    handle_out: wp.array2d(dtype=Any),
+    handle_in: wp.array2d(dtype=Any),
+):
+    """Handles from one angular velocity per key, scaled by the neighbouring intervals.
+
+    In q_n's frame, v- = log(q_{n-1}^-1 q_n) / h_{n-1} and v+ = log(q_n^-1 q_{n+1}) / h_n;
+    w_n = (h_n v- + h_{n-1} v+) / (h_{n-1} + h_n) (the slope of the parabola through the
+    three keys; v+ or v- alone at the ends). a_n = q_n exp(fraction h_n w_n) and
+    b_n = q_n exp(-fraction h_{n-1} w_n): with fraction 1/3 the curve leaves and enters
+    every key with velocity w_n in time, on both sides.
+    """
+    n, j = wp.tid()
+    last = keys.shape[0] - 1
+    q = keys[n, j]
+    qc = q_conj(q)
+    s0 = q[3] - q[3]
+    vp = q * s0
+    vm = q * s0
+    hp = wp.float64(0.0)
+    hm = wp.float64(0.0)
+    if n < last:
+        hp = key_times[n + 1] - key_times[n]
+        vp = q_log(q_mul(qc, keys[n + 1, j])) * (type(s0)(1.0) / type(s0)(hp))
+    if n > 0:
+        hm = key_times[n] - key_times[n - 1]
+        vm = q_log(q_mul(qc, keys[n - 1, j])) * (type(s0)(-1.0) / type(s0)(hm))
+    w = vp + vm
+    if n > 0 and n < last:
+        w = (vm * type(s0)(hp) + vp * type(s0)(hm)) * (type(s0)(1.0) / type(s0)(hp + hm))
+    w = wp.quaternion(w[0], w[1], w[2], s0)
+    handle_out[n, j] = q_mul(q, q_exp(w * type(s0)(fraction * hp)))
+    handle_in[n, j] = q_mul(q, q_exp(w * type(s0)(-fraction * hm)))
+
+
+@wp.kernel
+def bezier_handles_shoemake(
+    keys: wp.array2d(dtype=Any),
+    fraction: wp.float64,
+    handle_out: wp.array2d(dtype=Any),
+    handle_in: wp.array2d(dtype=Any),
+):
+    """Shoemake's a_n = Bisect(Double(q_{n-1}, q_n), q_{n+1}), b_n = Double(a_n, q_n),
+    moved `fraction` of the way from q_n (1 is the literal construction). A missing
+    neighbour at an end is the other neighbour reflected through q_n."""
+    n, j = wp.tid()
+    last = keys.shape[0] - 1
+    q = keys[n, j]
+    a = q
+    b = q
+    if last > 0:
+        prev = q
+        nxt = q
+        if n > 0:
+            prev = keys[n - 1, j]
+        if n < last:
+            nxt = keys[n + 1, j]
+        if n == 0:
+            prev = q_double(nxt, q)
+        if n == last:
+            nxt = q_double(prev, q)
+        a = q_bisect(q_double(prev, q), nxt)
+        b = q_double(a, q)
+    t = type(q[3])(fraction)
+    handle_out[n, j] = q_slerp(q, a, t)
+    handle_in[n, j] = q_slerp(q, b, t)
+
+
+sample_bezier = _bezier_kernel(q_bezier)
+sample_bezier_poly = _bezier_kernel(q_bezier_poly)
+sample_bezier_by_segment = _bezier_by_segment(q_bezier)
+sample_bezier_poly_by_segment = _bezier_by_segment(q_bezier_poly)
+sample_bezier_arcs = _bezier_arcs_kernel(q_bezier_arcs)
+sample_bezier_arcs_full = _bezier_arcs_kernel(q_bezier_arcs_full)
+sample_bezier_arcs_short = _bezier_arcs_kernel(q_bezier_arcs_short)
+sample_bezier_arcs_by_segment = _bezier_arcs_by_segment(q_bezier_arcs)
+sample_bezier_arcs_full_by_segment = _bezier_arcs_by_segment(q_bezier_arcs_full)
+sample_bezier_arcs_short_by_segment = _bezier_arcs_by_segment(q_bezier_arcs_short)
+
+
+def _declare_overloads():
+    f64 = wp.array(dtype=wp.float64)
+    for q in (wp.quatf, wp.quatd):
+        Q2 = wp.array2d(dtype=q)
+        for k in (sample_bezier, sample_bezier_by_segment):
+            wp.overload(k, sampling_args("handles", q))
+        wp.overload(align_hemispheres, [Q2, Q2])
+        wp.overload(bezier_handles_time, [Q2, f64, wp.float64, Q2, Q2])
+        wp.overload(bezier_handles_shoemake, [Q2, wp.float64, Q2, Q2])
+    # the polynomial and arc forms are float32 algorithms
+    wp.overload(bezier_arcs, sampling_args("bezier_arcs", wp.quatf)[:5])
+    for k in (sample_bezier_arcs, sample_bezier_arcs_full, sample_bezier_arcs_short, sample_bezier_arcs_by_segment,
+              sample_bezier_arcs_full_by_segment, sample_bezier_arcs_short_by_segment):
+        wp.overload(k, sampling_args("bezier_arcs", wp.quatf))
+    for k in (sample_bezier_poly, sample_bezier_poly_by_segment):
+        wp.overload(k, sampling_args("handles", wp.quatf))
+
+
+_declare_overloads()

@@ -1,0 +1,164 @@
+"""Device functions every sampling kernel shares: segment lookup, the snap of sample times to
+key times, and the output stores. Functions only: this module compiles nothing by itself."""
+
+from typing import Any
+
+import warp as wp
+
+
+# ---------------------------------------------------------------- segment lookup
+@wp.func
+def interval_of(key_times: wp.array(dtype=wp.float64), t: wp.float64, hint: int):
+    """The i with key_times[i] <= t < key_times[i + 1], for t inside the key range.
+
+    `hint` is the previous frame's interval: sorted sample times usually stay in it or
+    move to the next, so the binary search runs only on a jump.
+    """
+    last = key_times.shape[0] - 1
+    lo = wp.clamp(hint, 0, last - 1)
+    if not (key_times[lo] <= t and t < key_times[lo + 1]):
+        lo = wp.min(lo + 1, last - 1)
+        if not (key_times[lo] <= t and t < key_times[lo + 1]):
+            lo = int(0)
+            hi = last
+            while hi - lo > 1:
+                mid = (lo + hi) // 2
+                if key_times[mid] <= t:
+                    lo = mid
+                else:
+                    hi = mid
+    return lo
+
+
+@wp.func
+def locate(key_times: wp.array(dtype=wp.float64), t: wp.float64, hint: int):
+    """(i, u): the key at or before t (clamped) and the fraction of the way to the next.
+
+    Before the first key: key 0, fraction 0; at or after the last: key K-1, fraction 0.
+    """
+    last = key_times.shape[0] - 1
+    i = int(0)
+    u = wp.float64(0.0)
+    if t >= key_times[last]:
+        i = last
+    elif t > key_times[0]:
+        i = interval_of(key_times, t, hint)
+        u = (t - key_times[i]) / (key_times[i + 1] - key_times[i])
+    return i, u
+
+
+@wp.func
+def segment_at(key_times: wp.array(dtype=wp.float64), t: wp.float64, hint: int):
+    """(i, lo, hi, inv) for time t: the key i at or before it (clamped), the time range
+    [lo, hi) over which that answer holds, and the fraction of the way to the next key as
+    u = (t - lo) * inv there (inv = 0 where the first or last key is held).
+
+    A sampling thread keeps the range and calls this again only when a frame leaves it:
+    per sample it then does two comparisons, a subtraction and a multiplication.
+    """
+    last = key_times.shape[0] - 1
+    big = wp.float64(1.0e300)
+    zero = wp.float64(0.0)
+    if t >= key_times[last]:
+        return last, key_times[last], big, zero
+    if not (t >= key_times[0]):
+        return 0, -big, key_times[0], zero
+    i = interval_of(key_times, t, hint)
+    return i, key_times[i], key_times[i + 1], wp.float64(1.0) / (key_times[i + 1] - key_times[i])
+
+
+@wp.func
+def advance(key_times: wp.array(dtype=wp.float64), t: wp.float64, i: int, lo: wp.float64, hi: wp.float64,
+            inv: wp.float64):
+    """A sampling thread's segment state (i, lo, hi, inv) for its next frame's time t."""
+    if t >= lo and t < hi:
+        return i, lo, hi, inv
+    return segment_at(key_times, t, i)
+
+
+
+@wp.func
+def next_frame(sample_times: wp.array(dtype=wp.float64), f: int, f_end: int, lo: wp.float64, hi: wp.float64):
+    """(f + 1, its time, whether it is a frame of this thread inside [lo, hi)): the step of
+    the segment-by-segment kernels' inner loop."""
+    f = f + 1
+    if f >= f_end:
+        return f, lo, False
+    t = sample_times[f]
+    return f, t, t >= lo and t < hi
+
+
+#: a sample time this close to a key time counts as that key time (exporters write key
+#: times with float drift, such as 1.0000000521540642 * k): two float32 steps of the key
+#: time's magnitude (2**-22 |t|), but at least 1e-6 and at most 1e-3 of the interval
+SNAP_TIME_RELATIVE = wp.constant(wp.float64(2.0**-22))
+SNAP_INTERVAL_MIN = wp.constant(wp.float64(1.0e-6))
+SNAP_INTERVAL_MAX = wp.constant(wp.float64(1.0e-3))
+
+
+@wp.func
+def snap_tolerance(key_time: wp.float64, interval: wp.float64):
+    return wp.clamp(SNAP_TIME_RELATIVE * wp.abs(key_time), SNAP_INTERVAL_MIN * interval, SNAP_INTERVAL_MAX * interval)
+
+
+# ---------------------------------------------------------------- output stores
+# Warp's quaternion is a plain struct of four floats (4-byte alignment), so `out[f, j] = q`
+@wp.func
+def store_plain(out: wp.array2d(dtype=Any), f: int, j: int, q: Any):
+    out[f, j] = q
+
+
+
+# The fitted Bezier's lean loop (its variant "bezier_fit_lean"): Warp's a[i] wraps a
+# negative index and recomputes the whole address each frame (about 20 integer
+# instructions of the fitted loop's 100 a sample, sm_90); these address the element from
+# the array's pointer and strides, for indices known to be in range.
+_LOAD_TIME = """
+#if defined(__CUDA_ARCH__)
+    return *reinterpret_cast<const double*>(reinterpret_cast<const char*>(times.data)
+                                            + static_cast<size_t>(static_cast<unsigned>(f)) * times.strides[0]);
+#else
+    return wp::index(times, f);
+#endif
+"""
+_STORE_QUATF_AT = """
+#if defined(__CUDA_ARCH__)
+    char* p = reinterpret_cast<char*>(out.data) + static_cast<size_t>(static_cast<unsigned>(f)) * out.strides[0]
+              + static_cast<size_t>(static_cast<unsigned>(j)) * out.strides[1];
+    float4 v;
+    v.x = q.x; v.y = q.y; v.z = q.z; v.w = q.w;
+    *reinterpret_cast<float4*>(p) = v;
+#else
+    wp::index(out, f, j) = q;
+#endif
+"""
+
+
+@wp.func_native(_LOAD_TIME)
+def load_time(times: wp.array(dtype=wp.float64), f: int) -> wp.float64:
+    """times[f] for 0 <= f < len(times), without the negative index's wrap."""
+    ...
+
+
+@wp.func_native(_STORE_QUATF_AT)
+def store_quat16_at(out: wp.array2d(dtype=wp.quatf), f: int, j: int, q: wp.quatf):
+    """out[f, j] = q for 0 <= f, j within out, addressed from its pointer and strides, on
+    CUDA as one 16-byte store: out's pointer and strides must be multiples of 16 bytes
+    (as Warp allocates them; Sampler checks a caller's)."""
+    ...
+
+
+def sampling_args(data: str, q) -> list:
+    """Argument types of a sampling kernel for quaternion type q: its data arrays (keys;
+    keys and both handles; keys, q_perp and W of the slerp arc tables; keys, handles, the
+    three q_perp and W of the Bezier's), then key_times, sample_times, fper, jper, out.
+    The arc tables' builders take the data part alone."""
+    Q2, f64 = wp.array2d(dtype=q), wp.array(dtype=wp.float64)
+    scalar, vec3 = (wp.float32, wp.vec3f) if q is wp.quatf else (wp.float64, wp.vec3d)
+    arrays = {
+        "keys": [Q2],
+        "handles": [Q2, Q2, Q2],
+        "slerp_arcs": [Q2, Q2, wp.array2d(dtype=scalar)],
+        "bezier_arcs": [Q2, Q2, Q2, wp.array3d(dtype=q), wp.array2d(dtype=vec3)],
+    }[data]
+    return arrays + [f64, f64, int, int, Q2]

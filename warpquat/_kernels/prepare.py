@@ -1,0 +1,75 @@
+"""Kernels that check and prepare a call's inputs: key normalisation, time checks, the
+float64 copy of float32 times, and the snap of sample times to key times."""
+
+from typing import Any
+
+import warp as wp
+
+from .._math import q_dot
+from .lookup import interval_of, snap_tolerance
+
+# forward-only kernels: no adjoints to generate, so the module compiles in about half the time
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.kernel
+def snap_to_keys(key_times: wp.array(dtype=wp.float64), times: wp.array(dtype=wp.float64),
+                 out: wp.array(dtype=wp.float64)):
+    """Each time, or the key time of its interval that it lies within snap_tolerance of."""
+    f = wp.tid()
+    t = times[f]
+    out[f] = t
+    last = key_times.shape[0] - 1
+    if last >= 1 and t >= key_times[0] and t < key_times[last]:
+        i = interval_of(key_times, t, 0)
+        lo = key_times[i]
+        hi = key_times[i + 1]
+        if t - lo <= snap_tolerance(lo, hi - lo):
+            out[f] = lo
+        elif hi - t <= snap_tolerance(hi, hi - lo):
+            out[f] = hi
+
+
+@wp.kernel
+def normalize_keys(
+    keys_in: wp.array2d(dtype=Any), keys_out: wp.array2d(dtype=Any), first_bad: wp.array(dtype=wp.int32)
+):
+    """Unit keys out; the smallest flat index of a NaN, inf or (near) zero key goes to first_bad.
+    The norm is taken in float64, so that float32 keys too large to square are normalised."""
+    k, j = wp.tid()
+    q = keys_in[k, j]
+    q64 = wp.quatd(wp.float64(q[0]), wp.float64(q[1]), wp.float64(q[2]), wp.float64(q[3]))
+    n2 = q_dot(q64, q64)
+    if wp.isfinite(n2) and n2 > wp.float64(1.0e-12):
+        keys_out[k, j] = q * type(q[0])(wp.float64(1.0) / wp.sqrt(n2))
+    else:
+        keys_out[k, j] = q
+        wp.atomic_min(first_bad, 0, k * keys_in.shape[1] + j)
+
+
+@wp.kernel
+def check_times(times: wp.array(dtype=wp.float64), strictly_increasing: int, first_bad: wp.array(dtype=wp.int32)):
+    i = wp.tid()
+    t = times[i]
+    bad = not wp.isfinite(t)
+    if strictly_increasing != 0 and i > 0:
+        if not (t > times[i - 1]):
+            bad = True
+    if bad:
+        wp.atomic_min(first_bad, 0, i)
+
+
+@wp.kernel
+def to_float64(src: wp.array(dtype=Any), dst: wp.array(dtype=wp.float64)):
+    i = wp.tid()
+    dst[i] = wp.float64(src[i])
+
+
+def _declare_overloads():
+    f64 = wp.array(dtype=wp.float64)
+    for s, q in ((wp.float32, wp.quatf), (wp.float64, wp.quatd)):
+        wp.overload(normalize_keys, [wp.array2d(dtype=q), wp.array2d(dtype=q), wp.array(dtype=wp.int32)])
+        wp.overload(to_float64, [wp.array(dtype=s), f64])
+
+
+_declare_overloads()

@@ -1,0 +1,108 @@
+"""Translations, scales and blend shape weights: held, linear and the C1 cubic."""
+
+from typing import Any
+
+import warp as wp
+
+from .lookup import locate
+
+# forward-only kernels: no adjoints to generate, so the module compiles in about half the time
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.kernel
+def segments(
+    key_times: wp.array(dtype=wp.float64),
+    sample_times: wp.array(dtype=wp.float64),
+    seg: wp.array(dtype=wp.int32),
+    frac: wp.array(dtype=Any),
+):
+    """locate() for each sample time, into arrays (the scalar channels' kernels read them)."""
+    f = wp.tid()
+    i, u = locate(key_times, sample_times[f], 0)
+    seg[f] = i
+    frac[f] = frac.dtype(u)
+
+
+# ---------------------------------------------------------------- scalar channels
+# translations, scales and blend shape weights: (K, M) scalars, one column per channel
+VALUES_HELD, VALUES_LINEAR, VALUES_CUBIC = 0, 1, 2
+
+
+@wp.kernel
+def value_tangents(
+    values: wp.array3d(dtype=Any), key_times: wp.array(dtype=wp.float64), tangents: wp.array3d(dtype=Any)
+):
+    """Slope per key in time, the same rule as the rotation handles: the parabola through
+    the key and its neighbours (the one neighbouring chord slope at an end)."""
+    n, e = wp.tid()
+    last = values.shape[0] - 1
+    hp = wp.float64(0.0)
+    hm = wp.float64(0.0)
+    if n < last:
+        hp = key_times[n + 1] - key_times[n]
+    if n > 0:
+        hm = key_times[n] - key_times[n - 1]
+    for c in range(values.shape[2]):
+        x = values[n, e, c]
+        zero = x - x
+        sp = zero
+        sm = zero
+        if n < last:
+            sp = (values[n + 1, e, c] - x) / type(x)(hp)
+        if n > 0:
+            sm = (x - values[n - 1, e, c]) / type(x)(hm)
+        slope = sp + sm
+        if n > 0 and n < last:
+            slope = (sm * type(x)(hp) + sp * type(x)(hm)) / type(x)(hp + hm)
+        tangents[n, e, c] = slope
+
+
+@wp.kernel
+def sample_values(
+    mode: int,
+    values: wp.array3d(dtype=Any),
+    tangents: wp.array3d(dtype=Any),
+    key_times: wp.array(dtype=wp.float64),
+    seg: wp.array(dtype=wp.int32),
+    frac: wp.array(dtype=Any),
+    out: wp.array3d(dtype=Any),
+):
+    """Held, linear, or the C1 cubic Hermite with `tangents` (slopes per time unit);
+    one thread per (frame, element), looping over the element's channels."""
+    f, e = wp.tid()
+    i = seg[f]
+    i1 = wp.min(i + 1, values.shape[0] - 1)
+    u = frac[f]
+    one = type(u)(1.0)
+    two = type(u)(2.0)
+    three = type(u)(3.0)
+    u2 = u * u
+    u3 = u2 * u
+    h = type(u)(key_times[i1] - key_times[i])
+    for c in range(values.shape[2]):
+        p0 = values[i, e, c]
+        p1 = values[i1, e, c]
+        if mode == VALUES_HELD:
+            out[f, e, c] = p0
+        elif mode == VALUES_LINEAR:
+            out[f, e, c] = p0 * (one - u) + p1 * u
+        else:
+            out[f, e, c] = (
+                p0 * (two * u3 - three * u2 + one)
+                + tangents[i, e, c] * h * (u3 - two * u2 + u)
+                + p1 * (three * u2 - two * u3)
+                + tangents[i1, e, c] * h * (u3 - u2)
+            )
+
+
+def _declare_overloads():
+    i32, f64 = wp.array(dtype=wp.int32), wp.array(dtype=wp.float64)
+    for s in (wp.float32, wp.float64):
+        S1, S3 = wp.array(dtype=s), wp.array3d(dtype=s)
+        wp.overload(segments, [f64, f64, i32, S1])
+        wp.overload(value_tangents, [S3, f64, S3])
+        wp.overload(sample_values, [int, S3, S3, f64, i32, S1, S3])
+
+
+_declare_overloads()
