@@ -32,8 +32,8 @@ import peers  # noqa: E402
 from variants import HALVES, force_fit_terms, sample_with, sampling_variant  # noqa: E402
 
 import warpquat as wq  # noqa: E402
+from warpquat import plan as P  # noqa: E402
 from warpquat import reference as R  # noqa: E402
-from warpquat import sampling as S  # noqa: E402
 
 # (method, slerp_form): the default form first, then the forms it replaced, side by side
 VARIANTS = [("held", "auto"), ("nlerp", "auto"), ("slerp", "arc"), ("slerp", "polynomial"), ("slerp", "trigonometric"),
@@ -286,7 +286,7 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
                     [None] if is_cuda or method in ("held", "nlerp") or form not in ("arc", "polynomial") else [1, None]
                 )
                 # on CUDA, also threads that write several consecutive frames of one joint
-                default_block = S.CUDA_BEZIER_BLOCK if method == "bezier" else S.CUDA_BLOCK
+                default_block = P.CUDA_BEZIER_BLOCK if method == "bezier" else P.CUDA_BLOCK
                 blocks = [None] + ([b for b in ((32, 1), (64, 1), (128, 1)) if b != default_block]
                                    if is_cuda and form in ("arc", "auto") and not lean else [])
                 for threads, block in [(t, b) for t in thread_counts for b in blocks]:

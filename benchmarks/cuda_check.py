@@ -89,7 +89,7 @@ def main(argv=None) -> int:
     # CUDA against the CPU's fit
     for name, k in (("smooth", smooth), ("random", keys)):
         fitted = wq.Sampler(k.astype(np.float32), key_times, method="bezier", device="cuda", bezier_evaluation="fitted",
-                            block=wq.sampling.CUDA_BEZIER_BLOCK)  # (CUDA's default, named for the lean loop below)
+                            block=wq.plan.CUDA_BEZIER_BLOCK)  # (CUDA's default, named for the lean loop below)
         got = fitted(sample_times)
         cpu = wq.sample(k.astype(np.float32), key_times, sample_times, method="bezier", device="cpu",
                         bezier_evaluation="fitted")
@@ -101,7 +101,7 @@ def main(argv=None) -> int:
         # the CPU's build with one joint a thread cuts the segments alike and counts alike
         # (float rounding may put a leg on the other side of a threshold, or a check's error)
         alike = wq.Sampler(k.astype(np.float32), key_times, method="bezier", device="cpu", bezier_evaluation="fitted",
-                           block=wq.sampling.CUDA_BEZIER_BLOCK)
+                           block=wq.plan.CUDA_BEZIER_BLOCK)
         cpu_misses, cpu_pieces = alike.fit_misses()
         same_counts = abs(cpu_pieces - pieces) <= 2 + pieces // 1000 and abs(cpu_misses - misses) <= 2 + misses // 10
         # the default, the lean loop (pointer addressing, 16-byte stores: CUDA code of its own)

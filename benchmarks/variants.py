@@ -250,19 +250,18 @@ def sampling_variant(family: str, *, by_segment: bool = True, store: str = "plai
 def sample_with(sampler: wq.Sampler, kernel, sample_times: wp.array, out: wp.array | None = None, *,
                 total_frames: int | None = None) -> wp.array:
     """What sampler.sample_device does, with `kernel` (a sampling_variant of the family the
-    sampler's plan launches) in place of the library's kernel: the same data, the same
-    launch shape. The sampler's tables (arc tables, the fit) are built as the call needs."""
+    sampler's plan launches, Sampler.plan) in place of the library's kernel: the same data,
+    the same launch shape. The sampler's tables (arc tables, the fit) are built as needed."""
     frames = sample_times.shape[0]
     if out is None:
         out = wp.empty((frames, sampler.joint_count), dtype=sampler._keys.dtype, device=sampler.device)
-    total = total_frames or frames
-    times = wq.sampling._snapped(sampler._key_times, sample_times)
-    fper, jper = sampler.block
+    times = wq._host._snapped(sampler._key_times, sample_times)
+    plan = sampler.plan(total_frames or frames)
+    fper, jper = plan.block
     dim = ((frames + fper - 1) // fper, (sampler.joint_count + jper - 1) // jper)
-    if sampler.method == "bezier" and sampler._use_fit(total):
+    if plan.bezier == "fitted":
         data = list(sampler._arc_tables()) + list(sampler._fit_tables())
-    elif sampler.method in ("slerp", "bezier") and (sampler.slerp_form == "arc" or (
-            sampler._arc_when_dense and total >= wq.sampling.ARC_DENSITY * sampler.key_count)):
+    elif plan.form == "arc":
         data = list(sampler._arc_tables())
     elif sampler.method == "bezier":
         data = list(sampler.handles)

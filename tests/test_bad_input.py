@@ -152,3 +152,20 @@ def test_animations_inside_instances_are_not_edited(tmp_path, rng, capsys):
     assert Usd.Stage.Open(str(src)).GetPrimAtPath("/Crowd/Agent/Skel/Anim").IsInstanceProxy()
     fails(capsys, tmp_path, src, match="1 SkelAnimation(s) lie inside instances (first: /Crowd/Agent/Skel/Anim)")
     fails(capsys, tmp_path, src, "--prim", "/Crowd/Agent/Skel/Anim", match="lies inside an instance")
+
+
+def test_library_errors_name_parameters_and_the_cli_names_flags(clip, tmp_path, capsys):
+    """usd_io says prim=, in_place=True, clip_frames; the command line says --prim, --in-place,
+    --clip-frames for the same faults."""
+    import usd_io
+    from usd_io.clips import parse_clip_frames
+
+    with pytest.raises(usd_io.InputError, match="no prim at prim=/Root/Missing"):
+        usd_io.read_animations(clip, prim="/Root/Missing")
+    with pytest.raises(usd_io.OutputError, match="pass in_place=True to overwrite it"):
+        usd_io.check_output(clip, clip)
+    with pytest.raises(ValueError, match="^clip_frames must be auto, 0 or a number"):
+        parse_clip_frames("1")
+    assert cli.main(["resample", str(clip), str(clip), "--fps", "30"]) == 1
+    assert "pass --in-place to overwrite it" in capsys.readouterr().err
+

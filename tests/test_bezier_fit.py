@@ -117,7 +117,8 @@ def test_auto_fits_dense_calls_only(rng, monkeypatch):
     wild = random_unit_quats(rng, (20, 16), np.float32)
     sampler = wq.Sampler(wild, key_times, method="bezier", device="cpu")
     assert np.array_equal(sampler(dense), run(wild, "exact", dense))
-    assert sampler._fit is None  # not built for that call
+    assert sampler._fit is None and sampler.plan(dense.size).bezier == "exact"  # not built for that call
+    assert sampler.plan(denser.size).bezier == "fitted"
     assert np.array_equal(sampler(denser), run(wild, "fitted", denser))
     assert sampler._fit.rows == 2  # rows a segment: some segments take two pieces
     # with one piece a segment only, those legs mean the fit is not even built

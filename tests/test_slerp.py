@@ -275,10 +275,11 @@ def test_bezier_with_short_control_legs_takes_the_branch_free_inner_levels(rng, 
     got = rows(times)
     np.testing.assert_array_equal(one(times), got)
     angle = rows._arc_tables()[-1].numpy()
-    assert (rows._bezier_inner == "short") == (angle.max() < SHORT_ARC)
+    plan = rows.plan(times.size)
+    assert plan.form == "arc" and (plan.inner == "short") == (angle.max() < SHORT_ARC)
     ref = R.sample(keys.astype(np.float64), key_times, times, method="bezier")
     assert R.rotation_angle(got, ref).max() < 1e-6
     if step == 0.02:
-        assert rows._bezier_inner == "short"
+        assert plan.inner == "short"
     if step == 0.6:
-        assert rows._bezier_inner == "near"
+        assert plan.inner == "near"

@@ -12,6 +12,7 @@ import argparse
 import json
 import math
 import os
+import re
 import signal
 import sys
 import time
@@ -224,8 +225,20 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: the library's parameter names in its messages, and the flags that set them here
+_FLAG_OF = ((re.compile(r"\bin_place=True\b"), "--in-place"), (re.compile(r"\bprim="), "--prim "),
+            (re.compile(r"\bclip_frames\b"), "--clip-frames"))
+
+
+def _as_flags(message: str) -> str:
+    """A library message with its parameters named as this command line's flags."""
+    for pattern, flag in _FLAG_OF:
+        message = pattern.sub(flag, message)
+    return message
+
+
 def _error(message: str) -> int:
-    print(f"{PROG}: error: {message}", file=sys.stderr)
+    print(f"{PROG}: error: {_as_flags(message)}", file=sys.stderr)
     return 1
 
 
@@ -392,7 +405,7 @@ def batch_table(results, elapsed: float) -> str:
                  + (f", {interrupted} interrupted" if interrupted else "") + f" in {elapsed:.1f} s"
                  + (f" ({len(done) / elapsed:.1f} files/s)" if done and elapsed > 0 else ""))
     for r in failed:
-        lines.append(f"FAILED {r.error if r.error.startswith(r.input) else r.input + ': ' + r.error}")
+        lines.append(_as_flags(f"FAILED {r.error if r.error.startswith(r.input) else r.input + ': ' + r.error}"))
     return "\n".join(lines)
 
 

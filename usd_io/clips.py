@@ -35,13 +35,13 @@ from .errors import OutputError
 from .reader import AnimationFile
 from .resample import output_frame_count, output_sample_times
 from .writer import (
-    _reanchor_asset_paths,
     atomic_output,
     copy_root_layer,
     ensure_attribute_specs,
     export_layer,
     output_format,
     pin_timing,
+    reanchor_asset_paths,
     set_time_samples,
     stamp_layer,
 )
@@ -64,9 +64,9 @@ class ClipSummary:
     clip_dir: Path
 
 
-def _plan(anim_file: AnimationFile, fps: float):
+def frame_plan(anim_file: AnimationFile, fps: float):
     """(animation, output frame count, names of the tracks to resample) for every animation
-    that has tracks to resample; the frames are counted, not made (a huge --fps is refused
+    that has tracks to resample; the frames are counted, not made (a huge fps is refused
     from this count before anything is allocated)."""
     plan = []
     for anim in anim_file.animations:
@@ -82,19 +82,19 @@ def _row_bytes(anim, names) -> int:
     return sum(anim.tracks[n].values.shape[1] * _TRACK_BYTES[n] for n in names)
 
 
-def _plan_bytes(plan) -> int:
+def frame_plan_bytes(plan) -> int:
     return sum(frames * _row_bytes(anim, names) for anim, frames, names in plan)
 
 
 def resampled_bytes(anim_file: AnimationFile, fps: float) -> int:
     """Bytes of resampled time samples that resampling `anim_file` to `fps` produces."""
-    return _plan_bytes(_plan(anim_file, fps))
+    return frame_plan_bytes(frame_plan(anim_file, fps))
 
 
 def auto_clip_frames(anim_file: AnimationFile, fps: float) -> int:
     """0 (one layer) below AUTO_CLIP_BYTES of output, else frames for clips of ~CLIP_BYTES."""
-    plan = _plan(anim_file, fps)
-    if _plan_bytes(plan) <= AUTO_CLIP_BYTES:
+    plan = frame_plan(anim_file, fps)
+    if frame_plan_bytes(plan) <= AUTO_CLIP_BYTES:
         return 0
     row = max(_row_bytes(anim, names) for anim, _, names in plan)
     return max(2, CLIP_BYTES // max(row, 1))
@@ -176,7 +176,7 @@ def write_clipped(anim_file: AnimationFile, output_path, *, fps: float, method: 
         raise ValueError(f"clip_frames must be an integer of at least 2; got {clip_frames!r}")
     fmt = output_format(anim_file, dst)
     tcps = anim_file.time_codes_per_second
-    plan = _plan(anim_file, fps)
+    plan = frame_plan(anim_file, fps)
     total = sum(math.ceil(frames / clip_frames) for _, frames, _ in plan)
     parent = dst.parent if str(dst.parent) else Path(".")
     clip_name = f"{dst.stem}.clips-{time.time_ns():x}"
@@ -185,7 +185,7 @@ def write_clipped(anim_file: AnimationFile, output_path, *, fps: float, method: 
         clip_dir = tmp_dir / clip_name
         clip_dir.mkdir()
         layer = copy_root_layer(anim_file, fmt)
-        _reanchor_asset_paths(layer, anim_file.path, parent)  # before our clip paths go in
+        reanchor_asset_paths(layer, anim_file.path, parent)  # before our clip paths go in
         manifest = Sdf.Layer.CreateNew(str(clip_dir / "manifest.usda"))
         clip_sets = []
         for index, (anim, _, names) in enumerate(plan):
@@ -262,7 +262,7 @@ def parse_clip_frames(value) -> int | str:
     try:
         frames = int(value)
     except (TypeError, ValueError):
-        raise ValueError(f"--clip-frames must be auto, 0 or a number of frames of at least 2; got {value!r}") from None
+        raise ValueError(f"clip_frames must be auto, 0 or a number of frames of at least 2; got {value!r}") from None
     if frames < 0 or frames == 1:
-        raise ValueError(f"--clip-frames must be auto, 0 or a number of frames of at least 2; got {value!r}")
+        raise ValueError(f"clip_frames must be auto, 0 or a number of frames of at least 2; got {value!r}")
     return frames

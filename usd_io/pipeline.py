@@ -7,12 +7,12 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
-from .clips import _plan, _plan_bytes, auto_clip_frames, parse_clip_frames, write_clipped
+from .clips import auto_clip_frames, frame_plan, frame_plan_bytes, parse_clip_frames, write_clipped
 from .errors import OutputError
 from .reader import AnimationFile
 from .resample import resample_file
 from .stamp import make_stamp
-from .writer import write_resampled
+from .writer import output_format, write_resampled
 
 #: bytes of memory a one-layer write holds per byte of samples: the kernels' output and
 #: the layer's own copy of it
@@ -72,15 +72,13 @@ def plan_write(anim_file: AnimationFile, output_path, *, fps: float, clip_frames
     """The write's size and layout, from frame counts alone (nothing is allocated)."""
     dst = Path(output_path)
     clip_frames = parse_clip_frames(clip_frames)
-    plan = _plan(anim_file, fps)
-    sample_bytes = _plan_bytes(plan)
+    plan = frame_plan(anim_file, fps)
+    sample_bytes = frame_plan_bytes(plan)
     if clip_frames == "auto":
         clip_frames = auto_clip_frames(anim_file, fps)
         if clip_frames and dst.suffix.lower() == ".usdz":
             clip_frames = 0  # a package holds one layer: the user asked for .usdz
-    ext = dst.suffix.lower().lstrip(".")
-    fmt = ext if ext in DISK_FACTOR else ("usda" if anim_file.stage.GetRootLayer().GetFileFormat().formatId == "usda"
-                                          else "usdc")
+    fmt = "usdz" if dst.suffix.lower() == ".usdz" else output_format(anim_file, dst)
     if clip_frames:  # the clips are crate files whatever OUTPUT's format; one clip in memory at a time
         row = max((sample_bytes // max(frames, 1) for _, frames, _ in plan), default=0)
         disk, memory = sample_bytes, LAYER_MEMORY_FACTOR * row * clip_frames
@@ -102,7 +100,7 @@ def check_fits(write: WritePlan, output_path) -> None:
                           f"disk, and {parent} has {human_bytes(free)} free; nothing was written (lower the fps?)")
     memory = available_memory()
     if memory is not None and write.memory_bytes > memory:
-        hint = "a smaller --clip-frames" if write.clip_frames else "--clip-frames auto or N (value clips)"
+        hint = "a smaller clip_frames" if write.clip_frames else "clip_frames auto or N (value clips)"
         raise OutputError(f"{dst}: the output would hold {write.describe()}, and writing it needs about "
                           f"{human_bytes(write.memory_bytes)} of memory, {human_bytes(memory)} available; nothing "
                           f"was written (lower the fps, or use {hint})")

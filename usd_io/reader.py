@@ -141,11 +141,11 @@ def find_animations(stage: Usd.Stage, file, prim: str | None = None) -> list[Usd
     if prim is not None:
         p = stage.GetPrimAtPath(prim) if Sdf.Path.IsValidPathString(prim) else None
         if not p:
-            raise InputError(f"no prim at --prim {prim}", file=file)
+            raise InputError(f"no prim at prim={prim}", file=file)
         if not p.IsA(UsdSkel.Animation):
-            raise InputError(f"--prim {prim} is a {p.GetTypeName() or 'untyped prim'}, not a SkelAnimation", file=file)
+            raise InputError(f"prim={prim} is a {p.GetTypeName() or 'untyped prim'}, not a SkelAnimation", file=file)
         if p.IsInstanceProxy():
-            raise InputError(f"--prim {prim} lies inside an instance, where no edit of the stage can reach it; "
+            raise InputError(f"prim={prim} lies inside an instance, where no edit of the stage can reach it; "
                              "resample the file that defines the instanced prototype", file=file)
         return [p]
     # instance proxies are skipped: opinions written at their paths would be ignored

@@ -35,7 +35,7 @@ def check_output(input_path, output_path, *, in_place: bool = False, overwrite: 
     if dst.suffix.lower() not in USD_EXTENSIONS:
         raise OutputError(f"{dst}: output must end in one of {', '.join(USD_EXTENSIONS)}")
     if dst.exists() and src.exists() and os.path.samefile(src, dst) and not in_place:
-        raise OutputError(f"{dst}: OUTPUT is the INPUT; pass --in-place to overwrite it")
+        raise OutputError(f"{dst}: OUTPUT is the INPUT; pass in_place=True to overwrite it")
     if dst.is_dir():
         raise OutputError(f"{dst}: is a directory")
     if dst.exists() and not overwrite:
@@ -48,7 +48,7 @@ def check_output(input_path, output_path, *, in_place: bool = False, overwrite: 
     return dst
 
 
-def _reanchor_asset_paths(layer: Sdf.Layer, source: Path, dst_dir: Path) -> None:
+def reanchor_asset_paths(layer: Sdf.Layer, source: Path, dst_dir: Path) -> None:
     """Relative asset paths (sublayers, references, textures) keep pointing at the same files
     from the output's directory; files inside a .usdz source become package paths into it."""
     src_dir = source.parent
@@ -190,7 +190,7 @@ def _write_usdz(layer: Sdf.Layer, anim_file: AnimationFile, tmp_dir: Path, tmp_o
         return
     writer.Discard()
     root = tmp_dir / (src.stem + ".usdc")
-    _reanchor_asset_paths(layer, src, tmp_dir)
+    reanchor_asset_paths(layer, src, tmp_dir)
     export_layer(layer, root, "usdc", dst)
     with quiet_stderr():  # USD warns once per missing asset, twice
         _, _, unresolved = UsdUtils.ComputeAllDependencies(str(root))
@@ -261,7 +261,7 @@ def write_resampled(anim_file: AnimationFile, results: list[ResampledAnimation],
         if ext == "usdz":
             _write_usdz(layer, anim_file, tmp_dir, tmp_out, dst)
         else:
-            _reanchor_asset_paths(layer, anim_file.path, dst.parent)
+            reanchor_asset_paths(layer, anim_file.path, dst.parent)
             export_layer(layer, tmp_out, fmt, dst)
         os.replace(tmp_out, dst)
     return dst

@@ -3,8 +3,8 @@
 Quaternions are (x, y, z, w) everywhere.
 """
 
-from . import reference
-from ._host import resolve_device
+from . import plan, reference
+from ._host import resolve_device, snap_times
 from .algebra import (
     bezier_point,
     bisect,
@@ -25,19 +25,17 @@ from .algebra import (
     slerp,
     to_axis_angle,
 )
+from .plan import SamplingPlan, plan_sampling
 from .sampling import (
     BEZIER_EVALUATIONS,
     HANDLE_RULES,
     METHODS,
     SLERP_FORMS,
-    VALUE_METHOD_FOR,
-    VALUE_METHODS,
     Sampler,
     bezier_handles,
     sample,
-    sample_values,
-    snap_times,
 )
+from .values import VALUE_METHOD_FOR, VALUE_METHODS, sample_values
 
 __version__ = "0.1.0"
 
@@ -49,6 +47,7 @@ __all__ = [
     "VALUE_METHODS",
     "VALUE_METHOD_FOR",
     "Sampler",
+    "SamplingPlan",
     "bezier_handles",
     "bezier_point",
     "bisect",
@@ -64,6 +63,8 @@ __all__ = [
     "nlerp",
     "norm",
     "normalize",
+    "plan",
+    "plan_sampling",
     "power",
     "reference",
     "resolve_device",

@@ -2,8 +2,16 @@
 
 from __future__ import annotations
 
+import functools
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 import warp as wp
+
+from ._kernels import prepare as prep_k
+
+#: below this many samples a CPU launch is not split over threads
+_MIN_SAMPLES_PER_THREAD = 65_536
 
 QUAT_OF = {np.dtype(np.float32): wp.quatf, np.dtype(np.float64): wp.quatd}
 VEC3_OF = {np.dtype(np.float32): wp.vec3f, np.dtype(np.float64): wp.vec3d}
@@ -66,3 +74,97 @@ def describe_bad_key(name: str, index: tuple[int, ...], value, *, nonfinite: boo
     if nonfinite:
         return f"{name}[{where}] must be a finite quaternion (x, y, z, w); got {got}"
     return f"{name}[{where}] must be a non-zero quaternion (x, y, z, w); got {got}"
+
+
+@functools.cache
+def _thread_pool(workers: int) -> ThreadPoolExecutor:
+    return ThreadPoolExecutor(max_workers=workers, thread_name_prefix="warpquat")
+
+
+def _to_device(arr: np.ndarray, dtype, device) -> wp.array:
+    """A contiguous array of our own on `device`: aliased, not copied, on the CPU."""
+    return wp.array(arr, dtype=dtype, device=device, copy=not device.is_cpu)
+
+
+def _over_frame_ranges(launch, frames: int, width: int, threads: int, *arrays) -> None:
+    """launch(*slices) over `threads` frame ranges in parallel (Warp's CPU launches release
+    the GIL); a single call when the work is small or threads is 1."""
+    parts = min(threads, max(1, frames * width // _MIN_SAMPLES_PER_THREAD), frames)
+    if parts <= 1:
+        launch(*arrays)
+        return
+    bounds = np.linspace(0, frames, parts + 1).astype(int)
+    pool = _thread_pool(parts)
+    jobs = [pool.submit(launch, *(a[lo:hi] for a in arrays)) for lo, hi in zip(bounds[:-1], bounds[1:])]
+    for job in jobs:
+        job.result()
+
+
+def _snapped(key_times: wp.array, sample_times: wp.array) -> wp.array:
+    """A copy of float64 `sample_times` with the times within a float drift of a key time
+    set to that key time (prep_k.snap_to_keys), on their device."""
+    out = wp.empty_like(sample_times)
+    if sample_times.shape[0]:
+        wp.launch(prep_k.snap_to_keys, dim=sample_times.shape, inputs=[key_times, sample_times, out],
+                  device=sample_times.device)
+    return out
+
+
+def snap_times(sample_times, key_times) -> np.ndarray:
+    """`sample_times` with each time that lies within a float drift of a key time set to it.
+
+    Exporters write key times with float drift (1.0000000521540642 * k for a 60 fps clip
+    baked through float32 seconds), so a sample meant to land on a key falls a hair before
+    it, and "held" would give the previous key. Every sampling entry point applies this
+    rule: a time within max(2**-22 |key time|, 1e-6 of the interval), capped at 1e-3 of the
+    interval, of a key time counts as that key time.
+
+    Parameters
+    ----------
+    sample_times : array_like, shape (F,)
+    key_times : array_like, shape (K,), strictly increasing
+
+    Returns
+    -------
+    ndarray, shape (F,), float64
+    """
+    cpu = wp.get_device("cpu")
+    kt = _times_on_device(key_times, "key_times", cpu, strictly_increasing=True)
+    st = _times_on_device(sample_times, "sample_times", cpu, strictly_increasing=False)
+    return _snapped(kt, st).numpy()
+
+
+def check_choice(value, name: str, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {', '.join(choices)}; got {value!r}")
+
+
+def _times_on_device(times, name: str, device, *, strictly_increasing: bool) -> wp.array:
+    """float64 times on `device`, validated (finite; strictly increasing where asked)."""
+    if isinstance(times, wp.array):
+        if times.ndim != 1:
+            raise ValueError(f"{name} must be one-dimensional; got shape {times.shape}")
+        if times.device != device:
+            raise ValueError(f"{name} is on {times.device}, the keys are on {device}")
+        if times.dtype not in (wp.float32, wp.float64):
+            raise TypeError(f"{name} must be float32 or float64; got {times.dtype.__name__}")
+        t64 = times
+        if times.dtype != wp.float64:
+            t64 = wp.empty(times.shape, dtype=wp.float64, device=device)
+            wp.launch(prep_k.to_float64, dim=times.shape, inputs=[times, t64], device=device)
+        if t64.shape[0]:
+            first_bad = wp.full(1, np.iinfo(np.int32).max, dtype=wp.int32, device=device)
+            wp.launch(prep_k.check_times, dim=t64.shape, inputs=[t64, int(strictly_increasing), first_bad],
+                      device=device)
+            i = int(first_bad.numpy()[0])
+            if i != np.iinfo(np.int32).max:
+                start = max(i - 1, 0)
+                window = t64[start : i + 1].numpy()
+                check_times(window, name, strictly_increasing=strictly_increasing, offset=start)
+                raise ValueError(f"{name}[{i}] is invalid")  # not reached: the slice above raises
+        return t64
+    arr = float_array(times, name).astype(np.float64)
+    if arr.ndim != 1:
+        raise ValueError(f"{name} must be one-dimensional; got shape {arr.shape}")
+    check_times(arr, name, strictly_increasing=strictly_increasing)
+    return wp.array(arr, dtype=wp.float64, device=device)

@@ -4,18 +4,22 @@ from __future__ import annotations
 
 import functools
 import os
-from concurrent.futures import ThreadPoolExecutor
 from typing import Literal, NamedTuple, get_args
 
 import numpy as np
 import warp as wp
 
 from ._host import (
+    _MIN_SAMPLES_PER_THREAD,
     NP_OF_QUAT,
     QUAT_OF,
-    SCALAR_OF,
+    _over_frame_ranges,
+    _snapped,
+    _thread_pool,
+    _times_on_device,
+    _to_device,
+    check_choice,
     check_quat_shape,
-    check_times,
     describe_bad_key,
     float_array,
     resolve_device,
@@ -24,8 +28,8 @@ from ._kernels import bezier as bezier_k
 from ._kernels import fit as fit_k
 from ._kernels import interpolate as interp_k
 from ._kernels import prepare as prep_k
-from ._kernels import values as values_k
-from ._math import FIT_TERMS, SHORT_ARC
+from ._math import FIT_TERMS
+from .plan import SamplingPlan, default_block, plan_sampling
 
 Method = Literal["held", "lerp", "nlerp", "slerp", "bezier"]
 HandleRule = Literal["time", "shoemake"]
@@ -65,8 +69,6 @@ _ARC_KERNELS = {
     ("bezier", "full", True): bezier_k.sample_bezier_arcs_full_by_segment,
     ("bezier", "short", True): bezier_k.sample_bezier_arcs_short_by_segment,
 }
-#: frames per key from which "auto" float32 slerp switches to the arc tables
-ARC_DENSITY = 4
 #: frames per key and piece from which "auto" bezier fits its segments (a ten-term fit
 #: costs fifteen exact samples a piece and joint, once per sampler, a six-term one seven,
 #: and the density scales with it; a fitted sample costs a fraction of one)
@@ -96,12 +98,6 @@ FIT_LOW_PIECES = ((1, 0.05), (2, 0.1))
 #: a piece's fit passes where it lies this close (4D distance) to the exact curve at the
 #: checks (0.8e-6 rad of rotation; the exact float32 curve is within 3.7e-7 rad of float64)
 FIT_TOLERANCE = 4.0e-7
-#: frames x joints per kernel thread
-CPU_BLOCK = (1, 256)
-CUDA_BLOCK = (32, 1)
-CUDA_BEZIER_BLOCK = (64, 1)  # the Bezier, bound by arithmetic, gains from fewer segment loads
-#: below this many samples a CPU launch is not split over threads
-_MIN_SAMPLES_PER_THREAD = 65_536
 
 
 def _fit_schemes():
@@ -146,100 +142,6 @@ def _fit_constants(terms: int):
     checks = np.cos((2 * np.arange(1, degree - 1) + 1) * np.pi / (2 * degree))
     from_nodes = np.linalg.inv(np.vander(x, terms, increasing=True))
     return ((x + 1.0) / 2.0).astype(np.float32), checks.astype(np.float32), from_nodes
-
-
-@functools.cache
-def _thread_pool(workers: int) -> ThreadPoolExecutor:
-    return ThreadPoolExecutor(max_workers=workers, thread_name_prefix="warpquat")
-
-
-def _to_device(arr: np.ndarray, dtype, device) -> wp.array:
-    """A contiguous array of our own on `device`: aliased, not copied, on the CPU."""
-    return wp.array(arr, dtype=dtype, device=device, copy=not device.is_cpu)
-
-
-def _over_frame_ranges(launch, frames: int, width: int, threads: int, *arrays) -> None:
-    """launch(*slices) over `threads` frame ranges in parallel (Warp's CPU launches release
-    the GIL); a single call when the work is small or threads is 1."""
-    parts = min(threads, max(1, frames * width // _MIN_SAMPLES_PER_THREAD), frames)
-    if parts <= 1:
-        launch(*arrays)
-        return
-    bounds = np.linspace(0, frames, parts + 1).astype(int)
-    pool = _thread_pool(parts)
-    jobs = [pool.submit(launch, *(a[lo:hi] for a in arrays)) for lo, hi in zip(bounds[:-1], bounds[1:])]
-    for job in jobs:
-        job.result()
-
-
-def _snapped(key_times: wp.array, sample_times: wp.array) -> wp.array:
-    """A copy of float64 `sample_times` with the times within a float drift of a key time
-    set to that key time (prep_k.snap_to_keys), on their device."""
-    out = wp.empty_like(sample_times)
-    if sample_times.shape[0]:
-        wp.launch(prep_k.snap_to_keys, dim=sample_times.shape, inputs=[key_times, sample_times, out],
-                  device=sample_times.device)
-    return out
-
-
-def snap_times(sample_times, key_times) -> np.ndarray:
-    """`sample_times` with each time that lies within a float drift of a key time set to it.
-
-    Exporters write key times with float drift (1.0000000521540642 * k for a 60 fps clip
-    baked through float32 seconds), so a sample meant to land on a key falls a hair before
-    it, and "held" would give the previous key. Every sampling entry point applies this
-    rule: a time within max(2**-22 |key time|, 1e-6 of the interval), capped at 1e-3 of the
-    interval, of a key time counts as that key time.
-
-    Parameters
-    ----------
-    sample_times : array_like, shape (F,)
-    key_times : array_like, shape (K,), strictly increasing
-
-    Returns
-    -------
-    ndarray, shape (F,), float64
-    """
-    cpu = wp.get_device("cpu")
-    kt = _times_on_device(key_times, "key_times", cpu, strictly_increasing=True)
-    st = _times_on_device(sample_times, "sample_times", cpu, strictly_increasing=False)
-    return _snapped(kt, st).numpy()
-
-
-def _check_choice(value, name: str, choices: tuple[str, ...]) -> None:
-    if value not in choices:
-        raise ValueError(f"{name} must be one of {', '.join(choices)}; got {value!r}")
-
-
-def _times_on_device(times, name: str, device, *, strictly_increasing: bool) -> wp.array:
-    """float64 times on `device`, validated (finite; strictly increasing where asked)."""
-    if isinstance(times, wp.array):
-        if times.ndim != 1:
-            raise ValueError(f"{name} must be one-dimensional; got shape {times.shape}")
-        if times.device != device:
-            raise ValueError(f"{name} is on {times.device}, the keys are on {device}")
-        if times.dtype not in (wp.float32, wp.float64):
-            raise TypeError(f"{name} must be float32 or float64; got {times.dtype.__name__}")
-        t64 = times
-        if times.dtype != wp.float64:
-            t64 = wp.empty(times.shape, dtype=wp.float64, device=device)
-            wp.launch(prep_k.to_float64, dim=times.shape, inputs=[times, t64], device=device)
-        if t64.shape[0]:
-            first_bad = wp.full(1, np.iinfo(np.int32).max, dtype=wp.int32, device=device)
-            wp.launch(prep_k.check_times, dim=t64.shape, inputs=[t64, int(strictly_increasing), first_bad],
-                      device=device)
-            i = int(first_bad.numpy()[0])
-            if i != np.iinfo(np.int32).max:
-                start = max(i - 1, 0)
-                window = t64[start : i + 1].numpy()
-                check_times(window, name, strictly_increasing=strictly_increasing, offset=start)
-                raise ValueError(f"{name}[{i}] is invalid")  # not reached: the slice above raises
-        return t64
-    arr = float_array(times, name).astype(np.float64)
-    if arr.ndim != 1:
-        raise ValueError(f"{name} must be one-dimensional; got shape {arr.shape}")
-    check_times(arr, name, strictly_increasing=strictly_increasing)
-    return wp.array(arr, dtype=wp.float64, device=device)
 
 
 class Sampler:
@@ -341,10 +243,10 @@ class Sampler:
         block: tuple[int, int] | None = None,
         bezier_evaluation: BezierEvaluation = "auto",
     ):
-        _check_choice(method, "method", METHODS)
-        _check_choice(bezier_evaluation, "bezier_evaluation", BEZIER_EVALUATIONS)
-        _check_choice(handles, "handles", HANDLE_RULES)
-        _check_choice(slerp_form, "slerp_form", SLERP_FORMS)
+        check_choice(method, "method", METHODS)
+        check_choice(bezier_evaluation, "bezier_evaluation", BEZIER_EVALUATIONS)
+        check_choice(handles, "handles", HANDLE_RULES)
+        check_choice(slerp_form, "slerp_form", SLERP_FORMS)
         if threads is not None and (not isinstance(threads, int) or threads < 1):
             raise ValueError(f"threads must be a positive integer; got {threads!r}")
         if not (isinstance(handle_fraction, (int, float)) and 0.0 < float(handle_fraction) <= 1.0):
@@ -376,24 +278,16 @@ class Sampler:
                 bezier_evaluation == "auto" and slerp_form not in ("auto", "arc")):
             bezier_evaluation = "exact"  # "auto" fits only the float32 arc-form curve
         self.bezier_evaluation = bezier_evaluation
-        # "auto" on float32 slerp and bezier: arc tables once a call samples at least
-        # ARC_DENSITY frames per key (their set-up costs about one sample per key), the
-        # polynomial form below that
-        self._arc_when_dense = slerp_form == "auto" and self.dtype == np.float32 and method in ("slerp", "bezier")
-        if slerp_form == "auto":
-            slerp_form = "trigonometric" if self.dtype != np.float32 else "polynomial"
-        self.slerp_form = slerp_form
+        self.slerp_form = slerp_form  # "auto": each call's plan picks the form (plan_sampling)
         self.threads = 1 if self.device.is_cuda else (threads or os.cpu_count() or 1)
         if block is None:
-            block = CPU_BLOCK
-            if self.device.is_cuda:
-                block = CUDA_BEZIER_BLOCK if method == "bezier" else CUDA_BLOCK
+            block = default_block(method, cuda=self.device.is_cuda)
         if not (len(block) == 2 and all(isinstance(b, int) and b >= 1 for b in block)):
             raise ValueError(f"block must be two positive integers (frames, joints) per thread; got {block!r}")
         self.block = tuple(block)
-        # the arc Bezier's inner levels: four series terms alone when every control leg is
-        # that short (decided when the arc tables are built), else four where they suffice
-        # on the CPU and eight everywhere on CUDA (a warp taking both branches pays for both)
+        # the arc Bezier's longest control leg, once its arc tables are built (the plan's
+        # inner levels follow from it), and the benchmark's choice of the inner levels
+        self._longest_leg = None
         self._bezier_inner = None
         self.key_count, self.joint_count = self._keys.shape
         self._key_times = _times_on_device(key_times, "key_times", self.device, strictly_increasing=True)
@@ -549,12 +443,10 @@ class Sampler:
                 if self._keys.size:
                     wp.launch(bezier_k.bezier_arcs, dim=shape, inputs=list(self.handles) + [perp, angle], device=d)
                 self._arcs = tuple(self.handles) + (perp, angle)
-                if self._bezier_inner is None:  # unless chosen already (the benchmark's rows)
-                    longest = wp.zeros(1, dtype=wp.float32, device=d)
-                    if self._keys.size:
-                        wp.launch(bezier_k.max_arc_angle, dim=shape, inputs=[angle, longest], device=d)
-                    short = float(longest.numpy()[0]) < SHORT_ARC
-                    self._bezier_inner = "short" if short else "full" if d.is_cuda else "near"
+                longest = wp.zeros(1, dtype=wp.float32, device=d)
+                if self._keys.size:
+                    wp.launch(bezier_k.max_arc_angle, dim=shape, inputs=[angle, longest], device=d)
+                self._longest_leg = float(longest.numpy()[0])
             else:
                 perp = wp.empty_like(self._keys)
                 angle = wp.empty(shape, dtype=wp.float32, device=d)
@@ -632,25 +524,39 @@ class Sampler:
         if frames == 0 or self.joint_count == 0:
             return out
         sample_times = _snapped(self._key_times, sample_times)
-        total = total_frames or frames
-        dense = total >= ARC_DENSITY * self.key_count
-        use_arcs = self.slerp_form == "arc" or (self._arc_when_dense and dense)
-        arcs = self._arc_tables() if use_arcs else None
-        fit = None
-        if self.method == "bezier" and self._use_fit(total):
-            arcs, fit = self._arc_tables(), self._fit_tables()
-        _over_frame_ranges(functools.partial(self._launch, arcs=arcs, fit=fit), frames, self.joint_count, self.threads,
-                           sample_times, out)
+        plan = self.plan(total_frames or frames)
+        arcs = self._arc_tables() if plan.uses_arc_tables else None
+        fit = self._fit_tables() if plan.bezier == "fitted" else None
+        _over_frame_ranges(functools.partial(self._launch, plan=plan, arcs=arcs, fit=fit), frames, self.joint_count,
+                           plan.threads, sample_times, out)
         return out
 
-    def _launch(self, sample_times: wp.array, out: wp.array, *, arcs=None, fit=None) -> None:
-        """One launch: each thread finds its frames' segments and samples its block."""
+    def plan(self, frames: int) -> SamplingPlan:
+        """What a call (or a job of chunks) of `frames` frames runs (plan_sampling), from
+        the key statistics it needs: whether the fitted Bezier pays ("auto": its density
+        and, where that passes, the fit's own checks, which build it), and the exact arc
+        Bezier's longest control leg (which builds the arc tables the call needs anyway)."""
+        fitted = self.method == "bezier" and self._use_fit(frames)
+        options = dict(float32=self.dtype == np.float32, cuda=self.device.is_cuda, frames=frames,
+                       keys=self.key_count, slerp_form=self.slerp_form, fitted=fitted, block=self.block,
+                       threads=self.threads)
+        plan = plan_sampling(self.method, **options)
+        if plan.inner != "none":
+            if self._bezier_inner is not None:
+                return plan._replace(inner=self._bezier_inner)
+            self._arc_tables()
+            plan = plan_sampling(self.method, longest_leg=self._longest_leg, **options)
+        return plan
+
+    def _launch(self, sample_times: wp.array, out: wp.array, *, plan: SamplingPlan, arcs=None, fit=None) -> None:
+        """One launch of the plan's kernel: each thread finds its frames' segments and
+        samples its block."""
         d = self.device
         frames = sample_times.shape[0]
-        fper, jper = self.block
+        fper, jper = plan.block
         dim = ((frames + fper - 1) // fper, (self.joint_count + jper - 1) // jper)
         rest = [self._key_times, sample_times, fper, jper, out]
-        single = jper == 1
+        single = plan.loop == "segments"
         if self.method == "held":
             kernel, data = _SAMPLE_KERNELS[("held", False, single)], [self._keys]
         elif fit is not None:
@@ -660,12 +566,11 @@ class Sampler:
                 aligned = out.ptr % 16 == 0 and all(stride % 16 == 0 for stride in out.strides)
                 kernel = lean if aligned else plain
             data = list(arcs) + list(fit)
-        elif arcs is not None:
-            inner = self._bezier_inner if self.method == "bezier" else None
+        elif plan.form == "arc":
+            inner = plan.inner if self.method == "bezier" else None
             kernel, data = _ARC_KERNELS[(self.method, inner, single)], list(arcs)
         else:
-            polynomial = self.slerp_form == "polynomial" and self.method in ("slerp", "bezier")
-            kernel = _SAMPLE_KERNELS[(self.method, polynomial, single)]
+            kernel = _SAMPLE_KERNELS[(self.method, plan.form == "polynomial", single)]
             data = list(self.handles) if self.method == "bezier" else [self._keys]
         wp.launch(kernel, dim=dim, inputs=data + rest, device=d)
 
@@ -790,71 +695,3 @@ def bezier_handles(keys, key_times, *, handles: HandleRule = "time", handle_frac
         keys, key_times, method="bezier", device=device, handles=handles, handle_fraction=handle_fraction
     )
     return sampler.bezier_control_points()
-
-
-ValueMethod = Literal["held", "linear", "cubic"]
-VALUE_METHODS: tuple[str, ...] = get_args(ValueMethod)
-#: the value method that goes with each rotation method (resampling a whole animation)
-VALUE_METHOD_FOR = {"held": "held", "lerp": "linear", "nlerp": "linear", "slerp": "linear", "bezier": "cubic"}
-
-
-def sample_values(values, key_times, sample_times, *, method: ValueMethod = "linear", device=None,
-                  check_finite: bool = True) -> np.ndarray:
-    """Sample keyed values (translations, scales, weights) at many times in one launch.
-
-    Parameters
-    ----------
-    values : array_like, shape (K, ...)
-        One entry per key; trailing axes are independent channels.
-    key_times : array_like, shape (K,)
-        Strictly increasing.
-    sample_times : array_like, shape (F,)
-        Any order; outside the key range the first or last value is held.
-    method : {"held", "linear", "cubic"}, keyword-only
-        "cubic" is a C1 Hermite whose slope at each key comes from both neighbouring
-        intervals weighted by their durations (the rotation Bezier's handle rule), so it
-        reproduces linear motion exactly and its velocity is continuous in time.
-    check_finite : bool, keyword-only
-        False skips the NaN/inf check of `values` (as in scipy), for callers that did it.
-
-    Returns
-    -------
-    ndarray, shape (F, ...), float32 for float32 input, else float64.
-    """
-    _check_choice(method, "method", VALUE_METHODS)
-    arr = float_array(values, "values")
-    if arr.ndim < 1 or arr.shape[0] == 0:
-        raise ValueError(f"values must have shape (K, ...) with at least one key; got shape {arr.shape}")
-    if check_finite and not np.isfinite(arr).all():
-        bad = np.argwhere(~np.isfinite(arr))[0]
-        idx = ", ".join(str(int(i)) for i in bad)
-        raise ValueError(f"values[{idx}] must be finite; got {arr[tuple(bad)]}")
-    dev = resolve_device(device)
-    kt = _times_on_device(key_times, "key_times", dev, strictly_increasing=True)
-    if kt.shape[0] != arr.shape[0]:
-        raise ValueError(f"key_times must have one entry per key ({arr.shape[0]}); got {kt.shape[0]}")
-    st = _snapped(kt, _times_on_device(sample_times, "sample_times", dev, strictly_increasing=False))
-    frames, tail = st.shape[0], arr.shape[1:]
-    # (K, elements, channels): one thread per element, looping over up to 4 channels
-    channels = tail[-1] if len(tail) >= 2 and tail[-1] <= 4 else 1
-    flat = np.ascontiguousarray(arr.reshape(arr.shape[0], -1, channels))
-    elements = flat.shape[1]
-    scalar = SCALAR_OF[arr.dtype]
-    out = wp.empty((frames, elements, channels), dtype=scalar, device=dev)
-    if frames and elements:
-        vals = _to_device(flat, scalar, dev)
-        tangents = vals  # read by the cubic mode only
-        if method == "cubic":
-            tangents = wp.empty_like(vals)
-            wp.launch(values_k.value_tangents, dim=vals.shape[:2], inputs=[vals, kt, tangents], device=dev)
-        mode = {"held": values_k.VALUES_HELD, "linear": values_k.VALUES_LINEAR, "cubic": values_k.VALUES_CUBIC}[method]
-
-        def launch(times, block):
-            seg = wp.empty(times.shape[0], dtype=wp.int32, device=dev)
-            frac = wp.empty(times.shape[0], dtype=scalar, device=dev)
-            wp.launch(values_k.segments, dim=times.shape[0], inputs=[kt, times, seg, frac], device=dev)
-            wp.launch(values_k.sample_values, dim=block.shape[:2], inputs=[mode, vals, tangents, kt, seg, frac, block],
-                      device=dev)
-
-        _over_frame_ranges(launch, frames, elements * channels, 1 if dev.is_cuda else (os.cpu_count() or 1), st, out)
-    return out.numpy().reshape((frames,) + tail)

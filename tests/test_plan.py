@@ -1,0 +1,62 @@
+"""The sampling plan: a pure function of the call and its keys' statistics, checked against
+the rules the documentation states (warpquat.plan, Sampler's docstring)."""
+
+import numpy as np
+import pytest
+
+import warpquat as wq
+from warpquat.plan import ARC_DENSITY, CPU_BLOCK, CUDA_BEZIER_BLOCK, CUDA_BLOCK, plan_sampling
+
+from .conftest import random_unit_quats
+
+
+@pytest.mark.parametrize("cuda", [False, True])
+def test_slerp_form_follows_density_and_precision(cuda):
+    keys = 3000
+    for frames, form in ((600, "polynomial"), (ARC_DENSITY * keys - 1, "polynomial"), (ARC_DENSITY * keys, "arc")):
+        assert plan_sampling("slerp", float32=True, cuda=cuda, frames=frames, keys=keys).form == form
+    assert plan_sampling("slerp", float32=False, cuda=cuda, frames=10**6, keys=keys).form == "trigonometric"
+    assert plan_sampling("slerp", float32=True, cuda=cuda, frames=10, keys=keys, slerp_form="arc").form == "arc"
+    for method in ("held", "lerp", "nlerp"):
+        plan = plan_sampling(method, float32=True, cuda=cuda, frames=10**6, keys=keys)
+        assert plan.form == "none" and plan.bezier == "none" and not plan.uses_arc_tables
+
+
+def test_blocks_loops_and_threads():
+    cpu = plan_sampling("slerp", float32=True, cuda=False, frames=100, keys=10, threads=8)
+    assert cpu.block == CPU_BLOCK and cpu.loop == "frames" and cpu.threads == 8
+    gpu = plan_sampling("slerp", float32=True, cuda=True, frames=100, keys=10, threads=8)
+    assert gpu.block == CUDA_BLOCK and gpu.loop == "segments" and gpu.threads == 1
+    assert plan_sampling("bezier", float32=True, cuda=True, frames=100, keys=10).block == CUDA_BEZIER_BLOCK
+    assert plan_sampling("held", float32=True, cuda=False, frames=100, keys=10, block=(16, 1)).loop == "segments"
+
+
+def test_bezier_inner_levels_and_the_fitted_curve():
+    dense = dict(float32=True, frames=1000, keys=10)
+    assert plan_sampling("bezier", cuda=False, longest_leg=0.1, **dense).inner == "short"
+    assert plan_sampling("bezier", cuda=False, longest_leg=0.5, **dense).inner == "near"
+    assert plan_sampling("bezier", cuda=True, longest_leg=0.5, **dense).inner == "full"
+    sparse = plan_sampling("bezier", cuda=False, float32=True, frames=10, keys=10, longest_leg=0.1)
+    assert sparse.form == "polynomial" and sparse.inner == "none"  # the de Casteljau kernel, no arc tables
+    fitted = plan_sampling("bezier", cuda=True, fitted=True, longest_leg=0.1, **dense)
+    assert fitted.bezier == "fitted" and fitted.inner == "none" and fitted.uses_arc_tables
+    assert "fitted curve" in str(fitted) and "segments loop" in str(fitted)
+
+
+def test_a_samplers_plan_is_what_it_runs(rng):
+    """Sampler.plan gives the statistics-dependent parts (the fit's decision); the kernel
+    it names is the one sampling runs: the plan's form gives the same bits as asking for it."""
+    keys = random_unit_quats(rng, (20, 8), np.float32)
+    key_times = np.arange(20.0)
+    sparse, dense = np.linspace(0, 19, 30), np.linspace(0, 19, 20 * ARC_DENSITY)
+    sampler = wq.Sampler(keys, key_times, method="slerp", device="cpu")
+    assert sampler.plan(sparse.size).form == "polynomial" and sampler.plan(dense.size).form == "arc"
+    for times in (sparse, dense):
+        form = sampler.plan(times.size).form
+        asked = wq.Sampler(keys, key_times, method="slerp", device="cpu", slerp_form=form)
+        assert np.array_equal(sampler(times), asked(times))
+    smooth = np.cumsum(rng.normal(size=(20, 8, 4)) * 0.02, axis=0) + np.array([0.1, 0.2, -0.3, 1.0])
+    smooth = (smooth / np.linalg.norm(smooth, axis=-1, keepdims=True)).astype(np.float32)
+    bezier = wq.Sampler(smooth, key_times, method="bezier", device="cpu")
+    assert bezier.plan(20 * wq.sampling.FIT_DENSITY).bezier == "fitted"
+    assert bezier.plan(20 * 2).bezier == "exact"

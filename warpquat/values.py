@@ -1,0 +1,88 @@
+"""Sampling keyed values (translations, scales, blend shape weights): held, linear, cubic."""
+
+from __future__ import annotations
+
+import os
+from typing import Literal, get_args
+
+import numpy as np
+import warp as wp
+
+from ._host import (
+    SCALAR_OF,
+    _over_frame_ranges,
+    _snapped,
+    _times_on_device,
+    _to_device,
+    check_choice,
+    float_array,
+    resolve_device,
+)
+from ._kernels import values as values_k
+
+ValueMethod = Literal["held", "linear", "cubic"]
+VALUE_METHODS: tuple[str, ...] = get_args(ValueMethod)
+#: the value method that goes with each rotation method (resampling a whole animation)
+VALUE_METHOD_FOR = {"held": "held", "lerp": "linear", "nlerp": "linear", "slerp": "linear", "bezier": "cubic"}
+
+
+def sample_values(values, key_times, sample_times, *, method: ValueMethod = "linear", device=None,
+                  check_finite: bool = True) -> np.ndarray:
+    """Sample keyed values (translations, scales, weights) at many times in one launch.
+
+    Parameters
+    ----------
+    values : array_like, shape (K, ...)
+        One entry per key; trailing axes are independent channels.
+    key_times : array_like, shape (K,)
+        Strictly increasing.
+    sample_times : array_like, shape (F,)
+        Any order; outside the key range the first or last value is held.
+    method : {"held", "linear", "cubic"}, keyword-only
+        "cubic" is a C1 Hermite whose slope at each key comes from both neighbouring
+        intervals weighted by their durations (the rotation Bezier's handle rule), so it
+        reproduces linear motion exactly and its velocity is continuous in time.
+    check_finite : bool, keyword-only
+        False skips the NaN/inf check of `values` (as in scipy), for callers that did it.
+
+    Returns
+    -------
+    ndarray, shape (F, ...), float32 for float32 input, else float64.
+    """
+    check_choice(method, "method", VALUE_METHODS)
+    arr = float_array(values, "values")
+    if arr.ndim < 1 or arr.shape[0] == 0:
+        raise ValueError(f"values must have shape (K, ...) with at least one key; got shape {arr.shape}")
+    if check_finite and not np.isfinite(arr).all():
+        bad = np.argwhere(~np.isfinite(arr))[0]
+        idx = ", ".join(str(int(i)) for i in bad)
+        raise ValueError(f"values[{idx}] must be finite; got {arr[tuple(bad)]}")
+    dev = resolve_device(device)
+    kt = _times_on_device(key_times, "key_times", dev, strictly_increasing=True)
+    if kt.shape[0] != arr.shape[0]:
+        raise ValueError(f"key_times must have one entry per key ({arr.shape[0]}); got {kt.shape[0]}")
+    st = _snapped(kt, _times_on_device(sample_times, "sample_times", dev, strictly_increasing=False))
+    frames, tail = st.shape[0], arr.shape[1:]
+    # (K, elements, channels): one thread per element, looping over up to 4 channels
+    channels = tail[-1] if len(tail) >= 2 and tail[-1] <= 4 else 1
+    flat = np.ascontiguousarray(arr.reshape(arr.shape[0], -1, channels))
+    elements = flat.shape[1]
+    scalar = SCALAR_OF[arr.dtype]
+    out = wp.empty((frames, elements, channels), dtype=scalar, device=dev)
+    if frames and elements:
+        vals = _to_device(flat, scalar, dev)
+        tangents = vals  # read by the cubic mode only
+        if method == "cubic":
+            tangents = wp.empty_like(vals)
+            wp.launch(values_k.value_tangents, dim=vals.shape[:2], inputs=[vals, kt, tangents], device=dev)
+        mode = {"held": values_k.VALUES_HELD, "linear": values_k.VALUES_LINEAR, "cubic": values_k.VALUES_CUBIC}[method]
+
+        def launch(times, block):
+            seg = wp.empty(times.shape[0], dtype=wp.int32, device=dev)
+            frac = wp.empty(times.shape[0], dtype=scalar, device=dev)
+            wp.launch(values_k.segments, dim=times.shape[0], inputs=[kt, times, seg, frac], device=dev)
+            wp.launch(values_k.sample_values, dim=block.shape[:2], inputs=[mode, vals, tangents, kt, seg, frac, block],
+                      device=dev)
+
+        _over_frame_ranges(launch, frames, elements * channels, 1 if dev.is_cuda else (os.cpu_count() or 1), st, out)
+    return out.numpy().reshape((frames,) + tail)
