@@ -111,7 +111,9 @@ def accuracy(sampler, keys, key_times, sample_times, method, dtype, kernel=None)
     else:
         out = sample_with(sampler, kernel, wp.array(sub_t, dtype=wp.float64, device=sampler.device)).numpy()
     out = np.asarray(out, dtype=np.float64)[:, :256]
-    ref = R.sample(keys[:, :256].astype(np.float64), key_times, sub_t, method=method)
+    # the reference at the times the sampler samples: a time within float drift of a key is
+    # that key's (wq.snap_times), which the float64 reference is not told
+    ref = R.sample(keys[:, :256].astype(np.float64), key_times, wq.snap_times(sub_t, key_times), method=method)
     return float(R.rotation_angle(out, ref).max())
 
 

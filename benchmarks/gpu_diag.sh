@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# On a warm lent machine after gpu_session.sh: registers, local memory and store widths of
+# On the GPU machine, after gpu_session.sh: registers, local memory and store widths of
 # the sampling kernels (cuda_diag.py), and Nsight Compute metrics where ncu is installed.
 set -u
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# One GPU session on a lent machine (see DEVELOPERS.md): unpack the carried Warp wheel,
+# One benchmark run on a machine with a GPU: unpack the carried Warp wheel,
 # then run the CUDA check and the kernel benchmark, saving their output under $OUT.
 # --quick (little device time left): the benchmark at the main size only;
 # --bezier: the same, the Bezier's rows only; --lean: each method's default kernel and
