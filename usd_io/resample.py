@@ -87,9 +87,14 @@ def resample_file(
     for members in rotation_groups.values():
         # all joints side by side (one member, the usual case, needs no copy)
         keys = members[0][2] if len(members) == 1 else np.concatenate([m[2] for m in members], axis=1)
-        # the reader has checked every key and normalised those off unit length
-        sampler = wq.Sampler(keys, members[0][1], method=method, device=device, check_keys=False)
-        out = sampler(members[0][0].sample_times)
+        # the reader has checked every key and normalised those off unit length. One-shot:
+        # only the keys the samples read are prepared; the Bezier over every key, so that its
+        # hemisphere signs are those of value clips' chunks (Sampler.iter_chunks), bit for bit
+        times = members[0][0].sample_times
+        if method == "bezier":
+            out = wq.Sampler(keys, members[0][1], method=method, device=device, check_keys=False)(times)
+        else:
+            out = wq.sample(keys, members[0][1], times, method=method, device=device, check_keys=False)
         start = 0
         for res, _, values in members:
             width = values.shape[1]

@@ -1,0 +1,76 @@
+"""One-shot calls (wq.sample) prepare only the keys their samples read, and copy the keys that
+samples land on: the same samples as a sampler over every key, checked against it and against
+the float64 reference."""
+
+import numpy as np
+import pytest
+
+import warpquat as wq
+from warpquat import reference as R
+from warpquat.sampling import keys_read
+
+from .conftest import random_unit_quats
+
+
+def walk(rng, keys, joints, step=0.3):
+    q = R.normalize(rng.normal(size=(1, joints, 4)) + np.cumsum(rng.normal(size=(keys, joints, 4)) * step, axis=0))
+    q[::7] *= -1  # sign flips
+    return q.astype(np.float32)
+
+
+@pytest.mark.parametrize("method", wq.METHODS)
+def test_a_one_shot_call_samples_what_a_sampler_over_every_key_samples(rng, method):
+    keys = walk(rng, 300, 20)
+    key_times = np.cumsum(rng.uniform(0.5, 1.5, 300))
+    cases = {
+        "sparse, between keys": np.arange(key_times[0], key_times[-1], 4.95),
+        "on keys": key_times[::5],
+        "on keys and outside the range": np.concatenate([key_times[::3], [key_times[0] - 1, key_times[-1] + 1]]),
+        "mixed, unsorted": rng.permutation(np.concatenate([rng.uniform(key_times[0] - 2, key_times[-1] + 2, 77),
+                                                           key_times[::9]])),
+        "dense": np.linspace(key_times[0], key_times[-1], 3000),
+    }
+    full = wq.Sampler(keys, key_times, method=method, device="cpu")
+    for name, times in cases.items():
+        got, want = wq.sample(keys, key_times, times, method=method, device="cpu"), full(times)
+        if method != "bezier":
+            assert np.array_equal(got, want), name
+        else:  # the hemisphere sign of the keys read may differ: the same rotations
+            assert R.rotation_angle(got, want).max() < 1e-7, name
+        if method != "lerp":
+            ref = R.sample(keys.astype(np.float64), key_times, wq.snap_times(times, key_times), method=method)
+            assert R.rotation_angle(got, ref).max() < 2e-6, name
+
+
+def test_keys_read_are_the_segments_keys_and_the_bezier_neighbours(rng):
+    key_times = np.arange(20.0)
+    times = np.array([3.0, 7.5, -1.0, 25.0])  # on key 3, inside segment 7, before and after the range
+    assert keys_read(key_times, times, "slerp").tolist() == [0, 3, 7, 8, 19]
+    assert keys_read(key_times, times, "bezier").tolist() == [0, 3, 6, 7, 8, 9, 19]
+
+
+def test_a_one_shot_error_names_the_callers_key(rng):
+    keys = random_unit_quats(rng, (200, 6), np.float32)
+    keys[123, 4] = np.nan
+    key_times = np.arange(200.0)
+    with pytest.raises(ValueError, match=r"keys\[123, 4\] must be a finite quaternion"):
+        wq.sample(keys, key_times, [123.5], device="cpu")
+    keys[123, 4] = 0.0
+    with pytest.raises(ValueError, match=r"keys\[123, 4\] must be a non-zero quaternion"):
+        wq.sample(keys, key_times, [123.0], device="cpu")
+    # a bad key is bad input wherever it lies, also where no sample reads it (as a Sampler says)
+    with pytest.raises(ValueError, match=r"keys\[123, 4\] must be a non-zero quaternion"):
+        wq.sample(keys, key_times, [10.5], device="cpu")
+    keys[123, 4] = (3e19, 0, 0, 0)  # its float32 square overflows: a valid key, normalised in float64
+    assert np.isfinite(wq.sample(keys, key_times, [123.0], device="cpu")).all()
+
+
+def test_bezier_handles_built_over_threads_equal_one_thread(rng):
+    """On the CPU the handles of a large sampler are built over slices of joints in parallel."""
+    keys = walk(rng, 64, 160)  # 10,240 keys: two slices
+    key_times = np.cumsum(rng.uniform(0.5, 1.5, 64))
+    for rule in ("time", "shoemake"):
+        one, two = (wq.Sampler(keys, key_times, method="bezier", handles=rule, device="cpu",
+                               threads=n).bezier_control_points() for n in (1, 2))
+        for a, b in zip(one, two):
+            assert np.array_equal(a, b)
