@@ -98,24 +98,24 @@ class _Formatter(argparse.RawDescriptionHelpFormatter):
     pass
 
 
-def _fps(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of frames per second; got {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive finite number; got {text}")
-    return value
+def _finite_number(unit: str, requirement: str, accept):
+    """An argparse type: a finite float for which accept(value) holds, else a usage error
+    saying `requirement`."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number of {unit}; got {text!r}") from None
+        if not (math.isfinite(value) and accept(value)):
+            raise argparse.ArgumentTypeError(f"must be {requirement}; got {text}")
+        return value
+
+    return parse
 
 
-def _degrees(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of degrees; got {text!r}") from None
-    if not (math.isfinite(value) and value >= 0):
-        raise argparse.ArgumentTypeError(f"must be a finite number of degrees, 0 or more; got {text}")
-    return value
+_fps = _finite_number("frames per second", "a positive finite number", lambda v: v > 0)
+_degrees = _finite_number("degrees", "a finite number of degrees, 0 or more", lambda v: v >= 0)
 
 
 def _positive_int(text: str) -> int:
