@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import functools
 import os
 
 
+@functools.cache  # once a process: each batch task calls it, and find_library runs gcc and ldconfig
 def init_warp() -> None:
     """Initialise Warp quietly: no banner or per-module load lines (warnings and errors
     still show) and, on a machine with no CUDA driver at all, without the one-line "Could
