@@ -283,6 +283,24 @@ def test_a_signal_mid_write_cleans_up_and_keeps_the_previous_output(tmp_path, rn
     assert digest(out) == before
 
 
+def test_a_signal_that_lands_in_a_finalizer_is_delivered_again():
+    """Python prints and drops an exception raised inside __del__ (Warp frees arrays in one):
+    there the handler raises nothing and sends the signal again, which then stops the run."""
+
+    def __del__():  # a frame of a finalizer, as the handler sees it
+        return sys._getframe()
+
+    previous = signal.signal(signal.SIGTERM, cli._raise_terminated)
+    try:
+        assert cli._raise_terminated(signal.SIGTERM, __del__()) is None  # no exception there
+        with pytest.raises(cli.Terminated):
+            time.sleep(5)  # the signal comes again, in ordinary code
+        with pytest.raises(cli.Terminated):
+            cli._raise_terminated(signal.SIGTERM, sys._getframe())
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def test_a_killed_run_leaves_a_temporary_that_the_next_run_removes(tmp_path, rng):
     src = long_clip(tmp_path / "in.usda", rng)
     out = tmp_path / "out.usda"

@@ -15,6 +15,7 @@ import os
 import re
 import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -251,7 +252,26 @@ class Terminated(KeyboardInterrupt):
         self.signum = signum
 
 
+def _in_finalizer(frame) -> bool:
+    """Whether the interrupted code runs inside a __del__ (Warp frees arrays in one), where
+    Python prints an exception raised by a signal handler and carries on."""
+    while frame is not None:
+        if frame.f_code.co_name == "__del__":
+            return True
+        frame = frame.f_back
+    return False
+
+
 def _raise_terminated(signum, frame):
+    """SIGINT, SIGTERM, SIGHUP: raise where the exception will stop the run; inside a
+    finalizer, the signal is sent again a moment later instead of being lost."""
+    if _in_finalizer(frame):
+        timer = threading.Timer(0.05, os.kill, (os.getpid(), signum))
+        timer.daemon = True
+        timer.start()
+        return
+    if signum == signal.SIGINT:
+        raise KeyboardInterrupt
     raise Terminated(signum)
 
 
@@ -473,7 +493,9 @@ COMMANDS = {"resample": cmd_resample, "batch": cmd_batch, "plot": cmd_plot, "rep
 
 
 def main(argv: list[str] | None = None) -> int:
-    previous = {sig: signal.signal(sig, _raise_terminated) for sig in (signal.SIGTERM, signal.SIGHUP)}
+    handled = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+    main_thread = threading.current_thread() is threading.main_thread()  # where handlers can be set
+    previous = {sig: signal.signal(sig, _raise_terminated) for sig in handled} if main_thread else {}
     try:
         return _main(argv)
     except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM or SIGHUP, wherever it came

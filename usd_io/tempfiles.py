@@ -87,17 +87,29 @@ def sweep_stale(folder) -> list[Path]:
     return removed
 
 
+#: folders this process has swept: once each, so that a batch of N files into one folder
+#: scans it N times, not N^2 entries (a run killed later is swept by the next process)
+_swept: set[str] = set()
+
+
+def _sweep_once(folder: Path) -> None:
+    key = os.path.realpath(folder)
+    if key not in _swept:
+        _swept.add(key)
+        sweep_stale(folder)
+
+
 def make_temp_dir(folder) -> Path:
-    """A new temporary folder in `folder` (after removing stale ones there)."""
+    """A new temporary folder in `folder` (after removing stale ones there, once a process)."""
     folder = Path(folder) if str(folder) else Path(".")
-    sweep_stale(folder)
+    _sweep_once(folder)
     return Path(tempfile.mkdtemp(prefix=_owner_prefix(), dir=folder))
 
 
 def make_temp_file(folder, suffix: str = "") -> Path:
-    """A new empty temporary file in `folder` (after removing stale ones there)."""
+    """A new empty temporary file in `folder` (after removing stale ones there, once a process)."""
     folder = Path(folder) if str(folder) else Path(".")
-    sweep_stale(folder)
+    _sweep_once(folder)
     fd, name = tempfile.mkstemp(prefix=_owner_prefix(), suffix=suffix, dir=folder)
     os.close(fd)
     return Path(name)
