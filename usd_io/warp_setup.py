@@ -5,6 +5,8 @@ from __future__ import annotations
 import functools
 import os
 
+from .quiet import quiet_stderr
+
 
 @functools.cache  # once a process: each batch task calls it, and find_library runs gcc and ldconfig
 def init_warp() -> None:
@@ -24,11 +26,5 @@ def init_warp() -> None:
     if ctypes.util.find_library("cuda") is not None:
         wp.init()
         return
-    saved, null = os.dup(2), os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(null, 2)
+    with quiet_stderr():
         wp.init()
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
-        os.close(null)

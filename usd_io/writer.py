@@ -13,6 +13,7 @@ import numpy as np
 from pxr import Sdf, Tf, UsdUtils, Vt
 
 from .errors import OutputError, write_failure
+from .quiet import quiet_stderr
 from .reader import USD_EXTENSIONS, AnimationFile
 from .resample import ResampledAnimation
 from .tempfiles import make_temp_dir
@@ -153,22 +154,6 @@ def export_layer(layer: Sdf.Layer, path: Path, fmt: str, dst: Path) -> None:
     if not ok:
         raise OutputError(f"{dst}: USD could not write the layer; nothing was written, and a previous output there "
                           "is kept")
-
-
-@contextlib.contextmanager
-def quiet_stderr():
-    """Silence what USD's C++ code prints on file descriptor 2 (its warnings) for a while."""
-    import sys
-
-    sys.stderr.flush()
-    saved, null = os.dup(2), os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(null, 2)
-        yield
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
-        os.close(null)
 
 
 def _write_usdz(layer: Sdf.Layer, anim_file: AnimationFile, tmp_dir: Path, tmp_out: Path, dst: Path) -> None:
