@@ -74,3 +74,17 @@ def test_bezier_handles_built_over_threads_equal_one_thread(rng):
                                threads=n).bezier_control_points() for n in (1, 2))
         for a, b in zip(one, two):
             assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("method", ["slerp", "bezier"])
+def test_arc_tables_built_over_threads_equal_one_thread(rng, method):
+    """The arc tables of a large sampler are built over slices of joints too: a dense call
+    (arc form, exact Bezier) on one thread and on two writes the same bits."""
+    keys = walk(rng, 64, 160)
+    key_times = np.cumsum(rng.uniform(0.5, 1.5, 64))
+    times = np.linspace(key_times[0], key_times[-1], 640)  # 10 frames a key: the arc tables
+    one, two = (wq.Sampler(keys, key_times, method=method, device="cpu", threads=n, bezier_evaluation="exact")
+                for n in (1, 2))
+    assert one.plan(times.size).form == "arc"
+    assert np.array_equal(one(times), two(times))
+

@@ -438,28 +438,48 @@ class Sampler:
         return self._fit_chosen
 
     def _arc_tables(self):
-        """Per interval and joint, the constants of the arc SLERPs, built on first use:
-        slerp (keys, q_perp, W); bezier (keys, a, b, q_perp x 3, W x 3) for the curve's
-        first de Casteljau level, whose three SLERPs have fixed ends."""
+        """Per interval and joint, the constants of the arc SLERPs, built on first use (on
+        the CPU over slices of joints, as the handles): slerp (keys, q_perp, W); bezier
+        (keys, a, b, q_perp x 3, W x 3) for the curve's first de Casteljau level, whose three
+        SLERPs have fixed ends."""
         if self._arcs is None:
             shape, d = self._keys.shape, self.device
             if self.method == "bezier":
                 perp = wp.empty(shape + (3,), dtype=wp.quatf, device=d)
                 angle = wp.empty(shape, dtype=wp.vec3f, device=d)
-                if self._keys.size:
-                    wp.launch(bezier_k.bezier_arcs, dim=shape, inputs=list(self.handles) + [perp, angle], device=d)
-                self._arcs = tuple(self.handles) + (perp, angle)
+                tables = tuple(self.handles) + (perp, angle)
+                kernel = bezier_k.bezier_arcs
+            else:
+                perp = wp.empty_like(self._keys)
+                angle = wp.empty(shape, dtype=wp.float32, device=d)
+                tables = (self._keys, perp, angle)
+                kernel = interp_k.slerp_arcs
+
+            def build(first: int, stop: int) -> None:
+                wp.launch(kernel, dim=(shape[0], stop - first), inputs=[t[:, first:stop] for t in tables], device=d)
+
+            self._over_joints(build)
+            self._arcs = tables
+            if self.method == "bezier":
                 longest = wp.zeros(1, dtype=wp.float32, device=d)
                 if self._keys.size:
                     wp.launch(bezier_k.max_arc_angle, dim=shape, inputs=[angle, longest], device=d)
                 self._longest_leg = float(longest.numpy()[0])
-            else:
-                perp = wp.empty_like(self._keys)
-                angle = wp.empty(shape, dtype=wp.float32, device=d)
-                if self._keys.size:
-                    wp.launch(interp_k.slerp_arcs, dim=shape, inputs=[self._keys, perp, angle], device=d)
-                self._arcs = (self._keys, perp, angle)
         return self._arcs
+
+    def _over_joints(self, build) -> None:
+        """build(first, stop) over slices of joints: on the CPU from the thread pool where the
+        keys are many (Warp's CPU launches are serial and release the GIL), else once."""
+        if not self._keys.size:
+            return
+        parts = max(1, min(self.threads, self._keys.size * 16 // _MIN_SAMPLES_PER_THREAD, self.joint_count))
+        if parts == 1:
+            build(0, self.joint_count)
+            return
+        bounds = np.linspace(0, self.joint_count, parts + 1).astype(int)
+        jobs = [_thread_pool(parts).submit(build, lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:])]
+        for job in jobs:
+            job.result()
 
     def _normalized_wp_keys(self, keys: wp.array) -> wp.array:
         if keys.dtype not in NP_OF_QUAT:
@@ -500,15 +520,7 @@ class Sampler:
                 wp.launch(bezier_k.bezier_handles_shoemake, dim=(self.key_count, stop - first),
                           inputs=[out, wp.float64(fraction), a, b], device=d)
 
-        if self._keys.size:
-            parts = max(1, min(self.threads, self._keys.size * 16 // _MIN_SAMPLES_PER_THREAD, self.joint_count))
-            bounds = np.linspace(0, self.joint_count, parts + 1).astype(int)
-            if parts == 1:
-                build(0, self.joint_count)
-            else:
-                jobs = [_thread_pool(parts).submit(build, lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:])]
-                for job in jobs:
-                    job.result()
+        self._over_joints(build)
         return aligned, handle_out, handle_in
 
     def bezier_control_points(self):
