@@ -7,7 +7,7 @@ import pytest
 
 import warpquat as wq
 from warpquat import reference as R
-from warpquat.sampling import keys_read
+from warpquat.oneshot import keys_read
 
 from .conftest import random_unit_quats
 

@@ -25,6 +25,7 @@ from .algebra import (
     slerp,
     to_axis_angle,
 )
+from .oneshot import sample
 from .plan import SamplingPlan, plan_sampling
 from .sampling import (
     BEZIER_EVALUATIONS,
@@ -33,7 +34,6 @@ from .sampling import (
     SLERP_FORMS,
     Sampler,
     bezier_handles,
-    sample,
 )
 from .values import VALUE_METHOD_FOR, VALUE_METHODS, sample_values
 

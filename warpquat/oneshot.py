@@ -1,0 +1,167 @@
+"""One-shot sampling: `sample()` prepares only the keys its samples read.
+
+A Sampler validates, normalises and builds tables over every key once, for calls to come; a
+one-shot call samples once, so its cost should grow with the samples it writes and the
+segments they touch (retiming 3,000 keys to 600 frames reads at most 1,200 keys).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from ._host import (
+    _snapped,
+    _times_on_device,
+    check_choice,
+    check_quat_shape,
+    check_times,
+    describe_bad_key,
+    float_array,
+)
+from .sampling import METHODS, BezierEvaluation, HandleRule, Method, Sampler, SlerpForm
+
+
+def sample(
+    keys,
+    key_times,
+    sample_times,
+    *,
+    method: Method = "slerp",
+    device=None,
+    handles: HandleRule = "time",
+    handle_fraction: float = 1.0 / 3.0,
+    slerp_form: SlerpForm = "auto",
+    threads: int | None = None,
+    bezier_evaluation: BezierEvaluation = "auto",
+    check_keys: bool = True,
+):
+    """Sample keyframed joint rotations at many times in one launch.
+
+    A one-shot call: with NumPy input it prepares only the keys its samples read
+    (:func:`keys_read`), so that its cost grows with the samples it writes and the segments
+    they touch, not with the keys (retiming 3,000 keys to 600 frames reads at most 1,200),
+    and a sample on a key time is a copy of that unit key. The samples are a Sampler's over
+    every key, bit for bit, but for the Bezier's hemisphere sign, which its alignment along
+    the keys read may choose otherwise (the same rotation).
+
+    Parameters
+    ----------
+    keys : array_like, shape (K, J, 4), or wp.array2d of wp.quatf / wp.quatd, shape (K, J)
+        Keys as (x, y, z, w) quaternions.
+    key_times : array_like or wp.array, shape (K,)
+        Strictly increasing; uneven spacing allowed.
+    sample_times : array_like or wp.array, shape (F,)
+        Any order; outside the key range the first or last key is held.
+    method, device, handles, handle_fraction, slerp_form, threads, bezier_evaluation, check_keys
+        As for :class:`Sampler`.
+
+    Returns
+    -------
+    out : ndarray, shape (F, J, 4), or wp.array, shape (F, J)
+        NumPy in gives NumPy out of the same dtype (float32 stays float32, else float64);
+        a wp.array in gives a wp.array on the same device, with no copy through the host.
+
+    Raises
+    ------
+    ValueError
+        Wrong shapes, no keys, key_times not strictly increasing, NaN or inf, a zero
+        quaternion; the message names the key and joint index.
+    """
+    options = dict(method=method, device=device, handles=handles, handle_fraction=handle_fraction,
+                   slerp_form=slerp_form, threads=threads, bezier_evaluation=bezier_evaluation)
+    if isinstance(keys, wp.array) or isinstance(key_times, wp.array) or isinstance(sample_times, wp.array):
+        return Sampler(keys, key_times, **options)(sample_times)
+    check_choice(method, "method", METHODS)
+    arr = float_array(keys, "keys")
+    check_quat_shape(arr, "keys", "(K, J, 4)")
+    if arr.ndim != 3 or arr.shape[0] == 0:
+        return Sampler(arr, key_times, **options)(sample_times)  # its messages for these shapes
+    kt = float_array(key_times, "key_times").astype(np.float64)
+    if kt.ndim != 1 or kt.shape[0] != arr.shape[0]:
+        return Sampler(arr, kt, **options)(sample_times)
+    check_times(kt, "key_times", strictly_increasing=True)
+    st = _times_on_device(sample_times, "sample_times", wp.get_device("cpu"), strictly_increasing=False)
+    if st.shape[0] == 0:
+        return Sampler(arr, kt, **options)(st.numpy())
+    if check_keys:
+        _check_keys(arr)  # every key, as a sampler does: bad input is an error wherever it lies
+    times = _snapped(wp.array(kt, dtype=wp.float64, device="cpu"), st).numpy()
+    used = keys_read(kt, times, method)
+    subset = arr[used] if used.size < kt.size else arr
+    subset = _checked_unit_keys(subset, used, check_keys)
+    # a sample on a key time (or outside the key range, where the first or last is held) is a
+    # copy of that unit key, as USD's own Get returns the stored sample
+    at = np.clip(np.searchsorted(kt, times, side="right") - 1, 0, kt.size - 1)
+    on_key = (times <= kt[0]) | (times >= kt[-1]) | (times == kt[at])
+    # lerp: the keys as given, not unit length; nlerp: its kernel's rsqrt, bit for bit
+    if method in ("lerp", "nlerp") or not on_key.any():
+        return Sampler(subset, kt[used], check_keys=False, **options)(times)
+    out = subset[np.searchsorted(used, at[on_key])] if on_key.all() else None
+    if out is None:
+        out = np.empty((times.size,) + arr.shape[1:], dtype=subset.dtype)
+        out[on_key] = subset[np.searchsorted(used, at[on_key])]
+        out[~on_key] = Sampler(subset, kt[used], check_keys=False, **options)(times[~on_key])
+    return out
+
+
+def keys_read(key_times: np.ndarray, sample_times: np.ndarray, method: str) -> np.ndarray:
+    """The indices of the keys that sampling `method` at (snapped) `sample_times` reads, in
+    order: each sample's segment's two keys, only the key itself where the sample lies on a
+    key time or outside the key range (sample() copies that key), and for "bezier" the
+    neighbours a segment's handles are made from (the keys before and after it). A sampler
+    built on these keys alone gives the same samples: no sample lies between two of them
+    that are not neighbours."""
+    last = key_times.size - 1
+    i = np.clip(np.searchsorted(key_times, sample_times, side="right") - 1, 0, last)
+    on_key = (sample_times <= key_times[0]) | (sample_times >= key_times[-1]) | (sample_times == key_times[i])
+    on_key |= ~np.isfinite(sample_times)
+    read = np.zeros(key_times.size, dtype=bool)
+    read[i] = True
+    between = i[~on_key]
+    read[np.minimum(between + 1, last)] = True
+    if method == "bezier":
+        read[np.maximum(between - 1, 0)] = True
+        read[np.minimum(between + 2, last)] = True
+    return np.flatnonzero(read)
+
+
+def _check_keys(keys: np.ndarray) -> None:
+    """NaN, inf and (near) zero keys (K, J, 4) are an error naming key and joint, by the
+    normalize_keys kernel's rule (the float64 norm over 1e-12): one float32 pass, and float64
+    only for the keys whose float32 norm overflows or lies near zero."""
+    if keys.dtype == np.float32:
+        x, y, z, w = (keys[..., c] for c in range(4))
+        with np.errstate(over="ignore"):  # an overflow is rechecked in float64 below
+            n2 = x * x + y * y + z * z + w * w  # faster than einsum's reduction here
+        suspect = ~(np.isfinite(n2) & (n2 > 1.0e-10))
+    else:
+        suspect = np.ones(keys.shape[:2], dtype=bool)
+    if not suspect.any():
+        return
+    candidates = np.argwhere(suspect)
+    wide = keys[suspect].astype(np.float64)
+    bad = ~np.isfinite(np.einsum("nc,nc->n", wide, wide)) | ~(np.einsum("nc,nc->n", wide, wide) > 1.0e-12)
+    if bad.any():
+        k, j = (int(x) for x in candidates[np.flatnonzero(bad)[0]])
+        value = keys[k, j]
+        raise ValueError(describe_bad_key("keys", (k, j), value, nonfinite=not np.isfinite(value).all())
+                         + " (index: key, joint)")
+
+
+def _checked_unit_keys(keys: np.ndarray, indices: np.ndarray, check: bool) -> np.ndarray:
+    """`keys` (the ones at `indices` of the caller's) checked for NaN, inf and zero and made
+    unit length as the sampler's normalize_keys kernel does (the float64 norm, one scale in
+    the keys' precision); errors name the caller's key index."""
+    if not check:
+        return np.ascontiguousarray(keys)
+    wide = keys.astype(np.float64)
+    n2 = np.einsum("kjc,kjc->kj", wide, wide)
+    bad = ~(np.isfinite(n2) & (n2 > 1.0e-12))
+    if bad.any():
+        k, j = (int(x) for x in np.argwhere(bad)[0])
+        value = keys[k, j]
+        raise ValueError(describe_bad_key("keys", (int(indices[k]), j), value,
+                                          nonfinite=not np.isfinite(value).all()) + " (index: key, joint)")
+    scale = (1.0 / np.sqrt(n2)).astype(keys.dtype)
+    return np.ascontiguousarray(keys * scale[..., None])
