@@ -215,6 +215,7 @@ def run_batch(jobs: list[tuple[Path, Path]], options: dict, *, workers: int | No
     if not todo:
         return results
     cluster = client = None
+    futures = []
     try:
         if scheduler:
             client = Client(scheduler, timeout="30s")
@@ -247,7 +248,7 @@ def run_batch(jobs: list[tuple[Path, Path]], options: dict, *, workers: int | No
             if on_result:
                 on_result(summary, client)
     except KeyboardInterrupt as exc:
-        for future, (src, _) in zip(futures if client is not None and "futures" in locals() else [], todo):
+        for future, (src, _) in zip(futures, todo):
             if future.status == "finished" and str(src) not in {r.input for r in results}:
                 try:  # done before the interrupt, not yet gathered
                     results.append(FileResult(**future.result(timeout=1)))

@@ -91,9 +91,10 @@ def resampled_bytes(anim_file: AnimationFile, fps: float) -> int:
     return frame_plan_bytes(frame_plan(anim_file, fps))
 
 
-def auto_clip_frames(anim_file: AnimationFile, fps: float) -> int:
-    """0 (one layer) below AUTO_CLIP_BYTES of output, else frames for clips of ~CLIP_BYTES."""
-    plan = frame_plan(anim_file, fps)
+def auto_clip_frames(anim_file: AnimationFile, fps: float, plan=None) -> int:
+    """0 (one layer) below AUTO_CLIP_BYTES of output, else frames for clips of ~CLIP_BYTES;
+    `plan` is frame_plan(anim_file, fps) where the caller has it."""
+    plan = frame_plan(anim_file, fps) if plan is None else plan
     if frame_plan_bytes(plan) <= AUTO_CLIP_BYTES:
         return 0
     row = max(_row_bytes(anim, names) for anim, _, names in plan)

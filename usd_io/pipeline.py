@@ -75,7 +75,7 @@ def plan_write(anim_file: AnimationFile, output_path, *, fps: float, clip_frames
     plan = frame_plan(anim_file, fps)
     sample_bytes = frame_plan_bytes(plan)
     if clip_frames == "auto":
-        clip_frames = auto_clip_frames(anim_file, fps)
+        clip_frames = auto_clip_frames(anim_file, fps, plan)
         if clip_frames and dst.suffix.lower() == ".usdz":
             clip_frames = 0  # a package holds one layer: the user asked for .usdz
     fmt = "usdz" if dst.suffix.lower() == ".usdz" else output_format(anim_file, dst)

@@ -49,20 +49,13 @@ def figure(series: list[JointSeries]):
 
 def save(series: list[JointSeries], path) -> Path:
     """PNG or SVG by extension, written atomically."""
-    import os
-
-    from .tempfiles import make_temp_file
+    from .tempfiles import atomic_file
 
     path = Path(path)
     fmt = path.suffix.lower().lstrip(".")
     if fmt not in ("png", "svg"):
         raise ValueError(f"{path}: plot output must end in .png or .svg")
     fig = figure(series)
-    tmp = make_temp_file(path.parent, suffix=path.suffix)
-    try:
+    with atomic_file(path) as tmp:
         fig.savefig(tmp, format=fmt, dpi=110)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return path

@@ -9,6 +9,7 @@ host's or another's (a farm writing to shared storage), are never touched.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import shutil
@@ -104,6 +105,20 @@ def make_temp_dir(folder) -> Path:
     folder = Path(folder) if str(folder) else Path(".")
     _sweep_once(folder)
     return Path(tempfile.mkdtemp(prefix=_owner_prefix(), dir=folder))
+
+
+@contextlib.contextmanager
+def atomic_file(path):
+    """A temporary file beside `path` to write, renamed onto `path` when the block ends
+    without an error, removed whatever happens."""
+    path = Path(path)
+    tmp = make_temp_file(path.parent, suffix=path.suffix)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
 def make_temp_file(folder, suffix: str = "") -> Path:

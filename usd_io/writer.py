@@ -191,17 +191,11 @@ def _write_usdz(layer: Sdf.Layer, anim_file: AnimationFile, tmp_dir: Path, tmp_o
 
 def write_text_atomic(path, text: str) -> Path:
     """Write a small text file (a report) atomically, beside itself."""
-    path = Path(path)
-    from .tempfiles import make_temp_file
+    from .tempfiles import atomic_file
 
-    tmp = make_temp_file(path.parent, suffix=".tmp")
-    try:
+    with atomic_file(path) as tmp:
         tmp.write_text(text)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
+    return Path(path)
 
 
 def output_format(anim_file: AnimationFile, dst: Path) -> str:

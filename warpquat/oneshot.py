@@ -89,7 +89,7 @@ def sample(
     times = _snapped(wp.array(kt, dtype=wp.float64, device="cpu"), st).numpy()
     used = keys_read(kt, times, method)
     subset = arr[used] if used.size < kt.size else arr
-    subset = _checked_unit_keys(subset, used, check_keys)
+    subset = _unit_keys(subset, check_keys)
     # a sample on a key time (or outside the key range, where the first or last is held) is a
     # copy of that unit key, as USD's own Get returns the stored sample
     at = np.clip(np.searchsorted(kt, times, side="right") - 1, 0, kt.size - 1)
@@ -141,7 +141,8 @@ def _check_keys(keys: np.ndarray) -> None:
         return
     candidates = np.argwhere(suspect)
     wide = keys[suspect].astype(np.float64)
-    bad = ~np.isfinite(np.einsum("nc,nc->n", wide, wide)) | ~(np.einsum("nc,nc->n", wide, wide) > 1.0e-12)
+    n2 = np.einsum("nc,nc->n", wide, wide)
+    bad = ~(np.isfinite(n2) & (n2 > 1.0e-12))
     if bad.any():
         k, j = (int(x) for x in candidates[np.flatnonzero(bad)[0]])
         value = keys[k, j]
@@ -149,19 +150,12 @@ def _check_keys(keys: np.ndarray) -> None:
                          + " (index: key, joint)")
 
 
-def _checked_unit_keys(keys: np.ndarray, indices: np.ndarray, check: bool) -> np.ndarray:
-    """`keys` (the ones at `indices` of the caller's) checked for NaN, inf and zero and made
-    unit length as the sampler's normalize_keys kernel does (the float64 norm, one scale in
-    the keys' precision); errors name the caller's key index."""
-    if not check:
+def _unit_keys(keys: np.ndarray, normalize: bool) -> np.ndarray:
+    """`keys` (checked by _check_keys) made unit length as the sampler's normalize_keys
+    kernel does: the float64 norm, one scale in the keys' precision."""
+    if not normalize:
         return np.ascontiguousarray(keys)
     wide = keys.astype(np.float64)
     n2 = np.einsum("kjc,kjc->kj", wide, wide)
-    bad = ~(np.isfinite(n2) & (n2 > 1.0e-12))
-    if bad.any():
-        k, j = (int(x) for x in np.argwhere(bad)[0])
-        value = keys[k, j]
-        raise ValueError(describe_bad_key("keys", (int(indices[k]), j), value,
-                                          nonfinite=not np.isfinite(value).all()) + " (index: key, joint)")
     scale = (1.0 / np.sqrt(n2)).astype(keys.dtype)
     return np.ascontiguousarray(keys * scale[..., None])
