@@ -86,6 +86,28 @@ animation of INPUT with rotation keys must be in OUTPUT with the same joints; an
 that cannot be compared is an error (exit 1), never a pass.
 """
 
+REDUCE_HELP = """\
+Keep the fewest time codes of every SkelAnimation of INPUT (or the one --prim names) such
+that what USD shows for OUTPUT, with its own interpolation (linear; shortest-path SLERP for
+rotations), stays within the bound at every time code of INPUT. Rotations, translations
+and scales each keep their own time codes, shared by all joints, as UsdSkel stores them;
+kept time codes are INPUT's, with INPUT's values.
+
+The error is ACL's, in world space: for each joint of each Skeleton bound to the animation
+(skel:animationSource), its world origin and the three points --shell along its world axes
+(FK through the Skeleton's topology, restTransforms for joints the animation does not
+drive, then the Skeleton prim's local-to-world); the error is the largest distance between
+INPUT's and OUTPUT's points over joints, points and time codes. Animations bound to no
+Skeleton keep each joint's rotation within --max-angle and its translation within
+--max-error instead.
+
+DIST is a number in the stage's units, or one with a unit: 0.1mm, 0.01cm, 0.0001m. The
+defaults, ACL's, are 0.01cm and 3cm, converted with the stage's metersPerUnit.
+
+Everything else in the layer is unchanged; the write is atomic and the input is never
+modified (OUTPUT = INPUT needs --in-place). Bad input gets the same messages as resample.
+"""
+
 METHOD_HELP = {
     "held": "the key at or before each time (stepped)",
     "lerp": "component-wise, shortest path, not unit length",
@@ -117,6 +139,22 @@ def _finite_number(unit: str, requirement: str, accept):
 
 _fps = _finite_number("frames per second", "a positive finite number", lambda v: v > 0)
 _degrees = _finite_number("degrees", "a finite number of degrees, 0 or more", lambda v: v >= 0)
+
+
+_UNITS_M = {"mm": 0.001, "cm": 0.01, "m": 1.0}
+
+
+def _distance(text: str):
+    """An argparse type: (value, metres per its unit or None for the stage's units)."""
+    match = re.fullmatch(r"\s*([-+0-9.eE]+)\s*(mm|cm|m)?\s*", text)
+    try:
+        value = float(match.group(1)) if match else math.nan
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a positive distance in the stage's units, or with a unit "
+                                         f"(0.1mm, 0.01cm, 0.0001m); got {text!r}")
+    return value, (_UNITS_M[match.group(2)] if match.group(2) else None)
 
 
 def _positive_int(text: str) -> int:
@@ -156,6 +194,25 @@ def _add_resample_options(parser):
                              "0 always writes one layer")
 
 
+def _add_reduce_options(parser):
+    parser.add_argument("--max-error", type=_distance, metavar="DIST",
+                        help="the largest world-space distance between INPUT's and OUTPUT's joint points "
+                             "(default 0.01cm)")
+    parser.add_argument("--shell", type=_distance, metavar="DIST",
+                        help="distance of the points from each joint along its axes (default 3cm)")
+    parser.add_argument("--max-angle", type=_degrees, metavar="DEG",
+                        help="animations bound to no skeleton: the largest joint-local rotation error in degrees "
+                             "(default 0.01)")
+
+
+def _stage_distance(arg, meters_per_unit: float):
+    """A --max-error/--shell value in the stage's units (None stays None: the default)."""
+    if arg is None:
+        return None
+    value, unit = arg
+    return value if unit is None else value * unit / meters_per_unit
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=PROG,
@@ -173,6 +230,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("output", metavar="OUTPUT", help="file to write (format by extension)")
     _add_resample_options(p)
     p.add_argument("--in-place", action="store_true", help="allow OUTPUT to be INPUT (still written atomically)")
+    p.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
+
+    p = sub.add_parser("reduce", help="keep the fewest time codes that show the same motion within a bound",
+                       description=REDUCE_HELP, formatter_class=_Formatter)
+    p.add_argument("input", metavar="INPUT", help=".usd, .usda, .usdc or .usdz file")
+    p.add_argument("output", metavar="OUTPUT", help="file to write (format by extension)")
+    _add_reduce_options(p)
+    _add_device(p)
+    p.add_argument("--prim", metavar="PATH", help="reduce only this SkelAnimation prim")
+    p.add_argument("--in-place", action="store_true", help="allow OUTPUT to be INPUT (still written atomically)")
+    p.add_argument("--json", action="store_true", help="print the result per animation as JSON")
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
 
     p = sub.add_parser("batch", help="resample many files on Dask (local cluster or a farm's scheduler)",
@@ -316,6 +384,40 @@ def cmd_resample(args) -> int:
             f"samples at {args.fps:g} fps ({args.method}, {device.alias}); "
             f"read {read_s - started:.2f} s, resample and write {done - read_s:.2f} s{clips}"
         )
+    return 0
+
+
+def cmd_reduce(args) -> int:
+    from pxr import UsdGeom
+
+    from warpquat import resolve_device
+
+    from . import check_output, read_animations
+    from .reduce import reduce_and_write, stage_bound
+
+    started = time.perf_counter()
+    check_output(args.input, args.output, in_place=args.in_place)
+    device = resolve_device(args.device)
+    anim_file = read_animations(args.input, prim=args.prim)
+    mpu = float(UsdGeom.GetStageMetersPerUnit(anim_file.stage))
+    bound = stage_bound(anim_file.stage, max_error=_stage_distance(args.max_error, mpu),
+                        shell=_stage_distance(args.shell, mpu), max_angle=args.max_angle)
+    input_bytes = Path(args.input).stat().st_size
+    results = reduce_and_write(anim_file, args.output, bound, device=device)
+    elapsed = time.perf_counter() - started
+    summaries = [r.summary() for r in results]
+    if args.json:
+        print(json.dumps({"input": str(args.input), "output": str(args.output), "bound": bound.__dict__,
+                          "seconds": elapsed, "input_bytes": input_bytes,
+                          "output_bytes": Path(args.output).stat().st_size, "animations": summaries}, indent=2))
+    elif not args.quiet:
+        print(f"{args.output}: bound {bound.describe()}")
+        for s in summaries:
+            keys = ", ".join(f"{n} {k['kept']}/{k['input']}" for n, k in s.get("keys", {}).items())
+            unit = " units" if s["error_space"] == "world" else " of the bound"
+            error = f"; max error {s['max_error']:.3g}{unit}" if "max_error" in s else ""
+            print(f"  {s['prim']} ({s['error_space']}): {'kept ' + keys if keys else 'nothing to reduce'}{error}")
+        print(f"  {input_bytes} -> {Path(args.output).stat().st_size} bytes in {elapsed:.2f} s ({device.alias})")
     return 0
 
 
@@ -489,7 +591,8 @@ def cmd_report(args) -> int:
     return 3 if failed else 0
 
 
-COMMANDS = {"resample": cmd_resample, "batch": cmd_batch, "plot": cmd_plot, "report": cmd_report, "info": cmd_info}
+COMMANDS = {"resample": cmd_resample, "reduce": cmd_reduce, "batch": cmd_batch, "plot": cmd_plot,
+            "report": cmd_report, "info": cmd_info}
 
 
 def main(argv: list[str] | None = None) -> int:

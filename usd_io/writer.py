@@ -232,15 +232,21 @@ def write_resampled(anim_file: AnimationFile, results: list[ResampledAnimation],
     `stamp` (usd_io.stamp.make_stamp) goes into the root layer's customLayerData.
     """
     dst = Path(output_path)
-    ext = dst.suffix.lower().lstrip(".")
     fmt = output_format(anim_file, dst)
     with atomic_output(dst) as tmp_dir:
         layer = edited_root_layer(anim_file, results, fps, fmt, stamp)
-        tmp_out = tmp_dir / ("out." + (ext or "usdc"))
-        if ext == "usdz":
-            _write_usdz(layer, anim_file, tmp_dir, tmp_out, dst)
-        else:
-            reanchor_asset_paths(layer, anim_file.path, dst.parent)
-            export_layer(layer, tmp_out, fmt, dst)
-        os.replace(tmp_out, dst)
+        commit_layer(layer, anim_file, dst, tmp_dir)
     return dst
+
+
+def commit_layer(layer: Sdf.Layer, anim_file: AnimationFile, dst: Path, tmp_dir: Path) -> None:
+    """Export the edited root layer as `dst` (a package like the input's for .usdz, else
+    with relative asset paths re-anchored) in `tmp_dir`, then rename it into place."""
+    ext = dst.suffix.lower().lstrip(".")
+    tmp_out = tmp_dir / ("out." + (ext or "usdc"))
+    if ext == "usdz":
+        _write_usdz(layer, anim_file, tmp_dir, tmp_out, dst)
+    else:
+        reanchor_asset_paths(layer, anim_file.path, dst.parent)
+        export_layer(layer, tmp_out, output_format(anim_file, dst), dst)
+    os.replace(tmp_out, dst)

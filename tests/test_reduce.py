@@ -1,0 +1,307 @@
+"""`warpquat reduce` and the FK kernels, checked through USD's own interpolation and
+UsdSkel's own FK, never through warpquat's evaluation alone."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from pxr import Sdf, Usd, UsdGeom, UsdSkel
+
+from usd_io import cli
+from warpquat.kinematics import forward_kinematics
+from warpquat.reduce import reduce_keys
+
+from .conftest import random_unit_quats, shared_file
+from .usd_helpers import usd_values, write_animation
+
+EXAMPLE = "examples/cmu_walk_120fps.usda"
+
+
+def run_cli(*args):
+    return cli.main([str(a) for a in args])
+
+
+def input_time_codes(stage):
+    return sorted({t for p in stage.Traverse() if p.IsA(UsdSkel.Animation)
+                   for n in ("rotations", "translations", "scales") if p.GetAttribute(n)
+                   for t in p.GetAttribute(n).GetTimeSamples()})
+
+
+def usdskel_points(path, times, shell):
+    """skeleton path -> (T, J, 4, 3): UsdSkel's world origin of every joint and the points
+    `shell` along its world axes, at `times`, through the stage's own bindings."""
+    stage = Usd.Stage.Open(str(path))
+    cache, xforms, out = UsdSkel.Cache(), UsdGeom.XformCache(), {}
+    for prim in stage.Traverse():
+        if not prim.IsA(UsdSkel.Skeleton):
+            continue
+        query = cache.GetSkelQuery(UsdSkel.Skeleton(prim))
+        if not query.GetAnimQuery():
+            continue
+        frames = []
+        for t in times:
+            xforms.SetTime(t)
+            m = np.array(query.ComputeJointWorldTransforms(xforms))
+            origin = m[:, 3, :3]
+            frames.append(np.stack([origin] + [origin + shell * m[:, k, :3] for k in range(3)], axis=1))
+        out[str(prim.GetPath())] = np.array(frames)
+    return out
+
+
+def usdskel_world_error(src, dst, shell):
+    """The largest distance between src's and dst's UsdSkel points at src's time codes."""
+    times = input_time_codes(Usd.Stage.Open(str(src)))
+    a, b = usdskel_points(src, times, shell), usdskel_points(dst, times, shell)
+    assert a.keys() == b.keys() and a
+    return max(float(np.linalg.norm(a[k] - b[k], axis=-1).max()) for k in a)
+
+
+def kept_times(path, prim, attribute):
+    stage = Usd.Stage.Open(str(path))
+    return list(stage.GetPrimAtPath(prim).GetAttribute(attribute).GetTimeSamples())
+
+
+def with_rest_pose(path, translations):
+    """Author the Skeleton's rest and bind transforms (translations (J, 3)), which UsdSkel
+    needs to pose it."""
+    stage = Usd.Stage.Open(str(path))
+    skel = UsdSkel.Skeleton(stage.GetPrimAtPath("/Root/Skel"))
+    from pxr import Gf, Vt
+
+    rest = Vt.Matrix4dArray([Gf.Matrix4d(1.0).SetTranslateOnly(Gf.Vec3d(*map(float, t))) for t in translations])
+    skel.GetRestTransformsAttr().Set(rest)
+    skel.GetBindTransformsAttr().Set(rest)
+    stage.GetRootLayer().Save()
+    return path
+
+
+# ---------------------------------------------------------------- FK against UsdSkel
+
+
+def usdskel_inputs(path):
+    """(skeleton query, times, local rotations/translations/scales, parents, joint map,
+    rest transforms, root transforms per time, UsdSkel's world transforms)."""
+    stage = Usd.Stage.Open(str(path))
+    cache, xforms = UsdSkel.Cache(), UsdGeom.XformCache()
+    prim = next(p for p in stage.Traverse() if p.IsA(UsdSkel.Skeleton)
+                and cache.GetSkelQuery(UsdSkel.Skeleton(p)).GetAnimQuery())
+    query = cache.GetSkelQuery(UsdSkel.Skeleton(prim))
+    anim = query.GetAnimQuery()
+    times = anim.GetJointTransformTimeSamples()
+    skel_joints = [str(j) for j in query.GetJointOrder()]
+    anim_joints = [str(j) for j in anim.GetJointOrder()]
+    joint_map = np.array([anim_joints.index(j) if j in anim_joints else -1 for j in skel_joints])
+    rot, tr, sc, world, root = [], [], [], [], []
+    for t in times:
+        translations, rotations, scales = anim.ComputeJointLocalTransformComponents(t)
+        rot.append([[q.imaginary[0], q.imaginary[1], q.imaginary[2], q.real] for q in rotations])
+        tr.append(np.array(translations))
+        sc.append(np.array(scales))
+        xforms.SetTime(t)
+        world.append(np.array(query.ComputeJointWorldTransforms(xforms)))
+        root.append(np.array(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(t)))
+    rest = np.array(UsdSkel.Skeleton(prim).GetRestTransformsAttr().Get())
+    parents = np.array(query.GetTopology().GetParentIndices())
+    return (np.array(rot, np.float32), np.array(tr, np.float32), np.array(sc, np.float32), parents, joint_map, rest,
+            np.array(root), np.array(world))
+
+
+def float64_fk(rot, tr, sc, parents, joint_map, rest, root):
+    """The same composition in float64 NumPy, from the float32 inputs: S R T, local times parent."""
+    q = rot.astype(np.float64)
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    x, y, z, w = np.moveaxis(q, -1, 0)
+    r = np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y + z * w), 2 * (x * z - y * w)], -1),
+                  np.stack([2 * (x * y - z * w), 1 - 2 * (x * x + z * z), 2 * (y * z + x * w)], -1),
+                  np.stack([2 * (x * z + y * w), 2 * (y * z - x * w), 1 - 2 * (x * x + y * y)], -1)], -2)
+    local = np.zeros(rot.shape[:2] + (4, 4))
+    local[..., :3, :3] = sc.astype(np.float64)[..., :, None] * r
+    local[..., 3, :3] = tr
+    local[..., 3, 3] = 1
+    out = np.zeros((rot.shape[0], parents.size, 4, 4))
+    for j, p in enumerate(parents):
+        m = local[:, joint_map[j]] if joint_map[j] >= 0 else np.broadcast_to(rest[j], (rot.shape[0], 4, 4))
+        out[:, j] = m @ (out[:, p] if p >= 0 else root)
+    return out
+
+
+@pytest.mark.parametrize("name", ["usd/CesiumMan.usdz", "usd/skeleton_66_joints.usda",
+                                  "usd/skel_skinning_uneven.usda", "usd/RiggedFigure.usdz", "example"])
+def test_forward_kinematics_matches_usdskel(name):
+    path = EXAMPLE if name == "example" else shared_file(*name.split("/"))
+    rot, tr, sc, parents, joint_map, rest, root, world = usdskel_inputs(path)
+    ours = forward_kinematics(rot, tr, sc, parents, joint_map=joint_map, rest_transforms=rest, root_transforms=root,
+                              device="cpu")
+    assert ours.shape == world.shape
+    scale = np.abs(world).max()
+    # UsdSkel builds each rotation matrix in float32 (GfMatrix3f): it sits up to 2e-6 of the
+    # scale from the float64 composition of the same inputs, which ours matches to 1e-6
+    assert np.abs(ours - world).max() <= 2e-6 * scale
+    exact = float64_fk(rot, tr, sc, parents, joint_map, rest, root)
+    assert np.abs(ours - exact).max() <= 1e-6 * scale
+
+
+def test_forward_kinematics_validates_parents():
+    q = np.tile([0, 0, 0, 1.0], (2, 3, 1))
+    with pytest.raises(ValueError, match=r"parents\[1\] must be -1 or a joint before it"):
+        forward_kinematics(q, None, None, [-1, 2, 0], device="cpu")
+    with pytest.raises(ValueError, match="rest_transforms are required"):
+        forward_kinematics(q, None, None, [-1, 0, 1, 1], joint_map=[0, 1, 2, -1], device="cpu")
+    with pytest.raises(ValueError, match=r"rotations must have shape \(F, 3, 4\)"):
+        forward_kinematics(q[..., :3], None, None, [-1, 0, 1], device="cpu")
+
+
+# ---------------------------------------------------------------- known answers
+
+
+def test_constant_speed_rotation_reduces_to_its_end_keys(tmp_path):
+    """A joint turning at constant speed about one axis: SLERP between the end keys is the
+    motion itself, and a constant translation needs one key."""
+    keys = 41
+    angles = np.linspace(0.0, math.radians(150.0), keys)
+    rot = np.zeros((keys, 2, 4), np.float32)
+    rot[:, 0] = np.stack([np.zeros(keys), np.zeros(keys), np.sin(angles / 2), np.cos(angles / 2)], -1)
+    rot[:, 1] = [0, 0, 0, 1]
+    tr = np.tile(np.array([[0, 0, 0], [10, 0, 0]], np.float32), (keys, 1, 1))
+    src = with_rest_pose(write_animation(tmp_path / "turn.usda", rot, np.arange(keys), translations=tr,
+                                         translation_times=np.arange(keys)), tr[0])
+    dst = tmp_path / "out.usda"
+    assert run_cli("reduce", src, dst, "-q") == 0
+    assert kept_times(dst, "/Root/Skel/Anim", "rotations") == [0.0, keys - 1.0]
+    assert len(kept_times(dst, "/Root/Skel/Anim", "translations")) == 1
+    assert usdskel_world_error(src, dst, 3.0) <= 0.01
+
+
+def test_a_minimal_file_keeps_its_keys(tmp_path):
+    """A zigzag whose every key is a corner far over the bound keeps every key."""
+    keys = 9
+    sign = np.where(np.arange(keys) % 2 == 0, 1.0, -1.0)
+    half = math.radians(20.0) * sign / 2
+    rot = np.stack([np.sin(half), np.zeros(keys), np.zeros(keys), np.cos(half)], -1)[:, None].astype(np.float32)
+    src = with_rest_pose(write_animation(tmp_path / "zigzag.usda", rot, np.arange(keys) * 2.0), [[0, 0, 0]])
+    dst = tmp_path / "out.usda"
+    assert run_cli("reduce", src, dst, "-q", "--max-error", "0.1") == 0
+    assert kept_times(dst, "/Root/Skel/Anim", "rotations") == list(np.arange(keys) * 2.0)
+
+
+# ---------------------------------------------------------------- the bound, through UsdSkel
+
+
+@pytest.mark.parametrize("name,max_error,shell", [
+    ("example", "0.5cm", 3.0),  # a 31-joint CMU walk in centimetres
+    ("example", None, 3.0),  # ACL's default, 0.01 cm
+    ("usd/CesiumMan.usdz", "0.5cm", 0.03),  # metres, in a package
+    ("usd/skeleton_66_joints.usda", "2cm", 3.0),  # bound through its SkelRoot, a moving root
+])
+def test_the_bound_holds_through_usdskel(tmp_path, name, max_error, shell):
+    src = EXAMPLE if name == "example" else shared_file(*name.split("/"))
+    dst = tmp_path / ("out.usdz" if str(src).endswith(".usdz") else "out.usdc")
+    args = ["reduce", src, dst, "-q"] + (["--max-error", max_error] if max_error else [])
+    assert run_cli(*args) == 0
+    mpu = UsdGeom.GetStageMetersPerUnit(Usd.Stage.Open(str(src)))
+    bound = (float(max_error[:-2]) if max_error else 0.01) * 0.01 / mpu
+    assert usdskel_world_error(src, dst, shell) <= bound
+    stage_in, stage_out = Usd.Stage.Open(str(src)), Usd.Stage.Open(str(dst))
+    for prim in stage_in.Traverse():
+        if prim.IsA(UsdSkel.Animation):
+            for attr_name in ("rotations", "translations", "scales"):
+                before = prim.GetAttribute(attr_name).GetTimeSamples()
+                after = stage_out.GetPrimAtPath(prim.GetPath()).GetAttribute(attr_name).GetTimeSamples()
+                assert set(after) <= set(before)  # kept time codes are input time codes
+                assert bool(after) == bool(before)
+
+
+def test_reduce_reduces_the_bundled_example(tmp_path):
+    dst = tmp_path / "out.usda"
+    assert run_cli("reduce", EXAMPLE, dst, "-q", "--max-error", "0.5cm") == 0
+    before = len(kept_times(EXAMPLE, "/Walk/Skeleton/Motion", "rotations"))
+    after = len(kept_times(dst, "/Walk/Skeleton/Motion", "rotations"))
+    assert after < before / 3
+
+
+def test_no_skeleton_keeps_the_joint_local_angle(tmp_path, rng):
+    """An animation bound to no Skeleton: every joint within --max-angle of the input,
+    through USD's own SLERP between the kept samples."""
+    keys = 60
+    t = np.linspace(0, 1, keys)[:, None]
+    axis = random_unit_quats(rng, (4,))[:, :3]
+    angle = 0.3 * np.sin(2 * np.pi * t + np.arange(4))
+    half = angle[..., None] / 2
+    rot = np.concatenate([axis * np.sin(half), np.cos(half)], axis=-1).astype(np.float32)
+    src = tmp_path / "free.usda"
+    stage = Usd.Stage.CreateNew(str(src))
+    anim = UsdSkel.Animation.Define(stage, "/Anim")
+    anim.GetJointsAttr().Set([f"j{i}" for i in range(4)])
+    from pxr import Vt
+
+    for k in range(keys):
+        anim.GetRotationsAttr().Set(Vt.QuatfArray.FromNumpy(rot[k]), float(k))
+    stage.GetRootLayer().Save()
+    dst = tmp_path / "out.usda"
+    assert run_cli("reduce", src, dst, "-q", "--max-angle", "0.5") == 0
+    times = np.arange(keys, dtype=float)
+    a = usd_values(src, "/Anim", "rotations", times)
+    b = usd_values(dst, "/Anim", "rotations", times)
+    # Gf.Quatf arrays read back as (w, x, y, z)? No: as (x, y, z, w) memory; the angle either way
+    dots = np.abs(np.einsum("tjc,tjc->tj", a, b)) / np.linalg.norm(a, axis=-1) / np.linalg.norm(b, axis=-1)
+    assert np.degrees(2 * np.arccos(np.minimum(dots, 1))).max() <= 0.5 + 1e-3
+    assert len(kept_times(dst, "/Anim", "rotations")) < keys / 2
+
+
+# ---------------------------------------------------------------- the rest of the file, bad input
+
+
+def test_everything_else_is_unchanged(tmp_path):
+    dst = tmp_path / "out.usda"
+    assert run_cli("reduce", EXAMPLE, dst, "-q", "--max-error", "1cm") == 0
+    a, b = Sdf.Layer.FindOrOpen(EXAMPLE), Sdf.Layer.FindOrOpen(str(dst))
+    anim = Sdf.Path("/Walk/Skeleton/Motion")
+    reduced = {anim.AppendProperty(n) for n in ("rotations", "translations")}
+    paths = []
+    a.Traverse(Sdf.Path.absoluteRootPath, paths.append)
+    for path in paths:
+        if path in reduced or path == Sdf.Path.absoluteRootPath:
+            continue
+        if path.IsTargetPath():  # a relationship's target: its relationship's info holds it
+            continue
+        spec_a, spec_b = a.GetObjectAtPath(path), b.GetObjectAtPath(path)
+        assert spec_b is not None, path
+        for key in spec_a.ListInfoKeys():
+            assert spec_a.GetInfo(key) == spec_b.GetInfo(key), (path, key)
+    for key in ("timeCodesPerSecond", "framesPerSecond", "startTimeCode", "endTimeCode", "metersPerUnit"):
+        assert a.pseudoRoot.GetInfo(key) == b.pseudoRoot.GetInfo(key)
+    assert "warpquat" in b.customLayerData
+    # the kept samples are the input's, bit for bit
+    for path in reduced:
+        for t in b.ListTimeSamplesForPath(path):
+            assert np.array_equal(np.asarray(a.QueryTimeSample(path, t)), np.asarray(b.QueryTimeSample(path, t)))
+
+
+def test_bad_input_is_named_as_for_resample(tmp_path, capsys, rng):
+    keys = random_unit_quats(rng, (4, 2), np.float32)
+    keys[2, 1] = np.nan
+    src = write_animation(tmp_path / "bad.usda", keys, [0.0, 1.0, 2.0, 3.0])
+    dst = tmp_path / "out.usda"
+    assert run_cli("reduce", src, dst) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("warpquat: error: ") and "bad.usda" in err and "/Root/Skel/Anim" in err
+    assert "time code 2" in err and "j0/j1" in err and "Traceback" not in err
+    assert not dst.exists() and list(tmp_path.iterdir()) == [src]
+    assert run_cli("reduce", tmp_path / "missing.usda", dst) == 1
+    assert "no such file" in capsys.readouterr().err
+    assert run_cli("reduce", EXAMPLE, dst, "--max-error", "0") == 2
+    assert "--max-error" in capsys.readouterr().err
+    assert run_cli("reduce", EXAMPLE, EXAMPLE) == 1
+    assert "--in-place" in capsys.readouterr().err
+
+
+def test_reduce_keys_validates_its_parameters():
+    q = np.tile([0, 0, 0, 1.0], (3, 2, 1))
+    with pytest.raises(ValueError, match="max_error must be a positive finite number"):
+        reduce_keys({"rotations": ([0, 1, 2], q)}, max_error=0.0, shell=1.0, device="cpu")
+    with pytest.raises(ValueError, match="tracks must hold rotations"):
+        reduce_keys({"translations": ([0, 1, 2], q[..., :3])}, max_error=1.0, shell=1.0, device="cpu")
+    with pytest.raises(ValueError, match=r"tracks may hold rotations, translations, scales; got weights"):
+        reduce_keys({"rotations": ([0, 1, 2], q), "weights": ([0], q)}, max_error=1.0, shell=1.0, device="cpu")

@@ -1,0 +1,210 @@
+"""Forward kinematics of UsdSkel-style skeletons, many frames in one launch.
+
+Matrices at this boundary are USD's: row vectors, p' = p M, the translation in row 3, so
+that a joint's skeleton-space transform is its local one times its parent's
+(UsdSkelConcatJointTransforms) and its world transform that times the skeleton prim's
+local-to-world. Local transforms come from (translation, rotation, scale) as UsdSkel makes
+them: scale, then rotate, then translate.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from ._host import _over_frame_ranges, float_array, resolve_device
+from ._kernels import fk as fk_k
+
+
+@dataclass(frozen=True)
+class Rig:
+    """A skeleton's topology and what drives each joint, on a device (see :func:`make_rig`).
+
+    joint_count is the skeleton's J; animated_count the animation's A, whose joint a drives
+    the skeleton joints j with joint_map[j] == a.
+    """
+
+    joint_count: int
+    animated_count: int
+    source: wp.array  # (J,) int32: the animated joint that drives each joint, -1: its rest transform
+    parent: wp.array  # (J,) int32
+    rest_c: wp.array  # (J,) mat33d, column-vector form
+    rest_t: wp.array  # (J,) vec3d
+    root_c: wp.array  # (1,) or (F,) mat33d
+    root_t: wp.array  # (1,) or (F,) vec3d
+    device: wp.Device
+
+
+def _as_matrices(value, name: str, leading: tuple) -> np.ndarray:
+    arr = float_array(value, name).astype(np.float64)
+    if arr.shape[-2:] != (4, 4) or arr.shape[:-2] not in leading:
+        want = " or ".join(str(s + (4, 4)) for s in leading)
+        raise ValueError(f"{name} must have shape {want}; got shape {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{name} must be finite")
+    return arr
+
+
+def _column_form(m: np.ndarray, device) -> tuple[wp.array, wp.array]:
+    """USD row-vector 4x4 matrices (..., 4, 4) -> (C, t) arrays of mat33d and vec3d."""
+    m = m.reshape(-1, 4, 4)
+    c = np.ascontiguousarray(np.swapaxes(m[:, :3, :3], 1, 2))
+    t = np.ascontiguousarray(m[:, 3, :3])
+    return wp.array(c, dtype=wp.mat33d, device=device), wp.array(t, dtype=wp.vec3d, device=device)
+
+
+def make_rig(parents, *, animated_count: int | None = None, joint_map=None, rest_transforms=None,
+             root_transforms=None, frame_count: int | None = None, device=None) -> Rig:
+    """Validate a skeleton and put it on the device.
+
+    Parameters
+    ----------
+    parents : array_like of int, shape (J,)
+        Each joint's parent index, -1 for a root; a parent comes before its children
+        (parents[j] < j), as UsdSkel's topology requires.
+    animated_count : int, optional
+        A, the animation's joint count; default J.
+    joint_map : array_like of int, shape (J,), optional
+        The animated joint that drives each skeleton joint, -1 for one the animation does
+        not drive; default the identity (A == J).
+    rest_transforms : array_like, shape (J, 4, 4), optional
+        Local rest transforms (USD row vectors), for joints the animation does not drive.
+    root_transforms : array_like, shape (4, 4) or (F, 4, 4), optional
+        The skeleton prim's local-to-world, once or per frame; default the identity
+        (skeleton space).
+    frame_count : int, optional
+        F, required to check per-frame root_transforms.
+    """
+    par = np.asarray(parents)
+    if not np.issubdtype(par.dtype, np.integer) or par.ndim != 1:
+        raise ValueError(f"parents must be a 1-D array of ints; got dtype {par.dtype}, shape {par.shape}")
+    joints = par.size
+    bad = np.flatnonzero((par >= np.arange(joints)) | (par < -1))
+    if bad.size:
+        j = int(bad[0])
+        raise ValueError(f"parents[{j}] must be -1 or a joint before it (0..{j - 1}); got {int(par[j])}")
+    if joint_map is None:
+        src = np.arange(joints)
+        animated = joints if animated_count is None else animated_count
+        if animated != joints:
+            raise ValueError(f"joint_map is required when the animation's {animated} joints are not the skeleton's "
+                             f"{joints}")
+    else:
+        src = np.asarray(joint_map)
+        if not np.issubdtype(src.dtype, np.integer) or src.shape != (joints,):
+            raise ValueError(f"joint_map must have one int per joint, shape ({joints},); got dtype {src.dtype}, "
+                             f"shape {src.shape}")
+        animated = int(src.max(initial=-1)) + 1 if animated_count is None else animated_count
+        out = np.flatnonzero((src < -1) | (src >= animated))
+        if out.size:
+            j = int(out[0])
+            raise ValueError(f"joint_map[{j}] must be -1 or an animated joint 0..{animated - 1}; got {int(src[j])}")
+    rest = np.tile(np.eye(4), (joints, 1, 1))
+    if rest_transforms is not None:
+        rest = _as_matrices(rest_transforms, "rest_transforms", ((joints,),))
+    elif (src < 0).any():
+        raise ValueError(f"rest_transforms are required: joint {int(np.flatnonzero(src < 0)[0])} is not animated")
+    root = np.eye(4)[None]
+    if root_transforms is not None:
+        leading = ((),) if frame_count is None else ((), (frame_count,))
+        root = _as_matrices(root_transforms, "root_transforms", leading).reshape(-1, 4, 4)
+    dev = resolve_device(device)
+    rest_c, rest_t = _column_form(rest, dev)
+    root_c, root_t = _column_form(root, dev)
+    return Rig(joint_count=joints, animated_count=animated,
+               source=wp.array(src.astype(np.int32), dtype=wp.int32, device=dev),
+               parent=wp.array(par.astype(np.int32), dtype=wp.int32, device=dev),
+               rest_c=rest_c, rest_t=rest_t, root_c=root_c, root_t=root_t, device=dev)
+
+
+def local_arrays(rotations, translations, scales, animated: int, device) -> tuple[wp.array, wp.array, wp.array]:
+    """(F, A) quatf, vec3f, vec3f device arrays of the animation's local transforms;
+    translations and scales may be None (zero and one)."""
+    rot = float_array(rotations, "rotations").astype(np.float32)
+    if rot.ndim != 3 or rot.shape[1:] != (animated, 4):
+        raise ValueError(f"rotations must have shape (F, {animated}, 4) with (x, y, z, w) last; got shape {rot.shape}")
+    frames = rot.shape[0]
+    arrays = [rot]
+    for name, value, fill in (("translations", translations, 0.0), ("scales", scales, 1.0)):
+        if value is None:
+            arrays.append(np.full((frames, animated, 3), fill, dtype=np.float32))
+            continue
+        arr = float_array(value, name).astype(np.float32)
+        if arr.shape != (frames, animated, 3):
+            raise ValueError(f"{name} must have shape ({frames}, {animated}, 3), as rotations; got shape {arr.shape}")
+        arrays.append(arr)
+    for name, arr in zip(("rotations", "translations", "scales"), arrays):
+        if not np.isfinite(arr).all():
+            raise ValueError(f"{name} must be finite")
+    norms = np.linalg.norm(arrays[0].astype(np.float64), axis=-1)
+    if (norms <= 1e-6).any():
+        f, a = (int(i) for i in np.argwhere(norms <= 1e-6)[0])
+        raise ValueError(f"rotations[{f}, {a}] must be a non-zero quaternion")
+    unit = (arrays[0] / norms[..., None]).astype(np.float32)
+    return (wp.array(np.ascontiguousarray(unit), dtype=wp.quatf, device=device),
+            wp.array(np.ascontiguousarray(arrays[1]), dtype=wp.vec3f, device=device),
+            wp.array(np.ascontiguousarray(arrays[2]), dtype=wp.vec3f, device=device))
+
+
+def _threads(device) -> int:
+    return 1 if device.is_cuda else (os.cpu_count() or 1)
+
+
+def world_transforms(rig: Rig, rotations: wp.array, translations: wp.array, scales: wp.array):
+    """(C, t) device arrays (F, J) of every joint's world transform (column-vector form)."""
+    frames, dev = rotations.shape[0], rig.device
+    world_c = wp.empty((frames, rig.joint_count), dtype=wp.mat33d, device=dev)
+    world_t = wp.empty((frames, rig.joint_count), dtype=wp.vec3d, device=dev)
+    per_frame = rig.root_c.shape[0] > 1
+
+    def launch(rot, tr, sc, wc, wt, *root):
+        root_c, root_t = root if per_frame else (rig.root_c, rig.root_t)
+        wp.launch(fk_k.world_transforms, dim=rot.shape[0], device=dev,
+                  inputs=[rot, tr, sc, rig.source, rig.parent, rig.rest_c, rig.rest_t, root_c, root_t, wc, wt])
+
+    arrays = [rotations, translations, scales, world_c, world_t] + ([rig.root_c, rig.root_t] if per_frame else [])
+    if frames:
+        _over_frame_ranges(launch, frames, rig.joint_count * 4, _threads(dev), *arrays)
+    return world_c, world_t
+
+
+def forward_kinematics(rotations, translations, scales, parents, *, joint_map=None, rest_transforms=None,
+                       root_transforms=None, device=None) -> np.ndarray:
+    """Every joint's world transform at every frame, in one launch (one thread a frame).
+
+    Parameters
+    ----------
+    rotations : array_like, shape (F, A, 4)
+        The animation's local rotations, (x, y, z, w); normalised here.
+    translations, scales : array_like, shape (F, A, 3), or None
+        Local translations (None: zero) and scales (None: one).
+    parents : array_like of int, shape (J,)
+        The skeleton's parent indices, -1 for a root, each before its children.
+    joint_map, rest_transforms, root_transforms, device
+        As for :func:`make_rig`: which animated joint drives each skeleton joint (default the
+        identity), the local rest transforms of the others, the skeleton prim's
+        local-to-world (default the identity: skeleton space).
+
+    Returns
+    -------
+    ndarray, shape (F, J, 4, 4), float64
+        USD row-vector matrices, as UsdSkel's SkeletonQuery.ComputeJointWorldTransforms
+        (and ComputeJointSkelTransforms with no root_transforms) gives them.
+    """
+    rot = np.asarray(rotations)
+    frames = rot.shape[0] if rot.ndim == 3 else None
+    animated = rot.shape[1] if rot.ndim == 3 else 0
+    rig = make_rig(parents, animated_count=animated if joint_map is not None else None, joint_map=joint_map,
+                   rest_transforms=rest_transforms, root_transforms=root_transforms, frame_count=frames,
+                   device=device)
+    arrays = local_arrays(rotations, translations, scales, rig.animated_count, rig.device)
+    world_c, world_t = world_transforms(rig, *arrays)
+    c, t = world_c.numpy(), world_t.numpy()
+    out = np.zeros(c.shape[:2] + (4, 4))
+    out[..., :3, :3] = np.swapaxes(c, -1, -2)
+    out[..., 3, :3] = t
+    out[..., 3, 3] = 1.0
+    return out
