@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
-from ._host import _over_frame_ranges, resolve_device
+from ._host import _thread_pool, _to_device, resolve_device
 from ._kernels import fk as fk_k
 from .kinematics import Rig, _threads
 from .oneshot import sample
@@ -98,66 +98,85 @@ class _Evaluator:
         frames = frame_times.size
         full = self._locals(np.arange(frames), {})
         if self.rigs:
-            from .kinematics import world_transforms
-
-            self.truth = []
-            for rig in self.rigs:
-                wc, wt = world_transforms(rig, *full)
-                points = wp.empty((frames, rig.joint_count, 4), dtype=wp.vec3f, device=device)
-                wp.launch(fk_k.shell_points, dim=(frames, rig.joint_count), inputs=[wc, wt, wp.float64(shell), points],
-                          device=device)
-                self.truth.append(points)
-            self.scratch = [(wp.empty((frames, r.joint_count), dtype=wp.mat33d, device=device),
-                             wp.empty((frames, r.joint_count), dtype=wp.vec3d, device=device)) for r in self.rigs]
+            rows = frames if device.is_cuda else _threads(device)
+            self.scratch = [(wp.empty((rows, r.joint_count), dtype=wp.mat33d, device=device),
+                             wp.empty((rows, r.joint_count), dtype=wp.vec3d, device=device)) for r in self.rigs]
+            self.truth = [wp.empty((frames, r.joint_count, 4), dtype=wp.vec3f, device=device) for r in self.rigs]
+            self._shell_vertices(np.arange(frames), full, measure=False)
         else:
             self.truth = list(full)
 
-    def _locals(self, frames: np.ndarray, kept: Mapping[str, np.ndarray]):
-        """(rotations, translations, scales) device arrays at `frames`: each track's kept keys
-        interpolated, the input where `kept` has no entry."""
+    def _shell_vertices(self, frames: np.ndarray, local, *, measure: bool) -> list:
+        """fk_k.shell_vertices at `frames` for each rig: the reference's vertices into
+        self.truth (measure False), or the error against them, (n, J) per rig."""
+        dev, n = self.device, frames.size
+        rot, tr, sc = local
+        index = wp.array(frames.astype(np.int32), dtype=wp.int32, device=dev)
+        parts = []
+        for rig, truth, (wc, wt) in zip(self.rigs, self.truth, self.scratch):
+            err = wp.empty((n, rig.joint_count) if measure else (1, 1), dtype=wp.float32, device=dev)
+            # CPU: a launch per core over a range of frames, each with its one scratch row
+            pieces = 1 if dev.is_cuda else max(1, min(_threads(dev), n * rig.joint_count // 65_536))
+            bounds = np.linspace(0, n, pieces + 1).astype(int)
+
+            def launch(i, rig=rig, truth=truth, wc=wc, wt=wt, err=err, bounds=bounds):
+                lo, hi = int(bounds[i]), int(bounds[i + 1])
+                rows = slice(0, hi - lo) if dev.is_cuda else slice(i, i + 1)
+                wp.launch(fk_k.shell_vertices, dim=hi - lo, device=dev,
+                          inputs=[rot[lo:hi], tr[lo:hi], sc[lo:hi], index[lo:hi], rig.source, rig.parent, rig.rest_c,
+                                  rig.rest_t, rig.root_c, rig.root_t, wp.float64(self.shell), int(measure), truth,
+                                  wc[rows], wt[rows], err[lo:hi] if measure else err])
+
+            if pieces == 1:
+                launch(0)
+            else:
+                for job in [_thread_pool(pieces).submit(launch, i) for i in range(pieces)]:
+                    job.result()
+            if measure:
+                parts.append(err.numpy())
+        return parts
+
+    def _locals(self, frames: np.ndarray, kept: Mapping[str, tuple]):
+        """(rotations, translations, scales) device arrays at `frames`: `kept`'s (times,
+        values) interpolated, the input where `kept` has no entry."""
         out = []
         for name, channels, fill in (("rotations", 4, None), ("translations", 3, 0.0), ("scales", 3, 1.0)):
             track = self.tracks.get(name)
-            if track is None:
-                if fill is None:  # rotations are required
-                    raise ValueError("rotations are required")
-                arr = np.full((frames.size, self.animated, channels), fill, dtype=np.float32)
+            if track is None:  # never rotations: reduce_keys requires them
+                arr = np.broadcast_to(np.float32(fill), (frames.size, self.animated, channels))
             elif name in kept:
-                k = kept[name]
-                arr = _interpolate(name, track.times[k], track.values[k], self.frame_times[frames], self.device)
+                times, values = kept[name]
+                arr = _interpolate(name, times, values, self.frame_times[frames], self.device)
             else:
                 arr = track.at_frames[frames]
             dtype = wp.quatf if channels == 4 else wp.vec3f
-            out.append(wp.array(np.ascontiguousarray(arr, dtype=np.float32), dtype=dtype, device=self.device))
+            out.append(_to_device(np.ascontiguousarray(arr, dtype=np.float32), dtype, self.device))
         return out
 
     def errors(self, frames: np.ndarray, kept: Mapping[str, np.ndarray]) -> np.ndarray:
-        """(n, joints) errors as fractions of the bound at evaluation times `frames`."""
+        """(n, joints) errors as fractions of the bound at evaluation times `frames`, for
+        each track's keys at indices kept[name] (the input's where kept has no entry)."""
+        # an attribute with every key kept is the input's own curve
+        return self.curve_errors(frames, {n: (self.tracks[n].times[k], self.tracks[n].values[k])
+                                          for n, k in kept.items() if k.size < self.tracks[n].times.size})
+
+    def curve_errors(self, frames: np.ndarray, curves: Mapping[str, tuple]) -> np.ndarray:
+        """The same for curves given as name -> (times, values)."""
         self.evaluations += 1
         self.frames_evaluated += frames.size
         n = frames.size
         if n == 0:
             return np.zeros((0, sum(r.joint_count for r in self.rigs) or self.animated), dtype=np.float32)
-        rot, tr, sc = self._locals(frames, kept)
-        index = wp.array(frames.astype(np.int32), dtype=wp.int32, device=self.device)
+        rot, tr, sc = self._locals(frames, curves)
         dev = self.device
         if not self.rigs:
+            index = wp.array(frames.astype(np.int32), dtype=wp.int32, device=dev)
             err = wp.empty((n, self.animated), dtype=wp.float32, device=dev)
             wp.launch(fk_k.local_error, dim=(n, self.animated), device=dev,
                       inputs=[rot, tr, sc, index, *self.truth, wp.float64(self.max_angle), wp.float64(self.max_error),
                               wp.float64(self.shell), err])
             return err.numpy()
-        parts = []
-        for rig, truth, (wc, wt) in zip(self.rigs, self.truth, self.scratch):
-            err = wp.empty((n, rig.joint_count), dtype=wp.float32, device=dev)
-
-            def launch(r, t, s, idx, c, w, e, rig=rig, truth=truth):
-                wp.launch(fk_k.shell_error, dim=r.shape[0], device=dev,
-                          inputs=[r, t, s, idx, rig.source, rig.parent, rig.rest_c, rig.rest_t, rig.root_c,
-                                  rig.root_t, truth, wp.float64(self.shell), c, w, e])
-
-            _over_frame_ranges(launch, n, rig.joint_count * 8, _threads(dev), rot, tr, sc, index, wc[:n], wt[:n], err)
-            parts.append(err.numpy())
+        parts = self._shell_vertices(frames, (rot, tr, sc), measure=True)
         out = np.concatenate(parts, axis=1) if len(parts) > 1 else parts[0]
         return out / np.float32(self.max_error)
 
@@ -188,33 +207,116 @@ def _interior_frames(frame_times: np.ndarray, lo: np.ndarray, hi: np.ndarray) ->
     return np.unique(starts + np.arange(counts.sum()))
 
 
-def _nearest_interior(times: np.ndarray, lo: int, hi: int, t: float) -> int | None:
-    """The key index strictly between lo and hi nearest to time t, None if none."""
-    if hi - lo < 2:
-        return None
-    i = int(np.clip(np.searchsorted(times, t), lo + 1, hi - 1))
-    if i - 1 > lo and abs(times[i - 1] - t) < abs(times[i] - t):
-        i -= 1
-    return i
+#: a first split that would keep more than this share of an attribute's keys keeps them all
+#: (and the removal passes take out what can go), saving the rounds that would get there
+DENSE_SHARE = 0.7
+
+
+def _needs_most_keys(track: _Track, kept, frame_times, frames, worst_value, bound) -> bool:
+    """Whether the next split (see _split) would keep more than DENSE_SHARE of the keys."""
+    seg = _segment_of(track, kept, frame_times[frames])
+    _, worst, _ = _group_worst(seg, worst_value)
+    pieces = np.ceil(np.sqrt(np.maximum(worst, 0) / bound))
+    return float(kept.size + np.maximum(pieces - 1, 0).sum()) > DENSE_SHARE * track.times.size
 
 
 def _split(track: _Track, kept: np.ndarray, frame_times, frames, worst_value, bound) -> tuple[np.ndarray, list]:
-    """Split every segment of `kept` whose worst frame is over `bound` at a key nearest that
-    frame; returns the new kept indices and the segments (lo, hi) made."""
+    """Split every segment of `kept` whose worst frame is over `bound`: at the key nearest
+    that frame, and, as an interpolation's error grows with the square of its span, into
+    about sqrt(worst / bound) pieces of equal time. Returns the new kept indices and the
+    segments (lo, hi) made."""
     seg = _segment_of(track, kept, frame_times[frames])
     ids, worst, at = _group_worst(seg, worst_value)
-    added, made = [], []
-    for s, w, a in zip(ids, worst, at):
-        if w <= bound or s < 0 or s >= kept.size - 1:
-            continue
-        lo, hi = int(kept[s]), int(kept[s + 1])
-        k = _nearest_interior(track.times, lo, hi, frame_times[frames[a]])
-        if k is not None:
-            added.append(k)
-            made += [(lo, k), (k, hi)]
-    if not added:
+    over = (worst > bound) & (ids >= 0) & (ids < kept.size - 1)
+    if not over.any():
         return kept, []
-    return np.union1d(kept, np.array(added, dtype=np.int64)), made
+    ids, worst, at = ids[over], worst[over], at[over]
+    lo, hi = kept[ids], kept[ids + 1]
+    room = hi - lo - 1
+    pieces = np.minimum(np.ceil(np.sqrt(worst / bound)).astype(np.int64), room + 1)
+    inner = np.maximum(pieces - 1, 0)
+    which = np.repeat(np.arange(ids.size), inner)
+    step = np.arange(inner.sum()) - np.repeat(np.cumsum(inner) - inner, inner) + 1
+    t_lo, t_hi = track.times[lo], track.times[hi]
+    targets = np.r_[frame_times[frames[at]], t_lo[which] + (t_hi - t_lo)[which] * step / pieces[which]]
+    owner = np.r_[np.arange(ids.size), which]
+    k = np.searchsorted(track.times, targets)
+    k = np.clip(k, lo[owner] + 1, np.maximum(hi[owner] - 1, lo[owner] + 1))
+    left = np.maximum(k - 1, lo[owner] + 1)
+    closer = np.abs(track.times[left] - targets) < np.abs(track.times[k] - targets)
+    k = np.where(closer, left, k)
+    valid = room[owner] > 0
+    added = np.unique(k[valid])
+    if not added.size:
+        return kept, []
+    new = np.union1d(kept, added)
+    starts = np.searchsorted(new, lo[room > 0])
+    ends = np.searchsorted(new, hi[room > 0])
+    made = [(int(new[i]), int(new[i + 1])) for a_, b_ in zip(starts, ends) for i in range(a_, b_)]
+    return new, made
+
+
+def _prepare(tracks: Mapping[str, tuple], rigs: Sequence[Rig], *, max_error, shell, max_angle, device) -> _Evaluator:
+    for name, value in (("max_error", max_error), ("shell", shell), ("max_angle", max_angle)):
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be a positive finite number; got {value!r}")
+    unknown = sorted(set(tracks) - set(ATTRIBUTES))
+    if unknown:
+        raise ValueError(f"tracks may hold {', '.join(ATTRIBUTES)}; got {', '.join(unknown)}")
+    if "rotations" not in tracks:
+        raise ValueError("tracks must hold rotations")
+    dev = resolve_device(device)
+    frame_times = evaluation_times(tracks)
+    animated = np.asarray(tracks["rotations"][1]).shape[1]
+    prepared: dict[str, _Track] = {}
+    for name in ATTRIBUTES:
+        if name not in tracks:
+            continue
+        times, values = tracks[name]
+        values = np.ascontiguousarray(values, dtype=np.float32)
+        if values.ndim != 3 or values.shape[1] != animated:
+            raise ValueError(f"{name} must have shape (K, {animated}, C); got shape {values.shape}")
+        times = np.zeros(1) if times is None else np.asarray(times, dtype=np.float64)
+        if times.shape != values.shape[:1]:
+            raise ValueError(f"{name}: {times.size} times for {values.shape[0]} keys")
+        same = times.size == frame_times.size and np.array_equal(times, frame_times)
+        at = values if same else _interpolate(name, times, values, frame_times, dev)
+        prepared[name] = _Track(name, times, values, np.ascontiguousarray(at, dtype=np.float32),
+                                kept=np.arange(times.size))
+    for rig in rigs:
+        if rig.animated_count != animated:
+            raise ValueError(f"a rig drives {rig.animated_count} animated joints; the tracks have {animated}")
+        if rig.root_c.shape[0] not in (1, frame_times.size):
+            raise ValueError(f"a rig has {rig.root_c.shape[0]} root transforms; expected 1 or {frame_times.size}")
+    return _Evaluator(prepared, frame_times, animated, rigs, max_error=max_error, shell=shell, max_angle=max_angle,
+                    device=dev)
+
+
+def measure_error(tracks: Mapping[str, tuple], curves: Mapping[str, tuple], *, rigs: Sequence[Rig] = (),
+                  shell: float, max_error: float = 1.0, max_angle: float = math.radians(0.01),
+                  device=None) -> np.ndarray:
+    """The error of `curves` against `tracks` at every input time, as reduce_keys measures it.
+
+    Parameters
+    ----------
+    tracks, rigs, shell, max_angle, device
+        As for :func:`reduce_keys`: the input and its skeletons.
+    curves : mapping of name -> (times, values)
+        The curves to measure (interpolated as USD does); an attribute they lack is the input's.
+    max_error : float, keyword-only
+        Without rigs, the translation bound that the joint-local error is a fraction of.
+
+    Returns
+    -------
+    ndarray, shape (T, J), float32
+        Per input time (:func:`evaluation_times`) and joint: with rigs, the distance in stage
+        units (skeleton joints of every rig side by side); without, the fraction of the bounds.
+    """
+    ev = _prepare(tracks, rigs, max_error=max_error, shell=shell, max_angle=max_angle, device=device)
+    err = ev.curve_errors(np.arange(ev.frame_times.size), {n: (np.asarray(t, dtype=np.float64),
+                                                               np.asarray(v, dtype=np.float32))
+                                                           for n, (t, v) in curves.items()})
+    return err * np.float32(max_error) if rigs else err
 
 
 def reduce_keys(tracks: Mapping[str, tuple], *, rigs: Sequence[Rig] = (), max_error: float, shell: float,
@@ -244,44 +346,20 @@ def reduce_keys(tracks: Mapping[str, tuple], *, rigs: Sequence[Rig] = (), max_er
     -------
     ReducedKeys
     """
-    for name, value in (("max_error", max_error), ("shell", shell), ("max_angle", max_angle)):
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-            raise ValueError(f"{name} must be a positive finite number; got {value!r}")
-    unknown = sorted(set(tracks) - set(ATTRIBUTES))
-    if unknown:
-        raise ValueError(f"tracks may hold {', '.join(ATTRIBUTES)}; got {', '.join(unknown)}")
-    if "rotations" not in tracks:
-        raise ValueError("tracks must hold rotations")
-    dev = resolve_device(device)
-    frame_times = evaluation_times(tracks)
-    animated = np.asarray(tracks["rotations"][1]).shape[1]
-    prepared: dict[str, _Track] = {}
-    for name in ATTRIBUTES:
-        if name not in tracks:
-            continue
-        times, values = tracks[name]
-        values = np.ascontiguousarray(values, dtype=np.float32)
-        if values.ndim != 3 or values.shape[1] != animated:
-            raise ValueError(f"{name} must have shape (K, {animated}, C); got shape {values.shape}")
-        times = np.zeros(1) if times is None else np.asarray(times, dtype=np.float64)
-        if times.shape != values.shape[:1]:
-            raise ValueError(f"{name}: {times.size} times for {values.shape[0]} keys")
-        at = _interpolate(name, times, values, frame_times, dev)
-        prepared[name] = _Track(name, times, values, np.ascontiguousarray(at, dtype=np.float32),
-                                kept=np.arange(times.size))
-    for rig in rigs:
-        if rig.animated_count != animated:
-            raise ValueError(f"a rig drives {rig.animated_count} animated joints; the tracks have {animated}")
-        if rig.root_c.shape[0] not in (1, frame_times.size):
-            raise ValueError(f"a rig has {rig.root_c.shape[0]} root transforms; expected 1 or {frame_times.size}")
-    ev = _Evaluator(prepared, frame_times, animated, rigs, max_error=max_error, shell=shell, max_angle=max_angle,
-                    device=dev)
+    ev = _prepare(tracks, rigs, max_error=max_error, shell=shell, max_angle=max_angle, device=device)
+    prepared, frame_times = ev.tracks, ev.frame_times
     bound = 1.0 - BOUND_MARGIN
     reducible = [t for t in prepared.values() if t.reducible and tracks[t.name][0] is not None]
     isolated = {t.name: np.zeros(frame_times.size, dtype=np.float32) for t in reducible}
 
-    # 1. per attribute, the others exact: every segment over the bound split at once
+    # 1. per attribute, those before it as reduced and the rest exact: every segment over the
+    # bound split at once, until none is. frame_error follows the error of this state at
+    # every time: where the attribute being reduced is exact (at its kept keys, and between
+    # neighbouring keys) it is what it was before that attribute
+    finished: dict[str, np.ndarray] = {}
+    frame_error = np.zeros(frame_times.size, dtype=np.float32)
     for track in reducible:
+        before = frame_error.copy()
         kept = np.array([0, track.times.size - 1])
         segments = [(0, track.times.size - 1)]
         while segments:
@@ -290,16 +368,22 @@ def reduce_keys(tracks: Mapping[str, tuple], *, rigs: Sequence[Rig] = (), max_er
             frames = _interior_frames(frame_times, lo, hi)
             if not frames.size:
                 break
-            worst = ev.errors(frames, {track.name: kept}).max(axis=1)
-            isolated[track.name][frames] = worst
+            worst = ev.errors(frames, {**finished, track.name: kept}).max(axis=1)
+            isolated[track.name][frames] = frame_error[frames] = worst
+            if _needs_most_keys(track, kept, frame_times, frames, worst, bound):
+                kept, segments = np.arange(track.times.size), []
+                frame_error[:] = before
+                break
             kept, segments = _split(track, kept, frame_times, frames, worst, bound)
-        track.kept = kept
+            at_keys = np.searchsorted(frame_times, track.times[kept])
+            frame_error[at_keys] = before[at_keys]
+        track.kept = finished[track.name] = kept
 
     # 2. all attributes together: split where the combination is over the bound, each time
     # in the attribute whose own error there is largest
     every = np.arange(frame_times.size)
+    worst = frame_error
     while reducible:
-        worst = ev.errors(every, {t.name: t.kept for t in reducible}).max(axis=1)
         over = np.flatnonzero(worst > bound)
         if not over.size:
             break
@@ -318,14 +402,13 @@ def reduce_keys(tracks: Mapping[str, tuple], *, rigs: Sequence[Rig] = (), max_er
                 break
         if not changed:
             break  # every key is kept around the times over: float rounding, reported below
+        worst = ev.errors(every, {t.name: t.kept for t in reducible}).max(axis=1)
 
-    # 3. removal: every other kept key at once, kept out wherever the error stays within it
-    for _ in range(4):
-        removed = 0
-        for track in reducible:
-            for parity in (0, 1):
-                removed += _remove_pass(ev, reducible, track, parity, frame_times, bound)
-        if not removed:
+    # 3. removal, cheapest first: each round measures what removing each key alone would cost
+    # (two evaluations: every other key at once) and removes the cheapest within the bound
+    costs = _Costs()
+    for _ in range(64):
+        if not sum(_remove_round(ev, reducible, track, frame_times, bound, costs) for track in reducible):
             break
 
     final = ev.errors(every, {t.name: t.kept for t in reducible})
@@ -341,26 +424,89 @@ def reduce_keys(tracks: Mapping[str, tuple], *, rigs: Sequence[Rig] = (), max_er
     )
 
 
-def _remove_pass(ev: _Evaluator, reducible, track: _Track, parity: int, frame_times, bound) -> int:
+@dataclass
+class _Costs:
+    """The error each kept key's removal would make (its neighbours kept), cached while
+    nothing changes within its span: when and where keys went, and each cost's stamp."""
+
+    times: list = field(default_factory=list)
+    stamps: list = field(default_factory=list)
+    cost: dict = field(default_factory=dict)  # (track name, key index) -> (cost, stamp)
+    stamp: int = 0
+
+    def cached(self, name: str, keys: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Per key, its cost where nothing changed in [lo, hi] since it was measured, else NaN."""
+        known = [self.cost.get((name, int(k)), (np.nan, -1)) for k in keys]
+        cost = np.array([c for c, _ in known], dtype=np.float64)
+        stamp = np.array([t for _, t in known])
+        if self.times:
+            order = np.argsort(self.times, kind="stable")
+            times, stamps = np.asarray(self.times)[order], np.asarray(self.stamps)[order]
+            a, b = np.searchsorted(times, lo, side="left"), np.searchsorted(times, hi, side="right")
+            some = b > a
+            if some.any():  # the newest change in each [a, b): reduceat over (a0, b0, a1, b1, ...)
+                newest = np.maximum.reduceat(np.r_[stamps, -1], np.stack([a[some], b[some]], axis=1).ravel())[::2]
+                changed = np.zeros(keys.size, dtype=bool)
+                changed[some] = newest > stamp[some]
+                cost[changed] = np.nan
+        return cost
+
+    def store(self, name: str, keys: np.ndarray, cost: np.ndarray) -> None:
+        for k, c in zip(keys.tolist(), cost.tolist()):
+            self.cost[(name, k)] = (c, self.stamp)
+
+    def removed(self, times: np.ndarray) -> None:
+        self.stamp += 1
+        self.times += times.tolist()
+        self.stamps += [self.stamp] * times.size
+
+
+def _removal_costs(ev: _Evaluator, reducible, track: _Track, frame_times, costs: _Costs) -> np.ndarray:
+    """Per kept key of `track`, the largest error over its span were it removed alone."""
+    kept = track.kept
+    times = track.times[kept]
+    out = np.empty(kept.size)
+    for parity in (0, 1):  # the spans of every other key do not overlap: one evaluation each
+        positions = np.arange(parity, kept.size, 2)
+        lo = np.where(positions > 0, times[np.maximum(positions - 1, 0)], -np.inf)
+        hi = np.where(positions < kept.size - 1, times[np.minimum(positions + 1, kept.size - 1)], np.inf)
+        cost = costs.cached(track.name, kept[positions], lo, hi)
+        need = np.isnan(cost)
+        if need.any():
+            frames = _interior_frames(frame_times, lo[need], hi[need])
+            state = {t.name: t.kept for t in reducible}
+            state[track.name] = np.delete(kept, positions[need])
+            worst = ev.errors(frames, state).max(axis=1) if frames.size else np.zeros(0, dtype=np.float32)
+            measured = np.zeros(need.sum())
+            owner = np.searchsorted(lo[need], frame_times[frames], side="right") - 1
+            np.maximum.at(measured, owner, worst)
+            cost[need] = measured
+            costs.store(track.name, kept[positions[need]], measured)
+        out[positions] = cost
+    return out
+
+
+def _remove_round(ev: _Evaluator, reducible, track: _Track, frame_times, bound, costs: _Costs) -> int:
+    """Remove the cheapest keys whose removal keeps the error within the bound, no two
+    neighbours in one round (each cost assumes its neighbours stay)."""
     kept = track.kept
     if kept.size < 2:
         return 0
-    positions = np.arange(parity, kept.size, 2)
-    times = track.times[kept]
-    lo = np.where(positions > 0, times[np.maximum(positions - 1, 0)], -np.inf)
-    hi = np.where(positions < kept.size - 1, times[np.minimum(positions + 1, kept.size - 1)], np.inf)
-    trial = np.delete(kept, positions)  # never empty: kept has two keys or more
-    frames = _interior_frames(frame_times, lo, hi)
-    state = {t.name: t.kept for t in reducible}
-    state[track.name] = trial
-    worst = ev.errors(frames, state).max(axis=1) if frames.size else np.zeros(0, dtype=np.float32)
-    # each frame lies in the span of one candidate (spans of every other key do not overlap)
-    owner = np.searchsorted(lo, frame_times[frames], side="right") - 1
-    bad = np.zeros(positions.size, dtype=bool)
-    np.logical_or.at(bad, owner[worst > bound], True)
-    drop = positions[~bad]
-    track.kept = np.delete(kept, drop)
-    return int(drop.size)
+    cost = _removal_costs(ev, reducible, track, frame_times, costs)
+    candidates = np.flatnonzero(cost <= bound)
+    candidates = candidates[np.argsort(cost[candidates], kind="stable")]
+    blocked = np.zeros(kept.size + 1, dtype=bool)
+    taken = []
+    for p in candidates.tolist():
+        if not blocked[p] and len(taken) < kept.size - 1:
+            taken.append(p)
+            blocked[p - 1 if p else 0] = blocked[p + 1] = True
+    if not taken:
+        return 0
+    taken = np.array(taken)
+    costs.removed(track.times[kept[taken]])
+    track.kept = np.delete(kept, taken)
+    return int(taken.size)
 
 
 def evaluation_times(tracks: Mapping[str, tuple]) -> np.ndarray:

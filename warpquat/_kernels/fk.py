@@ -73,24 +73,7 @@ def world_transforms(
 
 
 @wp.kernel
-def shell_points(
-    world_c: wp.array2d(dtype=wp.mat33d),
-    world_t: wp.array2d(dtype=wp.vec3d),
-    shell: wp.float64,
-    points: wp.array3d(dtype=wp.vec3f),
-):
-    """ACL's virtual vertices: each joint's world origin and the points `shell` along its
-    three (scaled) world axes."""
-    f, j = wp.tid()
-    c = world_c[f, j]
-    t = world_t[f, j]
-    points[f, j, 0] = wp.vec3f(t)
-    for k in range(3):
-        points[f, j, k + 1] = wp.vec3f(t + shell * wp.vec3d(c[0, k], c[1, k], c[2, k]))
-
-
-@wp.kernel
-def shell_error(
+def shell_vertices(
     rotations: wp.array2d(dtype=wp.quatf),
     translations: wp.array2d(dtype=wp.vec3f),
     scales: wp.array2d(dtype=wp.vec3f),
@@ -101,16 +84,24 @@ def shell_error(
     rest_t: wp.array(dtype=wp.vec3d),
     root_c: wp.array(dtype=wp.mat33d),
     root_t: wp.array(dtype=wp.vec3d),
-    truth: wp.array3d(dtype=wp.vec3f),
     shell: wp.float64,
+    measure: int,
+    points: wp.array3d(dtype=wp.vec3f),
     world_c: wp.array2d(dtype=wp.mat33d),
     world_t: wp.array2d(dtype=wp.vec3d),
     error: wp.array2d(dtype=wp.float32),
 ):
-    """Per frame and joint, the largest distance between the virtual vertices of these
-    local transforms and `truth`'s (shell_points of the reference) at frame frames[f]."""
+    """ACL's virtual vertices of every joint at frame frames[f]: its world origin and the
+    points `shell` along its three (scaled) world axes. measure 0 writes them to
+    points[frames[f]]; measure 1 writes, per joint, the largest distance from those in
+    points[frames[f]] (the reference's) to error[f].
+
+    world_c/world_t are scratch rows, one per thread that runs at once: frame f uses row
+    f mod rows. On the CPU, where a launch runs its threads one after another, one row
+    serves a launch and stays in cache; on CUDA there is a row per frame."""
     f = wp.tid()
     g = frames[f]
+    w = f % world_c.shape[0]
     r = wp.min(g, root_c.shape[0] - 1)
     for j in range(parent.shape[0]):
         a = source[j]
@@ -120,17 +111,22 @@ def shell_error(
         pc = root_c[r]
         pt = root_t[r]
         if p >= 0:
-            pc = world_c[f, p]
-            pt = world_t[f, p]
+            pc = world_c[w, p]
+            pt = world_t[w, p]
         c = pc * lc
         t = pc * lt + pt
-        world_c[f, j] = c
-        world_t[f, j] = t
-        worst = wp.length(t - wp.vec3d(truth[g, j, 0]))
-        for k in range(3):
-            v = t + shell * wp.vec3d(c[0, k], c[1, k], c[2, k])
-            worst = wp.max(worst, wp.length(v - wp.vec3d(truth[g, j, k + 1])))
-        error[f, j] = wp.float32(worst)
+        world_c[w, j] = c
+        world_t[w, j] = t
+        if measure == 0:
+            points[g, j, 0] = wp.vec3f(t)
+            for k in range(3):
+                points[g, j, k + 1] = wp.vec3f(t + shell * wp.vec3d(c[0, k], c[1, k], c[2, k]))
+        else:
+            worst = wp.length_sq(t - wp.vec3d(points[g, j, 0]))
+            for k in range(3):
+                v = t + shell * wp.vec3d(c[0, k], c[1, k], c[2, k])
+                worst = wp.max(worst, wp.length_sq(v - wp.vec3d(points[g, j, k + 1])))
+            error[f, j] = wp.float32(wp.sqrt(worst))
 
 
 @wp.func
