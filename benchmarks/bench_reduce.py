@@ -207,9 +207,9 @@ def bench_file(path: Path, device, tmp: Path, bound_cm: float) -> list[str]:
             worst, p99 = _errors(tracks, kept, rigs, bound.shell, device)
             size = _size(anim_file, anim, kept, tmp, name)
             ratio = count / max(sum(k.size for k in ours.kept.values()), 1)
-            rows.append(f"| {path.name} | {bound_cm:g} cm | {anim.joint_count} x {total // len(tracks)} | {name} | {count}/{total} "
-                        f"({ratio:.2f}x ours) | {size / 1024:.1f} KiB | {worst:.3g} | {p99:.3g} | {seconds:.3f} s | "
-                        f"{'' if tol is None else f'{tol:.3g}'} |")
+            rows.append(f"| {path.name} | {bound_cm:g} cm | {anim.joint_count} x {total // len(tracks)} | {name} | "
+                        f"{count}/{total} ({ratio:.2f}x ours) | {size / 1024:.1f} KiB | {worst:.3g} | {p99:.3g} | "
+                        f"{seconds:.3f} s | {'' if tol is None else f'{tol:.3g}'} |")
     return rows
 
 
@@ -314,7 +314,7 @@ def bench_fk(path: Path, device, frames_wanted: int = 20000) -> list[str]:
     cores = os.cpu_count() or 1
     for threads in sorted({1, cores}):
         original = kinematics._threads
-        kinematics._threads = lambda d, n=threads: n  # noqa: B023 (bound per loop)
+        kinematics._threads = lambda d, n=threads: n
         try:
             kinematics.world_transforms(rig, *arrays)
             best = math.inf
@@ -328,11 +328,37 @@ def bench_fk(path: Path, device, frames_wanted: int = 20000) -> list[str]:
             kinematics._threads = original
         rate = rot.shape[0] * joints / best
         where = f"{threads} core{'s' if threads > 1 else ''}" if rig.device.is_cpu else rig.device.alias
-        rows.append(f"| {path.name} | {joints} | warpquat FK kernel, {where}, output allocated per call | "
+        rows.append(f"| {path.name} | {joints} | warpquat world_transforms (float64 matrices out), {where} | "
+                    f"{rate / 1e6:.2f} M/s | {rate / usd_rate:.1f}x |")
+        rate = _error_rate(rot, tr, sc, rig, threads)
+        rows.append(f"| {path.name} | {joints} | warpquat FK + virtual-vertex error (reduce's kernel), {where} | "
                     f"{rate / 1e6:.2f} M/s | {rate / usd_rate:.1f}x |")
         if not rig.device.is_cpu:
             break
     return rows
+
+
+def _error_rate(rot, tr, sc, rig, threads) -> float:
+    """Joint transforms a second of reduce's evaluation: FK and the error of every joint's
+    virtual vertices against the reference, at every frame (the input's own curve)."""
+    from warpquat import reduce as reduce_module
+
+    times = np.arange(rot.shape[0], dtype=np.float64)
+    tracks = {"rotations": (times, rot), "translations": (times, tr), "scales": (times, sc)}
+    original = reduce_module._threads
+    reduce_module._threads = lambda d, n=threads: n
+    try:
+        ev = reduce_module._prepare(tracks, [rig], max_error=1.0, shell=3.0, max_angle=1e-4, device=rig.device)
+        frames = np.arange(times.size)
+        ev.curve_errors(frames, {})
+        best = math.inf
+        for _ in range(5):
+            t0 = time.perf_counter()
+            ev.curve_errors(frames, {})
+            best = min(best, time.perf_counter() - t0)
+    finally:
+        reduce_module._threads = original
+    return times.size * rig.joint_count / best
 
 
 def main(argv=None) -> int:
@@ -355,8 +381,8 @@ def main(argv=None) -> int:
         big = tmp / "big_rig.usdc"
         t0 = time.perf_counter()
         make_big_rig(big, args.big_joints, args.big_keys, np.random.default_rng(7))
-        print(f"(built {big.name}: {args.big_joints} joints x {args.big_keys} keys in {time.perf_counter() - t0:.1f} s)",
-              file=sys.stderr)
+        seconds = time.perf_counter() - t0
+        print(f"(built {big.name}: {args.big_joints} x {args.big_keys} keys in {seconds:.1f} s)", file=sys.stderr)
         if not args.skip_peers:
             print("\n| file | bound | joints x keys | rule | kept time codes | size | max error | p99 error | time | "
                   "tolerance |")

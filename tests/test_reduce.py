@@ -305,3 +305,43 @@ def test_reduce_keys_validates_its_parameters():
         reduce_keys({"translations": ([0, 1, 2], q[..., :3])}, max_error=1.0, shell=1.0, device="cpu")
     with pytest.raises(ValueError, match=r"tracks may hold rotations, translations, scales; got weights"):
         reduce_keys({"rotations": ([0, 1, 2], q), "weights": ([0], q)}, max_error=1.0, shell=1.0, device="cpu")
+
+
+# ---------------------------------------------------------------- report and batch
+
+
+def test_report_gives_the_world_error_usdskel_measures(tmp_path, capsys):
+    """report's world-space error of a resampled output, against UsdSkel's own FK of both
+    files at the input's time codes; its gate exits 3 past the bound."""
+    dst = tmp_path / "out.usda"
+    assert run_cli("resample", EXAMPLE, dst, "--fps", "40", "-q") == 0
+    capsys.readouterr()
+    assert run_cli("report", EXAMPLE, dst, "--json") == 0
+    import json
+
+    world = json.loads(capsys.readouterr().out)["world"]["/Walk/Skeleton/Motion"]
+    truth = usdskel_world_error(EXAMPLE, dst, 3.0)
+    assert world["max"] == pytest.approx(truth, rel=1e-4)
+    assert world["joints"][0]["max"] == world["max"]
+    assert 0 < world["within"] < 1
+    assert run_cli("report", EXAMPLE, dst, "--max-world-error", f"{truth * 1.01}") == 0
+    assert run_cli("report", EXAMPLE, dst, "--max-world-error", f"{truth * 0.99}") == 3
+    assert "exceeds --max-world-error" in capsys.readouterr().err
+
+
+def test_batch_reduce_and_its_reruns(tmp_path):
+    folder = tmp_path / "in"
+    folder.mkdir()
+    for name in ("a.usda", "b.usda"):
+        (folder / name).write_bytes(open(EXAMPLE, "rb").read())
+    out = tmp_path / "out"
+    assert run_cli("batch", folder, "--out", out, "--reduce", "--max-error", "0.5cm", "--jobs", "1", "-q") == 0
+    for name in ("a.usda", "b.usda"):
+        assert usdskel_world_error(folder / name, out / name, 3.0) <= 0.5
+        assert len(kept_times(out / name, "/Walk/Skeleton/Motion", "rotations")) < 344
+    mtime = (out / "a.usda").stat().st_mtime_ns
+    assert run_cli("batch", folder, "--out", out, "--reduce", "--max-error", "0.5cm", "--jobs", "1", "-q") == 0
+    assert (out / "a.usda").stat().st_mtime_ns == mtime  # current: skipped
+    assert run_cli("batch", folder, "--out", out, "--reduce", "--max-error", "0.2cm", "--jobs", "1", "-q") == 0
+    assert (out / "a.usda").stat().st_mtime_ns != mtime  # another bound: made again
+    assert run_cli("batch", folder, "--out", out, "--jobs", "1", "-q") == 2  # neither --fps nor --reduce

@@ -148,7 +148,8 @@ def worker_device(requested: str, worker_name, gpu_count: int) -> str:
 
 
 def resample_one(src: str, dst: str, options: dict) -> dict:
-    """The task: resample one file; failures come back as a summary with the reason."""
+    """The task: resample (or, options["command"] "reduce", reduce) one file; failures come
+    back as a summary with the reason."""
     from . import InputError, OutputError, check_output, read_animations
     from .pipeline import resample_and_write
     from .warp_setup import init_warp
@@ -173,8 +174,20 @@ def resample_one(src: str, dst: str, options: dict) -> dict:
         Path(dst).parent.mkdir(parents=True, exist_ok=True)
         check_output(src, dst)
         anim_file = read_animations(src, prim=options.get("prim"))
-        summary = resample_and_write(anim_file, dst, fps=options["fps"], method=options.get("method", "slerp"),
-                                     device=device, clip_frames=options.get("clip_frames", "auto"))
+        if options.get("command") == "reduce":
+            from .reduce import parse_distance, reduce_and_write
+
+            def given(name):  # the stamp's text of a distance: "" for the default
+                return parse_distance(options[name], name) if options.get(name) else None
+
+            _, reduced = reduce_and_write(anim_file, dst, max_error=given("max_error"), shell=given("shell"),
+                                          max_angle=float(options["max_angle"]) if options.get("max_angle") else None,
+                                          device=device)
+            summary = {"animations": len(reduced), "joints": sum(r.animation.joint_count for r in reduced),
+                       "samples": sum(int(k.size) for r in reduced if r.result for k in r.result.kept.values())}
+        else:
+            summary = resample_and_write(anim_file, dst, fps=options["fps"], method=options.get("method", "slerp"),
+                                         device=device, clip_frames=options.get("clip_frames", "auto"))
         result.status = "done"
         result.animations = summary["animations"]
         result.joints = summary["joints"]

@@ -141,20 +141,14 @@ _fps = _finite_number("frames per second", "a positive finite number", lambda v:
 _degrees = _finite_number("degrees", "a finite number of degrees, 0 or more", lambda v: v >= 0)
 
 
-_UNITS_M = {"mm": 0.001, "cm": 0.01, "m": 1.0}
-
-
 def _distance(text: str):
-    """An argparse type: (value, metres per its unit or None for the stage's units)."""
-    match = re.fullmatch(r"\s*([-+0-9.eE]+)\s*(mm|cm|m)?\s*", text)
+    """An argparse type: a usd_io.reduce.Distance ("0.01cm", or a number in the stage's units)."""
+    from .reduce import parse_distance
+
     try:
-        value = float(match.group(1)) if match else math.nan
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"expected a positive distance in the stage's units, or with a unit "
-                                         f"(0.1mm, 0.01cm, 0.0001m); got {text!r}")
-    return value, (_UNITS_M[match.group(2)] if match.group(2) else None)
+        return parse_distance(text, "DIST")
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _positive_int(text: str) -> int:
@@ -182,7 +176,9 @@ def _add_method(parser):
 def _add_resample_options(parser):
     """The options that `resample` and `batch` share."""
     parser.add_argument(
-        "--fps", type=_fps, required=True, help="output frame rate, frames per second (e.g. 24, 30, 60)"
+        "--fps", type=_fps, required=parser.prog.split()[-1] != "batch",
+        help="output frame rate, frames per second (e.g. 24, 30, 60)" + ("; batch: required unless --reduce"
+                                                                         if parser.prog.split()[-1] == "batch" else "")
     )
     _add_method(parser)
     _add_device(parser)
@@ -203,14 +199,6 @@ def _add_reduce_options(parser):
     parser.add_argument("--max-angle", type=_degrees, metavar="DEG",
                         help="animations bound to no skeleton: the largest joint-local rotation error in degrees "
                              "(default 0.01)")
-
-
-def _stage_distance(arg, meters_per_unit: float):
-    """A --max-error/--shell value in the stage's units (None stays None: the default)."""
-    if arg is None:
-        return None
-    value, unit = arg
-    return value if unit is None else value * unit / meters_per_unit
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -248,6 +236,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("inputs", nargs="+", metavar="INPUTS", help="files, directories or glob patterns ('clips/**/*.usd')")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory (created if missing)")
     _add_resample_options(p)
+    p.add_argument("--reduce", action="store_true",
+                   help="reduce each file (as `warpquat reduce`, with --max-error, --shell, --max-angle) instead of "
+                        "resampling it")
+    _add_reduce_options(p)
     p.add_argument("--format", choices=["usda", "usdc", "usdz"], help="output extension (default: the input's)")
     p.add_argument("--jobs", type=_positive_int, metavar="N", help="local worker processes (default: one per core)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="submit to this Dask scheduler (tcp://host:8786) instead")
@@ -278,6 +270,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="fail (exit 3) where a sample error exceeds DEG degrees (--max-angle is the old name)")
     p.add_argument("--max-key-loss", type=_degrees, metavar="DEG",
                    help="fail (exit 3) where the loss at the input's keys exceeds DEG degrees")
+    p.add_argument("--max-world-error", type=_distance, metavar="DIST",
+                   help="fail (exit 3) where ACL's world-space error exceeds DIST (stage units, or 0.1mm, 0.01cm); "
+                        "the share of time codes within it is reported (default bound 0.01cm)")
+    p.add_argument("--shell", type=_distance, metavar="DIST",
+                   help="the world-space error's distance of the points from each joint (default 3cm)")
     p.add_argument("--top", type=int, default=20, help="joints shown in the table (default 20; JSON has all)")
 
     p = sub.add_parser(
@@ -388,22 +385,18 @@ def cmd_resample(args) -> int:
 
 
 def cmd_reduce(args) -> int:
-    from pxr import UsdGeom
-
     from warpquat import resolve_device
 
     from . import check_output, read_animations
-    from .reduce import reduce_and_write, stage_bound
+    from .reduce import reduce_and_write
 
     started = time.perf_counter()
     check_output(args.input, args.output, in_place=args.in_place)
     device = resolve_device(args.device)
     anim_file = read_animations(args.input, prim=args.prim)
-    mpu = float(UsdGeom.GetStageMetersPerUnit(anim_file.stage))
-    bound = stage_bound(anim_file.stage, max_error=_stage_distance(args.max_error, mpu),
-                        shell=_stage_distance(args.shell, mpu), max_angle=args.max_angle)
     input_bytes = Path(args.input).stat().st_size
-    results = reduce_and_write(anim_file, args.output, bound, device=device)
+    bound, results = reduce_and_write(anim_file, args.output, max_error=args.max_error, shell=args.shell,
+                                      max_angle=args.max_angle, device=device)
     elapsed = time.perf_counter() - started
     summaries = [r.summary() for r in results]
     if args.json:
@@ -451,6 +444,11 @@ def cmd_batch(args) -> int:
     from . import batch
     from .clips import parse_clip_frames
 
+    if args.reduce == (args.fps is not None):
+        print(f"{PROG} batch: error: give --fps to resample or --reduce to reduce, not both"
+              if args.reduce else f"{PROG} batch: error: the following arguments are required: --fps (or --reduce)",
+              file=sys.stderr)
+        return 2
     _needs("distributed", "batch")
     tqdm = None if args.quiet else _needs("tqdm", "batch").tqdm
     clip_frames = parse_clip_frames(args.clip_frames)
@@ -480,9 +478,16 @@ def cmd_batch(args) -> int:
         make_temp_file(out).unlink()
     except OSError as exc:
         return _error(f"output directory {out} is not writable: {exc.strerror or exc}")
-    options = {"fps": args.fps, "method": args.method, "device": args.device, "prim": args.prim,
-               "clip_frames": clip_frames}
-    bar = None if tqdm is None else tqdm(total=len(work.jobs), unit="file", desc="resample", file=sys.stderr,
+    if args.reduce:
+        from .reduce import reduce_options
+
+        options = reduce_options(max_error=args.max_error, shell=args.shell, max_angle=args.max_angle, prim=args.prim)
+        options["device"] = args.device
+    else:
+        options = {"fps": args.fps, "method": args.method, "device": args.device, "prim": args.prim,
+                   "clip_frames": clip_frames}
+    desc = "reduce" if args.reduce else "resample"
+    bar = None if tqdm is None else tqdm(total=len(work.jobs), unit="file", desc=desc, file=sys.stderr,
                                          dynamic_ncols=True)
 
     def progress(done, failed, total):
@@ -505,7 +510,8 @@ def cmd_batch(args) -> int:
     if args.report:
         from .writer import write_text_atomic
 
-        write_text_atomic(args.report, json.dumps({"seconds": elapsed, "options": options, "interrupted": bool(code),
+        write_text_atomic(args.report, json.dumps({"seconds": elapsed, "options": {k: v if v is None or isinstance(
+            v, (int, float, bool)) else str(v) for k, v in options.items()}, "interrupted": bool(code),
                                                    "files": [asdict(r) for r in results]}, indent=2))
     if code:
         print(f"{PROG}: interrupted; the table lists what finished, a rerun resumes", file=sys.stderr)
@@ -565,6 +571,9 @@ def cmd_report(args) -> int:
 
     result = analysis.compare(args.input, args.output)
     rows = result["joints"]
+    from .reduce import world_error
+
+    result["world"] = world_error(args.input, args.output, max_error=args.max_world_error, shell=args.shell)
     if args.json:
         print(json.dumps(result, indent=2))
     else:
@@ -577,6 +586,14 @@ def cmd_report(args) -> int:
         for prim, c in result["animations"].items():
             spacing = "even" if c["even"] else f"uneven {c['min_step']:g}..{c['max_step']:g}"
             print(f"{prim}: {c['keys']} keys, {spacing}, {c['sign_flips']} sign flips, {c['non_unit']} non-unit")
+        for prim, w in result["world"].items():
+            cm = 100.0 * w["meters_per_unit"]
+            print(f"{prim}: world-space error (ACL's, shell {w['shell']:g} units) max {w['max']:.3g} units "
+                  f"({w['max'] * cm:.3g} cm), p99 {w['p99']:.3g}; {100 * w['within']:.1f}% of {w['time_codes']} "
+                  f"time codes within {w['bound']:g} units ({w['bound'] * cm:g} cm)")
+            for r in w["joints"][: min(args.top, 5)]:
+                joint = r["joint"] if len(r["joint"]) <= 40 else "..." + r["joint"][-37:]
+                print(f"  {joint:40s} {r['max']:.3g} units")
     failed = False
     for key, flag, limit in (("max_sample_error_deg", "--max-sample-error", args.max_sample_error),
                              ("max_key_loss_deg", "--max-key-loss", args.max_key_loss)):
@@ -588,6 +605,14 @@ def cmd_report(args) -> int:
             print(f"{PROG}: {len(over)} joints exceed {flag} {limit:g}; worst {worst[key]:.3g} deg at "
                   f"{worst['prim']} joint {worst['joint']}", file=sys.stderr)
             failed = True
+    if args.max_world_error is not None:
+        for prim, w in result["world"].items():
+            if not w["max"] <= w["bound"]:
+                worst = w["joints"][0]
+                print(f"{PROG}: {prim} exceeds --max-world-error {w['bound']:g} units at "
+                      f"{100 * (1 - w['within']):.1f}% of its time codes; worst {w['max']:.3g} at joint "
+                      f"{worst['joint']}", file=sys.stderr)
+                failed = True
     return 3 if failed else 0
 
 

@@ -4,6 +4,7 @@ bound in world units, through UsdSkel's own bindings, topology and rest transfor
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -11,7 +12,7 @@ import numpy as np
 from pxr import Sdf, Usd, UsdGeom, UsdSkel
 
 from warpquat.kinematics import Rig, make_rig
-from warpquat.reduce import ATTRIBUTES, ReducedKeys, evaluation_times, reduce_keys
+from warpquat.reduce import ATTRIBUTES, ReducedKeys, evaluation_times, measure_error, reduce_keys
 
 from .errors import InputError
 from .reader import Animation, AnimationFile
@@ -46,14 +47,47 @@ class Bound:
                 f"({self.shell * cm:g} cm); {self.max_angle_deg:g} deg for animations bound to no skeleton")
 
 
-def stage_bound(stage: Usd.Stage, *, max_error: float | None = None, shell: float | None = None,
-                max_angle: float | None = None) -> Bound:
-    """The bound in the stage's units: the given distances as they are, the defaults (ACL's
-    0.01 cm and 3 cm) converted with metersPerUnit."""
+@dataclass(frozen=True)
+class Distance:
+    """A distance as given: a value in the stage's units (unit "") or in mm, cm or m."""
+
+    value: float
+    unit: str = ""
+
+    def in_stage_units(self, meters_per_unit: float) -> float:
+        return self.value if not self.unit else self.value * _UNIT_METERS[self.unit] / meters_per_unit
+
+    def __str__(self) -> str:
+        return f"{self.value:g}{self.unit}"
+
+
+_UNIT_METERS = {"mm": 0.001, "cm": 0.01, "m": 1.0}
+
+
+def parse_distance(text: str, name: str = "distance") -> Distance:
+    """"0.01cm", "0.1mm", "0.0001m" or a bare number (the stage's units), positive."""
+    match = re.fullmatch(r"\s*([-+0-9.eE]+)\s*(mm|cm|m)?\s*", str(text))
+    try:
+        value = float(match.group(1)) if match else math.nan
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be a positive distance in the stage's units, or with a unit (0.1mm, 0.01cm, "
+                         f"0.0001m); got {text!r}")
+    return Distance(value, match.group(2) or "")
+
+
+def stage_bound(stage: Usd.Stage, *, max_error=None, shell=None, max_angle: float | None = None) -> Bound:
+    """The bound in the stage's units: max_error and shell as Distance (converted with
+    metersPerUnit) or numbers in the stage's units; None: ACL's 0.01 cm and 3 cm."""
     mpu = float(UsdGeom.GetStageMetersPerUnit(stage))
-    per_cm = 0.01 / mpu
-    return Bound(max_error=DEFAULT_MAX_ERROR_CM * per_cm if max_error is None else float(max_error),
-                 shell=DEFAULT_SHELL_CM * per_cm if shell is None else float(shell),
+
+    def units(value, default_cm):
+        if value is None:
+            value = Distance(default_cm, "cm")
+        return value.in_stage_units(mpu) if isinstance(value, Distance) else float(value)
+
+    return Bound(max_error=units(max_error, DEFAULT_MAX_ERROR_CM), shell=units(shell, DEFAULT_SHELL_CM),
                  max_angle_deg=DEFAULT_MAX_ANGLE_DEG if max_angle is None else float(max_angle),
                  meters_per_unit=mpu)
 
@@ -203,14 +237,71 @@ def write_reduced(anim_file: AnimationFile, results: list[ReducedAnimation], out
     return dst
 
 
-def reduce_and_write(anim_file: AnimationFile, output_path, bound: Bound, *, device=None, stamp: bool = True,
-                     progress=None) -> list[ReducedAnimation]:
-    """Reduce every animation of `anim_file` (:func:`reduce_file`) and write OUTPUT
-    (:func:`write_reduced`), its root layer stamped with what made it."""
+def reduce_and_write(anim_file: AnimationFile, output_path, *, max_error=None, shell=None, max_angle=None,
+                     device=None, stamp: bool = True, progress=None) -> tuple[Bound, list[ReducedAnimation]]:
+    """Reduce every animation of `anim_file` within the bound (:func:`stage_bound` of
+    max_error, shell and max_angle) and write OUTPUT (:func:`write_reduced`), its root
+    layer stamped with the options as given. Returns the bound and the results."""
     from .stamp import make_stamp
 
+    bound = stage_bound(anim_file.stage, max_error=max_error, shell=shell, max_angle=max_angle)
     results = reduce_file(anim_file, bound, device=device, progress=progress)
-    options = {"command": "reduce", "max_error": bound.max_error, "shell": bound.shell,
-               "max_angle": bound.max_angle_deg, "prim": anim_file.prim}
+    options = reduce_options(max_error=max_error, shell=shell, max_angle=max_angle, prim=anim_file.prim)
     write_reduced(anim_file, results, output_path, stamp=make_stamp(anim_file.path, options) if stamp else None)
-    return results
+    return bound, results
+
+
+def reduce_options(*, max_error=None, shell=None, max_angle=None, prim=None) -> dict:
+    """The options of a reduce as its stamp records them (distances as given)."""
+    return {"command": "reduce", "max_error": "" if max_error is None else str(max_error),
+            "shell": "" if shell is None else str(shell), "max_angle": "" if max_angle is None else str(max_angle),
+            "prim": prim}
+
+
+def world_error(input_path, output_path, *, max_error: float | None = None, shell: float | None = None,
+                device=None) -> dict:
+    """ACL's world-space error of OUTPUT against INPUT at INPUT's time codes, per animation
+    bound to a Skeleton (in INPUT): what USD shows for each, through the same FK.
+
+    Returns prim -> {skeletons, bound, shell, max, p99, within (the share of INPUT's time
+    codes within the bound), joints: [{skeleton, joint, max}] worst first}; distances in
+    the stage's units (defaults ACL's, converted with metersPerUnit).
+    """
+    from .reader import read_animations
+
+    src = read_animations(input_path)
+    out = read_animations(output_path)
+    bound = stage_bound(src.stage, max_error=max_error, shell=shell)
+    bindings = skeleton_bindings(src.stage)
+    by_path = {a.path: a for a in out.animations}
+    report = {}
+    for anim in src.animations:
+        found = bindings.get(anim.path, [])
+        tracks = _tracks_of(anim, src.stage.GetPrimAtPath(anim.path))
+        if not found or "rotations" not in tracks:
+            continue
+        other = by_path.get(anim.path)
+        if other is None:
+            raise InputError(f"has no SkelAnimation at {anim.path}, which INPUT has", file=output_path)
+        if other.joints != anim.joints:
+            raise InputError(f"its joints differ from INPUT's ({other.joint_count} against {anim.joint_count})",
+                             file=output_path, prim=anim.path)
+        curves = _tracks_of(other, out.stage.GetPrimAtPath(anim.path))
+        curves = {n: (np.zeros(1) if t is None else t, v) for n, (t, v) in curves.items()}
+        times = evaluation_times(tracks)
+        rigs = make_rigs(anim, found, times, input_path, device)
+        err = measure_error(tracks, curves, rigs=rigs, shell=bound.shell, device=device)
+        per_time = err.max(axis=1)
+        joints = []
+        for b in found:
+            joints += [(str(b.skeleton), str(j)) for j in b.query.GetJointOrder()]
+        worst = err.max(axis=0)
+        order = np.argsort(-worst, kind="stable")
+        report[str(anim.path)] = {
+            "skeletons": [str(b.skeleton) for b in found], "bound": bound.max_error, "shell": bound.shell,
+            "meters_per_unit": bound.meters_per_unit, "max": float(per_time.max()),
+            "p99": float(np.percentile(per_time, 99)), "within": float((per_time <= bound.max_error).mean()),
+            "time_codes": int(times.size),
+            "joints": [{"skeleton": joints[i][0], "joint": joints[i][1], "max": float(worst[i])} for i in order],
+        }
+    return report

@@ -33,8 +33,9 @@ def file_digest(path) -> str:
 def stamped_options(options: dict) -> dict:
     """The options that change the result, as USD dictionary values (strings and floats)."""
     if options.get("command") == "reduce":
-        return {"command": "reduce", "max_error": float(options["max_error"]), "shell": float(options["shell"]),
-                "max_angle": float(options["max_angle"]), "prim": str(options.get("prim") or "")}
+        return {"command": "reduce", "max_error": str(options.get("max_error") or ""),
+                "shell": str(options.get("shell") or ""), "max_angle": str(options.get("max_angle") or ""),
+                "prim": str(options.get("prim") or "")}
     return {
         "fps": float(options["fps"]),
         "method": str(options.get("method", "slerp")),
