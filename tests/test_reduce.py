@@ -127,13 +127,14 @@ def float64_fk(rot, tr, sc, parents, joint_map, rest, root):
     return out
 
 
+@pytest.mark.parametrize("layout", ["frames", "chains"])
 @pytest.mark.parametrize("name", ["usd/CesiumMan.usdz", "usd/skeleton_66_joints.usda",
                                   "usd/skel_skinning_uneven.usda", "usd/RiggedFigure.usdz", "example"])
-def test_forward_kinematics_matches_usdskel(name):
+def test_forward_kinematics_matches_usdskel(name, layout):
     path = EXAMPLE if name == "example" else shared_file(*name.split("/"))
     rot, tr, sc, parents, joint_map, rest, root, world = usdskel_inputs(path)
     ours = forward_kinematics(rot, tr, sc, parents, joint_map=joint_map, rest_transforms=rest, root_transforms=root,
-                              device="cpu")
+                              device="cpu", layout=layout)
     assert ours.shape == world.shape
     scale = np.abs(world).max()
     # UsdSkel builds each rotation matrix in float32 (GfMatrix3f): it sits up to 2e-6 of the

@@ -25,8 +25,10 @@ from .algebra import (
     slerp,
     to_axis_angle,
 )
+from .kinematics import Rig, forward_kinematics, make_rig
 from .oneshot import sample
 from .plan import SamplingPlan, plan_sampling
+from .reduce import ReducedKeys, measure_error, reduce_keys
 from .sampling import (
     BEZIER_EVALUATIONS,
     HANDLE_RULES,
@@ -43,6 +45,8 @@ __all__ = [
     "BEZIER_EVALUATIONS",
     "HANDLE_RULES",
     "METHODS",
+    "ReducedKeys",
+    "Rig",
     "SLERP_FORMS",
     "VALUE_METHODS",
     "VALUE_METHOD_FOR",
@@ -55,10 +59,13 @@ __all__ = [
     "dot",
     "double",
     "exp",
+    "forward_kinematics",
     "from_axis_angle",
     "inverse",
     "lerp",
     "log",
+    "make_rig",
+    "measure_error",
     "multiply",
     "nlerp",
     "norm",
@@ -66,6 +73,7 @@ __all__ = [
     "plan",
     "plan_sampling",
     "power",
+    "reduce_keys",
     "reference",
     "resolve_device",
     "rotate_vectors",

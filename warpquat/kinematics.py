@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
+from typing import Literal, get_args
 
 import numpy as np
 import warp as wp
@@ -153,26 +154,48 @@ def _threads(device) -> int:
     return 1 if device.is_cuda else (os.cpu_count() or 1)
 
 
-def world_transforms(rig: Rig, rotations: wp.array, translations: wp.array, scales: wp.array):
+FkLayout = Literal["frames", "chains"]
+FK_LAYOUTS: tuple[str, ...] = get_args(FkLayout)
+
+
+def fk_layout(device, layout: str = "auto") -> str:
+    """The FK kernel for a device: "frames" (a thread a frame, walking the joints in order:
+    each joint composed once) on the CPU, "chains" (a thread a frame and joint, walking up
+    its chain: coalesced, independent threads) on CUDA; or the one asked for."""
+    if layout == "auto":
+        return "chains" if device.is_cuda else "frames"
+    if layout not in FK_LAYOUTS:
+        raise ValueError(f"layout must be one of auto, {', '.join(FK_LAYOUTS)}; got {layout!r}")
+    return layout
+
+
+def world_transforms(rig: Rig, rotations: wp.array, translations: wp.array, scales: wp.array, *,
+                     layout: str = "auto"):
     """(C, t) device arrays (F, J) of every joint's world transform (column-vector form)."""
     frames, dev = rotations.shape[0], rig.device
     world_c = wp.empty((frames, rig.joint_count), dtype=wp.mat33d, device=dev)
     world_t = wp.empty((frames, rig.joint_count), dtype=wp.vec3d, device=dev)
+    if not frames:
+        return world_c, world_t
+    rest = [rig.source, rig.parent, rig.rest_c, rig.rest_t]
+    if fk_layout(dev, layout) == "chains":
+        wp.launch(fk_k.world_transforms_chains, dim=(frames, rig.joint_count), device=dev,
+                  inputs=[rotations, translations, scales, *rest, rig.root_c, rig.root_t, world_c, world_t])
+        return world_c, world_t
     per_frame = rig.root_c.shape[0] > 1
 
     def launch(rot, tr, sc, wc, wt, *root):
         root_c, root_t = root if per_frame else (rig.root_c, rig.root_t)
         wp.launch(fk_k.world_transforms, dim=rot.shape[0], device=dev,
-                  inputs=[rot, tr, sc, rig.source, rig.parent, rig.rest_c, rig.rest_t, root_c, root_t, wc, wt])
+                  inputs=[rot, tr, sc, *rest, root_c, root_t, wc, wt])
 
     arrays = [rotations, translations, scales, world_c, world_t] + ([rig.root_c, rig.root_t] if per_frame else [])
-    if frames:
-        _over_frame_ranges(launch, frames, rig.joint_count * 4, _threads(dev), *arrays)
+    _over_frame_ranges(launch, frames, rig.joint_count * 4, _threads(dev), *arrays)
     return world_c, world_t
 
 
 def forward_kinematics(rotations, translations, scales, parents, *, joint_map=None, rest_transforms=None,
-                       root_transforms=None, device=None) -> np.ndarray:
+                       root_transforms=None, device=None, layout: str = "auto") -> np.ndarray:
     """Every joint's world transform at every frame, in one launch (one thread a frame).
 
     Parameters
@@ -187,6 +210,8 @@ def forward_kinematics(rotations, translations, scales, parents, *, joint_map=No
         As for :func:`make_rig`: which animated joint drives each skeleton joint (default the
         identity), the local rest transforms of the others, the skeleton prim's
         local-to-world (default the identity: skeleton space).
+    layout : {"auto", "frames", "chains"}, keyword-only
+        The kernel (:func:`fk_layout`); the results agree to float64 rounding.
 
     Returns
     -------
@@ -194,6 +219,7 @@ def forward_kinematics(rotations, translations, scales, parents, *, joint_map=No
         USD row-vector matrices, as UsdSkel's SkeletonQuery.ComputeJointWorldTransforms
         (and ComputeJointSkelTransforms with no root_transforms) gives them.
     """
+    fk_layout(wp.get_device("cpu"), layout)  # an unknown layout fails before any work
     rot = np.asarray(rotations)
     frames = rot.shape[0] if rot.ndim == 3 else None
     animated = rot.shape[1] if rot.ndim == 3 else 0
@@ -201,7 +227,7 @@ def forward_kinematics(rotations, translations, scales, parents, *, joint_map=No
                    rest_transforms=rest_transforms, root_transforms=root_transforms, frame_count=frames,
                    device=device)
     arrays = local_arrays(rotations, translations, scales, rig.animated_count, rig.device)
-    world_c, world_t = world_transforms(rig, *arrays)
+    world_c, world_t = world_transforms(rig, *arrays, layout=layout)
     c, t = world_c.numpy(), world_t.numpy()
     out = np.zeros(c.shape[:2] + (4, 4))
     out[..., :3, :3] = np.swapaxes(c, -1, -2)

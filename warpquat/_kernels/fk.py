@@ -73,6 +73,40 @@ def world_transforms(
 
 
 @wp.kernel
+def world_transforms_chains(
+    rotations: wp.array2d(dtype=wp.quatf),
+    translations: wp.array2d(dtype=wp.vec3f),
+    scales: wp.array2d(dtype=wp.vec3f),
+    source: wp.array(dtype=wp.int32),
+    parent: wp.array(dtype=wp.int32),
+    rest_c: wp.array(dtype=wp.mat33d),
+    rest_t: wp.array(dtype=wp.vec3d),
+    root_c: wp.array(dtype=wp.mat33d),
+    root_t: wp.array(dtype=wp.vec3d),
+    world_c: wp.array2d(dtype=wp.mat33d),
+    world_t: wp.array2d(dtype=wp.vec3d),
+):
+    """The same transforms, one thread per frame and joint, each walking its chain up to
+    the root (depth times the work, but every thread independent and neighbouring threads
+    writing neighbouring joints: the CUDA layout)."""
+    f, j = wp.tid()
+    a = source[j]
+    c, t = joint_local(a, rotations[f, wp.max(a, 0)], translations[f, wp.max(a, 0)], scales[f, wp.max(a, 0)],
+                       rest_c[j], rest_t[j])
+    p = parent[j]
+    while p >= 0:
+        b = source[p]
+        pc, pt = joint_local(b, rotations[f, wp.max(b, 0)], translations[f, wp.max(b, 0)], scales[f, wp.max(b, 0)],
+                             rest_c[p], rest_t[p])
+        t = pc * t + pt
+        c = pc * c
+        p = parent[p]
+    r = wp.min(f, root_c.shape[0] - 1)
+    world_c[f, j] = root_c[r] * c
+    world_t[f, j] = root_c[r] * t + root_t[r]
+
+
+@wp.kernel
 def shell_vertices(
     rotations: wp.array2d(dtype=wp.quatf),
     translations: wp.array2d(dtype=wp.vec3f),
