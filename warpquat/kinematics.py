@@ -25,17 +25,14 @@ class Rig:
     """A skeleton's topology and what drives each joint, on a device (see :func:`make_rig`).
 
     joint_count is the skeleton's J; animated_count the animation's A, whose joint a drives
-    the skeleton joints j with joint_map[j] == a.
+    the skeleton joints j with joint_map[j] == a; skeleton the kernels' struct (source,
+    parent, rest and root transforms in column-vector form).
     """
 
     joint_count: int
     animated_count: int
-    source: wp.array  # (J,) int32: the animated joint that drives each joint, -1: its rest transform
-    parent: wp.array  # (J,) int32
-    rest_c: wp.array  # (J,) mat33d, column-vector form
-    rest_t: wp.array  # (J,) vec3d
-    root_c: wp.array  # (1,) or (F,) mat33d
-    root_t: wp.array  # (1,) or (F,) vec3d
+    root_count: int  # 1, or one root transform per frame
+    skeleton: fk_k.Skeleton
     device: wp.Device
 
 
@@ -113,12 +110,12 @@ def make_rig(parents, *, animated_count: int | None = None, joint_map=None, rest
         leading = ((),) if frame_count is None else ((), (frame_count,))
         root = _as_matrices(root_transforms, "root_transforms", leading).reshape(-1, 4, 4)
     dev = resolve_device(device)
-    rest_c, rest_t = _column_form(rest, dev)
-    root_c, root_t = _column_form(root, dev)
-    return Rig(joint_count=joints, animated_count=animated,
-               source=wp.array(src.astype(np.int32), dtype=wp.int32, device=dev),
-               parent=wp.array(par.astype(np.int32), dtype=wp.int32, device=dev),
-               rest_c=rest_c, rest_t=rest_t, root_c=root_c, root_t=root_t, device=dev)
+    skel = fk_k.Skeleton()
+    skel.rest_c, skel.rest_t = _column_form(rest, dev)
+    skel.root_c, skel.root_t = _column_form(root, dev)
+    skel.source = wp.array(src.astype(np.int32), dtype=wp.int32, device=dev)
+    skel.parent = wp.array(par.astype(np.int32), dtype=wp.int32, device=dev)
+    return Rig(joint_count=joints, animated_count=animated, root_count=root.shape[0], skeleton=skel, device=dev)
 
 
 def local_arrays(rotations, translations, scales, animated: int, device) -> tuple[wp.array, wp.array, wp.array]:
@@ -177,20 +174,21 @@ def world_transforms(rig: Rig, rotations: wp.array, translations: wp.array, scal
     world_t = wp.empty((frames, rig.joint_count), dtype=wp.vec3d, device=dev)
     if not frames:
         return world_c, world_t
-    rest = [rig.source, rig.parent, rig.rest_c, rig.rest_t]
     if fk_layout(dev, layout) == "chains":
-        wp.launch(fk_k.world_transforms_chains, dim=(frames, rig.joint_count), device=dev,
-                  inputs=[rotations, translations, scales, *rest, rig.root_c, rig.root_t, world_c, world_t])
+        wp.launch(fk_k.fk_chains, dim=(frames, rig.joint_count), device=dev,
+                  inputs=[rotations, translations, scales, rig.skeleton, world_c, world_t])
         return world_c, world_t
-    per_frame = rig.root_c.shape[0] > 1
+    index = wp.array(np.arange(frames, dtype=np.int32), dtype=wp.int32, device=dev)
+    unused_points = wp.empty((1, 1, 4), dtype=wp.vec3f, device=dev)
+    unused_error = wp.empty((1, 1), dtype=wp.float32, device=dev)
 
-    def launch(rot, tr, sc, wc, wt, *root):
-        root_c, root_t = root if per_frame else (rig.root_c, rig.root_t)
-        wp.launch(fk_k.world_transforms, dim=rot.shape[0], device=dev,
-                  inputs=[rot, tr, sc, *rest, root_c, root_t, wc, wt])
+    def launch(rot, tr, sc, idx, wc, wt):  # a row of the output per frame: it is its own scratch
+        wp.launch(fk_k.fk_frames, dim=rot.shape[0], device=dev,
+                  inputs=[rot, tr, sc, idx, rig.skeleton, wp.float64(0.0), fk_k.WORLD, wc, wt, unused_points,
+                          unused_error])
 
-    arrays = [rotations, translations, scales, world_c, world_t] + ([rig.root_c, rig.root_t] if per_frame else [])
-    _over_frame_ranges(launch, frames, rig.joint_count * 4, _threads(dev), *arrays)
+    _over_frame_ranges(launch, frames, rig.joint_count * 4, _threads(dev), rotations, translations, scales, index,
+                       world_c, world_t)
     return world_c, world_t
 
 

@@ -107,7 +107,7 @@ class _Evaluator:
             self.truth = list(full)
 
     def _shell_vertices(self, frames: np.ndarray, local, *, measure: bool) -> list:
-        """fk_k.shell_vertices at `frames` for each rig: the reference's vertices into
+        """fk_k.fk_frames at `frames` for each rig: the reference's vertices into
         self.truth (measure False), or the error against them, (n, J) per rig."""
         dev, n = self.device, frames.size
         rot, tr, sc = local
@@ -122,10 +122,10 @@ class _Evaluator:
             def launch(i, rig=rig, truth=truth, wc=wc, wt=wt, err=err, bounds=bounds):
                 lo, hi = int(bounds[i]), int(bounds[i + 1])
                 rows = slice(0, hi - lo) if dev.is_cuda else slice(i, i + 1)
-                wp.launch(fk_k.shell_vertices, dim=hi - lo, device=dev,
-                          inputs=[rot[lo:hi], tr[lo:hi], sc[lo:hi], index[lo:hi], rig.source, rig.parent, rig.rest_c,
-                                  rig.rest_t, rig.root_c, rig.root_t, wp.float64(self.shell), int(measure), truth,
-                                  wc[rows], wt[rows], err[lo:hi] if measure else err])
+                wp.launch(fk_k.fk_frames, dim=hi - lo, device=dev,
+                          inputs=[rot[lo:hi], tr[lo:hi], sc[lo:hi], index[lo:hi], rig.skeleton, wp.float64(self.shell),
+                                  fk_k.ERROR if measure else fk_k.VERTICES, wc[rows], wt[rows], truth,
+                                  err[lo:hi] if measure else err])
 
             if pieces == 1:
                 launch(0)
@@ -286,8 +286,8 @@ def _prepare(tracks: Mapping[str, tuple], rigs: Sequence[Rig], *, max_error, she
     for rig in rigs:
         if rig.animated_count != animated:
             raise ValueError(f"a rig drives {rig.animated_count} animated joints; the tracks have {animated}")
-        if rig.root_c.shape[0] not in (1, frame_times.size):
-            raise ValueError(f"a rig has {rig.root_c.shape[0]} root transforms; expected 1 or {frame_times.size}")
+        if rig.root_count not in (1, frame_times.size):
+            raise ValueError(f"a rig has {rig.root_count} root transforms; expected 1 or {frame_times.size}")
     return _Evaluator(prepared, frame_times, animated, rigs, max_error=max_error, shell=shell, max_angle=max_angle,
                     device=dev)
 

@@ -1,6 +1,6 @@
 """Forward kinematics of UsdSkel skeletons, and the world-space error of ACL's virtual
-vertices: one thread per frame walks the joints in order (a parent before its children,
-as UsdSkel's topology requires), in float64.
+vertices, in float64: a thread a frame walking the joints in order (a parent before its
+children, as UsdSkel's topology requires), or a thread a frame and joint walking its chain.
 
 Transforms are kept in column-vector form, p' = C p + t: a joint's local C is R(q) diag(s)
 (UsdSkel's scale, then rotate, then translate), its skeleton-space C the parent's times its
@@ -29,121 +29,71 @@ def local_transform(q: wp.quatf, t: wp.vec3f, s: wp.vec3f):
     return c, wp.vec3d(wp.float64(t[0]), wp.float64(t[1]), wp.float64(t[2]))
 
 
+@wp.struct
+class Skeleton:
+    """A skeleton on the device: for each joint the animated joint that drives it (source,
+    -1 for its rest transform), its parent (-1 for a root, before its children), its rest
+    transform; and the skeleton prim's local-to-world, one or one per frame."""
+
+    source: wp.array(dtype=wp.int32)
+    parent: wp.array(dtype=wp.int32)
+    rest_c: wp.array(dtype=wp.mat33d)
+    rest_t: wp.array(dtype=wp.vec3d)
+    root_c: wp.array(dtype=wp.mat33d)
+    root_t: wp.array(dtype=wp.vec3d)
+
+
 @wp.func
-def joint_local(a: int, q: wp.quatf, t: wp.vec3f, s: wp.vec3f, rest_c: wp.mat33d, rest_t: wp.vec3d):
-    """A joint's local transform: from the animation where it drives the joint (a >= 0),
+def joint_local(skel: Skeleton, j: int, f: int, rotations: wp.array2d(dtype=wp.quatf),
+                translations: wp.array2d(dtype=wp.vec3f), scales: wp.array2d(dtype=wp.vec3f)):
+    """Joint j's local transform at frame f: from the animation where it drives the joint,
     else its rest transform."""
-    c = rest_c
-    u = rest_t
+    a = skel.source[j]
+    c = skel.rest_c[j]
+    u = skel.rest_t[j]
     if a >= 0:
-        c, u = local_transform(q, t, s)
+        c, u = local_transform(rotations[f, a], translations[f, a], scales[f, a])
     return c, u
 
 
-@wp.kernel
-def world_transforms(
-    rotations: wp.array2d(dtype=wp.quatf),
-    translations: wp.array2d(dtype=wp.vec3f),
-    scales: wp.array2d(dtype=wp.vec3f),
-    source: wp.array(dtype=wp.int32),
-    parent: wp.array(dtype=wp.int32),
-    rest_c: wp.array(dtype=wp.mat33d),
-    rest_t: wp.array(dtype=wp.vec3d),
-    root_c: wp.array(dtype=wp.mat33d),
-    root_t: wp.array(dtype=wp.vec3d),
-    world_c: wp.array2d(dtype=wp.mat33d),
-    world_t: wp.array2d(dtype=wp.vec3d),
-):
-    """World transforms of every joint at every frame; root_c/root_t hold one transform,
-    or one per frame."""
-    f = wp.tid()
-    r = wp.min(f, root_c.shape[0] - 1)
-    for j in range(parent.shape[0]):
-        a = source[j]
-        b = wp.max(a, 0)
-        c, t = joint_local(a, rotations[f, b], translations[f, b], scales[f, b], rest_c[j], rest_t[j])
-        p = parent[j]
-        pc = root_c[r]
-        pt = root_t[r]
-        if p >= 0:
-            pc = world_c[f, p]
-            pt = world_t[f, p]
-        world_c[f, j] = pc * c
-        world_t[f, j] = pc * t + pt
+#: what fk_frames writes: the world transforms only, ACL's virtual vertices, or their error
+WORLD, VERTICES, ERROR = 0, 1, 2
 
 
 @wp.kernel
-def world_transforms_chains(
-    rotations: wp.array2d(dtype=wp.quatf),
-    translations: wp.array2d(dtype=wp.vec3f),
-    scales: wp.array2d(dtype=wp.vec3f),
-    source: wp.array(dtype=wp.int32),
-    parent: wp.array(dtype=wp.int32),
-    rest_c: wp.array(dtype=wp.mat33d),
-    rest_t: wp.array(dtype=wp.vec3d),
-    root_c: wp.array(dtype=wp.mat33d),
-    root_t: wp.array(dtype=wp.vec3d),
-    world_c: wp.array2d(dtype=wp.mat33d),
-    world_t: wp.array2d(dtype=wp.vec3d),
-):
-    """The same transforms, one thread per frame and joint, each walking its chain up to
-    the root (depth times the work, but every thread independent and neighbouring threads
-    writing neighbouring joints: the CUDA layout)."""
-    f, j = wp.tid()
-    a = source[j]
-    c, t = joint_local(a, rotations[f, wp.max(a, 0)], translations[f, wp.max(a, 0)], scales[f, wp.max(a, 0)],
-                       rest_c[j], rest_t[j])
-    p = parent[j]
-    while p >= 0:
-        b = source[p]
-        pc, pt = joint_local(b, rotations[f, wp.max(b, 0)], translations[f, wp.max(b, 0)], scales[f, wp.max(b, 0)],
-                             rest_c[p], rest_t[p])
-        t = pc * t + pt
-        c = pc * c
-        p = parent[p]
-    r = wp.min(f, root_c.shape[0] - 1)
-    world_c[f, j] = root_c[r] * c
-    world_t[f, j] = root_c[r] * t + root_t[r]
-
-
-@wp.kernel
-def shell_vertices(
+def fk_frames(
     rotations: wp.array2d(dtype=wp.quatf),
     translations: wp.array2d(dtype=wp.vec3f),
     scales: wp.array2d(dtype=wp.vec3f),
     frames: wp.array(dtype=wp.int32),
-    source: wp.array(dtype=wp.int32),
-    parent: wp.array(dtype=wp.int32),
-    rest_c: wp.array(dtype=wp.mat33d),
-    rest_t: wp.array(dtype=wp.vec3d),
-    root_c: wp.array(dtype=wp.mat33d),
-    root_t: wp.array(dtype=wp.vec3d),
+    skel: Skeleton,
     shell: wp.float64,
-    measure: int,
-    points: wp.array3d(dtype=wp.vec3f),
+    mode: int,
     world_c: wp.array2d(dtype=wp.mat33d),
     world_t: wp.array2d(dtype=wp.vec3d),
+    points: wp.array3d(dtype=wp.vec3f),
     error: wp.array2d(dtype=wp.float32),
 ):
-    """ACL's virtual vertices of every joint at frame frames[f]: its world origin and the
-    points `shell` along its three (scaled) world axes. measure 0 writes them to
-    points[frames[f]]; measure 1 writes, per joint, the largest distance from those in
-    points[frames[f]] (the reference's) to error[f].
+    """One thread a frame walks the joints in order: each joint's world transform is its
+    parent's times its local one (the root's: the skeleton prim's local-to-world at frame
+    frames[f], the time the row f of the local arrays holds).
 
-    world_c/world_t are scratch rows, one per thread that runs at once: frame f uses row
-    f mod rows. On the CPU, where a launch runs its threads one after another, one row
-    serves a launch and stays in cache; on CUDA there is a row per frame."""
+    world_c/world_t hold a row per thread that runs at once: frame f uses row f mod rows.
+    With a row per frame (mode WORLD) they are the output; on the CPU, where a launch runs
+    its threads one after another, one row serves a launch and stays in cache. Mode
+    VERTICES writes ACL's virtual vertices, each joint's world origin and the points
+    `shell` along its three (scaled) world axes, to points[frames[f]]; mode ERROR writes
+    per joint the largest distance from those in points[frames[f]] (the reference's) to
+    error[f]."""
     f = wp.tid()
     g = frames[f]
     w = f % world_c.shape[0]
-    r = wp.min(g, root_c.shape[0] - 1)
-    for j in range(parent.shape[0]):
-        a = source[j]
-        b = wp.max(a, 0)
-        lc, lt = joint_local(a, rotations[f, b], translations[f, b], scales[f, b], rest_c[j], rest_t[j])
-        p = parent[j]
-        pc = root_c[r]
-        pt = root_t[r]
+    r = wp.min(g, skel.root_c.shape[0] - 1)
+    for j in range(skel.parent.shape[0]):
+        lc, lt = joint_local(skel, j, f, rotations, translations, scales)
+        p = skel.parent[j]
+        pc = skel.root_c[r]
+        pt = skel.root_t[r]
         if p >= 0:
             pc = world_c[w, p]
             pt = world_t[w, p]
@@ -151,16 +101,41 @@ def shell_vertices(
         t = pc * lt + pt
         world_c[w, j] = c
         world_t[w, j] = t
-        if measure == 0:
+        if mode == VERTICES:
             points[g, j, 0] = wp.vec3f(t)
             for k in range(3):
                 points[g, j, k + 1] = wp.vec3f(t + shell * wp.vec3d(c[0, k], c[1, k], c[2, k]))
-        else:
+        elif mode == ERROR:
             worst = wp.length_sq(t - wp.vec3d(points[g, j, 0]))
             for k in range(3):
                 v = t + shell * wp.vec3d(c[0, k], c[1, k], c[2, k])
                 worst = wp.max(worst, wp.length_sq(v - wp.vec3d(points[g, j, k + 1])))
             error[f, j] = wp.float32(wp.sqrt(worst))
+
+
+@wp.kernel
+def fk_chains(
+    rotations: wp.array2d(dtype=wp.quatf),
+    translations: wp.array2d(dtype=wp.vec3f),
+    scales: wp.array2d(dtype=wp.vec3f),
+    skel: Skeleton,
+    world_c: wp.array2d(dtype=wp.mat33d),
+    world_t: wp.array2d(dtype=wp.vec3d),
+):
+    """The world transforms, one thread a frame and joint, each walking its chain up to the
+    root: depth times the work, but every thread independent and neighbouring threads
+    writing neighbouring joints (the CUDA layout)."""
+    f, j = wp.tid()
+    c, t = joint_local(skel, j, f, rotations, translations, scales)
+    p = skel.parent[j]
+    while p >= 0:
+        pc, pt = joint_local(skel, p, f, rotations, translations, scales)
+        t = pc * t + pt
+        c = pc * c
+        p = skel.parent[p]
+    r = wp.min(f, skel.root_c.shape[0] - 1)
+    world_c[f, j] = skel.root_c[r] * c
+    world_t[f, j] = skel.root_c[r] * t + skel.root_t[r]
 
 
 @wp.func
