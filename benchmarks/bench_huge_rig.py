@@ -5,9 +5,11 @@
 
 Builds (once per size, in --workdir) a .usdc rig: rotations keyed every --key-step time
 codes on every joint, translations keyed ten times as sparsely, 24 time codes per second.
-Then runs `warpquat resample IN OUT --fps 24` as a user would, in a child process, with
-the default --clip-frames auto (value clips once the output passes 1 GiB), and reports
-wall time, the child's peak resident memory against the output's size, the clips, and
+Then runs `warpquat resample IN OUT --fps 24 [--jobs N]` as a user would, in a child
+process (on the first --cores cores, where given), with the default --clip-frames auto
+(value clips once the output passes 1 GiB), and reports wall time, the peak resident
+memory of the child with its clip writers (summed over the process tree every 0.2 s)
+against the output's size, the clips, and
 the largest angle between what USD resolves from the output and the float64 SLERP of
 the keys, at output frames and half-way between them, for 64 joints across every clip seam.
 """
@@ -80,6 +82,22 @@ def check_output(src: Path, dst: Path, joints: int, rng) -> dict:
                 clips=len(active), max_err_rad=float(R.rotation_angle(got, ref).max()))
 
 
+def _tree_rss(pid: int) -> int:
+    """Resident bytes of a process and its descendants (Linux /proc), 0 where unreadable."""
+    total, todo = 0, [pid]
+    while todo:
+        p = todo.pop()
+        try:
+            with open(f"/proc/{p}/status") as fh:
+                total += next((int(line.split()[1]) * 1024 for line in fh if line.startswith("VmRSS:")), 0)
+            for task in os.listdir(f"/proc/{p}/task"):
+                with open(f"/proc/{p}/task/{task}/children") as fh:
+                    todo += [int(c) for c in fh.read().split()]
+        except (OSError, ValueError):
+            continue
+    return total
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--joints", type=int, default=10_000)
@@ -89,6 +107,8 @@ def main(argv=None) -> int:
     parser.add_argument("--workdir", type=Path, default=Path("/tmp/warpquat-huge-rig"))
     parser.add_argument("--json", type=Path)
     parser.add_argument("--keep", action="store_true", help="keep the output (it is large)")
+    parser.add_argument("--jobs", default=None, help="resample's --jobs (default: its own, auto)")
+    parser.add_argument("--cores", type=int, default=None, help="run the command on the first N cores only")
     args = parser.parse_args(argv)
     args.workdir.mkdir(parents=True, exist_ok=True)
     src = args.workdir / f"rig_{args.joints}x{args.frames}_{args.key_step}.usdc"
@@ -99,25 +119,35 @@ def main(argv=None) -> int:
     dst = args.workdir / "out.usdc"
     stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     cmd = [sys.executable, "-m", "warpquat", "resample", str(src), str(dst), "--fps", "24", "--device", args.device]
-    print(f"huge rig, {stamp}; {platform.processor() or platform.machine()}, {os.cpu_count()} cores; "
-          f"command: {' '.join(cmd)}", flush=True)
+    if args.jobs:
+        cmd += ["--jobs", str(args.jobs)]
+    cores = sorted(os.sched_getaffinity(0))[: args.cores] if args.cores else None
+    print(f"huge rig, {stamp}; {platform.processor() or platform.machine()}, {os.cpu_count()} cores"
+          f"{f', the command on {len(cores)}' if cores else ''}; command: {' '.join(cmd)}", flush=True)
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
     t0 = time.perf_counter()
-    done = subprocess.run(cmd, env=env, cwd=ROOT)
+    child = subprocess.Popen(cmd, env=env, cwd=ROOT,
+                             preexec_fn=(lambda: os.sched_setaffinity(0, cores)) if cores else None)
+    peak_tree = 0
+    while child.poll() is None:
+        peak_tree = max(peak_tree, _tree_rss(child.pid))
+        time.sleep(0.2)
     wall = time.perf_counter() - t0
-    if done.returncode != 0:
-        print(f"resample failed with exit code {done.returncode}", file=sys.stderr)
+    if child.returncode != 0:
+        print(f"resample failed with exit code {child.returncode}", file=sys.stderr)
         return 1
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024
+    peak = max(peak_tree, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024)
     out_bytes = dst.stat().st_size + sum(
         f.stat().st_size for d in args.workdir.glob("out.clips-*") for f in d.iterdir()
     )
     samples = args.joints * args.frames
     row = dict(date=stamp, device=args.device, joints=args.joints, frames=args.frames, wall_s=wall,
+               jobs=args.jobs or "auto", cores=len(cores) if cores else os.cpu_count(),
                peak_rss_bytes=peak, output_bytes=out_bytes, samples_per_s=samples / wall,
                input_bytes=src.stat().st_size)
     row.update(check_output(src, dst, args.joints, np.random.default_rng(0)))
-    print(f"{args.joints} joints x {args.frames} frames on {args.device}: {wall:.1f} s "
+    print(f"{args.joints} joints x {args.frames} frames on {args.device}, jobs {row['jobs']}, {row['cores']} cores: "
+          f"{wall:.1f} s "
           f"({samples / wall / 1e6:.1f} M rotations/s, with translations and the USD write), "
           f"peak memory {peak / 2**30:.2f} GiB for {out_bytes / 2**30:.1f} GiB of output in {row['clips']} clips "
           f"(input {row['input_bytes'] / 2**20:.0f} MiB); max error {row['max_err_rad']:.2e} rad over "

@@ -146,3 +146,17 @@ def test_values_linear_matches_numpy_interp_and_cubic_is_c1(rng):
         left = 2 * (v[2] - v[1]) / h - (v[2] - v[0]) / (2 * h)
         right = 2 * (v[3] - v[2]) / h - (v[4] - v[2]) / (2 * h)
         assert np.abs(left - right).max() < 1e-4 * max(1.0, np.abs(left).max())
+
+
+def test_values_into_out_are_the_returned_bits_and_bad_out_is_named(rng):
+    key_times = np.cumsum(rng.uniform(0.3, 2.0, size=7))
+    values = rng.normal(size=(7, 5, 3)).astype(np.float32)
+    times = np.sort(rng.uniform(key_times[0], key_times[-1], size=300))
+    for method in ("held", "linear", "cubic"):
+        fresh = wq.sample_values(values, key_times, times, method=method, device="cpu")
+        out = np.full((300, 5, 3), np.nan, np.float32)
+        assert wq.sample_values(values, key_times, times, method=method, device="cpu", out=out) is out
+        np.testing.assert_array_equal(out, fresh)
+    for bad in (np.empty((300, 5, 3)), np.empty((299, 5, 3), np.float32), np.empty((3, 5, 300), np.float32).T):
+        with pytest.raises(ValueError, match=r"out must be a writeable C-contiguous float32 array of shape \(300, 5"):
+            wq.sample_values(values, key_times, times, device="cpu", out=bad)

@@ -173,3 +173,55 @@ def test_several_animations_with_their_own_times_in_clips(tmp_path, rng):
         )
     folder = next(p for p in tmp_path.iterdir() if p.name.startswith("clipped.clips-"))
     assert {p.name[:3] for p in folder.glob("*.usdc")} == {"000", "001"}
+
+
+def _clip_samples(folder):
+    """{clip name: {attribute path: [(time, bytes of the value)]}} of every clip layer."""
+    from pxr import Sdf
+
+    out = {}
+    for path in sorted(folder.glob("*.usdc")):
+        layer = Sdf.Layer.FindOrOpen(str(path))
+        samples = {}
+        for prop in ("rotations", "translations"):
+            attr = Sdf.Path(PRIM).AppendProperty(prop)
+            samples[prop] = [(t, np.asarray(layer.QueryTimeSample(attr, t)).tobytes())
+                             for t in layer.ListTimeSamplesForPath(attr)]
+        out[path.name] = samples
+    return out
+
+
+def test_clip_writer_processes_write_the_same_bits(tmp_path, rng):
+    keys = _smooth_keys(rng, 17, 5)
+    key_times = np.cumsum(rng.uniform(5.0, 15.0, 17))
+    src = write_animation(tmp_path / "in.usda", keys, key_times, translations=rng.normal(size=(17, 5, 3)),
+                          translation_times=key_times)
+    shm_before = set(os.listdir("/dev/shm")) if os.path.isdir("/dev/shm") else set()
+    written = {}
+    for jobs in ("1", "3"):
+        out = tmp_path / f"out{jobs}.usda"
+        assert main(["resample", str(src), str(out), "--fps", "60", "--device", "cpu", "--clip-frames", "40",
+                     "--jobs", jobs, "-q"]) == 0
+        written[jobs] = _clip_samples(next(tmp_path.glob(f"out{jobs}.clips-*")))
+    assert len(written["1"]) > 4 and written["3"] == written["1"]
+    assert all(len(s["rotations"]) == 41 for name, s in list(written["1"].items())[:-1])  # 40 and the seam
+    if shm_before or os.path.isdir("/dev/shm"):
+        assert set(os.listdir("/dev/shm")) == shm_before  # the slots are gone
+
+
+def test_a_clip_writer_error_surfaces_and_the_slots_go(tmp_path):
+    from usd_io.clip_writers import ClipWriterPool
+
+    (tmp_path / "a_file").write_text("not a folder")
+    # USD's error (not picklable) comes back as the OSError that atomic_output turns into one line
+    with pytest.raises(OSError, match="USD could not write the clip layer") as caught:
+        with ClipWriterPool(2, 1 << 12) as pool:
+            folder = pool._folder  # where the slots live
+            slot = pool.take()
+            slot.array("rotations", (3, 2, 4), np.float32)[...] = [0, 0, 0, 1]
+            pool.submit(slot, tmp_path / "a_file" / "a.usdc", PRIM, {"rotations": "quatf[]"}, np.arange(3.0), None)
+            pool.drain()
+    assert caught.value.filename.endswith("a.usdc")
+    assert not os.path.exists(folder)
+    with pytest.raises(ValueError, match="jobs must be an integer of at least 2"):
+        ClipWriterPool(1, 10)

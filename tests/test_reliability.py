@@ -306,11 +306,16 @@ def test_a_killed_run_leaves_a_temporary_that_the_next_run_removes(tmp_path, rng
     out = tmp_path / "out.usda"
     proc = start_and_wait_for_clips(src, out)
     proc.kill()
-    proc.communicate()
+    # its clip writers go with it: they hold its stdout and stderr, which close only then
+    proc.communicate(timeout=30)
     assert temporaries(tmp_path) and not out.exists()  # what SIGKILL leaves
-    result = run_warpquat("resample", src, out, "--fps", "30", "--device", "cpu", "-q")
+    shm = Path("/dev/shm")
+    slots = [p for p in shm.glob(f".warpquat-tmp-*-{proc.pid}-*")] if shm.is_dir() else []
+    result = run_warpquat("resample", src, out, "--fps", "480", "--clip-frames", "40", "--jobs", "2", "--device",
+                          "cpu", "-q")
     assert result.returncode == 0, result.stderr
     assert temporaries(tmp_path) == [] and out.exists()
+    assert not [p for p in slots if p.exists()]  # the killed run's shared memory, swept by the next
 
 
 def test_only_temporaries_of_dead_owners_are_removed(tmp_path, rng):

@@ -161,6 +161,10 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _jobs(text: str):
+    return "auto" if text == "auto" else _positive_int(text)
+
+
 def _add_device(parser):
     parser.add_argument("--device", default="auto", metavar="auto|cpu|cuda[:i]",
                         help="where the kernels run: auto (CUDA if present, else CPU; default), cpu, cuda, cuda:1 ...")
@@ -217,6 +221,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("input", metavar="INPUT", help=".usd, .usda, .usdc or .usdz file")
     p.add_argument("output", metavar="OUTPUT", help="file to write (format by extension)")
     _add_resample_options(p)
+    p.add_argument("--jobs", type=_jobs, default="auto", metavar="auto|N",
+                   help="value clips: processes that write clip layers at once while the kernels sample the next "
+                        "(default auto: one per core this process may use; 1 writes each in turn); same output")
     p.add_argument("--in-place", action="store_true", help="allow OUTPUT to be INPUT (still written atomically)")
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
 
@@ -362,6 +369,7 @@ def cmd_resample(args) -> int:
     from warpquat import resolve_device
 
     from . import check_output, read_animations
+    from .clip_writers import available_cores
     from .clips import parse_clip_frames
     from .pipeline import resample_and_write
 
@@ -371,8 +379,9 @@ def cmd_resample(args) -> int:
     device = resolve_device(args.device)  # so does an unknown device
     anim_file = read_animations(args.input, prim=args.prim)
     read_s = time.perf_counter()
+    jobs = available_cores() if args.jobs == "auto" else args.jobs
     summary = resample_and_write(anim_file, args.output, fps=args.fps, method=args.method, device=device,
-                                 clip_frames=clip_frames, progress=None if args.quiet else _clip_progress())
+                                 clip_frames=clip_frames, jobs=jobs, progress=None if args.quiet else _clip_progress())
     done = time.perf_counter()
     if not args.quiet:
         clips = f"; {summary['clips']} value clips in {summary['clip_dir']}" if summary["clips"] else ""

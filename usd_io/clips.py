@@ -8,7 +8,8 @@ the output's root layer is the input's, with the resampled attributes' time samp
 removed and `clips` metadata on each animation prim; the samples live in clip layers of
 `clip_frames` frames each (plus the next clip's first frame, so that USD interpolates
 across the seam), written and released one at a time while the kernels stream the next
-chunk (Sampler.iter_chunks). USD's value resolution gives the same values as from the
+chunk (Sampler.iter_chunks), by this process or (jobs > 1) by worker processes that write
+several at once (usd_io.clip_writers). USD's value resolution gives the same values as from the
 single-layer output, at the sample times and between them.
 
 The clips go into a folder beside the output, `<stem>.clips-<token>/`, with a manifest;
@@ -31,6 +32,7 @@ from pxr import Sdf, Vt
 
 import warpquat as wq
 
+from .clip_writers import ClipWriterPool, local_buffers, write_clip
 from .errors import OutputError
 from .reader import AnimationFile
 from .resample import output_frame_count, output_sample_times
@@ -42,7 +44,6 @@ from .writer import (
     output_format,
     pin_timing,
     reanchor_asset_paths,
-    set_time_samples,
     stamp_layer,
 )
 
@@ -101,69 +102,73 @@ def auto_clip_frames(anim_file: AnimationFile, fps: float, plan=None) -> int:
     return max(2, CLIP_BYTES // max(row, 1))
 
 
-def _value_chunk(track, times: np.ndarray, method: str, device) -> np.ndarray:
-    """sample_values over the keys that `times` (sorted) need, bit for bit the values the
-    whole track gives: the segments' two keys and their neighbours, for the cubic's slopes."""
+def _value_chunk(track, times: np.ndarray, method: str, device, out: np.ndarray) -> np.ndarray:
+    """sample_values over the keys that `times` (sorted) need, into `out`, bit for bit the
+    values the whole track gives: the segments' two keys and their neighbours, for the
+    cubic's slopes."""
     kt = track.times
     lo = max(0, int(np.searchsorted(kt, times[0], "right")) - 2)
     hi = min(kt.size, int(np.searchsorted(kt, times[-1], "right")) + 2)
-    return wq.sample_values(track.values[lo:hi], kt[lo:hi], times, method=method, device=device, check_finite=False)
+    return wq.sample_values(track.values[lo:hi], kt[lo:hi], times, method=method, device=device, check_finite=False,
+                            out=out)
 
 
-def _chunks(anim, times, names, *, clip_frames: int, method: str, device):
-    """(start, stop, {name: values}, {name: seam values}) for consecutive chunks of frames:
-    values (stop - start, N, C), and the seam, frame `stop` (the next chunk's first), as the
-    whole job computes it (same kernels, same SLERP form: the same bits); None for the last."""
+def _chunks(anim, times, names, *, clip_frames: int, method: str, device, take):
+    """(start, stop, buffers, values, seam) for consecutive chunks of frames, sampled into
+    `take()`'s ChunkBuffers (usd_io.clip_writers): values {name: (stop - start, N, C)},
+    and the seam, frame `stop` (the next chunk's first), as the whole job computes it
+    (same kernels, same SLERP form: the same bits); None for the last."""
     import warp as wp
 
     bounds = [(a, min(a + clip_frames, times.size)) for a in range(0, times.size, clip_frames)]
-    rotations, sampler = iter(()), None
+    sampler, streamed = None, iter(())
     if "rotations" in names:
         sampler = wq.Sampler(anim.tracks["rotations"].values, anim.tracks["rotations"].times, method=method,
                              device=device, check_keys=False)  # the reader checked and normalised every key
-        rotations = sampler.iter_chunks(times, chunk_frames=clip_frames)
+        if sampler.device.is_cuda:  # device buffers, their copies back overlapping the next chunk
+            streamed = sampler.iter_chunks(times, chunk_frames=clip_frames)
     value_method = wq.VALUE_METHOD_FOR[method]
+
+    def rotations_into(at: np.ndarray, block: np.ndarray):
+        if sampler.device.is_cuda:
+            block[...] = sampler.sample_device(wp.array(at, dtype=wp.float64, device=sampler.device),
+                                               total_frames=times.size).numpy().view(np.float32)
+            return
+        sampler.sample_device(wp.array(at, dtype=wp.float64, device="cpu"),
+                              wp.array(block, dtype=wp.quatf, device="cpu", copy=False), total_frames=times.size)
+
     for a, b in bounds:
+        buffers = take()
         values, seam = {}, ({} if b < times.size else None)
         for n in names:
-            if n == "rotations":
-                values[n] = next(rotations)[2]  # the same bounds (chunk_frames=clip_frames)
-                if seam is not None:
-                    at = wp.array(times[b : b + 1], dtype=wp.float64, device=sampler.device)
-                    seam[n] = sampler.sample_device(at, total_frames=times.size).numpy().view(np.float32)
+            width = anim.tracks[n].values.shape[1:]
+            values[n] = block = buffers.array(n, (b - a,) + width, np.float32)
+            if n == "rotations" and sampler.device.is_cuda:
+                block[...] = next(streamed)[2]  # the same bounds (chunk_frames=clip_frames)
+            elif n == "rotations":
+                rotations_into(times[a:b], block)
             else:
-                values[n] = _value_chunk(anim.tracks[n], times[a:b], value_method, device)
-                if seam is not None:
-                    seam[n] = _value_chunk(anim.tracks[n], times[b : b + 1], value_method, device)
-        yield a, b, values, seam
-
-
-def _write_clip(path: Path, anim, times: np.ndarray, values: dict, seam: tuple | None) -> None:
-    """One clip layer: the chunk's samples, plus `seam` = (time, {name: (1, N, C)}), the next
-    chunk's first frame, so that USD interpolates across the seam."""
-    layer = Sdf.Layer.CreateNew(str(path))
-    if layer is None:
-        raise OutputError(f"{path}: USD could not create the clip layer")
-    ensure_attribute_specs(layer, anim.path, {n: anim.tracks[n] for n in values})
-    with Sdf.ChangeBlock():
-        for name, block in values.items():
-            type_name = str(anim.tracks[name].type_name)
-            attr_path = anim.path.AppendProperty(name)
-            set_time_samples(layer, attr_path, type_name, times, block)
+                _value_chunk(anim.tracks[n], times[a:b], value_method, device, block)
             if seam is not None:
-                set_time_samples(layer, attr_path, type_name, np.array([seam[0]]), seam[1][name], clear=False)
-    if not layer.Save():
-        raise OutputError(f"{path}: USD could not write the clip layer")
+                seam[n] = edge = buffers.array(n, (1,) + width, np.float32, seam=True)
+                if n == "rotations":
+                    rotations_into(times[b : b + 1], edge)
+                else:
+                    _value_chunk(anim.tracks[n], times[b : b + 1], value_method, device, edge)
+        yield a, b, buffers, values, seam
 
 
 def write_clipped(anim_file: AnimationFile, output_path, *, fps: float, method: str = "slerp", device=None,
-                  clip_frames: int, progress=None, stamp: dict | None = None) -> ClipSummary:
+                  clip_frames: int, jobs: int = 1, progress=None, stamp: dict | None = None) -> ClipSummary:
     """Resample `anim_file` to `fps` and write `output_path` with its samples in value clips.
 
     Parameters
     ----------
     clip_frames : int
         Frames per clip layer (at least 2).
+    jobs : int
+        Processes that write clip layers while the kernels sample the next chunks (1: the
+        calling process writes each in turn); the output is the same bits either way.
     progress : callable, optional
         progress(clips_written, clips_total) after each clip.
     stamp : dict, optional
@@ -175,6 +180,8 @@ def write_clipped(anim_file: AnimationFile, output_path, *, fps: float, method: 
         raise OutputError(f"{dst}: value clips cannot go into a .usdz package; write .usd, .usda or .usdc")
     if not (isinstance(clip_frames, int) and clip_frames >= 2):
         raise ValueError(f"clip_frames must be an integer of at least 2; got {clip_frames!r}")
+    if not (isinstance(jobs, int) and jobs >= 1):
+        raise ValueError(f"jobs must be a positive integer; got {jobs!r}")
     fmt = output_format(anim_file, dst)
     tcps = anim_file.time_codes_per_second
     plan = frame_plan(anim_file, fps)
@@ -182,7 +189,20 @@ def write_clipped(anim_file: AnimationFile, output_path, *, fps: float, method: 
     parent = dst.parent if str(dst.parent) else Path(".")
     clip_name = f"{dst.stem}.clips-{time.time_ns():x}"
     written = 0
-    with atomic_output(dst) as tmp_dir:
+
+    def wrote(count):
+        if progress is not None:
+            progress(count, total)
+
+    with atomic_output(dst) as tmp_dir, contextlib.ExitStack() as writers:
+        pool = None
+        chunk_bytes = max((_row_bytes(anim, names) * (clip_frames + 1) + 128 * len(names) for anim, _, names in plan),
+                          default=1)  # a chunk and its seam, each array padded to 64 bytes
+        if jobs > 1 and total > 1:
+            pool = writers.enter_context(ClipWriterPool(min(jobs, total), chunk_bytes, progress=wrote))
+            take = pool.take
+        else:
+            take = local_buffers(chunk_bytes).new
         clip_dir = tmp_dir / clip_name
         clip_dir.mkdir()
         layer = copy_root_layer(anim_file, fmt)
@@ -191,22 +211,29 @@ def write_clipped(anim_file: AnimationFile, output_path, *, fps: float, method: 
         clip_sets = []
         for index, (anim, _, names) in enumerate(plan):
             times = output_sample_times(*anim.key_range(), tcps, fps)
-            ensure_attribute_specs(manifest, anim.path, {n: anim.tracks[n] for n in names})
+            type_names = anim.type_names(names)
+            ensure_attribute_specs(manifest, anim.path, type_names)
             assets, active = [], []
-            chunks = _chunks(anim, times, names, clip_frames=clip_frames, method=method, device=device)
-            for a, b, values, seam in chunks:
+            chunks = _chunks(anim, times, names, clip_frames=clip_frames, method=method, device=device, take=take)
+            for a, b, buffers, values, seam in chunks:
                 path = clip_dir / f"{index:03d}_{len(assets):05d}.usdc"
-                _write_clip(path, anim, times[a:b], values, None if seam is None else (times[b], seam))
+                seam_time = None if seam is None else float(times[b])
+                if pool is None:
+                    write_clip(path, anim.path, type_names, times[a:b], values,
+                               None if seam is None else (seam_time, seam))
+                    wrote(written + 1)
+                else:
+                    pool.submit(buffers, path, anim.path, type_names, times[a:b], seam_time)
                 assets.append(f"./{clip_name}/{path.name}")
                 active.append((float(times[a]), float(len(active))))
                 written += 1
-                if progress is not None:
-                    progress(written, total)
             clip_sets.append((anim, names, assets, active, (float(times[0]), float(times[-1]))))
+        if pool is not None:
+            pool.drain()
         if not manifest.Save():
             raise OutputError(f"{dst}: USD could not write the clips' manifest; nothing was written")
         for anim, names, _, _, _ in clip_sets:
-            ensure_attribute_specs(layer, anim.path, {n: anim.tracks[n] for n in names})
+            ensure_attribute_specs(layer, anim.path, anim.type_names(names))
         with Sdf.ChangeBlock():
             for anim, names, assets, active, (t0, t1) in clip_sets:
                 prim_spec = layer.GetPrimAtPath(anim.path)

@@ -107,12 +107,13 @@ def check_fits(write: WritePlan, output_path) -> None:
 
 
 def resample_and_write(anim_file: AnimationFile, output_path, *, fps: float, method: str = "slerp", device=None,
-                       clip_frames="auto", progress=None, stamp: bool = True) -> dict:
+                       clip_frames="auto", jobs: int = 1, progress=None, stamp: bool = True) -> dict:
     """Resample and write, as one layer or (huge output, or clip_frames > 0) as value clips.
 
     The output's size is estimated first and the write refused where it cannot fit
     (:func:`check_fits`). With `stamp`, the root layer records what made it
-    (usd_io.stamp), so that batch reruns know whether it is current.
+    (usd_io.stamp), so that batch reruns know whether it is current. `jobs` processes write
+    value clips (usd_io.clip_writers); one layer is always written by this process.
 
     Returns a summary: animations, joints, frames, samples, clips (0 for one layer), clip_dir.
     """
@@ -122,7 +123,7 @@ def resample_and_write(anim_file: AnimationFile, output_path, *, fps: float, met
     record = make_stamp(anim_file.path, options) if stamp else None
     if write.clip_frames:
         s = write_clipped(anim_file, output_path, fps=fps, method=method, device=device,
-                          clip_frames=write.clip_frames, progress=progress, stamp=record)
+                          clip_frames=write.clip_frames, jobs=jobs, progress=progress, stamp=record)
         return dict(animations=s.animations, joints=s.joints, frames=s.frames, samples=s.samples, clips=s.clips,
                     clip_dir=str(s.clip_dir))
     results = resample_file(anim_file, fps=fps, method=method, device=device)

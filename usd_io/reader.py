@@ -61,6 +61,10 @@ class Animation:
             return None
         return float(min(t[0] for t in sampled)), float(max(t[-1] for t in sampled))
 
+    def type_names(self, names) -> dict[str, str]:
+        """{name: USD type name, as "quatf[]"} of the tracks `names`."""
+        return {n: str(self.tracks[n].type_name) for n in names}
+
 
 @dataclass
 class AnimationFile:

@@ -225,7 +225,7 @@ def write_reduced(anim_file: AnimationFile, results: list[ReducedAnimation], out
         layer = copy_root_layer(anim_file, output_format(anim_file, dst))
         for res in results:
             if res.result is not None:
-                ensure_attribute_specs(layer, res.animation.path, {n: res.animation.tracks[n] for n in res.times})
+                ensure_attribute_specs(layer, res.animation.path, res.animation.type_names(res.times))
         with Sdf.ChangeBlock():
             for res in results:
                 for name, kept in (res.result.kept.items() if res.result else ()):

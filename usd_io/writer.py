@@ -76,13 +76,16 @@ def copy_root_layer(anim_file: AnimationFile, fmt: str) -> Sdf.Layer:
     return layer
 
 
-def ensure_attribute_specs(layer: Sdf.Layer, prim_path: Sdf.Path, tracks: dict) -> Sdf.PrimSpec:
+def ensure_attribute_specs(layer: Sdf.Layer, prim_path: Sdf.Path, type_names: dict) -> Sdf.PrimSpec:
     """The prim's spec (an over where the animation is authored in another layer) and a
-    spec for each of `tracks` (name -> reader Track); returns the prim spec."""
+    spec for each of `type_names` (attribute name -> Sdf.ValueTypeName or its name, as
+    "quatf[]"); returns the prim spec."""
     prim_spec = layer.GetPrimAtPath(prim_path) or Sdf.CreatePrimInLayer(layer, prim_path)
-    for name, track in tracks.items():
+    for name, type_name in type_names.items():
         if not layer.GetAttributeAtPath(prim_path.AppendProperty(name)):
-            Sdf.AttributeSpec(prim_spec, name, track.type_name)
+            if not isinstance(type_name, Sdf.ValueTypeName):
+                type_name = Sdf.ValueTypeNames.Find(str(type_name))
+            Sdf.AttributeSpec(prim_spec, name, type_name)
     return prim_spec
 
 
@@ -137,7 +140,7 @@ def edited_root_layer(anim_file: AnimationFile, results: list[ResampledAnimation
     layer = copy_root_layer(anim_file, fmt)
     # specs first, then one change block
     for res in results:
-        ensure_attribute_specs(layer, res.animation.path, {n: res.animation.tracks[n] for n in res.tracks})
+        ensure_attribute_specs(layer, res.animation.path, res.animation.type_names(res.tracks))
     with Sdf.ChangeBlock():
         for res in results:
             for name, values in res.tracks.items():

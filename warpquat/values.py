@@ -22,12 +22,15 @@ from ._kernels import values as values_k
 
 ValueMethod = Literal["held", "linear", "cubic"]
 VALUE_METHODS: tuple[str, ...] = get_args(ValueMethod)
+#: on the CPU a thread samples this many elements of a frame (CUDA: one)
+VALUE_ELEMENTS_PER_THREAD = 256
+
 #: the value method that goes with each rotation method (resampling a whole animation)
 VALUE_METHOD_FOR = {"held": "held", "lerp": "linear", "nlerp": "linear", "slerp": "linear", "bezier": "cubic"}
 
 
 def sample_values(values, key_times, sample_times, *, method: ValueMethod = "linear", device=None,
-                  check_finite: bool = True) -> np.ndarray:
+                  check_finite: bool = True, out: np.ndarray | None = None) -> np.ndarray:
     """Sample keyed values (translations, scales, weights) at many times in one launch.
 
     Parameters
@@ -44,6 +47,9 @@ def sample_values(values, key_times, sample_times, *, method: ValueMethod = "lin
         reproduces linear motion exactly and its velocity is continuous in time.
     check_finite : bool, keyword-only
         False skips the NaN/inf check of `values` (as in scipy), for callers that did it.
+    out : ndarray, shape (F, ...), keyword-only, optional
+        C-contiguous, of the result's dtype: the samples go there (on the CPU the kernels
+        write it directly), and it is returned.
 
     Returns
     -------
@@ -68,21 +74,37 @@ def sample_values(values, key_times, sample_times, *, method: ValueMethod = "lin
     flat = np.ascontiguousarray(arr.reshape(arr.shape[0], -1, channels))
     elements = flat.shape[1]
     scalar = SCALAR_OF[arr.dtype]
-    out = wp.empty((frames, elements, channels), dtype=scalar, device=dev)
+    result = None
+    if out is not None:
+        want = (frames,) + tail
+        if not isinstance(out, np.ndarray) or out.shape != want or out.dtype != arr.dtype \
+                or not out.flags.c_contiguous or not out.flags.writeable:
+            got = f"{type(out).__name__} {getattr(out, 'dtype', '')} {getattr(out, 'shape', '')}".strip()
+            raise ValueError(f"out must be a writeable C-contiguous {arr.dtype} array of shape {want}; got {got}")
+        result = out
+    if result is not None and dev.is_cpu:
+        out = wp.array(result.reshape(frames, elements, channels), dtype=scalar, device=dev, copy=False)
+    else:
+        out = wp.empty((frames, elements, channels), dtype=scalar, device=dev)
     if frames and elements:
         vals = _to_device(flat, scalar, dev)
         tangents = vals  # read by the cubic mode only
         if method == "cubic":
             tangents = wp.empty_like(vals)
             wp.launch(values_k.value_tangents, dim=vals.shape[:2], inputs=[vals, kt, tangents], device=dev)
+        eper = 1 if dev.is_cuda else VALUE_ELEMENTS_PER_THREAD
         mode = {"held": values_k.VALUES_HELD, "linear": values_k.VALUES_LINEAR, "cubic": values_k.VALUES_CUBIC}[method]
 
         def launch(times, block):
             seg = wp.empty(times.shape[0], dtype=wp.int32, device=dev)
             frac = wp.empty(times.shape[0], dtype=scalar, device=dev)
             wp.launch(values_k.segments, dim=times.shape[0], inputs=[kt, times, seg, frac], device=dev)
-            wp.launch(values_k.sample_values, dim=block.shape[:2], inputs=[mode, vals, tangents, kt, seg, frac, block],
-                      device=dev)
+            wp.launch(values_k.sample_values, dim=(block.shape[0], -(-block.shape[1] // eper)), device=dev,
+                      inputs=[mode, vals, tangents, kt, seg, frac, eper, block])
 
         _over_frame_ranges(launch, frames, elements * channels, 1 if dev.is_cuda else (os.cpu_count() or 1), st, out)
-    return out.numpy().reshape((frames,) + tail)
+    if result is None:
+        return out.numpy().reshape((frames,) + tail)
+    if not dev.is_cpu:
+        result[...] = out.numpy().reshape(result.shape)
+    return result

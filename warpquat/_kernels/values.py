@@ -66,11 +66,14 @@ def sample_values(
     key_times: wp.array(dtype=wp.float64),
     seg: wp.array(dtype=wp.int32),
     frac: wp.array(dtype=Any),
+    eper: int,
     out: wp.array3d(dtype=Any),
 ):
     """Held, linear, or the C1 cubic Hermite with `tangents` (slopes per time unit);
-    one thread per (frame, element), looping over the element's channels."""
-    f, e = wp.tid()
+    one thread per frame and block of `eper` elements (the CPU's 256: a contiguous run of
+    the output; CUDA's 1: neighbouring threads write neighbouring elements), looping over
+    each element's channels."""
+    f, g = wp.tid()
     i = seg[f]
     i1 = wp.min(i + 1, values.shape[0] - 1)
     u = frac[f]
@@ -80,20 +83,21 @@ def sample_values(
     u2 = u * u
     u3 = u2 * u
     h = type(u)(key_times[i1] - key_times[i])
-    for c in range(values.shape[2]):
-        p0 = values[i, e, c]
-        p1 = values[i1, e, c]
-        if mode == VALUES_HELD:
-            out[f, e, c] = p0
-        elif mode == VALUES_LINEAR:
-            out[f, e, c] = p0 * (one - u) + p1 * u
-        else:
-            out[f, e, c] = (
-                p0 * (two * u3 - three * u2 + one)
-                + tangents[i, e, c] * h * (u3 - two * u2 + u)
-                + p1 * (three * u2 - two * u3)
-                + tangents[i1, e, c] * h * (u3 - u2)
-            )
+    for e in range(g * eper, wp.min(g * eper + eper, out.shape[1])):
+        for c in range(values.shape[2]):
+            p0 = values[i, e, c]
+            p1 = values[i1, e, c]
+            if mode == VALUES_HELD:
+                out[f, e, c] = p0
+            elif mode == VALUES_LINEAR:
+                out[f, e, c] = p0 * (one - u) + p1 * u
+            else:
+                out[f, e, c] = (
+                    p0 * (two * u3 - three * u2 + one)
+                    + tangents[i, e, c] * h * (u3 - two * u2 + u)
+                    + p1 * (three * u2 - two * u3)
+                    + tangents[i1, e, c] * h * (u3 - u2)
+                )
 
 
 def _declare_overloads():
@@ -102,7 +106,7 @@ def _declare_overloads():
         S1, S3 = wp.array(dtype=s), wp.array3d(dtype=s)
         wp.overload(segments, [f64, f64, i32, S1])
         wp.overload(value_tangents, [S3, f64, S3])
-        wp.overload(sample_values, [int, S3, S3, f64, i32, S1, S3])
+        wp.overload(sample_values, [int, S3, S3, f64, i32, S1, int, S3])
 
 
 _declare_overloads()
