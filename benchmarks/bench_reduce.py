@@ -258,22 +258,22 @@ def make_big_rig(path: Path, joints: int, keys: int, rng) -> None:
     stage.GetRootLayer().Save()
 
 
-def time_reduce_vs_resample(path: Path, tmp: Path, device) -> list[str]:
-    """The CLI's reduce and resample (2x the key density) on the same file, end to end."""
+def time_reduce_vs_resample(path: Path, tmp: Path, device, repeats: int = 3) -> list[str]:
+    """The CLI's reduce and resample (2x the key density) on the same file, end to end,
+    interleaved (resample, reduce, resample, ...) and the best of `repeats` of each."""
     from usd_io import cli
 
-    rows = []
-    for label, args in (("resample --fps 240", ["resample", path, tmp / "r.usdc", "--fps", "240", "-q"]),
-                        ("reduce", ["reduce", path, tmp / "d.usdc", "-q"])):
-        best = math.inf
-        for _ in range(2):
+    commands = (("resample --fps 240", ["resample", path, tmp / "r.usdc", "--fps", "240", "-q"]),
+                ("reduce", ["reduce", path, tmp / "d.usdc", "-q"]))
+    best = {label: math.inf for label, _ in commands}
+    for _ in range(repeats):
+        for label, args in commands:
             t0 = time.perf_counter()
             code = cli.main([str(a) for a in args] + ["--device", str(device)])
-            best = min(best, time.perf_counter() - t0)
+            best[label] = min(best[label], time.perf_counter() - t0)
             assert code == 0, label
-        rows.append((label, best))
-    ratio = rows[1][1] / rows[0][1]
-    return [f"| {label} | {s:.2f} s |" for label, s in rows] + [f"| reduce / resample | {ratio:.2f}x |"]
+    ratio = best["reduce"] / best["resample --fps 240"]
+    return [f"| {label} | {s:.2f} s |" for label, s in best.items()] + [f"| reduce / resample | {ratio:.2f}x |"]
 
 
 # ---------------------------------------------------------------- FK
@@ -391,7 +391,8 @@ def main(argv=None) -> int:
                 for bound_cm in args.bounds_cm:
                     for row in bench_file(path, device, tmp, bound_cm):
                         print(row, flush=True)
-        print(f"\n| {big.name} ({args.big_joints} x {args.big_keys}), CLI end to end | best of 2 |\n|---|---|")
+        print(f"\n| {big.name} ({args.big_joints} x {args.big_keys}), CLI end to end | best of 3, interleaved |\n"
+              "|---|---|")
         for row in time_reduce_vs_resample(big, tmp, device):
             print(row, flush=True)
     print("\n| file | joints | FK | joint transforms/s | vs UsdSkel |\n|---|---|---|---|---|")

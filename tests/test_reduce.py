@@ -3,6 +3,7 @@ UsdSkel's own FK, never through warpquat's evaluation alone."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -10,7 +11,7 @@ import pytest
 from pxr import Sdf, Usd, UsdGeom, UsdSkel
 
 from usd_io import cli
-from warpquat.kinematics import forward_kinematics
+from warpquat.kinematics import forward_kinematics, make_rig
 from warpquat.reduce import reduce_keys
 
 from .conftest import random_unit_quats, shared_file
@@ -296,6 +297,38 @@ def test_bad_input_is_named_as_for_resample(tmp_path, capsys, rng):
     assert "--max-error" in capsys.readouterr().err
     assert run_cli("reduce", EXAMPLE, EXAMPLE) == 1
     assert "--in-place" in capsys.readouterr().err
+
+
+def _fewest_translation_keys(times, values, bound):
+    """By brute force over every subset: the fewest keys whose linear interpolation (the
+    first and last value held beyond them, as USD holds them) stays within `bound` (float64
+    distance) at every key time."""
+    for size in range(1, times.size + 1):
+        for chosen in itertools.combinations(range(times.size), size):
+            kept = np.array(chosen)
+            curve = np.stack([np.interp(times, times[kept], values[kept, c]) for c in range(3)], -1)
+            if np.linalg.norm(curve - values, axis=-1).max() <= bound:
+                return kept.size
+    return times.size
+
+
+@pytest.mark.parametrize("seed", [2, 10])  # seeds where removal alone keeps one or two keys more
+def test_a_root_translation_keeps_the_fewest_keys_brute_force_finds(seed):
+    # one joint that only moves: every virtual vertex moves with it, so the world error is
+    # the translation's own distance, and the fewest keys can be found by trying them all
+    rng = np.random.default_rng(seed)
+    times = np.arange(14, dtype=np.float64)
+    values = np.cumsum(rng.normal(size=(14, 3)), axis=0).astype(np.float32).astype(np.float64)
+    rotations = np.tile([0, 0, 0, 1.0], (14, 1, 1))
+    rig = make_rig(np.array([-1]), device="cpu")
+    for bound in (0.5, 1.0, 2.0):
+        fewest = _fewest_translation_keys(times, values, bound * (1 - 1e-3))
+        for near in (0.98, 1.02):  # no subset near the bound: float32 rounding cannot decide
+            assert fewest == _fewest_translation_keys(times, values, bound * near), (bound, near)
+        result = reduce_keys({"rotations": (times, rotations), "translations": (times, values[:, None])},
+                             rigs=[rig], max_error=bound, shell=3.0, device="cpu")
+        assert result.kept["translations"].size == fewest, bound
+        assert result.max_error <= bound
 
 
 def test_reduce_keys_validates_its_parameters():

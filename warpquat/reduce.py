@@ -411,6 +411,14 @@ def reduce_keys(tracks: Mapping[str, tuple], *, rigs: Sequence[Rig] = (), max_er
         if not sum(_remove_round(ev, reducible, track, frame_times, bound, costs) for track in reducible):
             break
 
+    # 4. per attribute, the others as they are: the fewest keys over the measured segments of
+    # up to `window` keys (a shortest path), where those measurements fit PATH_BUDGET
+    window = _path_window(frame_times.size, sum(r.joint_count for r in rigs) if rigs else ev.animated)
+    if window >= MIN_WINDOW:
+        for _ in range(2):
+            if not sum(_fewest_keys(ev, reducible, track, frame_times, every, bound, window) for track in reducible):
+                break
+
     final = ev.errors(every, {t.name: t.kept for t in reducible})
     scale = max_error if rigs else 1.0
     return ReducedKeys(
@@ -507,6 +515,87 @@ def _remove_round(ev: _Evaluator, reducible, track: _Track, frame_times, bound, 
     costs.removed(track.times[kept[taken]])
     track.kept = np.delete(kept, taken)
     return int(taken.size)
+
+
+#: phase 4 measures every segment of up to `window` keys: about window**2 / 2 evaluations of
+#: all frames and joints, which it keeps within this many joint-frames an attribute
+PATH_BUDGET = 1e7
+MIN_WINDOW, MAX_WINDOW = 4, 16
+
+
+def _path_window(frames: int, joints: int) -> int:
+    """The longest segment (in keys) phase 4 measures for an animation of this size."""
+    return int(min(MAX_WINDOW, math.sqrt(2 * PATH_BUDGET / max(frames * joints, 1))))
+
+
+def _fewest_keys(ev: _Evaluator, reducible, track: _Track, frame_times, every, bound, window: int) -> bool:
+    """Replace `track`'s kept keys by the fewest whose every segment stays within the bound,
+    the other attributes as they are: every segment of 2..window keys is measured (for each
+    length d, d evaluations of non-overlapping segments; up to the first length none of
+    whose segments holds), and the first and last kept key up to `window` keys in (USD holds
+    a first or last sample); then the shortest path over those and the current segments.
+    Kept only where the whole animation, measured again, stays within the bound. Returns
+    whether it kept fewer."""
+    count = track.times.size
+    current = track.kept
+    if count <= 2 or current.size <= 2:
+        return False
+    state = {t.name: t.kept for t in reducible}
+
+    def worst(frames, kept) -> float:
+        if not frames.size:
+            return 0.0
+        state[track.name] = kept
+        return float(ev.errors(frames, state).max())
+
+    ok = np.zeros((count, window + 1), dtype=bool)  # ok[s, d]: keys s and s + d, none between
+    ok[:, 1] = True
+    for d in range(2, min(window, count - 1) + 1):
+        for r in range(d):
+            starts = np.arange(r, count - d, d)
+            if not starts.size:
+                continue
+            lo, hi = track.times[starts], track.times[starts + d]
+            frames = _interior_frames(frame_times, lo, hi)
+            measured = np.zeros(starts.size)
+            if frames.size:
+                state[track.name] = np.unique(np.r_[0, starts, starts + d, count - 1])
+                np.maximum.at(measured, np.searchsorted(lo, frame_times[frames], side="right") - 1,
+                              ev.errors(frames, state).max(axis=1))
+            ok[starts, d] = measured <= bound
+        if not ok[:, d].any():
+            break  # no segment of d keys holds: longer ones are not measured
+    first = np.zeros(count, dtype=bool)  # the first kept key may be k: the value held before it
+    last = np.zeros(count, dtype=bool)
+    first[[0, current[0]]] = last[[count - 1, current[-1]]] = True
+    for k in range(1, min(window, count - 2) + 1):
+        first[k] = first[k] or worst(np.flatnonzero(frame_times < track.times[k]), np.array([k, count - 1])) <= bound
+    for k in range(count - 2, max(count - 2 - window, 0), -1):
+        last[k] = last[k] or worst(np.flatnonzero(frame_times > track.times[k]), np.array([0, k])) <= bound
+    best = np.where(first, 1, count + 1)
+    prev = np.full(count, -1)
+    longer = {int(b): int(a) for a, b in zip(current[:-1], current[1:]) if b - a > window}  # within the bound
+    for e in range(1, count):
+        d = np.arange(1, min(window, e) + 1)
+        d = d[ok[e - d, d]]
+        if d.size:
+            s = e - d[np.argmin(best[e - d])]
+            if best[s] + 1 < best[e]:
+                best[e], prev[e] = best[s] + 1, s
+        if e in longer and best[longer[e]] + 1 < best[e]:
+            best[e], prev[e] = best[longer[e]] + 1, longer[e]
+    ends = np.flatnonzero(last)
+    end = int(ends[np.argmin(best[ends])])
+    if best[end] >= current.size:
+        return False
+    path = [end]
+    while prev[path[-1]] >= 0:
+        path.append(int(prev[path[-1]]))
+    candidate = np.array(path[::-1])
+    if worst(every, candidate) > bound:
+        return False
+    track.kept = candidate
+    return True
 
 
 def evaluation_times(tracks: Mapping[str, tuple]) -> np.ndarray:
