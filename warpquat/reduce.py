@@ -147,6 +147,8 @@ class _Evaluator:
             elif name in kept:
                 times, values = kept[name]
                 arr = _interpolate(name, times, values, self.frame_times[frames], self.device)
+            elif frames.size and (np.diff(frames) == 1).all():  # a range of frames: a view, not a copy
+                arr = track.at_frames[frames[0] : frames[-1] + 1]
             else:
                 arr = track.at_frames[frames]
             dtype = wp.quatf if channels == 4 else wp.vec3f
