@@ -330,6 +330,22 @@ def bench_fk(path: Path, device, frames_wanted: int = 20000) -> list[str]:
         where = f"{threads} core{'s' if threads > 1 else ''}" if rig.device.is_cpu else rig.device.alias
         rows.append(f"| {path.name} | {joints} | warpquat world_transforms (float64 matrices out), {where} | "
                     f"{rate / 1e6:.2f} M/s | {rate / usd_rate:.1f}x |")
+        original = kinematics._threads
+        kinematics._threads = lambda d, n=threads: n
+        try:
+            out = kinematics.world_transforms(rig, *arrays)
+            best = math.inf
+            for _ in range(5):
+                wp.synchronize_device(rig.device)
+                t0 = time.perf_counter()
+                kinematics.world_transforms(rig, *arrays, out=out)
+                wp.synchronize_device(rig.device)
+                best = min(best, time.perf_counter() - t0)
+        finally:
+            kinematics._threads = original
+        rate = rot.shape[0] * joints / best
+        rows.append(f"| {path.name} | {joints} | the same into a preallocated output (out=), {where} | "
+                    f"{rate / 1e6:.2f} M/s | {rate / usd_rate:.1f}x |")
         rate = _error_rate(rot, tr, sc, rig, threads)
         rows.append(f"| {path.name} | {joints} | warpquat FK + virtual-vertex error (reduce's kernel), {where} | "
                     f"{rate / 1e6:.2f} M/s | {rate / usd_rate:.1f}x |")

@@ -1,10 +1,14 @@
 """End-to-end resampling: `warpquat resample` against a script using USD's own Get/Set loop.
 
     python benchmarks/bench_resample.py [--joints 200] [--keys 10000] [--factor 2] [--device cpu]
+    python benchmarks/bench_resample.py --files [PATH ...] [--fps 30 60]
 
 Builds a .usdc with one SkelAnimation (rotations and translations, --keys uniform keys),
 resamples it to --factor times the density with slerp both ways, in the same process,
 checks that the two outputs agree, and prints the times (read, kernels, write) and ratio.
+With --files: the same two ways on real files (default: the bundled example and the shared
+USD files) at each --fps, a row a file and rate (warpquat also resamples scales, which the
+script leaves alone).
 """
 
 from __future__ import annotations
@@ -92,6 +96,38 @@ def run_usd_loop(src: Path, dst: Path, fps: float) -> dict:
     return dict(read=t1 - t0, kernels=t2 - t1, write=t3 - t2, total=t3 - t0)
 
 
+ROOT = Path(__file__).resolve().parent.parent
+SHARED = ROOT.parent / "shared" / "data" / "usd"
+DEFAULT_FILES = [ROOT / "examples" / "cmu_walk_120fps.usda", *sorted(SHARED.glob("*.usd*"))]
+
+
+def _medians(runs: list[dict]) -> dict:
+    return {k: statistics.median(r[k] for r in runs) for k in runs[0]}
+
+
+def bench_files(paths, rates, device, repeats: int) -> None:
+    print(f"warpquat resample against the USD Get/Set script on real files, "
+          f"{_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M UTC}, device {device}, median of {repeats}")
+    print("\n| file | fps | warpquat: total (read+validate / sample / write) | script: total (read / Get / write) "
+          "| ratio |\n|---|---:|---|---|---:|")
+    with tempfile.TemporaryDirectory(dir="/dev/shm" if Path("/dev/shm").is_dir() else None) as tmp:
+        tmp = Path(tmp)
+        for path in paths:
+            for fps in rates:
+                runs = {"warpquat": [], "script": []}
+                for r in range(repeats + 1):
+                    a = run_warpquat(path, tmp / f"ours{r}.usdc", fps, device)
+                    b = run_usd_loop(path, tmp / f"usd{r}.usdc", fps)
+                    if r:
+                        runs["warpquat"].append(a)
+                        runs["script"].append(b)
+                ours, theirs = _medians(runs["warpquat"]), _medians(runs["script"])
+                print(f"| {path.name} | {fps:g} | {ours['total'] * 1e3:.1f} ms ({ours['read'] * 1e3:.1f} / "
+                      f"{ours['kernels'] * 1e3:.1f} / {ours['write'] * 1e3:.1f}) | {theirs['total'] * 1e3:.1f} ms "
+                      f"({theirs['read'] * 1e3:.1f} / {theirs['kernels'] * 1e3:.1f} / {theirs['write'] * 1e3:.1f}) | "
+                      f"{theirs['total'] / ours['total']:.2f}x |", flush=True)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--joints", type=int, default=200)
@@ -99,7 +135,16 @@ def main(argv=None) -> int:
     parser.add_argument("--factor", type=float, default=2.0, help="output density over input density")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--files", nargs="*", type=Path, default=None,
+                        help="real files instead of the synthetic clip (none named: the bundled and shared ones)")
+    parser.add_argument("--fps", type=float, nargs="+", default=[30.0, 60.0], help="with --files: output rates")
     args = parser.parse_args(argv)
+    if args.files is not None:
+        import warp as wp
+
+        wp.config.quiet = True
+        bench_files(args.files or [p for p in DEFAULT_FILES if p.exists()], args.fps, args.device, args.repeats)
+        return 0
     rng = np.random.default_rng(3)
     # files in memory when the machine has /dev/shm: disk write-back noise hides the work otherwise
     with tempfile.TemporaryDirectory(dir="/dev/shm" if Path("/dev/shm").is_dir() else None) as tmp:

@@ -155,6 +155,26 @@ def test_forward_kinematics_validates_parents():
         forward_kinematics(q[..., :3], None, None, [-1, 0, 1], device="cpu")
 
 
+def test_world_transforms_into_out_are_the_same_bits(rng):
+    import warp as wp
+
+    from warpquat import kinematics
+
+    parents = np.array([-1, 0, 1, 1, 3])
+    q = random_unit_quats(rng, (7, 5)).astype(np.float32)
+    t = rng.normal(size=(7, 5, 3)).astype(np.float32)
+    rig = kinematics.make_rig(parents, device="cpu")
+    arrays = kinematics.local_arrays(q, t, None, 5, rig.device)
+    fresh = kinematics.world_transforms(rig, *arrays)
+    out = (wp.zeros((7, 5), dtype=wp.mat33d, device="cpu"), wp.zeros((7, 5), dtype=wp.vec3d, device="cpu"))
+    filled = kinematics.world_transforms(rig, *arrays, out=out)
+    assert filled[0] is out[0] and filled[1] is out[1]
+    for a, b in zip(fresh, out):
+        np.testing.assert_array_equal(a.numpy(), b.numpy())
+    with pytest.raises(ValueError, match=r"out\[1\] must be a vec3d array of shape \(7, 5\)"):
+        kinematics.world_transforms(rig, *arrays, out=(out[0], wp.zeros((6, 5), dtype=wp.vec3d, device="cpu")))
+
+
 # ---------------------------------------------------------------- known answers
 
 

@@ -167,11 +167,21 @@ def fk_layout(device, layout: str = "auto") -> str:
 
 
 def world_transforms(rig: Rig, rotations: wp.array, translations: wp.array, scales: wp.array, *,
-                     layout: str = "auto"):
-    """(C, t) device arrays (F, J) of every joint's world transform (column-vector form)."""
+                     layout: str = "auto", out: tuple[wp.array, wp.array] | None = None):
+    """(C, t) device arrays (F, J) of every joint's world transform (column-vector form):
+    new ones, or `out` (mat33d and vec3d arrays of that shape on the rig's device) filled,
+    for callers that run FK batch after batch into the same memory."""
     frames, dev = rotations.shape[0], rig.device
-    world_c = wp.empty((frames, rig.joint_count), dtype=wp.mat33d, device=dev)
-    world_t = wp.empty((frames, rig.joint_count), dtype=wp.vec3d, device=dev)
+    shape = (frames, rig.joint_count)
+    if out is None:
+        world_c = wp.empty(shape, dtype=wp.mat33d, device=dev)
+        world_t = wp.empty(shape, dtype=wp.vec3d, device=dev)
+    else:
+        world_c, world_t = out
+        for name, arr, dtype in (("out[0]", world_c, wp.mat33d), ("out[1]", world_t, wp.vec3d)):
+            if not isinstance(arr, wp.array) or arr.dtype != dtype or tuple(arr.shape) != shape or arr.device != dev:
+                got = f"{getattr(arr, 'dtype', type(arr).__name__)} {getattr(arr, 'shape', '')}".strip()
+                raise ValueError(f"{name} must be a {dtype.__name__} array of shape {shape} on {dev}; got {got}")
     if not frames:
         return world_c, world_t
     if fk_layout(dev, layout) == "chains":
