@@ -95,8 +95,8 @@ def _slot_folder() -> Path:
 
 
 def _worker_start(parent_pid: int) -> None:
-    """A worker ignores Ctrl-C (the main process stops the pool) and exits when its parent
-    is gone (a killed run leaves no writers behind)."""
+    """Each writer ignores SIGINT (its parent shuts the writers down) and exits once its parent
+    has gone: a killed command leaves no writers behind."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
     def watch():
