@@ -83,9 +83,7 @@ def ensure_attribute_specs(layer: Sdf.Layer, prim_path: Sdf.Path, type_names: di
     prim_spec = layer.GetPrimAtPath(prim_path) or Sdf.CreatePrimInLayer(layer, prim_path)
     for name, type_name in type_names.items():
         if not layer.GetAttributeAtPath(prim_path.AppendProperty(name)):
-            if not isinstance(type_name, Sdf.ValueTypeName):
-                type_name = Sdf.ValueTypeNames.Find(str(type_name))
-            Sdf.AttributeSpec(prim_spec, name, type_name)
+            Sdf.AttributeSpec(prim_spec, name, Sdf.ValueTypeNames.Find(str(type_name)))
     return prim_spec
 
 
