@@ -225,3 +225,29 @@ def test_a_clip_writer_error_surfaces_and_the_slots_go(tmp_path):
     assert not os.path.exists(folder)
     with pytest.raises(ValueError, match="jobs must be an integer of at least 2"):
         ClipWriterPool(1, 10)
+
+
+def test_auto_jobs_take_the_cores_and_only_as_many_writers_as_memory_holds(tmp_path, rng, monkeypatch):
+    from usd_io import pipeline
+
+    keys = _smooth_keys(rng, 4, 50)
+    src = write_animation(tmp_path / "in.usda", keys, np.arange(4.0) * 24)
+    anim_file = usd_io.read_animations(src)
+    out = tmp_path / "out.usdc"
+    clip = 50 * 16 * 11  # a clip of 10 frames and its seam, 50 quatf a frame
+    monkeypatch.setattr(pipeline, "available_cores", lambda: 4)
+    monkeypatch.setattr(pipeline, "available_memory", lambda: None)
+    plan = pipeline.plan_write(anim_file, out, fps=24, clip_frames=10, jobs="auto")
+    assert (plan.clip_frames, plan.writers, plan.memory_bytes) == (10, 4, 9 * clip)  # 4 layers, 5 slots
+    assert "value clips of 10 frames, 4 writers" in plan.describe()
+    monkeypatch.setattr(pipeline, "available_memory", lambda: 6 * clip)
+    assert pipeline.plan_write(anim_file, out, fps=24, clip_frames=10, jobs="auto").writers == 2
+    plan = pipeline.plan_write(anim_file, out, fps=24, clip_frames=10, jobs=3)  # as asked: check_fits refuses it
+    assert plan.writers == 3 and plan.memory_bytes == 7 * clip
+    with pytest.raises(usd_io.OutputError, match="fewer jobs"):
+        pipeline.check_fits(plan, out)
+    monkeypatch.setattr(pipeline, "available_memory", lambda: None)
+    assert pipeline.plan_write(anim_file, out, fps=24, clip_frames=0, jobs="auto").writers == 1  # one layer
+    assert pipeline.plan_write(anim_file, out, fps=24, clip_frames=70, jobs="auto").writers == 2  # two clips
+    with pytest.raises(ValueError, match="jobs must be auto or a positive integer; got 0"):
+        pipeline.plan_write(anim_file, out, fps=24, clip_frames=10, jobs=0)

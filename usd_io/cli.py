@@ -223,7 +223,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_resample_options(p)
     p.add_argument("--jobs", type=_jobs, default="auto", metavar="auto|N",
                    help="value clips: processes that write clip layers at once while the kernels sample the next "
-                        "(default auto: one per core this process may use; 1 writes each in turn); same output")
+                        "(default auto: one per core this process may use, as many as the available memory holds; "
+                        "1 writes each in turn); same output")
     p.add_argument("--in-place", action="store_true", help="allow OUTPUT to be INPUT (still written atomically)")
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
 
@@ -369,7 +370,6 @@ def cmd_resample(args) -> int:
     from warpquat import resolve_device
 
     from . import check_output, read_animations
-    from .clip_writers import available_cores
     from .clips import parse_clip_frames
     from .pipeline import resample_and_write
 
@@ -379,12 +379,13 @@ def cmd_resample(args) -> int:
     device = resolve_device(args.device)  # so does an unknown device
     anim_file = read_animations(args.input, prim=args.prim)
     read_s = time.perf_counter()
-    jobs = available_cores() if args.jobs == "auto" else args.jobs
     summary = resample_and_write(anim_file, args.output, fps=args.fps, method=args.method, device=device,
-                                 clip_frames=clip_frames, jobs=jobs, progress=None if args.quiet else _clip_progress())
+                                 clip_frames=clip_frames, jobs=args.jobs,
+                                 progress=None if args.quiet else _clip_progress())
     done = time.perf_counter()
     if not args.quiet:
-        clips = f"; {summary['clips']} value clips in {summary['clip_dir']}" if summary["clips"] else ""
+        writers = f" by {summary['writers']} writers" if summary["writers"] > 1 else ""
+        clips = f"; {summary['clips']} value clips{writers} in {summary['clip_dir']}" if summary["clips"] else ""
         print(
             f"{args.output}: {summary['animations']} animation(s), {summary['joints']} joints, {summary['frames']} "
             f"samples at {args.fps:g} fps ({args.method}, {device.alias}); "
