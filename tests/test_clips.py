@@ -251,3 +251,25 @@ def test_auto_jobs_take_the_cores_and_only_as_many_writers_as_memory_holds(tmp_p
     assert pipeline.plan_write(anim_file, out, fps=24, clip_frames=70, jobs="auto").writers == 2  # two clips
     with pytest.raises(ValueError, match="jobs must be auto or a positive integer; got 0"):
         pipeline.plan_write(anim_file, out, fps=24, clip_frames=10, jobs=0)
+
+
+def test_no_room_for_the_writers_shared_memory_is_one_line_and_leaves_nothing(tmp_path, rng, monkeypatch, capsys):
+    from usd_io import clip_writers
+
+    keys = _smooth_keys(rng, 5, 3)
+    src = write_animation(tmp_path / "in.usda", keys, np.arange(5.0) * 10)
+    out = tmp_path / "out.usdc"
+    slots = tmp_path / "shm"
+    slots.mkdir()
+    monkeypatch.setattr(clip_writers, "SLOT_FOLDERS", (str(slots),))
+    monkeypatch.setattr(clip_writers, "_free_bytes", lambda folder: 1000)  # a small /dev/shm
+    assert main(["resample", str(src), str(out), "--fps", "24", "--device", "cpu", "--clip-frames", "10",
+                 "--jobs", "2", "-q"]) == 1
+    err = capsys.readouterr().err
+    assert f"{slots} has 0 MiB free" in err and "use a smaller --jobs, or --jobs 1" in err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert not out.exists() and not list(slots.iterdir())
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith((".warpquat-", "out.clips-"))]
+    # --jobs 1 needs no shared memory
+    assert main(["resample", str(src), str(out), "--fps", "24", "--device", "cpu", "--clip-frames", "10",
+                 "--jobs", "1", "-q"]) == 0

@@ -301,7 +301,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 #: the library's parameter names in its messages, and the flags that set them here
 _FLAG_OF = ((re.compile(r"\bin_place=True\b"), "--in-place"), (re.compile(r"\bprim="), "--prim "),
-            (re.compile(r"\bclip_frames\b"), "--clip-frames"))
+            (re.compile(r"\bclip_frames\b"), "--clip-frames"), (re.compile(r"\bjobs=1\b"), "--jobs 1"),
+            (re.compile(r"\bfewer jobs\b"), "a smaller --jobs"))
 
 
 def _as_flags(message: str) -> str:

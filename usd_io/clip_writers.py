@@ -87,11 +87,46 @@ def available_cores() -> int:
         return os.cpu_count() or 1
 
 
-def _slot_folder() -> Path:
-    """A temporary folder for the slots, in memory where the system has /dev/shm, named
-    after its owner so that a killed run's slots go at the next run (usd_io.tempfiles)."""
-    shm = Path("/dev/shm")
-    return make_temp_dir(shm if shm.is_dir() and os.access(shm, os.W_OK) else tempfile.gettempdir())
+#: where the slots may go, the first with room: memory, then the system's temporary folder
+SLOT_FOLDERS: tuple[str | None, ...] = ("/dev/shm", None)
+
+
+def _free_bytes(folder: Path) -> int:
+    return shutil.disk_usage(folder).free
+
+
+def _slot_files(count: int, size: int) -> tuple[Path, list[str]]:
+    """A temporary folder (named after its owner, so that a killed run's slots go at the
+    next run: usd_io.tempfiles) holding `count` slot files of `size` bytes, their space
+    reserved up front (posix_fallocate: a full tmpfs fails here, not later inside a write
+    to the mapping), in the first of SLOT_FOLDERS with room."""
+    need = count * size
+    tried = []
+    for candidate in SLOT_FOLDERS:
+        base = Path(candidate or tempfile.gettempdir())
+        if not base.is_dir() or not os.access(base, os.W_OK):
+            continue
+        free = _free_bytes(base)
+        if free < need:
+            tried.append(f"{base} has {free / 2**20:.0f} MiB free")
+            continue
+        folder = make_temp_dir(base)
+        try:
+            paths = []
+            for k in range(count):
+                paths.append(str(folder / f"slot{k}"))
+                with open(paths[-1], "wb") as fh:
+                    if hasattr(os, "posix_fallocate"):
+                        os.posix_fallocate(fh.fileno(), 0, size)
+                    else:
+                        fh.truncate(size)
+            return folder, paths
+        except OSError as exc:
+            shutil.rmtree(folder, ignore_errors=True)
+            tried.append(f"{base}: {exc.strerror or exc}")
+    raise OutputError(f"{count} slots of shared memory for the clip writers need {need / 2**20:.0f} MiB, and "
+                      f"{'; '.join(tried) or 'no temporary folder is writable'}; nothing was written (use fewer "
+                      "jobs, or jobs=1: no shared memory)")
 
 
 def _worker_start(parent_pid: int) -> None:
@@ -172,12 +207,9 @@ class ClipWriterPool:
         self._pending: deque = deque()
 
     def __enter__(self):
-        self._folder = _slot_folder()
+        self._folder, slots = _slot_files(self.jobs + 1, self.slot_bytes)
         try:
-            for k in range(self.jobs + 1):
-                slot = str(self._folder / f"slot{k}")
-                with open(slot, "wb") as fh:
-                    fh.truncate(self.slot_bytes)
+            for slot in slots:
                 memory = np.memmap(slot, mode="r+", dtype=np.uint8, shape=(self.slot_bytes,))
                 self._free.append(ChunkBuffers(memory, slot))
             self._executor = ProcessPoolExecutor(self.jobs, mp_context=get_context("spawn"),
