@@ -30,6 +30,7 @@ import warp as wp
 
 from ._host import _thread_pool, _to_device, resolve_device
 from ._kernels import fk as fk_k
+from .algebra import slerp
 from .kinematics import Rig, _threads
 from .oneshot import sample
 from .values import sample_values
@@ -164,12 +165,19 @@ class _Evaluator:
 
     def curve_errors(self, frames: np.ndarray, curves: Mapping[str, tuple]) -> np.ndarray:
         """The same for curves given as name -> (times, values)."""
+        if frames.size == 0:
+            return self.local_errors(frames, None)
+        return self.local_errors(frames, self._locals(frames, curves))
+
+    def local_errors(self, frames: np.ndarray, local) -> np.ndarray:
+        """The same for the local transforms `local` (rotations, translations, scales device
+        arrays, a row per entry of `frames`; frames may repeat, a row per candidate)."""
         self.evaluations += 1
         self.frames_evaluated += frames.size
         n = frames.size
         if n == 0:
             return np.zeros((0, sum(r.joint_count for r in self.rigs) or self.animated), dtype=np.float32)
-        rot, tr, sc = self._locals(frames, curves)
+        rot, tr, sc = local
         dev = self.device
         if not self.rigs:
             index = wp.array(frames.astype(np.int32), dtype=wp.int32, device=dev)
@@ -417,9 +425,14 @@ def reduce_keys(tracks: Mapping[str, tuple], *, rigs: Sequence[Rig] = (), max_er
     # up to `window` keys (a shortest path), where those measurements fit PATH_BUDGET
     window = _path_window(frame_times.size, sum(r.joint_count for r in rigs) if rigs else ev.animated)
     if window >= MIN_WINDOW:
+        changed, seen = 0, {}  # an attribute runs again only once another has changed since it ran
         for _ in range(2):
-            if not sum(_fewest_keys(ev, reducible, track, frame_times, every, bound, window) for track in reducible):
-                break
+            for track in reducible:
+                if seen.get(track.name) == changed:
+                    continue
+                if _fewest_keys(ev, reducible, track, frame_times, every, bound, window):
+                    changed += 1
+                seen[track.name] = changed
 
     final = ev.errors(every, {t.name: t.kept for t in reducible})
     scale = max_error if rigs else 1.0
@@ -530,50 +543,83 @@ def _path_window(frames: int, joints: int) -> int:
     return int(min(MAX_WINDOW, math.sqrt(2 * PATH_BUDGET / max(frames * joints, 1))))
 
 
+def _rows_inside(track: _Track, frame_times: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+    """(owner, frames): for each span i, from key lo[i]'s time to key hi[i]'s (either end
+    -1: unbounded), the evaluation frames strictly inside it, owner[r] = i."""
+    t_lo = np.where(lo >= 0, track.times[np.maximum(lo, 0)], -np.inf)
+    t_hi = np.where(hi >= 0, track.times[np.maximum(hi, 0)], np.inf)
+    a = np.searchsorted(frame_times, t_lo, side="right")
+    b = np.searchsorted(frame_times, t_hi, side="left")
+    counts = np.maximum(b - a, 0)
+    owner = np.repeat(np.arange(lo.size), counts)
+    return owner, np.repeat(a, counts) + np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+
+
+#: joint-frames a stacked evaluation of phase 4 holds at once
+STACK_JOINT_FRAMES = 1 << 21
+
+
+def _stacked_worst(ev: _Evaluator, track: _Track, base: list, frame_times, lo, hi, held=None) -> np.ndarray:
+    """Per span i (as _rows_inside), the largest error over its frames when `track` runs
+    from key lo[i] to key hi[i] there (the sampler's SLERP, or linear) or, with held, holds
+    key held[i]; the other attributes as in `base` (their values at every frame). Every
+    span's rows go into a few launches, not one launch a span."""
+    owner, frames = _rows_inside(track, frame_times, lo, hi)
+    worst = np.zeros(lo.size)
+    channel = {"rotations": 0, "translations": 1, "scales": 2}[track.name]
+    joints = track.values.shape[1]
+    step = max(1, STACK_JOINT_FRAMES // max(joints, 1))
+    for start in range(0, frames.size, step):
+        rows, at = owner[start : start + step], frames[start : start + step]
+        if held is not None:
+            values = track.values[held[rows]]
+        else:
+            k0, k1 = lo[rows], hi[rows]
+            t0, t1 = track.times[k0], track.times[k1]
+            u = ((frame_times[at] - t0) / (t1 - t0)).astype(np.float32)
+            v0, v1 = track.values[k0], track.values[k1]
+            if track.name == "rotations":
+                values = slerp(v0.reshape(-1, 4), v1.reshape(-1, 4), np.repeat(u, joints),
+                               device=ev.device).reshape(v0.shape)
+            else:
+                values = v0 * (np.float32(1) - u)[:, None, None] + v1 * u[:, None, None]
+        local = [np.ascontiguousarray(b[at]) for b in base]
+        local[channel] = np.ascontiguousarray(values, dtype=np.float32)
+        arrays = [_to_device(x, wp.quatf if c == 0 else wp.vec3f, ev.device) for c, x in enumerate(local)]
+        np.maximum.at(worst, rows, ev.local_errors(at, arrays).max(axis=1))
+    return worst
+
+
 def _fewest_keys(ev: _Evaluator, reducible, track: _Track, frame_times, every, bound, window: int) -> bool:
     """Replace `track`'s kept keys by the fewest whose every segment stays within the bound,
-    the other attributes as they are: every segment of 2..window keys is measured (for each
-    length d, d evaluations of non-overlapping segments; up to the first length none of
-    whose segments holds), and the first and last kept key up to `window` keys in (USD holds
-    a first or last sample); then the shortest path over those and the current segments.
-    Kept only where the whole animation, measured again, stays within the bound. Returns
-    whether it kept fewer."""
+    the other attributes as they are: every segment of 2..window keys is measured (up to
+    the first length none of whose segments holds), and the first and last kept key up to
+    `window` keys in (USD holds a first or last sample); then the shortest path over those
+    and the current segments. Kept only where the whole animation, measured again, stays
+    within the bound. Returns whether it kept fewer."""
     count = track.times.size
     current = track.kept
     if count <= 2 or current.size <= 2:
         return False
     state = {t.name: t.kept for t in reducible}
-
-    def worst(frames, kept) -> float:
-        if not frames.size:
-            return 0.0
-        state[track.name] = kept
-        return float(ev.errors(frames, state).max())
-
+    others = {t.name: (t.times[t.kept], t.values[t.kept]) for t in reducible
+              if t is not track and t.kept.size < t.times.size}
+    base = [a.numpy() for a in ev._locals(every, others)]  # every attribute at every frame
     ok = np.zeros((count, window + 1), dtype=bool)  # ok[s, d]: keys s and s + d, none between
     ok[:, 1] = True
     for d in range(2, min(window, count - 1) + 1):
-        for r in range(d):
-            starts = np.arange(r, count - d, d)
-            if not starts.size:
-                continue
-            lo, hi = track.times[starts], track.times[starts + d]
-            frames = _interior_frames(frame_times, lo, hi)
-            measured = np.zeros(starts.size)
-            if frames.size:
-                state[track.name] = np.unique(np.r_[0, starts, starts + d, count - 1])
-                np.maximum.at(measured, np.searchsorted(lo, frame_times[frames], side="right") - 1,
-                              ev.errors(frames, state).max(axis=1))
-            ok[starts, d] = measured <= bound
+        starts = np.arange(count - d)
+        ok[starts, d] = _stacked_worst(ev, track, base, frame_times, starts, starts + d) <= bound
         if not ok[:, d].any():
             break  # no segment of d keys holds: longer ones are not measured
     first = np.zeros(count, dtype=bool)  # the first kept key may be k: the value held before it
     last = np.zeros(count, dtype=bool)
     first[[0, current[0]]] = last[[count - 1, current[-1]]] = True
-    for k in range(1, min(window, count - 2) + 1):
-        first[k] = first[k] or worst(np.flatnonzero(frame_times < track.times[k]), np.array([k, count - 1])) <= bound
-    for k in range(count - 2, max(count - 2 - window, 0), -1):
-        last[k] = last[k] or worst(np.flatnonzero(frame_times > track.times[k]), np.array([0, k])) <= bound
+    ks = np.arange(1, min(window, count - 2) + 1)
+    none = np.full(ks.size, -1)
+    first[ks] |= _stacked_worst(ev, track, base, frame_times, none, ks, held=ks) <= bound
+    ks = np.arange(max(count - 1 - window, 1), count - 1)
+    last[ks] |= _stacked_worst(ev, track, base, frame_times, ks, np.full(ks.size, -1), held=ks) <= bound
     best = np.where(first, 1, count + 1)
     prev = np.full(count, -1)
     longer = {int(b): int(a) for a, b in zip(current[:-1], current[1:]) if b - a > window}  # within the bound
@@ -594,7 +640,8 @@ def _fewest_keys(ev: _Evaluator, reducible, track: _Track, frame_times, every, b
     while prev[path[-1]] >= 0:
         path.append(int(prev[path[-1]]))
     candidate = np.array(path[::-1])
-    if worst(every, candidate) > bound:
+    state[track.name] = candidate
+    if ev.errors(every, state).max(initial=0.0) > bound:
         return False
     track.kept = candidate
     return True
