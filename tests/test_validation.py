@@ -134,3 +134,31 @@ def test_check_keys_false_skips_validation_but_samples_the_same(rng, good):
     wq.Sampler(bad, kt, device="cpu", check_keys=False)  # the caller's promise: no error raised
     with pytest.raises(ValueError):
         wq.Sampler(bad, kt, device="cpu")
+
+
+def test_the_reader_normalises_exactly_the_keys_off_unit_in_float64(tmp_path):
+    # norms spread across the tolerance (1e-6 on the norm), huge keys whose float32 squares
+    # overflow, and unit ones: the reader rewrites a key iff its float64 norm is off 1 by
+    # more than 1e-6, as the float64 rule alone decides
+    import usd_io
+    from usd_io.reader import NON_UNIT_TOLERANCE
+
+    from .usd_helpers import write_animation
+
+    rng = np.random.default_rng(5)
+    q = rng.normal(size=(40, 50, 4))
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    scale = 1.0 + rng.uniform(-4e-6, 4e-6, size=(40, 50, 1))
+    scale[:, :10] = 1.0 + np.linspace(-2.5e-6, 2.5e-6, 10)[None, :, None]  # the edge, both sides
+    keys = (q * scale).astype(np.float32)
+    keys[3, 7] = np.float32([1e20, -2e20, 3e19, 1e20])
+    src = write_animation(tmp_path / "in.usda", keys, np.arange(40.0))
+    got = usd_io.read_animations(src).animations[0].tracks["rotations"]
+    wide = keys.astype(np.float64)
+    norms = np.linalg.norm(wide, axis=-1)
+    off = np.abs(norms - 1.0) > NON_UNIT_TOLERANCE
+    expected = keys.copy()
+    expected[off] = (wide[off] / norms[off][:, None]).astype(np.float32)
+    assert 100 < off.sum() < 1900 and off[3, 7]
+    np.testing.assert_array_equal(got.values, expected)
+    assert got.non_unit == int(off.sum())

@@ -15,6 +15,8 @@ from .errors import InputError, tf_reason
 TRACKS = {"rotations": 4, "translations": 3, "scales": 3, "blendShapeWeights": 1}
 #: |norm - 1| above this counts a quaternion as non-unit (float32 rounding stays under 6e-7)
 NON_UNIT_TOLERANCE = 1.0e-6
+#: the float32 screen of rotations' squared norms: within this of 1, a key is unit
+UNIT_SCREEN = np.float32(1.0e-6)
 USD_EXTENSIONS = (".usd", ".usda", ".usdc", ".usdz")
 
 
@@ -216,18 +218,25 @@ def _read_track(attr: Usd.Attribute, name: str, elements: int, element_names: li
                          prim=prim, attribute=name, time=times[k], joint=j, joint_name=element_names[j])
     track = Track(name=name, type_name=attr.GetTypeName(), times=times, values=values)
     if name == "rotations":
-        # in float64: the squares of float32 values past 1.8e19 (corrupt data) overflow float32
-        wide = values.astype(np.float64)
-        norms = np.sqrt(np.einsum("kjc,kjc->kj", wide, wide))
-        zero = norms <= 1e-6
-        if zero.any():
-            k, j = (int(i) for i in np.argwhere(zero)[0])
-            raise InputError("is a zero quaternion; expected a rotation (non-zero)", file=file, prim=prim,
-                             attribute=name, time=times[k], joint=j, joint_name=element_names[j])
-        off = np.abs(norms - 1.0) > NON_UNIT_TOLERANCE
-        track.non_unit = int(off.sum())
-        # only keys off unit length are rewritten, so unit keys read back bit for bit
-        values[off] = (wide[off] / norms[off][:, None]).astype(np.float32)
+        # a float32 screen first: |n2 - 1| <= UNIT_SCREEN in float32 (rounding under 5e-7)
+        # leaves |norm - 1| under 8e-7 < NON_UNIT_TOLERANCE, so those keys are unit; the rest
+        # (off unit, zero, or past 1.8e19, where the float32 squares overflow) in float64
+        with np.errstate(over="ignore", invalid="ignore"):
+            n2 = np.einsum("kjc,kjc->kj", values, values)
+        suspect = ~(np.abs(n2 - np.float32(1.0)) <= UNIT_SCREEN)
+        if suspect.any():
+            wide = values[suspect].astype(np.float64)
+            norms = np.sqrt(np.einsum("nc,nc->n", wide, wide))
+            zero = norms <= 1e-6
+            if zero.any():
+                k, j = (int(i) for i in np.argwhere(suspect)[np.flatnonzero(zero)[0]])
+                raise InputError("is a zero quaternion; expected a rotation (non-zero)", file=file, prim=prim,
+                                 attribute=name, time=times[k], joint=j, joint_name=element_names[j])
+            off = np.abs(norms - 1.0) > NON_UNIT_TOLERANCE
+            track.non_unit = int(off.sum())
+            # only keys off unit length are rewritten, so unit keys read back bit for bit
+            where = tuple(i[off] for i in np.nonzero(suspect))
+            values[where] = (wide[off] / norms[off][:, None]).astype(np.float32)
     return track
 
 
