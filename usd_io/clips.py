@@ -83,6 +83,11 @@ def _row_bytes(anim, names) -> int:
     return sum(anim.tracks[n].values.shape[1] * _TRACK_BYTES[n] for n in names)
 
 
+def clip_count(plan, clip_frames: int) -> int:
+    """The clip layers that writing frame_plan `plan` in clips of `clip_frames` makes."""
+    return sum(math.ceil(frames / clip_frames) for _, frames, _ in plan)
+
+
 def frame_plan_bytes(plan) -> int:
     return sum(frames * _row_bytes(anim, names) for anim, frames, names in plan)
 
@@ -185,7 +190,7 @@ def write_clipped(anim_file: AnimationFile, output_path, *, fps: float, method: 
     fmt = output_format(anim_file, dst)
     tcps = anim_file.time_codes_per_second
     plan = frame_plan(anim_file, fps)
-    total = sum(math.ceil(frames / clip_frames) for _, frames, _ in plan)
+    total = clip_count(plan, clip_frames)
     parent = dst.parent if str(dst.parent) else Path(".")
     clip_name = f"{dst.stem}.clips-{time.time_ns():x}"
     written = 0

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import math
 import os
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
 from .clip_writers import available_cores
-from .clips import auto_clip_frames, frame_plan, frame_plan_bytes, parse_clip_frames, write_clipped
+from .clips import auto_clip_frames, clip_count, frame_plan, frame_plan_bytes, parse_clip_frames, write_clipped
 from .errors import OutputError
 from .reader import AnimationFile
 from .resample import resample_file
@@ -97,7 +96,7 @@ def plan_write(anim_file: AnimationFile, output_path, *, fps: float, clip_frames
     if clip_frames:  # the clips are crate files whatever OUTPUT's format; one clip in memory a writer
         row = max((sample_bytes // max(frames, 1) for _, frames, _ in plan), default=0)
         clip = row * (clip_frames + 1)
-        clips = sum(math.ceil(frames / clip_frames) for _, frames, _ in plan)
+        clips = clip_count(plan, clip_frames)
         writers = max(1, min(available_cores() if jobs == "auto" else jobs, clips))
 
         def memory_for(count: int) -> int:  # count == 1: a buffer and its layer, in this process

@@ -206,15 +206,19 @@ def _segment_of(track: _Track, kept: np.ndarray, at_times: np.ndarray) -> np.nda
     return np.searchsorted(track.times[kept], at_times, side="right") - 1
 
 
-def _interior_frames(frame_times: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Evaluation frames strictly between lo[i] and hi[i] for some i (sorted, unique)."""
+def _frames_within(frame_times: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+    """(owner, frames): for each span i, the evaluation frames strictly between times lo[i]
+    and hi[i] (either may be infinite), each with owner[r] = i."""
     a = np.searchsorted(frame_times, lo, side="right")
     b = np.searchsorted(frame_times, hi, side="left")
     counts = np.maximum(b - a, 0)
-    if not counts.sum():
-        return np.empty(0, dtype=np.int64)
-    starts = np.repeat(a - np.cumsum(np.r_[0, counts[:-1]]), counts)
-    return np.unique(starts + np.arange(counts.sum()))
+    owner = np.repeat(np.arange(lo.size), counts)
+    return owner, np.repeat(a, counts) + np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+
+
+def _interior_frames(frame_times: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Evaluation frames strictly between lo[i] and hi[i] for some i (sorted, unique)."""
+    return np.unique(_frames_within(frame_times, lo, hi)[1])
 
 
 #: a first split that would keep more than this share of an attribute's keys keeps them all
@@ -532,8 +536,8 @@ def _remove_round(ev: _Evaluator, reducible, track: _Track, frame_times, bound, 
     return int(taken.size)
 
 
-#: phase 4 measures every segment of up to `window` keys: about window**2 / 2 evaluations of
-#: all frames and joints, which it keeps within this many joint-frames an attribute
+#: phase 4 measures every segment of up to `window` keys: about window**2 / 2 times every
+#: frame and joint, which it keeps within this many joint-frames an attribute
 PATH_BUDGET = 1e7
 MIN_WINDOW, MAX_WINDOW = 4, 16
 
@@ -544,15 +548,10 @@ def _path_window(frames: int, joints: int) -> int:
 
 
 def _rows_inside(track: _Track, frame_times: np.ndarray, lo: np.ndarray, hi: np.ndarray):
-    """(owner, frames): for each span i, from key lo[i]'s time to key hi[i]'s (either end
-    -1: unbounded), the evaluation frames strictly inside it, owner[r] = i."""
+    """_frames_within the spans from key lo[i]'s time to key hi[i]'s (either -1: unbounded)."""
     t_lo = np.where(lo >= 0, track.times[np.maximum(lo, 0)], -np.inf)
     t_hi = np.where(hi >= 0, track.times[np.maximum(hi, 0)], np.inf)
-    a = np.searchsorted(frame_times, t_lo, side="right")
-    b = np.searchsorted(frame_times, t_hi, side="left")
-    counts = np.maximum(b - a, 0)
-    owner = np.repeat(np.arange(lo.size), counts)
-    return owner, np.repeat(a, counts) + np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+    return _frames_within(frame_times, t_lo, t_hi)
 
 
 #: joint-frames a stacked evaluation of phase 4 holds at once

@@ -74,18 +74,16 @@ def sample_values(values, key_times, sample_times, *, method: ValueMethod = "lin
     flat = np.ascontiguousarray(arr.reshape(arr.shape[0], -1, channels))
     elements = flat.shape[1]
     scalar = SCALAR_OF[arr.dtype]
-    result = None
     if out is not None:
         want = (frames,) + tail
         if not isinstance(out, np.ndarray) or out.shape != want or out.dtype != arr.dtype \
                 or not out.flags.c_contiguous or not out.flags.writeable:
             got = f"{type(out).__name__} {getattr(out, 'dtype', '')} {getattr(out, 'shape', '')}".strip()
             raise ValueError(f"out must be a writeable C-contiguous {arr.dtype} array of shape {want}; got {got}")
-        result = out
-    if result is not None and dev.is_cpu:
-        out = wp.array(result.reshape(frames, elements, channels), dtype=scalar, device=dev, copy=False)
+    if out is not None and dev.is_cpu:  # the kernels write the caller's memory
+        dest = wp.array(out.reshape(frames, elements, channels), dtype=scalar, device=dev, copy=False)
     else:
-        out = wp.empty((frames, elements, channels), dtype=scalar, device=dev)
+        dest = wp.empty((frames, elements, channels), dtype=scalar, device=dev)
     if frames and elements:
         vals = _to_device(flat, scalar, dev)
         tangents = vals  # read by the cubic mode only
@@ -102,9 +100,9 @@ def sample_values(values, key_times, sample_times, *, method: ValueMethod = "lin
             wp.launch(values_k.sample_values, dim=(block.shape[0], -(-block.shape[1] // eper)), device=dev,
                       inputs=[mode, vals, tangents, kt, seg, frac, eper, block])
 
-        _over_frame_ranges(launch, frames, elements * channels, 1 if dev.is_cuda else (os.cpu_count() or 1), st, out)
-    if result is None:
-        return out.numpy().reshape((frames,) + tail)
+        _over_frame_ranges(launch, frames, elements * channels, 1 if dev.is_cuda else (os.cpu_count() or 1), st, dest)
+    if out is None:
+        return dest.numpy().reshape((frames,) + tail)
     if not dev.is_cpu:
-        result[...] = out.numpy().reshape(result.shape)
-    return result
+        out[...] = dest.numpy().reshape(out.shape)
+    return out
