@@ -6,7 +6,6 @@ started `dask scheduler` and `dask worker` processes on loopback (the --schedule
 
 from __future__ import annotations
 
-import argparse
 import datetime as _dt
 import os
 import shutil
@@ -19,6 +18,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from options import parse_options
+
 from tests.usd_helpers import write_animation
 from warpquat import reference as R
 
@@ -44,12 +46,7 @@ def wait_for_port(port: int, timeout: float = 60.0) -> None:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--clips", type=int, default=200)
-    parser.add_argument("--joints", type=int, default=30)
-    parser.add_argument("--keys", type=int, default=48)
-    parser.add_argument("--fps", type=float, default=60)
-    args = parser.parse_args(argv)
+    args = parse_options(__doc__, argv, clips=200, joints=30, keys=48, fps=60.0)
     rng = np.random.default_rng(11)
     exe = [sys.executable, "-m", "warpquat"]
     with tempfile.TemporaryDirectory(dir="/dev/shm" if Path("/dev/shm").is_dir() else None) as tmp:

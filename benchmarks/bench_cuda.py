@@ -15,7 +15,6 @@ Needs only warp and numpy (no USD): it runs where usd-core is not installed.
 
 from __future__ import annotations
 
-import argparse
 import datetime as _dt
 import statistics
 import sys
@@ -27,6 +26,7 @@ import warp as wp
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_kernels import copy_bandwidth, make_data
+from options import parse_options
 
 import warpquat as wq
 from warpquat import kinematics
@@ -117,13 +117,7 @@ def reduce_rows(devices, joints, keys):
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--joints", type=int, default=1024)
-    parser.add_argument("--keys", type=int, default=10000)
-    parser.add_argument("--fk-frames", type=int, default=200000)
-    parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--parts", default="oneshot,fk,reduce")
-    args = parser.parse_args(argv)
+    args = parse_options(__doc__, argv, joints=1024, keys=10000, fk_frames=200000, repeats=5, parts="oneshot,fk,reduce")
     wp.config.quiet = True
     wp.init()
     device = wq.resolve_device("auto")

@@ -8,25 +8,20 @@ against the float64 NumPy reference; exits 1 if CUDA differs from CPU beyond tol
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 
 import numpy as np
 import warp as wp
-from variants import sample_with, sampling_variant  # the script's folder is on sys.path
+from options import parse_options  # the script's folder is on sys.path
+from variants import sample_with, sampling_variant
 
 import warpquat as wq
 from warpquat import reference as R
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--joints", type=int, default=256)
-    parser.add_argument("--keys", type=int, default=64)
-    parser.add_argument("--frames", type=int, default=4096)
-    parser.add_argument("--seed", type=int, default=2026)
-    args = parser.parse_args(argv)
+    args = parse_options(__doc__, argv, joints=256, keys=64, frames=4096, seed=2026)
     if not wp.is_cuda_available():
         print("cuda_check: no CUDA device; nothing to compare", file=sys.stderr)
         return 2

@@ -1,5 +1,5 @@
 """The kernel variants the benchmarks compare against the library's defaults, built from the
-library's kernel factories and @wp.func pieces, each in a Warp module of its own (the
+library's loop skeleton (lookup.sampling_kernel) and @wp.func pieces, each in a Warp module of its own (the
 library neither compiles nor knows them).
 
 - stores: "plain" (the library's), "vector" (one 16-byte store on CUDA where the address
@@ -37,7 +37,15 @@ from warpquat._kernels.fit import (
     next_piece_frame,
     next_piece_frame_at,
 )
-from warpquat._kernels.lookup import sampling_args, segment_at, store_plain, store_quat16_at
+from warpquat._kernels.lookup import (
+    resolved,
+    sampling_args,
+    sampling_inputs,
+    sampling_kernel,
+    segment_at,
+    store_plain,
+    store_quat16_at,
+)
 from warpquat._math import q_bezier_arcs, q_bezier_arcs_full, q_lerp, q_nlerp, q_unit
 
 wp.set_module_options({"enable_backward": False})
@@ -81,7 +89,7 @@ STORES = {"plain": store_plain, "vector": store_quat16}
 
 
 def _fit_by_segment_experiment(*, terms=FIT_TERMS, store=store_plain, module=None, writes="all", registers=None,
-                           eager=False, pairs=False, lean=False, switch=False):
+                           eager=False, pairs=False, lean=False):
     """The fitted Bezier's sampling kernel, segment by segment (threads of one joint), a
     piece of a segment at a time. writes "fitted" or "exact" makes a kernel that writes
     only the pieces whose fit passed or only those whose fit failed (the benchmark's split
@@ -91,14 +99,11 @@ def _fit_by_segment_experiment(*, terms=FIT_TERMS, store=store_plain, module=Non
     iteration where both lie in the piece (two independent Horner chains in flight). Both
     are the benchmark's variants, with the same results. lean: the fitted loop reads the
     next frame's time before it stores this one's sample, and addresses both from the
-    arrays' pointers (load_time, store_quat16_at: no index wrap, one 16-byte store); the
-    same bits too. switch (with lean): the fitted loop runs to the segment's end and takes
-    the next piece's coefficients in place where a frame crosses into it (leaving the loop
-    only where that piece's fit failed), so that a warp whose joints cut one segment in
-    different pieces stays on the same frame instead of parting at each piece's end; the
-    same bits again."""
+    arrays' pointers (load_time, store_quat16_at: no index wrap, one 16-byte store), without the
+    library's piece switch; the same bits too."""
     fitted_path, exact_path = writes != "exact", writes != "fitted"
     _, fit_coefficients, fitted = _fit_funcs(terms)
+    exact = bezier_k.arc_tables(q_bezier_arcs_full)
 
     @wp.kernel(module=module, enable_backward=False, cuda_max_registers=registers)
     def sample_bezier_fit_by_segment(
@@ -125,7 +130,6 @@ def _fit_by_segment_experiment(*, terms=FIT_TERMS, store=store_plain, module=Non
             begin = wp.float64(p)
             row = i * pieces + p
             more = bool(True)
-            span = wp.vec3d(begin, b, end)  # (the piece switch's)
             if wp.static(eager and fitted_path):
                 c = fit_coefficients(coef, row, j)
             ok = fit_ok[row, j] != 0
@@ -134,28 +138,7 @@ def _fit_by_segment_experiment(*, terms=FIT_TERMS, store=store_plain, module=Non
                     c = fit_coefficients(coef, row, j)
                 while more:
                     x = wp.float32(s * wp.float64(2.0) - b)
-                    if wp.static(lean and switch):
-                        # the piece's (begin, 2p + 1, end) and its coefficients change in place: a
-                        # name assigned again in a branch makes Warp select between its two
-                        # values every frame (for the coefficients, 211 registers and 95 moves)
-                        q = fitted(c, wp.float32(s * wp.float64(2.0) - span[1]))
-                        f_at = f
-                        f, t, s, more = next_piece_frame_at(sample_times, f, f_end, lo, hi, scale, wp.float64(-1.0e300),
-                                                            wp.float64(1.0e300))
-                        store_quat16_at(out, f_at, j, q)
-                        if more and (s < span[0] or s >= span[2]):  # another piece of this segment
-                            p_next, b_next, end_next = fit_piece(s, n)
-                            row_next = i * pieces + p_next
-                            if fit_ok[row_next, j] != 0:
-                                span[0] = wp.float64(p_next)
-                                span[1] = b_next
-                                span[2] = end_next
-                                for m in range(wp.static(terms)):
-                                    coefficient = coef[row_next, m, j]
-                                    c[m] = wp.vec4f(coefficient[0], coefficient[1], coefficient[2], coefficient[3])
-                            else:  # the outer loop evaluates it exactly
-                                more = False
-                    elif wp.static(lean):
+                    if wp.static(lean):
                         q = fitted(c, x)
                         f_at = f
                         f, t, s, more = next_piece_frame_at(sample_times, f, f_end, lo, hi, scale, begin, end)
@@ -175,15 +158,10 @@ def _fit_by_segment_experiment(*, terms=FIT_TERMS, store=store_plain, module=Non
                         f, t, s, more = next_piece_frame(sample_times, f, f_end, lo, hi, scale, begin, end)
             elif wp.static(exact_path) and not ok:
                 i1 = wp.min(i + 1, keys.shape[0] - 1)
-                p0 = keys[i, j]
-                p1 = handle_out[i, j]
-                p2 = handle_in[i1, j]
-                r01 = perp[i, j, 0]
-                r12 = perp[i, j, 1]
-                r23 = perp[i, j, 2]
-                w = angle[i, j]
+                segment = (keys[i, j], handle_out[i, j], handle_in[i1, j], perp[i, j, 0], perp[i, j, 1], perp[i, j, 2],
+                           angle[i, j])
                 while more:
-                    store(out, f, j, q_bezier_arcs_full(p0, p1, p2, r01, r12, r23, w, wp.float32((t - lo) * inv)))
+                    store(out, f, j, exact(segment, (t - lo) * inv))
                     f, t, s, more = next_piece_frame(sample_times, f, f_end, lo, hi, scale, begin, end)
             else:  # a piece this kernel does not write
                 while more:
@@ -192,30 +170,25 @@ def _fit_by_segment_experiment(*, terms=FIT_TERMS, store=store_plain, module=Non
     return sample_bezier_fit_by_segment
 
 
-#: the kernel families sampling_variant builds frame by frame, with their factories
-FRAME_LOOP = {
-    "held": lambda **o: interp_k._held_kernel(**o),
-    "nlerp": lambda **o: interp_k._two_key_kernel(q_nlerp, **o),
-    "nlerp_sqrt": lambda **o: interp_k._two_key_kernel(q_nlerp_sqrt, **o),
-    "slerp_arc": lambda **o: interp_k._slerp_arc_kernel(**o),
-    "bezier_arcs": lambda **o: bezier_k._bezier_arcs_kernel(q_bezier_arcs, **o),
-    "bezier_arcs_full": lambda **o: bezier_k._bezier_arcs_kernel(q_bezier_arcs_full, **o),
+#: the kernel families sampling_variant builds with the library's loop skeleton: (evaluate,
+#: data layout)
+FAMILIES = {
+    "held": (interp_k.held, "keys"),
+    "nlerp": (interp_k.two_keys(q_nlerp), "keys"),
+    "nlerp_sqrt": (interp_k.two_keys(q_nlerp_sqrt), "keys"),
+    "slerp_arc": (interp_k.slerp_arc, "slerp_arcs"),
+    "bezier_arcs": (bezier_k.arc_tables(q_bezier_arcs), "bezier_arcs"),
+    "bezier_arcs_full": (bezier_k.arc_tables(q_bezier_arcs_full), "bezier_arcs"),
 }
-#: the same, segment by segment (threads of one joint)
-SEGMENT_LOOP = {
-    "held": lambda **o: interp_k._held_by_segment(**o),
-    "nlerp": lambda **o: interp_k._two_key_by_segment(q_nlerp, **o),
-    "nlerp_sqrt": lambda **o: interp_k._two_key_by_segment(q_nlerp_sqrt, **o),
-    "slerp_arc": lambda **o: interp_k._slerp_arc_by_segment(**o),
-    "bezier_arcs": lambda **o: bezier_k._bezier_arcs_by_segment(q_bezier_arcs, **o),
-    "bezier_arcs_full": lambda **o: bezier_k._bezier_arcs_by_segment(q_bezier_arcs_full, **o),
-    "bezier_fit": lambda **o: _fit_by_segment_experiment(**o),
-    "bezier_fit_fitted": lambda **o: _fit_by_segment_experiment(writes="fitted", **o),
-    "bezier_fit_exact": lambda **o: _fit_by_segment_experiment(writes="exact", **o),
-    "bezier_fit_eager": lambda **o: _fit_by_segment_experiment(eager=True, **o),
-    "bezier_fit_pairs": lambda **o: _fit_by_segment_experiment(pairs=True, **o),
-    "bezier_fit_lean": lambda **o: _fit_by_segment_experiment(lean=True, **o),
-    "bezier_fit_fitted_lean": lambda **o: _fit_by_segment_experiment(writes="fitted", lean=True, **o),
+#: the fitted Bezier's experiments (segment by segment only)
+FIT_EXPERIMENTS = {
+    "bezier_fit": {},
+    "bezier_fit_fitted": dict(writes="fitted"),
+    "bezier_fit_exact": dict(writes="exact"),
+    "bezier_fit_eager": dict(eager=True),
+    "bezier_fit_pairs": dict(pairs=True),
+    "bezier_fit_lean": dict(lean=True),
+    "bezier_fit_fitted_lean": dict(writes="fitted", lean=True),
 }
 #: the fitted Bezier's halves: each writes only part of the output
 HALVES = ("bezier_fit_fitted", "bezier_fit_exact", "bezier_fit_fitted_lean")
@@ -224,24 +197,19 @@ HALVES = ("bezier_fit_fitted", "bezier_fit_exact", "bezier_fit_fitted_lean")
 @functools.cache
 def sampling_variant(family: str, *, by_segment: bool = True, store: str = "plain", registers: int | None = None,
                      terms: int = FIT_TERMS):
-    """The sampling kernel of `family` (a key of FRAME_LOOP or SEGMENT_LOOP) built with other
-    options, in a Warp module of its own. by_segment: the segment-by-segment loop (one joint
-    a thread), else the frame-by-frame one; store: "plain" or "vector" (STORES). Same
+    """The sampling kernel of `family` (a key of FAMILIES or FIT_EXPERIMENTS) built with other
+    options, in a Warp module of its own. by_segment (FAMILIES): the segment-by-segment loop
+    (one joint a thread), else the frame-by-frame one; store: "plain" or "vector" (STORES). Same
     arguments as the library's kernel of that family; float32 (held and nlerp also float64).
-    registers (the Bezier families segment by segment): CUDA's __maxnreg__ for the kernel.
+    registers: CUDA's __maxnreg__ for the kernel.
     terms (the "bezier_fit" families): the fit's number of terms."""
-    factories = SEGMENT_LOOP if by_segment else FRAME_LOOP
-    options = dict(store=STORES[store], module="unique")
-    if registers is not None:
-        options["registers"] = registers
-    if family.startswith("bezier_fit"):
-        options["terms"] = terms
-    kernel = factories[family](**options)
-    if family.startswith("bezier_fit"):
-        return kernel  # typed already
-    data = {"slerp_arc": "slerp_arcs", "bezier_arcs": "bezier_arcs", "bezier_arcs_full": "bezier_arcs"}.get(
-        family, "keys"
-    )
+    store_func = STORES[store]
+    if family in FIT_EXPERIMENTS:
+        return _fit_by_segment_experiment(terms=terms, store=store_func, module="unique", registers=registers,
+                                          **FIT_EXPERIMENTS[family])
+    evaluate, data = FAMILIES[family]
+    kernel = sampling_kernel(evaluate, data, by_segment=by_segment, store=store_func, module="unique",
+                             registers=registers)
     for q in (wp.quatf,) if data != "keys" else (wp.quatf, wp.quatd):
         wp.overload(kernel, sampling_args(data, q))
     return kernel
@@ -259,14 +227,16 @@ def sample_with(sampler: wq.Sampler, kernel, sample_times: wp.array, out: wp.arr
     plan = sampler.plan(total_frames or frames)
     fper, jper = plan.block
     dim = ((frames + fper - 1) // fper, (sampler.joint_count + jper - 1) // jper)
+    q = sampler._keys.dtype
     if plan.bezier == "fitted":
         data = list(sampler._arc_tables()) + list(sampler._fit_tables())
     elif plan.form == "arc":
-        data = list(sampler._arc_tables())
+        layout = "bezier_arcs" if sampler.method == "bezier" else "slerp_arcs"
+        kernel, data = resolved(kernel, layout, q), sampling_inputs(sampler._arc_tables())
     elif sampler.method == "bezier":
-        data = list(sampler.handles)
+        kernel, data = resolved(kernel, "handles", q), sampling_inputs(sampler.handles)
     else:
-        data = [sampler._keys]
+        kernel, data = resolved(kernel, "keys", q), sampling_inputs([sampler._keys])
     wp.launch(kernel, dim=dim, inputs=data + [sampler._key_times, times, fper, jper, out], device=sampler.device)
     return out
 

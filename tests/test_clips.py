@@ -15,7 +15,7 @@ from usd_io.cli import main
 from warpquat import reference as R
 
 from .conftest import random_unit_quats
-from .usd_helpers import usd_values, write_animation
+from .usd_helpers import usd_values, write_animation, write_crowd
 
 PRIM = "/Root/Skel/Anim"
 
@@ -148,20 +148,8 @@ def test_shared_files_in_clips_resolve_like_one_layer(name, tmp_path):
 
 
 def test_several_animations_with_their_own_times_in_clips(tmp_path, rng):
-    from pxr import UsdSkel, Vt
-
-    src = tmp_path / "crowd.usda"
-    stage = Usd.Stage.CreateNew(str(src))
-    stage.SetTimeCodesPerSecond(24)
     specs = {"/A": (np.arange(6.0) * 20, 3), "/B": (np.array([5.0, 30.0, 31.0, 90.0]), 4)}
-    for path, (times, joints) in specs.items():
-        anim = UsdSkel.Animation.Define(stage, path)
-        anim.GetJointsAttr().Set([f"j{i}" for i in range(joints)])
-        for t in times:
-            anim.GetRotationsAttr().Set(
-                Vt.QuatfArray.FromNumpy(random_unit_quats(rng, (joints,), np.float32)), float(t)
-            )
-    stage.GetRootLayer().Save()
+    src = write_crowd(tmp_path / "crowd.usda", specs, rng)
     one, clipped = tmp_path / "one.usda", tmp_path / "clipped.usda"
     for out, frames in ((one, "0"), (clipped, "25")):
         assert main(["resample", str(src), str(out), "--fps", "60", "--method", "bezier", "--device", "cpu",

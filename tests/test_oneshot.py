@@ -42,6 +42,20 @@ def test_a_one_shot_call_samples_what_a_sampler_over_every_key_samples(rng, meth
             assert R.rotation_angle(got, ref).max() < 2e-6, name
 
 
+def test_one_shot_options_reach_the_sampler_and_others_are_refused(rng):
+    keys = walk(rng, 40, 5)
+    key_times = np.arange(40.0)
+    times = np.linspace(0, 39, 157)
+    options = dict(method="bezier", handles="shoemake", handle_fraction=0.5, bezier_evaluation="exact", threads=1)
+    want = wq.Sampler(keys, key_times, device="cpu", **options)(times)
+    got = wq.sample(keys, key_times, times, device="cpu", **options)
+    assert R.rotation_angle(got, want).max() < 1e-7
+    # the literal Shoemake handles differ from the default ones: the options did arrive
+    assert R.rotation_angle(got, wq.sample(keys, key_times, times, method="bezier", device="cpu")).max() > 1e-3
+    with pytest.raises(TypeError, match=r"unexpected keyword arguments \['block'\]"):
+        wq.sample(keys, key_times, times, block=(1, 1))
+
+
 def test_keys_read_are_the_segments_keys_and_the_bezier_neighbours(rng):
     key_times = np.arange(20.0)
     times = np.array([3.0, 7.5, -1.0, 25.0])  # on key 3, inside segment 7, before and after the range

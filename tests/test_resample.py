@@ -14,7 +14,7 @@ from warpquat import reference as R
 
 from .conftest import random_unit_quats, shared_file
 from .test_usd_agreement import USD_FILES
-from .usd_helpers import max_non_unit, normalized_copy, usd_values, write_animation
+from .usd_helpers import max_non_unit, normalized_copy, usd_values, write_animation, write_crowd
 
 
 def run_cli(*args):
@@ -210,23 +210,8 @@ def test_info_counts_sign_flips(tmp_path, rng):
 
 def test_several_animations_with_shared_and_own_key_times(tmp_path, rng):
     """Animations that share key times go through the kernels together; the others alone."""
-    from pxr import UsdSkel, Vt
-
-    src = tmp_path / "crowd.usda"
-    stage = Usd.Stage.CreateNew(str(src))
-    stage.SetTimeCodesPerSecond(24)
     specs = {"/A": (np.arange(5.0) * 3, 3), "/B": (np.arange(5.0) * 3, 5), "/C": (np.array([0.0, 2.0, 7.0, 9.0]), 2)}
-    for path, (times, joints) in specs.items():
-        anim = UsdSkel.Animation.Define(stage, path)
-        anim.GetJointsAttr().Set([f"j{i}" for i in range(joints)])
-        for t in times:
-            anim.GetRotationsAttr().Set(
-                Vt.QuatfArray.FromNumpy(random_unit_quats(rng, (joints,), np.float32)), float(t)
-            )
-            anim.GetTranslationsAttr().Set(
-                Vt.Vec3fArray.FromNumpy(rng.normal(size=(joints, 3)).astype(np.float32)), float(t)
-            )
-    stage.GetRootLayer().Save()
+    src = write_crowd(tmp_path / "crowd.usda", specs, rng, translations=True)
     out = tmp_path / "out.usda"
     assert run_cli("resample", src, out, "--fps", 40, "--device", "cpu", "-q") == 0
     for path, (times, joints) in specs.items():

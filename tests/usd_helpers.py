@@ -80,3 +80,23 @@ def max_non_unit(path):
                 worst, float(np.abs(np.linalg.norm(np.asarray(attr.Get(t), dtype=np.float64), axis=-1) - 1).max())
             )
     return worst
+
+
+def write_crowd(path, specs, rng, *, translations=False):
+    """A stage of several SkelAnimations, each with its own key times: specs maps a prim path
+    to (key times, joint count); random unit rotations (and translations) at 24 fps."""
+    from .conftest import random_unit_quats
+
+    stage = Usd.Stage.CreateNew(str(path))
+    stage.SetTimeCodesPerSecond(24)
+    for prim, (times, joints) in specs.items():
+        anim = UsdSkel.Animation.Define(stage, prim)
+        anim.GetJointsAttr().Set([f"j{i}" for i in range(joints)])
+        for t in times:
+            rotations = random_unit_quats(rng, (joints,), np.float32)
+            anim.GetRotationsAttr().Set(Vt.QuatfArray.FromNumpy(rotations), float(t))
+            if translations:
+                anim.GetTranslationsAttr().Set(
+                    Vt.Vec3fArray.FromNumpy(rng.normal(size=(joints, 3)).astype(np.float32)), float(t))
+    stage.GetRootLayer().Save()
+    return path

@@ -7,6 +7,8 @@ segments they touch (retiming 3,000 keys to 600 frames reads at most 1,200 keys)
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import warp as wp
 
@@ -19,23 +21,13 @@ from ._host import (
     describe_bad_key,
     float_array,
 )
-from .sampling import METHODS, BezierEvaluation, HandleRule, Method, Sampler, SlerpForm
+from .sampling import METHODS, Sampler, SamplerOptions
+
+if TYPE_CHECKING:
+    from typing_extensions import Unpack  # typing.Unpack from Python 3.11
 
 
-def sample(
-    keys,
-    key_times,
-    sample_times,
-    *,
-    method: Method = "slerp",
-    device=None,
-    handles: HandleRule = "time",
-    handle_fraction: float = 1.0 / 3.0,
-    slerp_form: SlerpForm = "auto",
-    threads: int | None = None,
-    bezier_evaluation: BezierEvaluation = "auto",
-    check_keys: bool = True,
-):
+def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options: Unpack[SamplerOptions]):
     """Sample keyframed joint rotations at many times in one launch.
 
     A one-shot call: with NumPy input it prepares only the keys its samples read
@@ -53,8 +45,11 @@ def sample(
         Strictly increasing; uneven spacing allowed.
     sample_times : array_like or wp.array, shape (F,)
         Any order; outside the key range the first or last key is held.
-    method, device, handles, handle_fraction, slerp_form, threads, bezier_evaluation, check_keys
+    check_keys : bool
         As for :class:`Sampler`.
+    **options
+        Sampler's method, device, handles, handle_fraction, slerp_form, threads and
+        bezier_evaluation (SamplerOptions), with its defaults.
 
     Returns
     -------
@@ -68,8 +63,11 @@ def sample(
         Wrong shapes, no keys, key_times not strictly increasing, NaN or inf, a zero
         quaternion; the message names the key and joint index.
     """
-    options = dict(method=method, device=device, handles=handles, handle_fraction=handle_fraction,
-                   slerp_form=slerp_form, threads=threads, bezier_evaluation=bezier_evaluation)
+    unknown = sorted(set(options) - set(SamplerOptions.__annotations__))
+    if unknown:
+        raise TypeError(f"sample() got unexpected keyword arguments {unknown}; its options are check_keys and "
+                        f"{', '.join(SamplerOptions.__annotations__)}")
+    method = options.get("method", "slerp")
     if isinstance(keys, wp.array) or isinstance(key_times, wp.array) or isinstance(sample_times, wp.array):
         return Sampler(keys, key_times, **options)(sample_times)
     check_choice(method, "method", METHODS)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import functools
 import os
-from typing import Literal, NamedTuple, get_args
+from typing import Literal, NamedTuple, TypedDict, get_args
 
 import numpy as np
 import warp as wp
@@ -28,6 +28,7 @@ from ._kernels import bezier as bezier_k
 from ._kernels import fit as fit_k
 from ._kernels import interpolate as interp_k
 from ._kernels import prepare as prep_k
+from ._kernels.lookup import resolved, sampling_inputs
 from ._math import FIT_TERMS
 from .plan import SamplingPlan, default_block, plan_sampling
 
@@ -35,6 +36,18 @@ Method = Literal["held", "lerp", "nlerp", "slerp", "bezier"]
 HandleRule = Literal["time", "shoemake"]
 SlerpForm = Literal["auto", "arc", "polynomial", "trigonometric"]
 BezierEvaluation = Literal["auto", "exact", "fitted"]
+class SamplerOptions(TypedDict, total=False):
+    """The options sample() passes on to Sampler (there, their meaning and defaults)."""
+
+    method: Method
+    device: object
+    handles: HandleRule
+    handle_fraction: float
+    slerp_form: SlerpForm
+    threads: int | None
+    bezier_evaluation: BezierEvaluation
+
+
 METHODS: tuple[str, ...] = get_args(Method)
 HANDLE_RULES: tuple[str, ...] = get_args(HandleRule)
 SLERP_FORMS: tuple[str, ...] = get_args(SlerpForm)
@@ -582,8 +595,9 @@ class Sampler:
         dim = ((frames + fper - 1) // fper, (self.joint_count + jper - 1) // jper)
         rest = [self._key_times, sample_times, fper, jper, out]
         single = plan.loop == "segments"
+        layout = None  # the fitted kernels take their own arguments
         if self.method == "held":
-            kernel, data = _SAMPLE_KERNELS[("held", False, single)], [self._keys]
+            kernel, layout, data = _SAMPLE_KERNELS[("held", False, single)], "keys", [self._keys]
         elif fit is not None:
             _, frames_alike, frames_each, lean, plain = fit_k.FIT_KERNELS[fit.terms]
             kernel = frames_each if self._fit_per_segment else frames_alike
@@ -594,9 +608,12 @@ class Sampler:
         elif plan.form == "arc":
             inner = plan.inner if self.method == "bezier" else None
             kernel, data = _ARC_KERNELS[(self.method, inner, single)], list(arcs)
+            layout = "bezier_arcs" if self.method == "bezier" else "slerp_arcs"
         else:
             kernel = _SAMPLE_KERNELS[(self.method, plan.form == "polynomial", single)]
-            data = list(self.handles) if self.method == "bezier" else [self._keys]
+            layout, data = ("handles", list(self.handles)) if self.method == "bezier" else ("keys", [self._keys])
+        if layout is not None:
+            kernel, data = resolved(kernel, layout, self._keys.dtype), sampling_inputs(data)
         wp.launch(kernel, dim=dim, inputs=data + rest, device=d)
 
     def iter_chunks(self, sample_times, *, chunk_frames: int | None = None, chunk_bytes: int = 256 << 20):

@@ -1,6 +1,7 @@
 """The Bezier of SLERPs: hemisphere alignment, the handles, its arc tables and its exact
 sampling kernels (de Casteljau's six SLERPs a sample; the fitted curve is in .fit)."""
 
+import functools
 from typing import Any
 
 import warp as wp
@@ -21,36 +22,38 @@ from .._math import (
     q_mul,
     q_slerp,
 )
-from .lookup import advance, next_frame, sampling_args, segment_at, store_plain
+from .lookup import sampling_args, sampling_kernel
 
 # forward-only kernels: no adjoints to generate, so the module compiles in about half the time
 wp.set_module_options({"enable_backward": False})
 
 
-def _bezier_kernel(bezier):
-    """A sampling kernel for a Bezier evaluation `bezier(p0, p1, p2, p3, t)`; segment i runs
-    q_i, a_i, b_{i+1}, q_{i+1} (keys already hemisphere-aligned)."""
+# ---------------------------------------------------------------- sampling
+# The Bezier's families for lookup's loop skeletons (sampling_kernel): segment i runs q_i,
+# a_i, b_{i+1}, q_{i+1} (keys already hemisphere-aligned).
+@functools.cache
+def control_points(bezier):
+    """The evaluation of a Bezier bezier(p0, p1, p2, p3, t) (layout "handles")."""
 
-    @wp.kernel
-    def sample_bezier_segments(
-        keys: wp.array2d(dtype=Any), handle_out: wp.array2d(dtype=Any), handle_in: wp.array2d(dtype=Any),
-        key_times: wp.array(dtype=wp.float64), sample_times: wp.array(dtype=wp.float64), fper: int, jper: int,
-        out: wp.array2d(dtype=Any),
-    ):
-        g, h = wp.tid()
-        last = keys.shape[0] - 1
-        j0 = h * jper
-        i, lo, hi, inv = int(0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
-        for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
-            t = sample_times[f]
-            i, lo, hi, inv = advance(key_times, t, i, lo, hi, inv)
-            i1 = wp.min(i + 1, last)
-            for j in range(j0, wp.min(j0 + jper, out.shape[1])):
-                p0 = keys[i, j]
-                u = type(p0[3])((t - lo) * inv)
-                out[f, j] = bezier(p0, handle_out[i, j], handle_in[i1, j], keys[i1, j], u)
+    @wp.func
+    def evaluate_control_points(segment: Any, u: wp.float64):
+        p0 = segment[0]
+        return bezier(p0, segment[1], segment[2], segment[3], type(p0[3])(u))
 
-    return sample_bezier_segments
+    return evaluate_control_points
+
+
+@functools.cache
+def arc_tables(bezier_arcs):
+    """The evaluation of an arc-table Bezier bezier_arcs(p0, p1, p2, r01, r12, r23, w, t)
+    (layout "bezier_arcs")."""
+
+    @wp.func
+    def evaluate_arc_tables(segment: Any, u: wp.float64):
+        w = segment[6]
+        return bezier_arcs(segment[0], segment[1], segment[2], segment[3], segment[4], segment[5], w, type(w[0])(u))
+
+    return evaluate_arc_tables
 
 
 @wp.kernel
@@ -77,40 +80,6 @@ def bezier_arcs(
     angle[k, j] = wp.vector(w01, w12, w23)
 
 
-def _bezier_arcs_kernel(bezier_arcs, *, store=store_plain, module=None):
-    """The arc-table Bezier sampling kernel for one evaluation of its inner levels."""
-
-    @wp.kernel(module=module, enable_backward=False)
-    def sample_bezier_arcs(
-        keys: wp.array2d(dtype=Any),
-        handle_out: wp.array2d(dtype=Any),
-        handle_in: wp.array2d(dtype=Any),
-        perp: wp.array3d(dtype=Any),
-        angle: wp.array2d(dtype=Any),
-        key_times: wp.array(dtype=wp.float64),
-        sample_times: wp.array(dtype=wp.float64),
-        fper: int,
-        jper: int,
-        out: wp.array2d(dtype=Any),
-    ):
-        g, h = wp.tid()
-        last = keys.shape[0] - 1
-        j0 = h * jper
-        i, lo, hi, inv = int(0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
-        for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
-            t = sample_times[f]
-            i, lo, hi, inv = advance(key_times, t, i, lo, hi, inv)
-            i1 = wp.min(i + 1, last)
-            for j in range(j0, wp.min(j0 + jper, out.shape[1])):
-                p0 = keys[i, j]
-                u = type(p0[3])((t - lo) * inv)
-                q = bezier_arcs(p0, handle_out[i, j], handle_in[i1, j], perp[i, j, 0], perp[i, j, 1], perp[i, j, 2],
-                                angle[i, j], u)
-                store(out, f, j, q)
-
-    return sample_bezier_arcs
-
-
 @wp.kernel
 def max_arc_angle(angle: wp.array2d(dtype=wp.vec3f), out: wp.array(dtype=wp.float32)):
     """The largest of the Bezier's control-leg angles (W01, W12, W23) into out[0]."""
@@ -127,67 +96,6 @@ def count_long_arcs(angle: wp.array2d(dtype=wp.vec3f), threshold: wp.float32, ou
     w = angle[k, j]
     if k < angle.shape[0] - 1 and wp.max(w[0], wp.max(w[1], w[2])) > threshold:
         wp.atomic_add(out, 0, 1)
-
-
-def _bezier_arcs_by_segment(bezier_arcs, *, store=store_plain, module=None, registers=None):
-    @wp.kernel(module=module, enable_backward=False, cuda_max_registers=registers)
-    def sample_bezier_arcs_by_segment(
-        keys: wp.array2d(dtype=Any), handle_out: wp.array2d(dtype=Any), handle_in: wp.array2d(dtype=Any),
-        perp: wp.array3d(dtype=Any), angle: wp.array2d(dtype=Any), key_times: wp.array(dtype=wp.float64),
-        sample_times: wp.array(dtype=wp.float64), fper: int, jper: int, out: wp.array2d(dtype=Any),
-    ):
-        g, j = wp.tid()
-        f = g * fper
-        f_end = wp.min(f + fper, out.shape[0])
-        i = int(0)
-        while f < f_end:
-            t = sample_times[f]
-            i, lo, hi, inv = segment_at(key_times, t, i)
-            i1 = wp.min(i + 1, keys.shape[0] - 1)
-            p0 = keys[i, j]
-            p1 = handle_out[i, j]
-            p2 = handle_in[i1, j]
-            r01 = perp[i, j, 0]
-            r12 = perp[i, j, 1]
-            r23 = perp[i, j, 2]
-            w = angle[i, j]
-            more = bool(True)
-            while more:
-                store(out, f, j, bezier_arcs(p0, p1, p2, r01, r12, r23, w, type(p0[3])((t - lo) * inv)))
-                f, t, more = next_frame(sample_times, f, f_end, lo, hi)
-
-    return sample_bezier_arcs_by_segment
-
-
-
-def _bezier_by_segment(bezier, *, store=store_plain, module=None):
-    @wp.kernel(module=module, enable_backward=False)
-    def sample_bezier_by_segment(
-        keys: wp.array2d(dtype=Any), handle_out: wp.array2d(dtype=Any), handle_in: wp.array2d(dtype=Any),
-        key_times: wp.array(dtype=wp.float64), sample_times: wp.array(dtype=wp.float64), fper: int, jper: int,
-        out: wp.array2d(dtype=Any),
-    ):
-        g, j = wp.tid()
-        f = g * fper
-        f_end = wp.min(f + fper, out.shape[0])
-        i = int(0)
-        while f < f_end:
-            t = sample_times[f]
-            i, lo, hi, inv = segment_at(key_times, t, i)
-            i1 = wp.min(i + 1, keys.shape[0] - 1)
-            p0 = keys[i, j]
-            p1 = handle_out[i, j]
-            p2 = handle_in[i1, j]
-            p3 = keys[i1, j]
-            more = bool(True)
-            while more:
-                store(out, f, j, bezier(p0, p1, p2, p3, type(p0[3])((t - lo) * inv)))
-                f, t, more = next_frame(sample_times, f, f_end, lo, hi)
-
-    return sample_bezier_by_segment
-
-
-# the library's kernels for threads of one joint (the CUDA default)
 
 
 @wp.kernel
@@ -274,16 +182,20 @@ def bezier_handles_shoemake(
     handle_in[n, j] = q_slerp(q, b, t)
 
 
-sample_bezier = _bezier_kernel(q_bezier)
-sample_bezier_poly = _bezier_kernel(q_bezier_poly)
-sample_bezier_by_segment = _bezier_by_segment(q_bezier)
-sample_bezier_poly_by_segment = _bezier_by_segment(q_bezier_poly)
-sample_bezier_arcs = _bezier_arcs_kernel(q_bezier_arcs)
-sample_bezier_arcs_full = _bezier_arcs_kernel(q_bezier_arcs_full)
-sample_bezier_arcs_short = _bezier_arcs_kernel(q_bezier_arcs_short)
-sample_bezier_arcs_by_segment = _bezier_arcs_by_segment(q_bezier_arcs)
-sample_bezier_arcs_full_by_segment = _bezier_arcs_by_segment(q_bezier_arcs_full)
-sample_bezier_arcs_short_by_segment = _bezier_arcs_by_segment(q_bezier_arcs_short)
+
+
+def _kernels(evaluate, data):
+    """The family's (frame loop, segment loop) kernels."""
+    return tuple(sampling_kernel(evaluate, data, by_segment=s, module=__name__) for s in (False, True))
+
+
+sample_bezier, sample_bezier_by_segment = _kernels(control_points(q_bezier), "handles")
+sample_bezier_poly, sample_bezier_poly_by_segment = _kernels(control_points(q_bezier_poly), "handles")
+sample_bezier_arcs, sample_bezier_arcs_by_segment = _kernels(arc_tables(q_bezier_arcs),
+                                                             "bezier_arcs")
+sample_bezier_arcs_full, sample_bezier_arcs_full_by_segment = _kernels(arc_tables(q_bezier_arcs_full),
+                                                                       "bezier_arcs")
+sample_bezier_arcs_short, sample_bezier_arcs_short_by_segment = _kernels(arc_tables(q_bezier_arcs_short), "bezier_arcs")
 
 
 def _declare_overloads():

@@ -6,6 +6,7 @@ import functools
 import warp as wp
 
 from .._math import FIT_TERMS, q_bezier_arcs, q_bezier_arcs_full, q_hemisphere, q_norm, rsqrt_normal
+from .bezier import arc_tables
 from .lookup import advance, load_time, next_frame, segment_at, store_plain, store_quat16_at
 
 # forward-only kernels: no adjoints to generate, so the module compiles in about half the time
@@ -194,11 +195,26 @@ def _bezier_fit_build(terms: int):
     return bezier_fit
 
 
-def _bezier_fit_kernel(*, terms=FIT_TERMS, store=store_plain, module=None, per_segment=False):
-    """The fitted Bezier's sampling kernel, frame by frame (the CPU's block shape), for
-    tables whose segments are all cut in `pieces` (per_segment False: its inner loop over
-    joints reads no joint's own piece count) or each in its own."""
+def _bezier_fit_sampler(*, by_segment: bool, terms=FIT_TERMS, store=store_plain, module=None, per_segment=False,
+                        lean=True):
+    """The fitted Bezier's sampling kernel.
+
+    Frame by frame (by_segment False, the CPU's block shape), for tables whose segments are
+    all cut in `pieces` (per_segment False: its inner loop over joints reads no joint's own
+    piece count) or each in its own.
+
+    Segment by segment (by_segment True, threads of one joint), a piece of a segment at a
+    time. lean (the default): the fitted loop reads the next frame's time before it stores
+    this one's sample, and addresses both from the arrays' pointers (load_time,
+    store_quat16_at: no index wrap, one 16-byte store, so `out`'s rows must be 16-byte
+    aligned), and runs to the segment's end, taking the next piece's coefficients in place
+    where a frame crosses into it (leaving the loop only where that piece's fit failed), so
+    that a warp whose joints cut one segment in different pieces stays on the same frame
+    instead of parting at each piece's end. lean=False: the plain loop, for any `out`; the
+    same bits.
+    """
     _, fit_coefficients, fitted = _fit_funcs(terms)
+    exact = arc_tables(q_bezier_arcs_full)
 
     @wp.kernel(module=module, enable_backward=False)
     def sample_bezier_fit(
@@ -209,113 +225,88 @@ def _bezier_fit_kernel(*, terms=FIT_TERMS, store=store_plain, module=None, per_s
         sample_times: wp.array(dtype=wp.float64), fper: int, jper: int, out: wp.array2d(dtype=wp.quatf),
     ):
         g, h = wp.tid()
-        last = keys.shape[0] - 1
-        j0 = h * jper
-        i, lo, hi, inv = int(0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
-        for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
-            t = sample_times[f]
-            i, lo, hi, inv = advance(key_times, t, i, lo, hi, inv)
-            i1 = wp.min(i + 1, last)
-            u = wp.float32((t - lo) * inv)
-            # a segment cut in `pieces` (every one where the fit is uniform, the frame loop's
-            # own) needs nothing of the joint's own
-            p_all, x_all = fit_position(t, lo, inv, pieces)
-            for j in range(j0, wp.min(j0 + jper, out.shape[1])):
-                p = p_all
-                x = x_all
-                if wp.static(per_segment):
-                    n = fit_pieces[i, j]
-                    if n != pieces:
-                        p, x = fit_position(t, lo, inv, n)
+        if wp.static(by_segment):
+            j = h
+            f = g * fper
+            f_end = wp.min(f + fper, out.shape[0])
+            i = int(0)
+            while f < f_end:
+                t = sample_times[f]
+                i, lo, hi, inv = segment_at(key_times, t, i)
+                n = fit_pieces[i, j]
+                scale = inv * wp.float64(n)
+                s = (t - lo) * scale
+                p, b, end = fit_piece(s, n)
+                begin = wp.float64(p)
                 row = i * pieces + p
-                if fit_ok[row, j] != 0:
-                    q = fitted(fit_coefficients(coef, row, j), x)
+                more = bool(True)
+                span = wp.vec3d(begin, b, end)  # (the piece switch's)
+                ok = fit_ok[row, j] != 0
+                if ok:
+                    c = fit_coefficients(coef, row, j)
+                    while more:
+                        x = wp.float32(s * wp.float64(2.0) - b)
+                        if wp.static(lean):
+                            # the piece's (begin, 2p + 1, end) and its coefficients change in place: a
+                            # name assigned again in a branch makes Warp select between its two
+                            # values every frame (for the coefficients, 211 registers and 95 moves)
+                            q = fitted(c, wp.float32(s * wp.float64(2.0) - span[1]))
+                            f_at = f
+                            f, t, s, more = next_piece_frame_at(sample_times, f, f_end, lo, hi, scale,
+                                                                wp.float64(-1.0e300), wp.float64(1.0e300))
+                            store_quat16_at(out, f_at, j, q)
+                            if more and (s < span[0] or s >= span[2]):  # another piece of this segment
+                                p_next, b_next, end_next = fit_piece(s, n)
+                                row_next = i * pieces + p_next
+                                if fit_ok[row_next, j] != 0:
+                                    span[0] = wp.float64(p_next)
+                                    span[1] = b_next
+                                    span[2] = end_next
+                                    for m in range(wp.static(terms)):
+                                        coefficient = coef[row_next, m, j]
+                                        c[m] = wp.vec4f(coefficient[0], coefficient[1], coefficient[2], coefficient[3])
+                                else:  # the outer loop evaluates it exactly
+                                    more = False
+                        else:
+                            store(out, f, j, fitted(c, x))
+                            f, t, s, more = next_piece_frame(sample_times, f, f_end, lo, hi, scale, begin, end)
                 else:
-                    q = q_bezier_arcs_full(keys[i, j], handle_out[i, j], handle_in[i1, j], perp[i, j, 0],
-                                           perp[i, j, 1], perp[i, j, 2], angle[i, j], u)
-                store(out, f, j, q)
+                    i1 = wp.min(i + 1, keys.shape[0] - 1)
+                    segment = (keys[i, j], handle_out[i, j], handle_in[i1, j], perp[i, j, 0], perp[i, j, 1],
+                               perp[i, j, 2], angle[i, j])
+                    while more:
+                        store(out, f, j, exact(segment, (t - lo) * inv))
+                        f, t, s, more = next_piece_frame(sample_times, f, f_end, lo, hi, scale, begin, end)
+
+        else:
+            last = keys.shape[0] - 1
+            j0 = h * jper
+            i, lo, hi, inv = int(0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
+            for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
+                t = sample_times[f]
+                i, lo, hi, inv = advance(key_times, t, i, lo, hi, inv)
+                i1 = wp.min(i + 1, last)
+                # a segment cut in `pieces` (every one where the fit is uniform, the frame loop's
+                # own) needs nothing of the joint's own
+                p_all, x_all = fit_position(t, lo, inv, pieces)
+                for j in range(j0, wp.min(j0 + jper, out.shape[1])):
+                    p = p_all
+                    x = x_all
+                    if wp.static(per_segment):
+                        n = fit_pieces[i, j]
+                        if n != pieces:
+                            p, x = fit_position(t, lo, inv, n)
+                    row = i * pieces + p
+                    if fit_ok[row, j] != 0:
+                        q = fitted(fit_coefficients(coef, row, j), x)
+                    else:
+                        segment = (keys[i, j], handle_out[i, j], handle_in[i1, j], perp[i, j, 0], perp[i, j, 1],
+                                   perp[i, j, 2], angle[i, j])
+                        q = exact(segment, (t - lo) * inv)
+                    store(out, f, j, q)
+
 
     return sample_bezier_fit
-
-
-def _bezier_fit_by_segment(*, terms=FIT_TERMS, store=store_plain, module=None, lean=True):
-    """The fitted Bezier's sampling kernel, segment by segment (threads of one joint), a
-    piece of a segment at a time. lean (the default): the fitted loop reads the next
-    frame's time before it stores this one's sample, and addresses both from the arrays'
-    pointers (load_time, store_quat16_at: no index wrap, one 16-byte store, so `out`'s rows
-    must be 16-byte aligned), and runs to the segment's end, taking the next piece's
-    coefficients in place where a frame crosses into it (leaving the loop only where that
-    piece's fit failed), so that a warp whose joints cut one segment in different pieces
-    stays on the same frame instead of parting at each piece's end. lean=False: the plain
-    loop, for any `out`; the same bits."""
-    _, fit_coefficients, fitted = _fit_funcs(terms)
-
-    @wp.kernel(module=module, enable_backward=False)
-    def sample_bezier_fit_by_segment(
-        keys: wp.array2d(dtype=wp.quatf), handle_out: wp.array2d(dtype=wp.quatf), handle_in: wp.array2d(dtype=wp.quatf),
-        perp: wp.array3d(dtype=wp.quatf), angle: wp.array2d(dtype=wp.vec3f), coef: wp.array3d(dtype=wp.quatf),
-        fit_ok: wp.array2d(dtype=wp.int32), fit_pieces: wp.array2d(dtype=wp.int32), pieces: int,
-        joint_misses: wp.array(dtype=wp.int32), key_times: wp.array(dtype=wp.float64),
-        sample_times: wp.array(dtype=wp.float64), fper: int, jper: int, out: wp.array2d(dtype=wp.quatf),
-    ):
-        g, j = wp.tid()
-        f = g * fper
-        f_end = wp.min(f + fper, out.shape[0])
-        i = int(0)
-        while f < f_end:
-            t = sample_times[f]
-            i, lo, hi, inv = segment_at(key_times, t, i)
-            n = fit_pieces[i, j]
-            scale = inv * wp.float64(n)
-            s = (t - lo) * scale
-            p, b, end = fit_piece(s, n)
-            begin = wp.float64(p)
-            row = i * pieces + p
-            more = bool(True)
-            span = wp.vec3d(begin, b, end)  # (the piece switch's)
-            ok = fit_ok[row, j] != 0
-            if ok:
-                c = fit_coefficients(coef, row, j)
-                while more:
-                    x = wp.float32(s * wp.float64(2.0) - b)
-                    if wp.static(lean):
-                        # the piece's (begin, 2p + 1, end) and its coefficients change in place: a
-                        # name assigned again in a branch makes Warp select between its two
-                        # values every frame (for the coefficients, 211 registers and 95 moves)
-                        q = fitted(c, wp.float32(s * wp.float64(2.0) - span[1]))
-                        f_at = f
-                        f, t, s, more = next_piece_frame_at(sample_times, f, f_end, lo, hi, scale, wp.float64(-1.0e300),
-                                                            wp.float64(1.0e300))
-                        store_quat16_at(out, f_at, j, q)
-                        if more and (s < span[0] or s >= span[2]):  # another piece of this segment
-                            p_next, b_next, end_next = fit_piece(s, n)
-                            row_next = i * pieces + p_next
-                            if fit_ok[row_next, j] != 0:
-                                span[0] = wp.float64(p_next)
-                                span[1] = b_next
-                                span[2] = end_next
-                                for m in range(wp.static(terms)):
-                                    coefficient = coef[row_next, m, j]
-                                    c[m] = wp.vec4f(coefficient[0], coefficient[1], coefficient[2], coefficient[3])
-                            else:  # the outer loop evaluates it exactly
-                                more = False
-                    else:
-                        store(out, f, j, fitted(c, x))
-                        f, t, s, more = next_piece_frame(sample_times, f, f_end, lo, hi, scale, begin, end)
-            else:
-                i1 = wp.min(i + 1, keys.shape[0] - 1)
-                p0 = keys[i, j]
-                p1 = handle_out[i, j]
-                p2 = handle_in[i1, j]
-                r01 = perp[i, j, 0]
-                r12 = perp[i, j, 1]
-                r23 = perp[i, j, 2]
-                w = angle[i, j]
-                while more:
-                    store(out, f, j, q_bezier_arcs_full(p0, p1, p2, r01, r12, r23, w, wp.float32((t - lo) * inv)))
-                    f, t, s, more = next_piece_frame(sample_times, f, f_end, lo, hi, scale, begin, end)
-
-    return sample_bezier_fit_by_segment
 
 
 #: the numbers of terms a fit's polynomial may have (sampling._fit_schemes), and for each
@@ -323,6 +314,8 @@ def _bezier_fit_by_segment(*, terms=FIT_TERMS, store=store_plain, module=None, l
 #: segment, segment by segment: its lean loop with the piece switch, for outputs whose
 #: rows are 16-byte aligned, and the plain loop for any other)
 FIT_TERM_CHOICES = (6, FIT_TERMS)
-FIT_KERNELS = {n: (_bezier_fit_build(n), _bezier_fit_kernel(terms=n), _bezier_fit_kernel(terms=n, per_segment=True),
-                   _bezier_fit_by_segment(terms=n), _bezier_fit_by_segment(terms=n, lean=False))
+FIT_KERNELS = {n: (_bezier_fit_build(n), _bezier_fit_sampler(by_segment=False, terms=n),
+                   _bezier_fit_sampler(by_segment=False, terms=n, per_segment=True),
+                   _bezier_fit_sampler(by_segment=True, terms=n),
+                   _bezier_fit_sampler(by_segment=True, terms=n, lean=False))
                for n in FIT_TERM_CHOICES}

@@ -1,6 +1,7 @@
 """Device functions every sampling kernel shares: segment lookup, the snap of sample times to
 key times, and the output stores. Functions only: this module compiles nothing by itself."""
 
+import functools
 from typing import Any
 
 import warp as wp
@@ -109,6 +110,89 @@ def store_plain(out: wp.array2d(dtype=Any), f: int, j: int, q: Any):
 
 
 
+
+# ---------------------------------------------------------------- the loop skeleton
+#: the data layouts of the sampling kernels: the arrays each family reads (sampling_args)
+DATA_LAYOUTS = ("keys", "handles", "slerp_arcs", "bezier_arcs")
+#: how many data arrays every sampling kernel but the fitted Bezier's takes; a layout of
+#: fewer passes None for the rest
+DATA_ARRAYS = 5
+
+
+def sampling_kernel(evaluate, data: str, *, by_segment: bool, module: str, store=store_plain,
+                    registers: int | None = None):
+    """The sampling kernel of a family: evaluate(segment, u) gives the sample at the fraction
+    u (float64) of the way through a segment, from the segment's constants of one joint as
+    the layout `data` loads them (a tuple; i the segment's key, i1 the next, clamped):
+
+    - "keys" (keys): (keys[i], keys[i1])
+    - "handles" (keys, handle_out, handle_in): the four control points q_i, a_i, b_i1, q_i1
+    - "slerp_arcs" (keys, perp, angle): (keys[i], perp[i], angle[i])
+    - "bezier_arcs" (keys, handle_out, handle_in, perp, angle): (q_i, a_i, b_i1, the three
+      perp[i, ., 0..2], angle[i])
+
+    The kernel takes DATA_ARRAYS data arrays (the layout's, then None), key_times,
+    sample_times, fper, jper, out; it is built in the Warp module named `module`.
+
+    The frame loop (by_segment False: a block of fper frames x jper joints a thread, the
+    CPU's shape, where a thread writes a contiguous run of one frame) loads each joint's
+    segment for each frame. The segment loop (one joint a thread, CUDA's shape) loads it
+    once and writes frames until one leaves the segment's time range: a sample then costs
+    the time load, two float64 comparisons, the fraction and the evaluation. The loads stay
+    in the kernel's own body, once in each loop: arrays indexed inside a function, or one
+    joint loop around both, cost CUDA registers (sass_report: the exact Bezier's 76 to 92
+    and 94). registers: CUDA's register cap, if any.
+    """
+    if data not in DATA_LAYOUTS:
+        raise ValueError(f"data must be one of {DATA_LAYOUTS}, got {data!r}")
+
+    @wp.kernel(module=module, enable_backward=False, cuda_max_registers=registers)
+    def sample(keys: wp.array2d(dtype=Any), a: wp.array2d(dtype=Any), b: wp.array2d(dtype=Any),
+               c: wp.array3d(dtype=Any), d: wp.array2d(dtype=Any), key_times: wp.array(dtype=wp.float64),
+               sample_times: wp.array(dtype=wp.float64), fper: int, jper: int, out: wp.array2d(dtype=Any)):
+        g, h = wp.tid()
+        last = keys.shape[0] - 1
+        f = g * fper
+        f_end = wp.min(f + fper, out.shape[0])
+        i = int(0)
+        if wp.static(by_segment):
+            j = h
+            while f < f_end:
+                t = sample_times[f]
+                i, lo, hi, inv = segment_at(key_times, t, i)
+                i1 = wp.min(i + 1, last)
+                if wp.static(data == "bezier_arcs"):
+                    segment = (keys[i, j], a[i, j], b[i1, j], c[i, j, 0], c[i, j, 1], c[i, j, 2], d[i, j])
+                elif wp.static(data == "handles"):
+                    segment = (keys[i, j], a[i, j], b[i1, j], keys[i1, j])
+                elif wp.static(data == "slerp_arcs"):
+                    segment = (keys[i, j], a[i, j], b[i, j])
+                else:
+                    segment = (keys[i, j], keys[i1, j])
+                more = bool(True)
+                while more:
+                    store(out, f, j, evaluate(segment, (t - lo) * inv))
+                    f, t, more = next_frame(sample_times, f, f_end, lo, hi)
+        else:
+            lo, hi, inv = wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
+            for frame in range(f, f_end):
+                t = sample_times[frame]
+                i, lo, hi, inv = advance(key_times, t, i, lo, hi, inv)
+                i1 = wp.min(i + 1, last)
+                for j in range(h * jper, wp.min(h * jper + jper, out.shape[1])):
+                    if wp.static(data == "bezier_arcs"):
+                        segment = (keys[i, j], a[i, j], b[i1, j], c[i, j, 0], c[i, j, 1], c[i, j, 2], d[i, j])
+                    elif wp.static(data == "handles"):
+                        segment = (keys[i, j], a[i, j], b[i1, j], keys[i1, j])
+                    elif wp.static(data == "slerp_arcs"):
+                        segment = (keys[i, j], a[i, j], b[i, j])
+                    else:
+                        segment = (keys[i, j], keys[i1, j])
+                    store(out, frame, j, evaluate(segment, (t - lo) * inv))
+
+    return sample
+
+
 # The fitted Bezier's lean loop (its variant "bezier_fit_lean"): Warp's a[i] wraps a
 # negative index and recomputes the whole address each frame (about 20 integer
 # instructions of the fitted loop's 100 a sample, sm_90); these address the element from
@@ -151,8 +235,9 @@ def store_quat16_at(out: wp.array2d(dtype=wp.quatf), f: int, j: int, q: wp.quatf
 def sampling_args(data: str, q) -> list:
     """Argument types of a sampling kernel for quaternion type q: its data arrays (keys;
     keys and both handles; keys, q_perp and W of the slerp arc tables; keys, handles, the
-    three q_perp and W of the Bezier's), then key_times, sample_times, fper, jper, out.
-    The arc tables' builders take the data part alone."""
+    three q_perp and W of the Bezier's), padded to DATA_ARRAYS with the types of the
+    arrays it does not read, then key_times, sample_times, fper, jper, out. The arc tables'
+    builders take the layout's arrays alone (sampling_args(data, q)[:len(layout)])."""
     Q2, f64 = wp.array2d(dtype=q), wp.array(dtype=wp.float64)
     scalar, vec3 = (wp.float32, wp.vec3f) if q is wp.quatf else (wp.float64, wp.vec3d)
     arrays = {
@@ -161,4 +246,18 @@ def sampling_args(data: str, q) -> list:
         "slerp_arcs": [Q2, Q2, wp.array2d(dtype=scalar)],
         "bezier_arcs": [Q2, Q2, Q2, wp.array3d(dtype=q), wp.array2d(dtype=vec3)],
     }[data]
-    return arrays + [f64, f64, int, int, Q2]
+    padding = [Q2, Q2, Q2, wp.array3d(dtype=q), Q2][len(arrays):]
+    return arrays + padding + [f64, f64, int, int, Q2]
+
+
+@functools.cache
+def resolved(kernel, data: str, q):
+    """The overload of the sampling kernel `kernel` (layout `data`) for quaternion type q,
+    as its module declares it: launched as it is, it takes None for the arrays its layout
+    does not read, and Warp skips inferring its types from the arguments at each launch."""
+    return wp.overload(kernel, sampling_args(data, q))
+
+
+def sampling_inputs(arrays: list) -> list:
+    """A sampling kernel's data inputs: the layout's arrays, then None up to DATA_ARRAYS."""
+    return list(arrays) + [None] * (DATA_ARRAYS - len(arrays))
