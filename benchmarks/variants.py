@@ -38,7 +38,6 @@ from warpquat._kernels.fit import (
     next_piece_frame_at,
 )
 from warpquat._kernels.lookup import (
-    resolved,
     sampling_args,
     sampling_inputs,
     sampling_kernel,
@@ -232,11 +231,11 @@ def sample_with(sampler: wq.Sampler, kernel, sample_times: wp.array, out: wp.arr
         data = list(sampler._arc_tables()) + list(sampler._fit_tables())
     elif plan.form == "arc":
         layout = "bezier_arcs" if sampler.method == "bezier" else "slerp_arcs"
-        kernel, data = resolved(kernel, layout, q), sampling_inputs(sampler._arc_tables())
+        kernel, data = wp.overload(kernel, sampling_args(layout, q)), sampling_inputs(sampler._arc_tables())
     elif sampler.method == "bezier":
-        kernel, data = resolved(kernel, "handles", q), sampling_inputs(sampler.handles)
+        kernel, data = wp.overload(kernel, sampling_args("handles", q)), sampling_inputs(sampler.handles)
     else:
-        kernel, data = resolved(kernel, "keys", q), sampling_inputs([sampler._keys])
+        kernel, data = wp.overload(kernel, sampling_args("keys", q)), sampling_inputs([sampler._keys])
     wp.launch(kernel, dim=dim, inputs=data + [sampler._key_times, times, fper, jper, out], device=sampler.device)
     return out
 

@@ -28,7 +28,8 @@ from ._kernels import bezier as bezier_k
 from ._kernels import fit as fit_k
 from ._kernels import interpolate as interp_k
 from ._kernels import prepare as prep_k
-from ._kernels.lookup import resolved, sampling_inputs
+from ._kernels.lookup import sampling_inputs
+from ._kernels.overloads import overload
 from ._math import FIT_TERMS
 from .plan import SamplingPlan, default_block, plan_sampling
 
@@ -460,12 +461,12 @@ class Sampler:
                 perp = wp.empty(shape + (3,), dtype=wp.quatf, device=d)
                 angle = wp.empty(shape, dtype=wp.vec3f, device=d)
                 tables = tuple(self.handles) + (perp, angle)
-                kernel = bezier_k.bezier_arcs
+                kernel = overload(bezier_k.bezier_arcs, wp.quatf)
             else:
                 perp = wp.empty_like(self._keys)
                 angle = wp.empty(shape, dtype=wp.float32, device=d)
                 tables = (self._keys, perp, angle)
-                kernel = interp_k.slerp_arcs
+                kernel = overload(interp_k.slerp_arcs, wp.quatf)
 
             def build(first: int, stop: int) -> None:
                 wp.launch(kernel, dim=(shape[0], stop - first), inputs=[t[:, first:stop] for t in tables], device=d)
@@ -503,7 +504,8 @@ class Sampler:
         out = wp.empty_like(keys)
         if keys.size:
             first_bad = wp.full(1, np.iinfo(np.int32).max, dtype=wp.int32, device=keys.device)
-            wp.launch(prep_k.normalize_keys, dim=keys.shape, inputs=[keys, out, first_bad], device=keys.device)
+            wp.launch(overload(prep_k.normalize_keys, keys.dtype), dim=keys.shape, inputs=[keys, out, first_bad],
+                      device=keys.device)
             flat = int(first_bad.numpy()[0])
             if flat != np.iinfo(np.int32).max:
                 k, j = divmod(flat, keys.shape[1])
@@ -519,17 +521,17 @@ class Sampler:
         aligned = wp.empty_like(self._keys)
         handle_out = wp.empty_like(self._keys)
         handle_in = wp.empty_like(self._keys)
-        d = self.device
+        d, q = self.device, self._keys.dtype
 
         def build(first: int, stop: int) -> None:
             keys, out = self._keys[:, first:stop], aligned[:, first:stop]
-            wp.launch(bezier_k.align_hemispheres, dim=stop - first, inputs=[keys, out], device=d)
+            wp.launch(overload(bezier_k.align_hemispheres, q), dim=stop - first, inputs=[keys, out], device=d)
             a, b = handle_out[:, first:stop], handle_in[:, first:stop]
             if rule == "time":
-                wp.launch(bezier_k.bezier_handles_time, dim=(self.key_count, stop - first),
+                wp.launch(overload(bezier_k.bezier_handles_time, q), dim=(self.key_count, stop - first),
                           inputs=[out, self._key_times, wp.float64(fraction), a, b], device=d)
             else:
-                wp.launch(bezier_k.bezier_handles_shoemake, dim=(self.key_count, stop - first),
+                wp.launch(overload(bezier_k.bezier_handles_shoemake, q), dim=(self.key_count, stop - first),
                           inputs=[out, wp.float64(fraction), a, b], device=d)
 
         self._over_joints(build)
@@ -613,7 +615,7 @@ class Sampler:
             kernel = _SAMPLE_KERNELS[(self.method, plan.form == "polynomial", single)]
             layout, data = ("handles", list(self.handles)) if self.method == "bezier" else ("keys", [self._keys])
         if layout is not None:
-            kernel, data = resolved(kernel, layout, self._keys.dtype), sampling_inputs(data)
+            kernel, data = overload(kernel, self._keys.dtype), sampling_inputs(data)
         wp.launch(kernel, dim=dim, inputs=data + rest, device=d)
 
     def iter_chunks(self, sample_times, *, chunk_frames: int | None = None, chunk_bytes: int = 256 << 20):

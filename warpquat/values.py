@@ -19,6 +19,7 @@ from ._host import (
     resolve_device,
 )
 from ._kernels import values as values_k
+from ._kernels.overloads import overload
 
 ValueMethod = Literal["held", "linear", "cubic"]
 VALUE_METHODS: tuple[str, ...] = get_args(ValueMethod)
@@ -89,15 +90,18 @@ def sample_values(values, key_times, sample_times, *, method: ValueMethod = "lin
         tangents = vals  # read by the cubic mode only
         if method == "cubic":
             tangents = wp.empty_like(vals)
-            wp.launch(values_k.value_tangents, dim=vals.shape[:2], inputs=[vals, kt, tangents], device=dev)
+            wp.launch(overload(values_k.value_tangents, scalar), dim=vals.shape[:2], inputs=[vals, kt, tangents],
+                      device=dev)
         eper = 1 if dev.is_cuda else VALUE_ELEMENTS_PER_THREAD
         mode = {"held": values_k.VALUES_HELD, "linear": values_k.VALUES_LINEAR, "cubic": values_k.VALUES_CUBIC}[method]
 
         def launch(times, block):
             seg = wp.empty(times.shape[0], dtype=wp.int32, device=dev)
             frac = wp.empty(times.shape[0], dtype=scalar, device=dev)
-            wp.launch(values_k.segments, dim=times.shape[0], inputs=[kt, times, seg, frac], device=dev)
-            wp.launch(values_k.sample_values, dim=(block.shape[0], -(-block.shape[1] // eper)), device=dev,
+            wp.launch(overload(values_k.segments, scalar), dim=times.shape[0], inputs=[kt, times, seg, frac],
+                      device=dev)
+            wp.launch(overload(values_k.sample_values, scalar), dim=(block.shape[0], -(-block.shape[1] // eper)),
+                      device=dev,
                       inputs=[mode, vals, tangents, kt, seg, frac, eper, block])
 
         _over_frame_ranges(launch, frames, elements * channels, 1 if dev.is_cuda else (os.cpu_count() or 1), st, dest)

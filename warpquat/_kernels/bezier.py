@@ -23,6 +23,7 @@ from .._math import (
     q_slerp,
 )
 from .lookup import sampling_args, sampling_kernel
+from .overloads import declare
 
 # forward-only kernels: no adjoints to generate, so the module compiles in about half the time
 wp.set_module_options({"enable_backward": False})
@@ -203,17 +204,17 @@ def _declare_overloads():
     for q in (wp.quatf, wp.quatd):
         Q2 = wp.array2d(dtype=q)
         for k in (sample_bezier, sample_bezier_by_segment):
-            wp.overload(k, sampling_args("handles", q))
-        wp.overload(align_hemispheres, [Q2, Q2])
-        wp.overload(bezier_handles_time, [Q2, f64, wp.float64, Q2, Q2])
-        wp.overload(bezier_handles_shoemake, [Q2, wp.float64, Q2, Q2])
+            declare(k, q, sampling_args("handles", q))
+        declare(align_hemispheres, q, [Q2, Q2])
+        declare(bezier_handles_time, q, [Q2, f64, wp.float64, Q2, Q2])
+        declare(bezier_handles_shoemake, q, [Q2, wp.float64, Q2, Q2])
     # the polynomial and arc forms are float32 algorithms
-    wp.overload(bezier_arcs, sampling_args("bezier_arcs", wp.quatf)[:5])
+    declare(bezier_arcs, wp.quatf, sampling_args("bezier_arcs", wp.quatf)[:5])
     for k in (sample_bezier_arcs, sample_bezier_arcs_full, sample_bezier_arcs_short, sample_bezier_arcs_by_segment,
               sample_bezier_arcs_full_by_segment, sample_bezier_arcs_short_by_segment):
-        wp.overload(k, sampling_args("bezier_arcs", wp.quatf))
+        declare(k, wp.quatf, sampling_args("bezier_arcs", wp.quatf))
     for k in (sample_bezier_poly, sample_bezier_poly_by_segment):
-        wp.overload(k, sampling_args("handles", wp.quatf))
+        declare(k, wp.quatf, sampling_args("handles", wp.quatf))
 
 
 _declare_overloads()

@@ -6,7 +6,6 @@ import functools
 import warp as wp
 
 from .._math import FIT_TERMS, q_bezier_arcs, q_bezier_arcs_full, q_hemisphere, q_norm, rsqrt_normal
-from .bezier import arc_tables
 from .lookup import advance, load_time, next_frame, segment_at, store_plain, store_quat16_at
 
 # forward-only kernels: no adjoints to generate, so the module compiles in about half the time
@@ -214,7 +213,6 @@ def _bezier_fit_sampler(*, by_segment: bool, terms=FIT_TERMS, store=store_plain,
     same bits.
     """
     _, fit_coefficients, fitted = _fit_funcs(terms)
-    exact = arc_tables(q_bezier_arcs_full)
 
     @wp.kernel(module=module, enable_backward=False)
     def sample_bezier_fit(
@@ -272,10 +270,15 @@ def _bezier_fit_sampler(*, by_segment: bool, terms=FIT_TERMS, store=store_plain,
                             f, t, s, more = next_piece_frame(sample_times, f, f_end, lo, hi, scale, begin, end)
                 else:
                     i1 = wp.min(i + 1, keys.shape[0] - 1)
-                    segment = (keys[i, j], handle_out[i, j], handle_in[i1, j], perp[i, j, 0], perp[i, j, 1],
-                               perp[i, j, 2], angle[i, j])
+                    p0 = keys[i, j]
+                    p1 = handle_out[i, j]
+                    p2 = handle_in[i1, j]
+                    r01 = perp[i, j, 0]
+                    r12 = perp[i, j, 1]
+                    r23 = perp[i, j, 2]
+                    w = angle[i, j]
                     while more:
-                        store(out, f, j, exact(segment, (t - lo) * inv))
+                        store(out, f, j, q_bezier_arcs_full(p0, p1, p2, r01, r12, r23, w, wp.float32((t - lo) * inv)))
                         f, t, s, more = next_piece_frame(sample_times, f, f_end, lo, hi, scale, begin, end)
 
         else:
@@ -300,9 +303,8 @@ def _bezier_fit_sampler(*, by_segment: bool, terms=FIT_TERMS, store=store_plain,
                     if fit_ok[row, j] != 0:
                         q = fitted(fit_coefficients(coef, row, j), x)
                     else:
-                        segment = (keys[i, j], handle_out[i, j], handle_in[i1, j], perp[i, j, 0], perp[i, j, 1],
-                                   perp[i, j, 2], angle[i, j])
-                        q = exact(segment, (t - lo) * inv)
+                        q = q_bezier_arcs_full(keys[i, j], handle_out[i, j], handle_in[i1, j], perp[i, j, 0],
+                                               perp[i, j, 1], perp[i, j, 2], angle[i, j], wp.float32((t - lo) * inv))
                     store(out, f, j, q)
 
 

@@ -12,6 +12,7 @@ import warp as wp
 
 from .._math import arc_perpendicular, q_lerp, q_nlerp, q_slerp, q_slerp_arc, q_slerp_poly
 from .lookup import sampling_args, sampling_kernel
+from .overloads import declare
 
 
 def _module(method: str) -> str:
@@ -80,13 +81,13 @@ def _declare_overloads():
     for q in (wp.quatf, wp.quatd):
         for k in (sample_held, sample_lerp, sample_nlerp, sample_slerp, sample_held_by_segment, sample_lerp_by_segment,
                   sample_nlerp_by_segment, sample_slerp_by_segment):
-            wp.overload(k, sampling_args("keys", q))
+            declare(k, q, sampling_args("keys", q))
     # the polynomial and arc forms are float32 algorithms
     for k in (sample_slerp_poly, sample_slerp_poly_by_segment):
-        wp.overload(k, sampling_args("keys", wp.quatf))
-    wp.overload(slerp_arcs, sampling_args("slerp_arcs", wp.quatf)[:3])
+        declare(k, wp.quatf, sampling_args("keys", wp.quatf))
+    declare(slerp_arcs, wp.quatf, sampling_args("slerp_arcs", wp.quatf)[:3])
     for k in (sample_slerp_arc, sample_slerp_arc_by_segment):
-        wp.overload(k, sampling_args("slerp_arcs", wp.quatf))
+        declare(k, wp.quatf, sampling_args("slerp_arcs", wp.quatf))
 
 
 _declare_overloads()

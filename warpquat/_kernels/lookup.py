@@ -1,7 +1,6 @@
 """Device functions every sampling kernel shares: segment lookup, the snap of sample times to
 key times, and the output stores. Functions only: this module compiles nothing by itself."""
 
-import functools
 from typing import Any
 
 import warp as wp
@@ -248,14 +247,6 @@ def sampling_args(data: str, q) -> list:
     }[data]
     padding = [Q2, Q2, Q2, wp.array3d(dtype=q), Q2][len(arrays):]
     return arrays + padding + [f64, f64, int, int, Q2]
-
-
-@functools.cache
-def resolved(kernel, data: str, q):
-    """The overload of the sampling kernel `kernel` (layout `data`) for quaternion type q,
-    as its module declares it: launched as it is, it takes None for the arrays its layout
-    does not read, and Warp skips inferring its types from the arguments at each launch."""
-    return wp.overload(kernel, sampling_args(data, q))
 
 
 def sampling_inputs(arrays: list) -> list:

@@ -7,6 +7,7 @@ import warp as wp
 
 from .._math import q_dot
 from .lookup import interval_of, snap_tolerance
+from .overloads import declare
 
 # forward-only kernels: no adjoints to generate, so the module compiles in about half the time
 wp.set_module_options({"enable_backward": False})
@@ -68,8 +69,8 @@ def to_float64(src: wp.array(dtype=Any), dst: wp.array(dtype=wp.float64)):
 def _declare_overloads():
     f64 = wp.array(dtype=wp.float64)
     for s, q in ((wp.float32, wp.quatf), (wp.float64, wp.quatd)):
-        wp.overload(normalize_keys, [wp.array2d(dtype=q), wp.array2d(dtype=q), wp.array(dtype=wp.int32)])
-        wp.overload(to_float64, [wp.array(dtype=s), f64])
+        declare(normalize_keys, q, [wp.array2d(dtype=q), wp.array2d(dtype=q), wp.array(dtype=wp.int32)])
+        declare(to_float64, s, [wp.array(dtype=s), f64])
 
 
 _declare_overloads()

@@ -5,6 +5,7 @@ from typing import Any
 import warp as wp
 
 from .lookup import locate
+from .overloads import declare
 
 # forward-only kernels: no adjoints to generate, so the module compiles in about half the time
 wp.set_module_options({"enable_backward": False})
@@ -104,9 +105,9 @@ def _declare_overloads():
     i32, f64 = wp.array(dtype=wp.int32), wp.array(dtype=wp.float64)
     for s in (wp.float32, wp.float64):
         S1, S3 = wp.array(dtype=s), wp.array3d(dtype=s)
-        wp.overload(segments, [f64, f64, i32, S1])
-        wp.overload(value_tangents, [S3, f64, S3])
-        wp.overload(sample_values, [int, S3, S3, f64, i32, S1, int, S3])
+        declare(segments, s, [f64, f64, i32, S1])
+        declare(value_tangents, s, [S3, f64, S3])
+        declare(sample_values, s, [int, S3, S3, f64, i32, S1, int, S3])
 
 
 _declare_overloads()
