@@ -68,7 +68,7 @@ def main(argv=None) -> int:
             out = tmp / f"out{jobs}"
             seconds = run(exe + ["batch", str(lib), "--out", str(out), "--fps", str(args.fps), "--device", "cpu",
                                  "--jobs", str(jobs), "-q"])
-            rows.append((f"local cluster, --jobs {jobs}", seconds))
+            rows.append((f"--jobs {jobs} ({'this process' if jobs == 1 else 'local cluster'})", seconds))
             again = run(exe + ["batch", str(lib), "--out", str(out), "--fps", str(args.fps), "--device", "cpu",
                                "--jobs", str(jobs), "-q"])
             rows.append((f"  rerun (all skipped), --jobs {jobs}", again))

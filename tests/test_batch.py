@@ -77,6 +77,30 @@ def test_directory_batch_with_failures_then_rerun_does_nothing(tmp_path, rng, cl
     assert sorted(f["status"] for f in json.loads(report.read_text())["files"]) == ["done"] * 6 + ["failed"] * 2
 
 
+def test_one_job_runs_here_without_a_cluster(tmp_path, rng, monkeypatch):
+    """--jobs 1 with no scheduler: the files one after another in this process (a cluster's
+    start is most of a batch of small files), failures still a line each."""
+    lib = tmp_path / "lib"
+    good = make_library(lib, rng, count=3)
+
+    def no_cluster(*args, **kwargs):
+        raise AssertionError("a cluster was started")
+
+    monkeypatch.setattr(distributed, "LocalCluster", no_cluster)
+    out, report = tmp_path / "out", tmp_path / "report.json"
+    args = ["batch", str(lib), "--out", str(out), "--fps", "30", "--device", "cpu", "-q", "--jobs", "1",
+            "--report", str(report)]
+    assert cli.main(args) == 1
+    files = json.loads(report.read_text())["files"]
+    assert sorted(f["status"] for f in files) == ["done"] * 3 + ["failed"] * 2
+    assert {f["worker"] for f in files} == {""}
+    assert any("corrupt.usdc: truncated" in (f["error"] or "") for f in files)
+    for src in good:
+        check_output(src, out / src.relative_to(lib))
+    assert cli.main(args) == 1  # a rerun skips what is current
+    assert sorted(f["status"] for f in json.loads(report.read_text())["files"]) == ["failed"] * 2 + ["skipped"] * 3
+
+
 def test_worker_killed_mid_batch_still_finishes(tmp_path, rng):
     lib = tmp_path / "lib"
     good = make_library(lib, rng, count=16, joints=60, keys=40)

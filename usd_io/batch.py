@@ -204,7 +204,8 @@ def resample_one(src: str, dst: str, options: dict) -> dict:
 
 def run_batch(jobs: list[tuple[Path, Path]], options: dict, *, workers: int | None = None, scheduler: str | None = None,
               force: bool = False, progress=None, on_result=None) -> list[FileResult]:
-    """Submit one task per file whose output is not current; gather the summaries.
+    """Submit one task per file whose output is not current; gather the summaries. With
+    one worker and no scheduler the files run here, one after another (no cluster).
 
     progress(done, failed, total) is called once the current outputs are counted (as
     done) and then as results come in; on_result(result, client) too (tests use it to
@@ -227,6 +228,8 @@ def run_batch(jobs: list[tuple[Path, Path]], options: dict, *, workers: int | No
     order = {str(s): i for i, (s, _) in enumerate(jobs)}
     if not todo:
         return results
+    if not scheduler and (workers or os.cpu_count() or 1) == 1:
+        return _run_here(todo, options, results, order, progress=progress, on_result=on_result, total=len(jobs))
     cluster = client = None
     futures = []
     try:
@@ -274,6 +277,31 @@ def run_batch(jobs: list[tuple[Path, Path]], options: dict, *, workers: int | No
         _close(client, cluster)
         raise BatchInterrupted(results, exc) from None
     _close(client, cluster)
+    results.sort(key=lambda r: order.get(r.input, 0))
+    return results
+
+
+def _run_here(todo, options: dict, results: list, order: dict, *, progress, on_result, total: int) -> list:
+    """One worker and no scheduler: the files one after another in this process, with no
+    cluster to start (its start, a worker process's imports and kernel load, is most of a
+    batch of small files). A file's failure is its summary, as from a worker; Ctrl-C
+    raises BatchInterrupted with what finished."""
+    failed = 0
+    try:
+        for done, (src, dst) in enumerate(todo, 1):
+            summary = FileResult(**resample_one(str(src), str(dst), options))
+            results.append(summary)
+            failed += summary.status == "failed"
+            if progress:
+                progress(total - len(todo) + done, failed, total)
+            if on_result:
+                on_result(summary, None)
+    except KeyboardInterrupt as exc:
+        finished = {r.input for r in results}
+        results += [FileResult(input=str(s), output=str(d), status="interrupted") for s, d in todo
+                    if str(s) not in finished]
+        results.sort(key=lambda r: order.get(r.input, 0))
+        raise BatchInterrupted(results, exc) from None
     results.sort(key=lambda r: order.get(r.input, 0))
     return results
 

@@ -56,9 +56,12 @@ on its own goes to DIR/NAME). Two inputs that would write the same output are re
 before any work, naming them. Files inside DIR are not inputs.
 
 One Dask task per file; without --scheduler a local cluster of --jobs worker processes
-runs them. A bad file does not stop the batch: it is one line of the final table with its
-reason, and the exit code is 1. Ctrl-C (or SIGTERM) stops it: the table of what finished
-is printed and --report written, exit 130 (143).
+runs them, and with --jobs 1 this process runs them one after another (no cluster to
+start: the fastest for small files on one core; a file that crashes USD itself then ends
+the batch, where a cluster's worker would be restarted). A bad file does not stop the
+batch: it is one line of the final table with its reason, and the exit code is 1. Ctrl-C
+(or SIGTERM) stops it: the table of what finished is printed and --report written, exit
+130 (143).
 
 Reruns: an output is current when its stamp (customLayerData, written by resample and
 batch) says it was made from the same input content (SHA-256; the input's size and
