@@ -57,7 +57,7 @@ before any work, naming them. Files inside DIR are not inputs.
 
 One Dask task per file; without --scheduler a local cluster of --jobs worker processes
 runs them, and with --jobs 1 this process runs them one after another (no cluster to
-start: the fastest for small files on one core; a file that crashes USD itself then ends
+start: the fastest for small files; a file that crashes USD itself then ends
 the batch, where a cluster's worker would be restarted). A bad file does not stop the
 batch: it is one line of the final table with its reason, and the exit code is 1. Ctrl-C
 (or SIGTERM) stops it: the table of what finished is printed and --report written, exit
