@@ -101,6 +101,20 @@ def test_one_job_runs_here_without_a_cluster(tmp_path, rng, monkeypatch):
     assert sorted(f["status"] for f in json.loads(report.read_text())["files"]) == ["failed"] * 2 + ["skipped"] * 3
 
 
+def test_the_runner_is_chosen_from_the_flags_the_cores_and_the_input_size(tmp_path, rng):
+    small = [(p, tmp_path / "out" / p.name) for p in make_library(tmp_path / "lib", rng, count=2)]
+    assert batch.choose_runner(small, cores=2) == ("here", 1, batch.choose_runner(small, cores=2).reason)
+    assert "MiB of input" in batch.choose_runner(small, cores=2).reason
+    assert batch.choose_runner(small, cores=1).where == "here"
+    assert batch.choose_runner(small, workers=2, cores=1)[:2] == ("cluster", 2)
+    assert batch.choose_runner(small, workers=1, cores=8)[:2] == ("here", 1)
+    assert batch.choose_runner(small, scheduler="tcp://farm:8786", workers=1).where == "scheduler"
+    big = tmp_path / "big.usdc"
+    with open(big, "wb") as f:  # a sparse file: its size is what counts
+        f.truncate(batch.SMALL_BATCH_BYTES + 1)
+    assert batch.choose_runner(small + [(big, tmp_path / "out" / "big.usdc")], cores=4)[:2] == ("cluster", 4)
+
+
 def test_worker_killed_mid_batch_still_finishes(tmp_path, rng):
     lib = tmp_path / "lib"
     good = make_library(lib, rng, count=16, joints=60, keys=40)

@@ -15,6 +15,7 @@ import threading
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Literal, NamedTuple
 
 from .reader import USD_EXTENSIONS
 
@@ -43,6 +44,42 @@ class BatchPlan:
     collisions: list[tuple[Path, list[Path]]] = field(default_factory=list)
     #: inputs skipped because they lie inside the output directory (earlier outputs)
     inside_out: int = 0
+
+
+#: a batch whose inputs total at most this many bytes runs in the command's own process
+#: when --jobs is not given: its work (USD's read and write, tens of MB/s) is then shorter
+#: than a local cluster's start (about 2 s here: its processes' imports and kernel load),
+#: which parallel workers would have to win back (200 small clips, 2 cores: 63 files/s
+#: here against 37 on a cluster of two, BENCHMARKS.md)
+SMALL_BATCH_BYTES = 64 << 20
+
+
+class Runner(NamedTuple):
+    """Where a batch's files run: "here" (one after another in this process), "cluster" (a
+    local cluster of `workers` processes) or "scheduler" (an existing Dask scheduler's
+    workers); `reason` says why, for the command line to print."""
+
+    where: Literal["here", "cluster", "scheduler"]
+    workers: int
+    reason: str
+
+
+def choose_runner(jobs: list[tuple[Path, Path]], *, workers: int | None = None, scheduler: str | None = None,
+                  cores: int | None = None) -> Runner:
+    """Where `jobs` run: on `scheduler` if given; with `workers` given, here for 1 and on a
+    local cluster of that many otherwise; with neither, here when there is one core or the
+    inputs total at most SMALL_BATCH_BYTES, else on a local cluster of one worker a core."""
+    cores = cores or os.cpu_count() or 1
+    if scheduler:
+        return Runner("scheduler", 0, f"submitted to {scheduler}")
+    if workers is not None:
+        return Runner("here", 1, "--jobs 1") if workers == 1 else Runner("cluster", workers, f"--jobs {workers}")
+    if cores == 1:
+        return Runner("here", 1, "one core")
+    size = sum(src.stat().st_size for src, _ in jobs if src.exists())
+    if size <= SMALL_BATCH_BYTES:
+        return Runner("here", 1, f"{size / 2**20:.1f} MiB of input: less work than a cluster's start")
+    return Runner("cluster", cores, f"{size / 2**20:.0f} MiB of input, one worker a core")
 
 
 class BatchInterrupted(KeyboardInterrupt):
@@ -204,8 +241,8 @@ def resample_one(src: str, dst: str, options: dict) -> dict:
 
 def run_batch(jobs: list[tuple[Path, Path]], options: dict, *, workers: int | None = None, scheduler: str | None = None,
               force: bool = False, progress=None, on_result=None) -> list[FileResult]:
-    """Submit one task per file whose output is not current; gather the summaries. With
-    one worker and no scheduler the files run here, one after another (no cluster).
+    """Submit one task per file whose output is not current; gather the summaries. Where
+    choose_runner says "here" the files run in this process, one after another.
 
     progress(done, failed, total) is called once the current outputs are counted (as
     done) and then as results come in; on_result(result, client) too (tests use it to
@@ -228,7 +265,8 @@ def run_batch(jobs: list[tuple[Path, Path]], options: dict, *, workers: int | No
     order = {str(s): i for i, (s, _) in enumerate(jobs)}
     if not todo:
         return results
-    if not scheduler and (workers or os.cpu_count() or 1) == 1:
+    runner = choose_runner(todo, workers=workers, scheduler=scheduler)
+    if runner.where == "here":
         return _run_here(todo, options, results, order, progress=progress, on_result=on_result, total=len(jobs))
     cluster = client = None
     futures = []
@@ -236,7 +274,7 @@ def run_batch(jobs: list[tuple[Path, Path]], options: dict, *, workers: int | No
         if scheduler:
             client = Client(scheduler, timeout="30s")
         else:
-            count = workers or os.cpu_count() or 1
+            count = runner.workers
             # the workers start with Ctrl-C ignored (a disposition that processes inherit): a
             # terminal's SIGINT reaches the whole process group, and this process alone stops them
             ignored = signal.signal(signal.SIGINT, signal.SIG_IGN) if _main_thread() else None

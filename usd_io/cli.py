@@ -57,8 +57,10 @@ before any work, naming them. Files inside DIR are not inputs.
 
 One Dask task per file; without --scheduler a local cluster of --jobs worker processes
 runs them, and with --jobs 1 this process runs them one after another (no cluster to
-start: the fastest for small files; a file that crashes USD itself then ends
-the batch, where a cluster's worker would be restarted). A bad file does not stop the
+start: the fastest for small files; a file that crashes USD itself then ends the batch,
+where a cluster's worker would be restarted). Without --jobs, a batch of up to 64 MiB of
+input runs in this process and a larger one on one worker per core; the choice and its
+reason are printed first. A bad file does not stop the
 batch: it is one line of the final table with its reason, and the exit code is 1. Ctrl-C
 (or SIGTERM) stops it: the table of what finished is printed and --report written, exit
 130 (143).
@@ -252,7 +254,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "resampling it")
     _add_reduce_options(p)
     p.add_argument("--format", choices=["usda", "usdc", "usdz"], help="output extension (default: the input's)")
-    p.add_argument("--jobs", type=_positive_int, metavar="N", help="local worker processes (default: one per core)")
+    p.add_argument("--jobs", type=_positive_int, metavar="N",
+                   help="local worker processes; 1: the files in this process, one after another (default: in this "
+                        "process for up to 64 MiB of input, else one worker per core)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="submit to this Dask scheduler (tcp://host:8786) instead")
     p.add_argument("--force", action="store_true", help="redo every output, current or not")
     p.add_argument("--report", type=Path, metavar="FILE", help="also write the per-file results as JSON")
@@ -501,6 +505,12 @@ def cmd_batch(args) -> int:
         options = {"fps": args.fps, "method": args.method, "device": args.device, "prim": args.prim,
                    "clip_frames": clip_frames}
     desc = "reduce" if args.reduce else "resample"
+    runner = batch.choose_runner(work.jobs, workers=args.jobs, scheduler=args.scheduler)
+    if not args.quiet:
+        where = {"here": "in this process", "cluster": f"on a local cluster of {runner.workers} workers",
+                 "scheduler": "on the scheduler's workers"}[runner.where]
+        count = f"{len(work.jobs)} file{'s' if len(work.jobs) != 1 else ''}"
+        print(f"{PROG}: {count} {where} ({runner.reason})", file=sys.stderr)
     bar = None if tqdm is None else tqdm(total=len(work.jobs), unit="file", desc=desc, file=sys.stderr,
                                          dynamic_ncols=True)
 
