@@ -230,10 +230,10 @@ class Sampler:
         arc form, which also evaluates the segments whose check failed).
     check_keys : bool, keyword-only
         False skips the NaN/inf/zero checks and the normalisation of NumPy keys, for
-        callers that did both already (usd_io's reader does); like scipy's check_finite,
-        the results are undefined for keys that are not finite and unit length. The CPU
-        device then reads a contiguous float32/float64 `keys` in place, without a copy:
-        leave it unchanged while the sampler is in use.
+        callers that did both already (a file reader that validated its keys); like
+        scipy's check_finite, the results are undefined for keys that are not finite and
+        unit length. The CPU device then reads a contiguous float32/float64 `keys` in
+        place, without a copy: leave it unchanged while the sampler is in use.
 
     Notes
     -----

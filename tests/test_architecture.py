@@ -1,0 +1,30 @@
+"""What the package layout promises: warpquat stands alone (warp and numpy, no USD), and
+importing it changes no global configuration."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+PACKAGE = Path(__file__).resolve().parents[1] / "warpquat"
+
+
+def test_importing_warpquat_imports_no_usd_and_changes_no_warp_configuration():
+    probe = """
+import json, sys
+import warp as wp
+before = {k: repr(v) for k, v in vars(wp.config).items() if not k.startswith("_")}
+import warpquat
+after = {k: repr(v) for k, v in vars(wp.config).items() if not k.startswith("_")}
+print(json.dumps({"pxr": "pxr" in sys.modules, "usd_io": "usd_io" in sys.modules,
+                  "changed": sorted(k for k in before if before[k] != after.get(k))}))
+"""
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
+    assert json.loads(out.strip().splitlines()[-1]) == {"pxr": False, "usd_io": False, "changed": []}
+
+
+def test_the_kernel_library_never_names_usd_io_or_pxr_and_no_module_is_long():
+    for path in sorted(PACKAGE.rglob("*.py")):
+        text = path.read_text()
+        assert "usd_io" not in text and "pxr" not in text, path
+        assert text.count("\n") <= 720, f"{path}: {text.count(chr(10))} lines"
