@@ -102,11 +102,14 @@ def make_data(rng, joints: int, frames: int, keys: int = KEYS, *, smooth: bool =
     return q, key_times, sample_times
 
 
-def accuracy(sampler, keys, key_times, sample_times, method, dtype, kernel=None) -> float:
+def accuracy(sampler, keys, key_times, sample_times, method, dtype, kernel=None, plan=None) -> float:
     """Max angle against the float64 reference on up to 256 joints x 2048 frames; with
-    `kernel` (a variant), of that kernel's output."""
+    `kernel` (a variant), of that kernel's output; with `plan`, of that plan's."""
     sub_t = sample_times[:: max(1, sample_times.size // 2048)]
-    if kernel is None:
+    if plan is not None:
+        sub = wp.array(sub_t, dtype=wp.float64, device=sampler.device)
+        out = sampler.sample_device(sub, plan=plan).numpy()
+    elif kernel is None:
         out = sampler(sub_t)
     else:
         out = sample_with(sampler, kernel, wp.array(sub_t, dtype=wp.float64, device=sampler.device)).numpy()
@@ -332,8 +335,9 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
                                      block=block)
                 if terms:
                     force_fit_terms(sampler, terms)
+                plan = None  # the sampler's own, unless the row names the Bezier's inner levels
                 if method == "bezier" and inner in ("near", "full", "short"):
-                    sampler._bezier_inner = inner
+                    plan = sampler.plan(frames)._replace(inner=inner)
                 label = (
                     "warpquat" + (f" {inner}" if inner else "") + (f" {block[0]}x{block[1]}/thread" if block else "")
                 )
@@ -361,14 +365,15 @@ def bench_device(device, sizes, repeats, rng, *, dtypes, with_peers, log, extra_
                         kernel = sampling_variant(family, **options)
                     out = wp.empty((frames, joints), dtype=wp.quatf, device=device)
                     if kernel is None:
-                        def call(sampler=sampler, st=st, out=out):
-                            sampler.sample_device(st, out)
+                        def call(sampler=sampler, st=st, out=out, plan=plan):
+                            sampler.sample_device(st, out, plan=plan)
                     else:
                         def call(sampler=sampler, kernel=kernel, st=st, out=out):
                             sample_with(sampler, kernel, st, out)
                     seconds = median_time(call, sync, repeats, min_seconds=min_seconds)
                     err = None if variant is not None and family in HALVES else (  # a half writes half
-                        accuracy(sampler, k, kt, sample_times, method, np.float32, kernel) if method != "held" else 0.0)
+                        accuracy(sampler, k, kt, sample_times, method, np.float32, kernel, plan=plan)
+                        if method != "held" else 0.0)
                 except Exception as exc:  # a variant that does not build is reported, not fatal
                     log(f"  {label} {method}: failed: {type(exc).__name__}: {exc}")
                     continue

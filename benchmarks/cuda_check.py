@@ -78,7 +78,7 @@ def main(argv=None) -> int:
     diff = float(R.rotation_angle(got, cpu).max())
     err = float(R.rotation_angle(got, R.sample(smooth, key_times, sample_times, method="bezier")).max())
     failed |= not (diff <= 1e-5 and err <= 1e-5)
-    print(f"bezier, smooth keys (inner levels: {on_gpu._bezier_inner}) cuda-vs-cpu {diff:.3e} rad  "
+    print(f"bezier, smooth keys (inner levels: {on_gpu.plan(sample_times.size).inner}) cuda-vs-cpu {diff:.3e} rad  "
           f"cuda-vs-float64-ref {err:.3e} rad")
     # the curve fitted once per segment (smooth keys: one piece; the random keys: one or two):
     # CUDA against the CPU's fit

@@ -242,7 +242,7 @@ def sample_with(sampler: wq.Sampler, kernel, sample_times: wp.array, out: wp.arr
 
 def force_fit_terms(sampler: wq.Sampler, terms: int) -> None:
     """Make `sampler` fit with the scheme of `terms` terms only (before its fit is built)."""
-    schemes = [c for c in wq.sampling._fit_schemes() if c[0] == terms]
+    schemes = [c for c in wq.fitting._fit_schemes() if c[0] == terms]
     if not schemes:
         raise ValueError(f"no fit scheme has {terms} terms")
     sampler._fit_candidates = lambda: schemes

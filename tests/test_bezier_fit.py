@@ -24,10 +24,10 @@ def test_fitted_matches_the_float64_curve_on_smooth_keys(rng):
     out = sampler(times)
     ref = R.sample(keys.astype(np.float64), key_times, times, method="bezier")
     assert R.rotation_angle(out, ref).max() < 1e-6
-    misses, pieces = sampler.fit_misses()
+    fit = sampler.fit_summary()
     # short legs: the six-term fit, every segment in as many pieces on the CPU's frame loop
-    assert sampler._fit.terms == wq.sampling.FIT_LOW_TERMS
-    assert pieces == sampler._fit.rows * (keys.shape[0] - 1) * keys.shape[1] and misses <= 0.01 * pieces
+    assert fit.terms == wq.fitting.FIT_LOW_TERMS and (fit.pieces == fit.rows).all()
+    assert fit.total == fit.rows * (keys.shape[0] - 1) * keys.shape[1] and fit.misses <= 0.01 * fit.total
     np.testing.assert_allclose(np.linalg.norm(out, axis=-1), 1.0, atol=1e-6)
     # through every key, and the first and last key held outside the key range
     assert R.rotation_angle(out[5000:5000 + keys.shape[0]], keys).max() < 1e-6
@@ -64,16 +64,16 @@ def test_independent_random_keys_fit_in_pieces_by_their_legs(rng):
     key_times = np.cumsum(rng.uniform(0.5, 1.5, size=30))
     times = np.concatenate([rng.uniform(key_times[0], key_times[-1], 6000), key_times])
     uniform = wq.Sampler(keys, key_times, method="bezier", bezier_evaluation="fitted", device="cpu")
-    assert uniform.fit_misses()[1] == 2 * 29 * 32 and (uniform._fit.fit_pieces.numpy()[:-1] == 2).all()
+    assert uniform.fit_misses()[1] == 2 * 29 * 32 and (uniform.fit_summary().pieces == 2).all()
     sampler = wq.Sampler(keys, key_times, method="bezier", bezier_evaluation="fitted", device="cpu", block=(32, 1))
     misses, pieces = sampler.fit_misses()
-    (one, one_piece_leg), (two, _) = wq.sampling.FIT_PIECES
+    (one, one_piece_leg), (two, _) = wq.fitting.FIT_PIECES
     legs = longest_legs(keys, key_times)
     expected = np.where(legs <= one_piece_leg, one, two)
-    chosen = sampler._fit.fit_pieces.numpy()[:-1]  # the last key's row is not a segment
+    chosen = sampler.fit_summary().pieces
     clear = np.abs(legs - one_piece_leg) > 1e-5  # float32 legs may fall either side of it
     assert np.array_equal(chosen[clear], expected[clear]) and 0 < (expected == 1).sum() < expected.size
-    assert sampler._fit.rows == two and pieces == chosen.sum() and misses <= 0.01 * pieces
+    assert sampler.fit_summary().rows == two and pieces == chosen.sum() and misses <= 0.01 * pieces
     out = sampler(times)
     ref = R.sample(keys.astype(np.float64), key_times, times, method="bezier")
     assert R.rotation_angle(out, ref).max() < 1e-6
@@ -90,7 +90,7 @@ def test_independent_random_keys_fit_in_pieces_by_their_legs(rng):
 def test_pieces_whose_fit_fails_are_evaluated_exactly(rng, monkeypatch):
     """The same keys fitted in one piece a segment: many fits fail their check, and the
     result is still within the exact curve's accuracy class."""
-    monkeypatch.setattr(wq.sampling, "FIT_PIECES", ((1, 0.6),))
+    monkeypatch.setattr(wq.fitting, "FIT_PIECES", ((1, 0.6),))
     keys = random_unit_quats(rng, (30, 32), np.float32)
     key_times = np.cumsum(rng.uniform(0.5, 1.5, size=30))
     times = rng.uniform(key_times[0], key_times[-1], 6000)
@@ -104,8 +104,8 @@ def test_pieces_whose_fit_fails_are_evaluated_exactly(rng, monkeypatch):
 def test_auto_fits_dense_calls_only(rng, monkeypatch):
     keys, key_times = smooth_keys(rng, keys=20, joints=16)
     sparse = np.linspace(key_times[0], key_times[-1], 20 * 8)  # 8 frames a key
-    dense = np.linspace(key_times[0], key_times[-1], 20 * wq.sampling.FIT_DENSITY)
-    denser = np.linspace(key_times[0], key_times[-1], 20 * 2 * wq.sampling.FIT_DENSITY)
+    dense = np.linspace(key_times[0], key_times[-1], 20 * wq.fitting.FIT_DENSITY)
+    denser = np.linspace(key_times[0], key_times[-1], 20 * 2 * wq.fitting.FIT_DENSITY)
 
     def run(k, evaluation, times):
         return wq.Sampler(k, key_times, method="bezier", bezier_evaluation=evaluation, device="cpu")(times)
@@ -117,38 +117,45 @@ def test_auto_fits_dense_calls_only(rng, monkeypatch):
     wild = random_unit_quats(rng, (20, 16), np.float32)
     sampler = wq.Sampler(wild, key_times, method="bezier", device="cpu")
     assert np.array_equal(sampler(dense), run(wild, "exact", dense))
-    assert sampler._fit is None and sampler.plan(dense.size).bezier == "exact"  # not built for that call
+    assert sampler.fit_summary(build=False) is None and sampler.plan(dense.size).bezier == "exact"  # not built
     assert sampler.plan(denser.size).bezier == "fitted"
     assert np.array_equal(sampler(denser), run(wild, "fitted", denser))
-    assert sampler._fit.rows == 2  # rows a segment: some segments take two pieces
+    assert sampler.fit_summary(build=False).rows == 2  # rows a segment: some segments take two pieces
     # with one piece a segment only, those legs mean the fit is not even built
-    monkeypatch.setattr(wq.sampling, "FIT_PIECES", ((1, 0.6),))
+    monkeypatch.setattr(wq.fitting, "FIT_PIECES", ((1, 0.6),))
     sampler = wq.Sampler(wild, key_times, method="bezier", device="cpu")
     assert np.array_equal(sampler(denser), run(wild, "exact", denser))
-    assert sampler._fit is None and sampler._fit_counts is None
+    assert sampler.fit_summary(build=False) is None
     misses, pieces = sampler.fit_misses()  # built on request, and indeed often failing
     assert misses > 0.2 * pieces
     assert sampler(denser).shape == denser.shape + (16, 4) and sampler.fit_misses() == (misses, pieces)
 
 
-@pytest.mark.parametrize("per_segment", [False, True])
-def test_fitted_kernels_agree_bit_for_bit(rng, per_segment):
+@pytest.mark.parametrize("fit_pieces", ["uniform", "per_segment"])
+def test_fitted_kernels_agree_bit_for_bit(rng, fit_pieces):
     """The frame-by-frame kernel (CPU default) and the segment-by-segment one (CUDA's), on
-    the same tables: every segment in two pieces (the CPU's) or each in its own; sample
-    times that go back within a segment (from its second piece into its first) too."""
+    the same tables (a plan's fit_pieces): every segment in two pieces (the CPU's) or each
+    in its own; sample times that go back within a segment (from its second piece into its
+    first) too."""
+    import warp as wp
+
     keys, key_times = smooth_keys(rng, keys=10, joints=40)
     keys[:, 20:] = random_unit_quats(rng, (10, 20), np.float32)  # one or two pieces a segment, some failing
     ramp = np.sort(rng.uniform(key_times[0] - 1, key_times[-1] + 1, 1500))
     times = np.concatenate([ramp, ramp[::-1], rng.uniform(key_times[0], key_times[-1], 500)])  # jumps back too
+    on_device = wp.array(times, dtype=wp.float64, device="cpu")
     samplers = [wq.Sampler(keys, key_times, method="bezier", bezier_evaluation="fitted", device="cpu", block=b,
                            handles="shoemake", handle_fraction=1.0) for b in (None, (32, 1), (7, 3))]
-    for sampler in samplers:
-        sampler._fit_per_segment = per_segment
-    runs = [s(times) for s in samplers]
-    chosen = samplers[0]._fit.fit_pieces.numpy()[:-1]
-    assert samplers[0]._fit.rows == 2 and samplers[0].fit_misses()[0] > 0
-    assert ((chosen == 1).any() and (chosen == 2).any()) if per_segment else (chosen == 2).all()
+    plans = [s.plan(times.size)._replace(fit_pieces=fit_pieces) for s in samplers]
+    assert [p.loop for p in plans] == ["frames", "segments", "frames"]
+    runs = [s.sample_device(on_device, plan=p).numpy() for s, p in zip(samplers, plans)]
+    fit = samplers[0].fit_summary()
+    assert fit.rows == 2 and fit.misses > 0
+    assert ((fit.pieces == 1).any() and (fit.pieces == 2).any()) if fit_pieces == "per_segment" else \
+        (fit.pieces == 2).all()
     assert np.array_equal(runs[0], runs[1]) and np.array_equal(runs[0], runs[2])
+    with pytest.raises(ValueError, match="fit_pieces 'none' does not go with bezier 'fitted'"):
+        samplers[0].sample_device(on_device, plan=plans[0]._replace(fit_pieces="none"))
 
 
 def test_fitted_is_float32_only_and_checked():
@@ -180,7 +187,7 @@ def test_the_lean_loop_and_the_plain_loop_write_the_same_bits(rng):
         sampler = wq.Sampler(sampler_keys, key_times, method="bezier", bezier_evaluation="fitted", device="cpu",
                              block=(32, 1), **options)
         misses, pieces = sampler.fit_misses()
-        assert sampler._fit.terms == terms and (misses > 0) == (terms == 10)
+        assert sampler.fit_summary().terms == terms and (misses > 0) == (terms == 10)
         lean = sampler.sample_device(times).numpy()  # Warp's own allocation: aligned
         backing = np.full(3000 * 40 * 4 + 1, np.nan, dtype=np.float32)[1:]  # 4 bytes past alignment
         unaligned = wp.array(backing.reshape(3000, 40, 4), dtype=wp.quatf, device="cpu", copy=False)

@@ -58,5 +58,5 @@ def test_a_samplers_plan_is_what_it_runs(rng):
     smooth = np.cumsum(rng.normal(size=(20, 8, 4)) * 0.02, axis=0) + np.array([0.1, 0.2, -0.3, 1.0])
     smooth = (smooth / np.linalg.norm(smooth, axis=-1, keepdims=True)).astype(np.float32)
     bezier = wq.Sampler(smooth, key_times, method="bezier", device="cpu")
-    assert bezier.plan(20 * wq.sampling.FIT_DENSITY).bezier == "fitted"
+    assert bezier.plan(20 * wq.fitting.FIT_DENSITY).bezier == "fitted"
     assert bezier.plan(20 * 2).bezier == "exact"

@@ -8,6 +8,7 @@ import warpquat as wq
 from warpquat import reference as R
 
 from .conftest import random_unit_quats
+from .test_bezier_fit import longest_legs
 
 
 def axis_rotation(axis, angle):
@@ -230,8 +231,9 @@ def test_frames_of_one_thread_cross_segments_correctly(rng, method, form):
     assert R.rotation_angle(got, ref).max() < (1e-5 if method == "bezier" else 2e-6)
     # the arc Bezier's inner levels with eight series terms everywhere (CUDA's choice)
     if method == "bezier" and form == "arc":
-        sampler._bezier_inner = "full"
-        assert R.rotation_angle(sampler(times), ref).max() < 1e-5
+        full = sampler.plan(times.size)._replace(inner="full")
+        got = sampler.sample_device(wp.array(times, dtype=wp.float64, device="cpu"), plan=full).numpy()
+        assert R.rotation_angle(got, ref).max() < 1e-5
 
 
 @pytest.mark.parametrize("method", ["held", "lerp", "nlerp", "slerp", "bezier"])
@@ -274,9 +276,11 @@ def test_bezier_with_short_control_legs_takes_the_branch_free_inner_levels(rng, 
                             bezier_evaluation="exact") for b in ((1, 8), (16, 1)))
     got = rows(times)
     np.testing.assert_array_equal(one(times), got)
-    angle = rows._arc_tables()[-1].numpy()
+    longest = longest_legs(keys, key_times).max()  # from the float64 reference's handles
     plan = rows.plan(times.size)
-    assert plan.form == "arc" and (plan.inner == "short") == (angle.max() < SHORT_ARC)
+    assert plan.form == "arc"
+    if abs(longest - SHORT_ARC) > 1e-4:  # float32 legs may fall either side of the bound
+        assert (plan.inner == "short") == (longest < SHORT_ARC)
     ref = R.sample(keys.astype(np.float64), key_times, times, method="bezier")
     assert R.rotation_angle(got, ref).max() < 1e-6
     if step == 0.02:

@@ -19,6 +19,7 @@ Form = Literal["none", "trigonometric", "polynomial", "arc"]
 BezierPlan = Literal["none", "exact", "fitted"]
 Inner = Literal["none", "near", "full", "short"]
 Loop = Literal["frames", "segments"]
+FitPieces = Literal["none", "uniform", "per_segment"]
 
 
 class SamplingPlan(NamedTuple):
@@ -31,7 +32,10 @@ class SamplingPlan(NamedTuple):
     where a warp taking both branches pays for both); loop: "frames" (a thread writes a run
     of joints frame by frame, the CPU's) or "segments" (a thread walks the frames of one
     joint segment by segment, any block of one joint); block: frames x joints a thread;
-    threads: CPU threads the launch is split over.
+    threads: CPU threads the launch is split over; fit_pieces: how the fitted curve's tables
+    cut the segments ("uniform": all in as many pieces, the frame loop's, whose inner loop
+    over joints then reads no joint's own count; "per_segment": each in as few as its legs
+    allow, the segment loop's; "none" where nothing is fitted).
     """
 
     method: str
@@ -41,6 +45,7 @@ class SamplingPlan(NamedTuple):
     loop: Loop
     block: tuple[int, int]
     threads: int
+    fit_pieces: FitPieces = "none"
 
     @property
     def uses_arc_tables(self) -> bool:
@@ -101,5 +106,22 @@ def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: 
             short = longest_leg is not None and longest_leg < SHORT_ARC
             inner = "short" if short else "full" if cuda else "near"
     block = tuple(block) if block is not None else default_block(method, cuda=cuda)
-    return SamplingPlan(method=method, form=form, bezier=bezier, inner=inner,
-                        loop="segments" if block[1] == 1 else "frames", block=block, threads=1 if cuda else threads)
+    loop = "segments" if block[1] == 1 else "frames"
+    fit_pieces = ("per_segment" if loop == "segments" else "uniform") if bezier == "fitted" else "none"
+    return SamplingPlan(method=method, form=form, bezier=bezier, inner=inner, loop=loop, block=block,
+                        threads=1 if cuda else threads, fit_pieces=fit_pieces)
+
+
+def check_runnable(plan: SamplingPlan, *, method: str, float32: bool) -> None:
+    """Raise where `plan` is not one a sampler of `method` and dtype (float32 or float64)
+    can run: a caller's plan (Sampler.sample_device(plan=...)) is checked against it."""
+    if not isinstance(plan, SamplingPlan):
+        raise TypeError(f"plan must be a SamplingPlan; got {type(plan).__name__}")
+    if plan.method != method:
+        raise ValueError(f"plan is for method {plan.method!r}; this sampler's is {method!r}")
+    if (plan.form in ("arc", "polynomial") or plan.bezier == "fitted") and not float32:
+        raise ValueError(f"plan ({plan}) runs float32 kernels; this sampler's keys are float64")
+    if (plan.bezier == "fitted") != (plan.fit_pieces != "none"):
+        raise ValueError(f"plan ({plan}): fit_pieces {plan.fit_pieces!r} does not go with bezier {plan.bezier!r}")
+    if plan.inner != "none" and not (plan.bezier == "exact" and plan.form == "arc"):
+        raise ValueError(f"plan ({plan}): inner levels {plan.inner!r} need the exact Bezier's arc form")

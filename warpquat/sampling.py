@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import functools
 import os
-from typing import Literal, NamedTuple, TypedDict, get_args
+from typing import Literal, TypedDict, get_args
 
 import numpy as np
 import warp as wp
@@ -31,7 +31,18 @@ from ._kernels import prepare as prep_k
 from ._kernels.lookup import sampling_inputs
 from ._kernels.overloads import overload
 from ._math import FIT_TERMS
-from .plan import SamplingPlan, default_block, plan_sampling
+from .fitting import (
+    FIT_AUTO_ON_CUDA,
+    FIT_DENSITY,
+    FIT_MAX_MISSES,
+    FIT_TOLERANCE,
+    FitSummary,
+    _fit_constants,
+    _fit_schemes,
+    _FitLayout,
+    _FitTables,
+)
+from .plan import SamplingPlan, check_runnable, default_block, plan_sampling
 
 Method = Literal["held", "lerp", "nlerp", "slerp", "bezier"]
 HandleRule = Literal["time", "shoemake"]
@@ -83,81 +94,6 @@ _ARC_KERNELS = {
     ("bezier", "full", True): bezier_k.sample_bezier_arcs_full_by_segment,
     ("bezier", "short", True): bezier_k.sample_bezier_arcs_short_by_segment,
 }
-#: frames per key and piece from which "auto" bezier fits its segments (a ten-term fit
-#: costs fifteen exact samples a piece and joint, once per sampler, a six-term one seven,
-#: and the density scales with it; a fitted sample costs a fraction of one)
-FIT_DENSITY = 32
-#: ... and the most pieces (fraction) whose fit may fail for "auto" to use it: those are
-#: evaluated exactly, and on CUDA a warp with one of them pays for both
-FIT_MAX_MISSES = 0.01
-#: whether "auto" fits on CUDA too. Off: on an H100 (BENCHMARKS.md, run 12) the fitted
-#: curve samples 1.6-2.3x as fast as the exact one, but its build costs as much as 100-200
-#: exact samples a segment, so one call pays for it only from about 200-400 frames a key
-FIT_AUTO_ON_CUDA = False
-#: the pieces a segment's fit may be cut into, fewest first, each with the control leg
-#: (4D angle, rad) past which a segment's fit in that many pieces may fail: each segment
-#: takes the first its longest leg does not pass (else the last), and "auto" does not
-#: build the fit where more than FIT_MAX_MISSES of the segments pass the last. float64
-#: fits of the benchmark's wild keys: in one piece 8% fail from legs of 0.6 rad, 92% from
-#: 0.9; in two none, up to legs of 4 rad. Its float32 fits (1,024 joints x 1,000 keys) with
-#: one piece up to 0.5 rad: 1.12 pieces a segment, 4 of 1.15 million fail (0.6: 1.08, 153)
-FIT_PIECES = ((1, 0.5), (2, 2.0))
-#: the fit of fewer terms (a degree-5 polynomial: 16 fewer multiply-adds a sample, 16 fewer
-#: registers, a build of 7 exact samples a piece against 15) and its pieces, for keys whose
-#: control legs are all short, as motion capture's are. float64 fits of the benchmark's
-#: keys: in one piece 0.08% fail within legs of 0.05 rad, 3.8% within 0.1 (ten terms: none
-#: up to 0.5)
-FIT_LOW_TERMS = 6
-FIT_LOW_PIECES = ((1, 0.05), (2, 0.1))
-#: a piece's fit passes where it lies this close (4D distance) to the exact curve at the
-#: checks (0.8e-6 rad of rotation; the exact float32 curve is within 3.7e-7 rad of float64)
-FIT_TOLERANCE = 4.0e-7
-
-
-def _fit_schemes():
-    """The fit's schemes, in the order tried: (terms, pieces of FIT_PIECES' form)."""
-    return ((FIT_LOW_TERMS, FIT_LOW_PIECES), (FIT_TERMS, FIT_PIECES))
-
-
-class _FitLayout(NamedTuple):
-    """The fit's plan, from the control legs before it is built (Sampler._fit_layout)."""
-
-    terms: int
-    scheme: tuple  # its pieces, of FIT_PIECES' form
-    rows: int  # rows a segment in the tables
-    pieces: int  # pieces over every segment and joint
-
-
-class _FitTables(NamedTuple):
-    """The fit's tables (Sampler._fit_tables), in the order the fitted kernels take them."""
-
-    coef: wp.array  # (keys * rows, terms, joints) monomial coefficients of each piece
-    fit_ok: wp.array  # (keys * rows, joints) 1 where the piece's check passed
-    fit_pieces: wp.array  # (keys, joints) each segment's pieces
-    rows: int  # rows a segment
-    joint_misses: wp.array  # (joints,) each joint's failed pieces
-
-    @property
-    def terms(self) -> int:
-        return self.coef.shape[1]
-
-
-@functools.cache
-def _fit_constants(terms: int):
-    """(node_u, check_x, from_nodes) of the Bezier's fit of degree d = terms - 1: the
-    Chebyshev-Lobatto nodes x_n = -cos(n pi / d) as u = (x + 1) / 2 (float32), the checks
-    (the interpolation error's d - 2 largest lobes, x = cos((2m + 1) pi / 2d), m = 1..d-2;
-    on the benchmark's keys the error between them was at most 1.004 times the largest
-    there) and the inverse of the nodes' Vandermonde matrix (float64), which takes node
-    values to coefficients."""
-    degree = terms - 1
-    x = -np.cos(np.arange(terms) * np.pi / degree)
-    x[0], x[-1] = -1.0, 1.0
-    checks = np.cos((2 * np.arange(1, degree - 1) + 1) * np.pi / (2 * degree))
-    from_nodes = np.linalg.inv(np.vander(x, terms, increasing=True))
-    return ((x + 1.0) / 2.0).astype(np.float32), checks.astype(np.float32), from_nodes
-
-
 class Sampler:
     """Keyframed rotations of many joints, ready to be sampled at any times.
 
@@ -302,7 +238,6 @@ class Sampler:
         # the arc Bezier's longest control leg, once its arc tables are built (the plan's
         # inner levels follow from it), and the benchmark's choice of the inner levels
         self._longest_leg = None
-        self._bezier_inner = None
         self.key_count, self.joint_count = self._keys.shape
         self._key_times = _times_on_device(key_times, "key_times", self.device, strictly_increasing=True)
         if self._key_times.shape[0] != self.key_count:
@@ -314,17 +249,22 @@ class Sampler:
             self.handles = self._bezier_handles(handles, float(handle_fraction))
         self._arcs = None
         self._fit = None  # _FitTables while in use
-        # each segment in its own pieces where a thread samples one joint, else all in as many
+        # the layout of the fit's tables (SamplingPlan.fit_pieces): at first the default
+        # plan's, each segment in its own pieces where a thread samples one joint
         self._fit_per_segment = self.block[1] == 1
         self._fit_plan = None  # _FitLayout, or () where none will do
         self._fit_counts = None  # (pieces whose fit failed, pieces), once it was built
         self._fit_chosen = None  # "auto"'s decision, once made
 
-    def _fit_tables(self) -> _FitTables:
+    def _fit_tables(self, per_segment: bool | None = None) -> _FitTables:
         """Per piece of a segment and joint, the fitted Bezier's coefficients and whether
         its check passed, each segment's pieces, the rows a segment the tables hold and
         each joint's failed pieces (fit_k.bezier_fit); built on first use with the arc tables
-        it needs."""
+        it needs, each segment in its own pieces where per_segment (default: the layout
+        in use), and built again where a plan asks for the other layout."""
+        if per_segment is not None and per_segment != self._fit_per_segment:
+            self._fit_per_segment = per_segment
+            self._fit = self._fit_plan = self._fit_counts = None
         if self._fit is None:
             layout = self._fit_layout()
             if layout:
@@ -378,6 +318,16 @@ class Sampler:
             misses, pieces = counts.numpy().sum(axis=0)  # over segments, not the last key
             self._fit_counts = (int(misses), int(pieces))
         return self._fit
+
+    def fit_summary(self, *, build: bool = True) -> FitSummary | None:
+        """The fitted curve's tables in use (float32 "bezier"): their terms, rows a segment,
+        each segment's pieces and the pieces whose check failed; built first where build,
+        else None while none are built."""
+        if build:
+            self.fit_misses()
+        if self._fit is None:
+            return None
+        return FitSummary(self._fit.terms, self._fit.rows, self._fit.fit_pieces.numpy()[:-1], *self._fit_counts)
 
     def fit_misses(self) -> tuple[int, int]:
         """(pieces whose fit failed its check, pieces): both over every segment and joint;
@@ -549,24 +499,29 @@ class Sampler:
         return tuple(h.numpy().view(self.dtype).reshape(self.key_count, self.joint_count, 4) for h in self.handles)
 
     def sample_device(self, sample_times: wp.array, out: wp.array | None = None, *,
-                      total_frames: int | None = None) -> wp.array:
+                      total_frames: int | None = None, plan: SamplingPlan | None = None) -> wp.array:
         """Sample at float64 `sample_times` already on this device into `out` (F, J) quats.
 
         The fast path (no validation of sample_times, no host copies), for benchmarks and
         for callers that stream chunks. `total_frames` (default F) is the size of the whole
         job that this call is a chunk of: "auto" picks its SLERP form from it, so that every
         chunk of one job is computed alike. Like every entry point, it takes a sample time
-        within a float drift of a key time as that key time (:func:`snap_times`).
+        within a float drift of a key time as that key time (:func:`snap_times`). `plan`
+        (default: :meth:`plan` of the job) runs another plan of this sampler's, such as
+        ``sampler.plan(n)._replace(inner="full")`` (CUDA's inner levels) on the CPU, for
+        tests and benchmarks that compare kernels on the same data.
         """
+        if plan is not None:
+            check_runnable(plan, method=self.method, float32=self.dtype == np.float32)
         frames = sample_times.shape[0]
         if out is None:
             out = wp.empty((frames, self.joint_count), dtype=self._keys.dtype, device=self.device)
         if frames == 0 or self.joint_count == 0:
             return out
         sample_times = _snapped(self._key_times, sample_times)
-        plan = self.plan(total_frames or frames)
+        plan = plan or self.plan(total_frames or frames)
         arcs = self._arc_tables() if plan.uses_arc_tables else None
-        fit = self._fit_tables() if plan.bezier == "fitted" else None
+        fit = self._fit_tables(plan.fit_pieces == "per_segment") if plan.bezier == "fitted" else None
         _over_frame_ranges(functools.partial(self._launch, plan=plan, arcs=arcs, fit=fit), frames, self.joint_count,
                            plan.threads, sample_times, out)
         return out
@@ -582,8 +537,6 @@ class Sampler:
                        threads=self.threads)
         plan = plan_sampling(self.method, **options)
         if plan.inner != "none":
-            if self._bezier_inner is not None:
-                return plan._replace(inner=self._bezier_inner)
             self._arc_tables()
             plan = plan_sampling(self.method, longest_leg=self._longest_leg, **options)
         return plan
@@ -602,7 +555,7 @@ class Sampler:
             kernel, layout, data = _SAMPLE_KERNELS[("held", False, single)], "keys", [self._keys]
         elif fit is not None:
             _, frames_alike, frames_each, lean, plain = fit_k.FIT_KERNELS[fit.terms]
-            kernel = frames_each if self._fit_per_segment else frames_alike
+            kernel = frames_each if plan.fit_pieces == "per_segment" else frames_alike
             if single:  # the lean loop's 16-byte stores need 16-byte aligned rows (as Warp allocates them)
                 aligned = out.ptr % 16 == 0 and all(stride % 16 == 0 for stride in out.strides)
                 kernel = lean if aligned else plain

@@ -16,7 +16,7 @@ wp.set_module_options({"enable_backward": False})
 # Once per segment and joint, bezier_fit cuts the segment into n equal pieces of u and in
 # each evaluates the exact curve at `terms` Chebyshev-Lobatto points, fits them with a
 # polynomial of degree terms - 1 (ten terms, or six where every control leg is short:
-# sampling._fit_schemes) and checks it against the curve at terms - 3 points between them;
+# fitting._fit_schemes) and checks it against the curve at terms - 3 points between them;
 # a sample of a piece whose fit passed is then a Horner evaluation and a normalisation (a
 # fraction of the exact curve's arithmetic). Pieces whose fit did not pass are evaluated
 # exactly. n comes from the segment's longest control leg (the fewest of the scheme's
@@ -311,7 +311,7 @@ def _bezier_fit_sampler(*, by_segment: bool, terms=FIT_TERMS, store=store_plain,
     return sample_bezier_fit
 
 
-#: the numbers of terms a fit's polynomial may have (sampling._fit_schemes), and for each
+#: the numbers of terms a fit's polynomial may have (fitting._fit_schemes), and for each
 #: its kernels: (build, frame by frame for tables cut alike, the same for a count per
 #: segment, segment by segment: its lean loop with the piece switch, for outputs whose
 #: rows are 16-byte aligned, and the plain loop for any other)

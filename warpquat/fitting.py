@@ -1,0 +1,98 @@
+"""The fitted Bezier's host side: the schemes a fit may take, its layout from the control
+legs, its tables, and the constants of its build."""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import numpy as np
+import warp as wp
+
+from ._math import FIT_TERMS
+
+#: frames per key and piece from which "auto" bezier fits its segments (a ten-term fit
+#: costs fifteen exact samples a piece and joint, once per sampler, a six-term one seven,
+#: and the density scales with it; a fitted sample costs a fraction of one)
+FIT_DENSITY = 32
+#: ... and the most pieces (fraction) whose fit may fail for "auto" to use it: those are
+#: evaluated exactly, and on CUDA a warp with one of them pays for both
+FIT_MAX_MISSES = 0.01
+#: whether "auto" fits on CUDA too. Off: on an H100 (BENCHMARKS.md, run 12) the fitted
+#: curve samples 1.6-2.3x as fast as the exact one, but its build costs as much as 100-200
+#: exact samples a segment, so one call pays for it only from about 200-400 frames a key
+FIT_AUTO_ON_CUDA = False
+#: the pieces a segment's fit may be cut into, fewest first, each with the control leg
+#: (4D angle, rad) past which a segment's fit in that many pieces may fail: each segment
+#: takes the first its longest leg does not pass (else the last), and "auto" does not
+#: build the fit where more than FIT_MAX_MISSES of the segments pass the last. float64
+#: fits of the benchmark's wild keys: in one piece 8% fail from legs of 0.6 rad, 92% from
+#: 0.9; in two none, up to legs of 4 rad. Its float32 fits (1,024 joints x 1,000 keys) with
+#: one piece up to 0.5 rad: 1.12 pieces a segment, 4 of 1.15 million fail (0.6: 1.08, 153)
+FIT_PIECES = ((1, 0.5), (2, 2.0))
+#: the fit of fewer terms (a degree-5 polynomial: 16 fewer multiply-adds a sample, 16 fewer
+#: registers, a build of 7 exact samples a piece against 15) and its pieces, for keys whose
+#: control legs are all short, as motion capture's are. float64 fits of the benchmark's
+#: keys: in one piece 0.08% fail within legs of 0.05 rad, 3.8% within 0.1 (ten terms: none
+#: up to 0.5)
+FIT_LOW_TERMS = 6
+FIT_LOW_PIECES = ((1, 0.05), (2, 0.1))
+#: a piece's fit passes where it lies this close (4D distance) to the exact curve at the
+#: checks (0.8e-6 rad of rotation; the exact float32 curve is within 3.7e-7 rad of float64)
+FIT_TOLERANCE = 4.0e-7
+
+
+def _fit_schemes():
+    """The fit's schemes, in the order tried: (terms, pieces of FIT_PIECES' form)."""
+    return ((FIT_LOW_TERMS, FIT_LOW_PIECES), (FIT_TERMS, FIT_PIECES))
+
+
+class FitSummary(NamedTuple):
+    """The fitted curve's tables as built (Sampler.fit_summary): terms of its polynomials,
+    rows a segment (the most pieces any takes), pieces (K - 1, J) each segment's, misses and
+    total (pieces whose check failed, pieces)."""
+
+    terms: int
+    rows: int
+    pieces: np.ndarray
+    misses: int
+    total: int
+
+
+class _FitLayout(NamedTuple):
+    """The fit's plan, from the control legs before it is built (Sampler._fit_layout)."""
+
+    terms: int
+    scheme: tuple  # its pieces, of FIT_PIECES' form
+    rows: int  # rows a segment in the tables
+    pieces: int  # pieces over every segment and joint
+
+
+class _FitTables(NamedTuple):
+    """The fit's tables (Sampler._fit_tables), in the order the fitted kernels take them."""
+
+    coef: wp.array  # (keys * rows, terms, joints) monomial coefficients of each piece
+    fit_ok: wp.array  # (keys * rows, joints) 1 where the piece's check passed
+    fit_pieces: wp.array  # (keys, joints) each segment's pieces
+    rows: int  # rows a segment
+    joint_misses: wp.array  # (joints,) each joint's failed pieces
+
+    @property
+    def terms(self) -> int:
+        return self.coef.shape[1]
+
+
+@functools.cache
+def _fit_constants(terms: int):
+    """(node_u, check_x, from_nodes) of the Bezier's fit of degree d = terms - 1: the
+    Chebyshev-Lobatto nodes x_n = -cos(n pi / d) as u = (x + 1) / 2 (float32), the checks
+    (the interpolation error's d - 2 largest lobes, x = cos((2m + 1) pi / 2d), m = 1..d-2;
+    on the benchmark's keys the error between them was at most 1.004 times the largest
+    there) and the inverse of the nodes' Vandermonde matrix (float64), which takes node
+    values to coefficients."""
+    degree = terms - 1
+    x = -np.cos(np.arange(terms) * np.pi / degree)
+    x[0], x[-1] = -1.0, 1.0
+    checks = np.cos((2 * np.arange(1, degree - 1) + 1) * np.pi / (2 * degree))
+    from_nodes = np.linalg.inv(np.vander(x, terms, increasing=True))
+    return ((x + 1.0) / 2.0).astype(np.float32), checks.astype(np.float32), from_nodes
