@@ -308,12 +308,8 @@ def run_batch(jobs: list[tuple[Path, Path]], options: dict, *, workers: int | No
                     results.append(FileResult(**future.result(timeout=1)))
                 except Exception:
                     pass
-        finished = {r.input for r in results}
-        results += [FileResult(input=str(s), output=str(d), status="interrupted") for s, d in todo
-                    if str(s) not in finished]
-        results.sort(key=lambda r: order.get(r.input, 0))
         _close(client, cluster)
-        raise BatchInterrupted(results, exc) from None
+        raise _interrupted(results, todo, order, exc) from None
     _close(client, cluster)
     results.sort(key=lambda r: order.get(r.input, 0))
     return results
@@ -335,13 +331,19 @@ def _run_here(todo, options: dict, results: list, order: dict, *, progress, on_r
             if on_result:
                 on_result(summary, None)
     except KeyboardInterrupt as exc:
-        finished = {r.input for r in results}
-        results += [FileResult(input=str(s), output=str(d), status="interrupted") for s, d in todo
-                    if str(s) not in finished]
-        results.sort(key=lambda r: order.get(r.input, 0))
-        raise BatchInterrupted(results, exc) from None
+        raise _interrupted(results, todo, order, exc) from None
     results.sort(key=lambda r: order.get(r.input, 0))
     return results
+
+
+def _interrupted(results: list, todo, order: dict, reason) -> BatchInterrupted:
+    """The BatchInterrupted of a batch stopped by `reason`: every file of `todo` without a
+    result "interrupted", in the batch's order."""
+    finished = {r.input for r in results}
+    results += [FileResult(input=str(s), output=str(d), status="interrupted") for s, d in todo
+                if str(s) not in finished]
+    results.sort(key=lambda r: order.get(r.input, 0))
+    return BatchInterrupted(results, reason)
 
 
 def _main_thread() -> bool:

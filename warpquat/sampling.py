@@ -48,6 +48,8 @@ Method = Literal["held", "lerp", "nlerp", "slerp", "bezier"]
 HandleRule = Literal["time", "shoemake"]
 SlerpForm = Literal["auto", "arc", "polynomial", "trigonometric"]
 BezierEvaluation = Literal["auto", "exact", "fitted"]
+
+
 class SamplerOptions(TypedDict, total=False):
     """The options sample() passes on to Sampler (there, their meaning and defaults)."""
 
@@ -94,6 +96,8 @@ _ARC_KERNELS = {
     ("bezier", "full", True): bezier_k.sample_bezier_arcs_full_by_segment,
     ("bezier", "short", True): bezier_k.sample_bezier_arcs_short_by_segment,
 }
+
+
 class Sampler:
     """Keyframed rotations of many joints, ready to be sampled at any times.
 
