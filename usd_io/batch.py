@@ -265,7 +265,7 @@ def run_batch(jobs: list[tuple[Path, Path]], options: dict, *, workers: int | No
     order = {str(s): i for i, (s, _) in enumerate(jobs)}
     if not todo:
         return results
-    runner = choose_runner(todo, workers=workers, scheduler=scheduler)
+    runner = choose_runner(jobs, workers=workers, scheduler=scheduler)  # as the command line prints it
     if runner.where == "here":
         return _run_here(todo, options, results, order, progress=progress, on_result=on_result, total=len(jobs))
     cluster = client = None
