@@ -69,6 +69,9 @@ def test_a_one_shot_error_names_the_callers_key(rng):
     key_times = np.arange(200.0)
     with pytest.raises(ValueError, match=r"keys\[123, 4\] must be a finite quaternion"):
         wq.sample(keys, key_times, [123.5], device="cpu")
+    # every key read and no sample on one: the sampler's own check, with the same message
+    with pytest.raises(ValueError, match=r"keys\[123, 4\] must be a finite quaternion"):
+        wq.sample(keys, key_times, key_times[:-1] + 0.5, device="cpu")
     keys[123, 4] = 0.0
     with pytest.raises(ValueError, match=r"keys\[123, 4\] must be a non-zero quaternion"):
         wq.sample(keys, key_times, [123.0], device="cpu")

@@ -82,18 +82,23 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
     st = _times_on_device(sample_times, "sample_times", wp.get_device("cpu"), strictly_increasing=False)
     if st.shape[0] == 0:
         return Sampler(arr, kt, **options)(st.numpy())
-    if check_keys:
-        _check_keys(arr)  # every key, as a sampler does: bad input is an error wherever it lies
     times = _snapped(wp.array(kt, dtype=wp.float64, device="cpu"), st).numpy()
     used = keys_read(kt, times, method)
-    subset = arr[used] if used.size < kt.size else arr
-    subset = _unit_keys(subset, check_keys)
     # a sample on a key time (or outside the key range, where the first or last is held) is a
     # copy of that unit key, as USD's own Get returns the stored sample
     at = np.clip(np.searchsorted(kt, times, side="right") - 1, 0, kt.size - 1)
     on_key = (times <= kt[0]) | (times >= kt[-1]) | (times == kt[at])
     # lerp: the keys as given, not unit length; nlerp: its kernel's rsqrt, bit for bit
-    if method in ("lerp", "nlerp") or not on_key.any():
+    sampled = method in ("lerp", "nlerp") or not on_key.any()
+    if sampled and used.size == kt.size:
+        # every key read and none copied: the sampler's own pass on the device checks and
+        # normalises them all at once (faster than the host's two passes below)
+        return Sampler(arr, kt, check_keys=check_keys, **options)(times)
+    if check_keys:
+        _check_keys(arr)  # every key, as a sampler does: bad input is an error wherever it lies
+    subset = arr[used] if used.size < kt.size else arr
+    subset = _unit_keys(subset, check_keys)
+    if sampled:
         return Sampler(subset, kt[used], check_keys=False, **options)(times)
     out = subset[np.searchsorted(used, at[on_key])] if on_key.all() else None
     if out is None:
