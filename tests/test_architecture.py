@@ -27,4 +27,6 @@ def test_the_kernel_library_never_names_usd_io_or_pxr_and_no_module_is_long():
     for path in sorted(PACKAGE.rglob("*.py")):
         text = path.read_text()
         assert "usd_io" not in text and "pxr" not in text, path
-        assert text.count("\n") <= 720, f"{path}: {text.count(chr(10))} lines"
+    for path in sorted(PACKAGE.rglob("*.py")) + sorted((PACKAGE.parent / "usd_io").rglob("*.py")):
+        lines = path.read_text().count("\n")
+        assert lines <= 720, f"{path}: {lines} lines"
