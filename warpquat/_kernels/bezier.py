@@ -22,7 +22,7 @@ from .._math import (
     q_mul,
     q_slerp,
 )
-from .lookup import sampling_args, sampling_kernel
+from .lookup import sampling_args, sampling_kernels
 from .overloads import declare
 
 # forward-only kernels: no adjoints to generate, so the module compiles in about half the time
@@ -185,18 +185,15 @@ def bezier_handles_shoemake(
 
 
 
-def _kernels(evaluate, data):
-    """The family's (frame loop, segment loop) kernels."""
-    return tuple(sampling_kernel(evaluate, data, by_segment=s, module=__name__) for s in (False, True))
-
-
-sample_bezier, sample_bezier_by_segment = _kernels(control_points(q_bezier), "handles")
-sample_bezier_poly, sample_bezier_poly_by_segment = _kernels(control_points(q_bezier_poly), "handles")
-sample_bezier_arcs, sample_bezier_arcs_by_segment = _kernels(arc_tables(q_bezier_arcs),
-                                                             "bezier_arcs")
-sample_bezier_arcs_full, sample_bezier_arcs_full_by_segment = _kernels(arc_tables(q_bezier_arcs_full),
-                                                                       "bezier_arcs")
-sample_bezier_arcs_short, sample_bezier_arcs_short_by_segment = _kernels(arc_tables(q_bezier_arcs_short), "bezier_arcs")
+sample_bezier, sample_bezier_by_segment = sampling_kernels(control_points(q_bezier), "handles", module=__name__)
+sample_bezier_poly, sample_bezier_poly_by_segment = sampling_kernels(control_points(q_bezier_poly), "handles",
+                                                                     module=__name__)
+sample_bezier_arcs, sample_bezier_arcs_by_segment = sampling_kernels(arc_tables(q_bezier_arcs), "bezier_arcs",
+                                                                     module=__name__)
+sample_bezier_arcs_full, sample_bezier_arcs_full_by_segment = sampling_kernels(
+    arc_tables(q_bezier_arcs_full), "bezier_arcs", module=__name__)
+sample_bezier_arcs_short, sample_bezier_arcs_short_by_segment = sampling_kernels(
+    arc_tables(q_bezier_arcs_short), "bezier_arcs", module=__name__)
 
 
 def _declare_overloads():

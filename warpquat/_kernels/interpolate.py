@@ -11,7 +11,7 @@ from typing import Any
 import warp as wp
 
 from .._math import arc_perpendicular, q_lerp, q_nlerp, q_slerp, q_slerp_arc, q_slerp_poly
-from .lookup import sampling_args, sampling_kernel
+from .lookup import sampling_args, sampling_kernels
 from .overloads import declare
 
 
@@ -62,18 +62,13 @@ def slerp_arc(segment: Any, u: wp.float64):
     return q_slerp_arc(segment[0], segment[1], w, type(w)(u))
 
 
-def _kernels(evaluate, data="keys", *, module):
-    """The family's (frame loop, segment loop) kernels."""
-    return tuple(sampling_kernel(evaluate, data, by_segment=s, module=module) for s in (False, True))
-
-
-sample_held, sample_held_by_segment = _kernels(held, module=_module("held"))
-sample_lerp, sample_lerp_by_segment = _kernels(two_keys(q_lerp), module=_module("lerp"))
-sample_nlerp, sample_nlerp_by_segment = _kernels(two_keys(q_nlerp), module=_module("nlerp"))
-sample_slerp, sample_slerp_by_segment = _kernels(two_keys(q_slerp), module=_module("slerp"))
-sample_slerp_poly, sample_slerp_poly_by_segment = _kernels(two_keys(q_slerp_poly),
+sample_held, sample_held_by_segment = sampling_kernels(held, module=_module("held"))
+sample_lerp, sample_lerp_by_segment = sampling_kernels(two_keys(q_lerp), module=_module("lerp"))
+sample_nlerp, sample_nlerp_by_segment = sampling_kernels(two_keys(q_nlerp), module=_module("nlerp"))
+sample_slerp, sample_slerp_by_segment = sampling_kernels(two_keys(q_slerp), module=_module("slerp"))
+sample_slerp_poly, sample_slerp_poly_by_segment = sampling_kernels(two_keys(q_slerp_poly),
                                                            module=_module("slerp"))
-sample_slerp_arc, sample_slerp_arc_by_segment = _kernels(slerp_arc, "slerp_arcs",
+sample_slerp_arc, sample_slerp_arc_by_segment = sampling_kernels(slerp_arc, "slerp_arcs",
                                                          module=_module("slerp"))
 
 

@@ -192,6 +192,11 @@ def sampling_kernel(evaluate, data: str, *, by_segment: bool, module: str, store
     return sample
 
 
+
+def sampling_kernels(evaluate, data: str = "keys", *, module: str) -> tuple:
+    """A family's (frame loop, segment loop) kernels (sampling_kernel), in one module."""
+    return tuple(sampling_kernel(evaluate, data, by_segment=s, module=module) for s in (False, True))
+
 # The fitted Bezier's lean loop (its variant "bezier_fit_lean"): Warp's a[i] wraps a
 # negative index and recomputes the whole address each frame (about 20 integer
 # instructions of the fitted loop's 100 a sample, sm_90); these address the element from
