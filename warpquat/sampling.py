@@ -240,7 +240,7 @@ class Sampler:
             raise ValueError(f"block must be two positive integers (frames, joints) per thread; got {block!r}")
         self.block = tuple(block)
         # the arc Bezier's longest control leg, once its arc tables are built (the plan's
-        # inner levels follow from it), and the benchmark's choice of the inner levels
+        # inner levels follow from it)
         self._longest_leg = None
         self.key_count, self.joint_count = self._keys.shape
         self._key_times = _times_on_device(key_times, "key_times", self.device, strictly_increasing=True)
@@ -554,9 +554,8 @@ class Sampler:
         dim = ((frames + fper - 1) // fper, (self.joint_count + jper - 1) // jper)
         rest = [self._key_times, sample_times, fper, jper, out]
         single = plan.loop == "segments"
-        layout = None  # the fitted kernels take their own arguments
         if self.method == "held":
-            kernel, layout, data = _SAMPLE_KERNELS[("held", False, single)], "keys", [self._keys]
+            kernel, data = _SAMPLE_KERNELS[("held", False, single)], [self._keys]
         elif fit is not None:
             _, frames_alike, frames_each, lean, plain = fit_k.FIT_KERNELS[fit.terms]
             kernel = frames_each if plan.fit_pieces == "per_segment" else frames_alike
@@ -567,11 +566,10 @@ class Sampler:
         elif plan.form == "arc":
             inner = plan.inner if self.method == "bezier" else None
             kernel, data = _ARC_KERNELS[(self.method, inner, single)], list(arcs)
-            layout = "bezier_arcs" if self.method == "bezier" else "slerp_arcs"
         else:
             kernel = _SAMPLE_KERNELS[(self.method, plan.form == "polynomial", single)]
-            layout, data = ("handles", list(self.handles)) if self.method == "bezier" else ("keys", [self._keys])
-        if layout is not None:
+            data = list(self.handles) if self.method == "bezier" else [self._keys]
+        if fit is None:  # the skeleton's kernels, as the keys' dtype's overload, with their padded data
             kernel, data = overload(kernel, self._keys.dtype), sampling_inputs(data)
         wp.launch(kernel, dim=dim, inputs=data + rest, device=d)
 

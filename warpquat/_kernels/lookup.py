@@ -76,7 +76,6 @@ def advance(key_times: wp.array(dtype=wp.float64), t: wp.float64, i: int, lo: wp
     return segment_at(key_times, t, i)
 
 
-
 @wp.func
 def next_frame(sample_times: wp.array(dtype=wp.float64), f: int, f_end: int, lo: wp.float64, hi: wp.float64):
     """(f + 1, its time, whether it is a frame of this thread inside [lo, hi)): the step of
@@ -106,8 +105,6 @@ def snap_tolerance(key_time: wp.float64, interval: wp.float64):
 @wp.func
 def store_plain(out: wp.array2d(dtype=Any), f: int, j: int, q: Any):
     out[f, j] = q
-
-
 
 
 # ---------------------------------------------------------------- the loop skeleton
@@ -192,10 +189,10 @@ def sampling_kernel(evaluate, data: str, *, by_segment: bool, module: str, store
     return sample
 
 
-
 def sampling_kernels(evaluate, data: str = "keys", *, module: str) -> tuple:
     """A family's (frame loop, segment loop) kernels (sampling_kernel), in one module."""
     return tuple(sampling_kernel(evaluate, data, by_segment=s, module=module) for s in (False, True))
+
 
 # The fitted Bezier's lean loop (its variant "bezier_fit_lean"): Warp's a[i] wraps a
 # negative index and recomputes the whole address each frame (about 20 integer
