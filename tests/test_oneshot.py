@@ -75,9 +75,16 @@ def test_a_one_shot_error_names_the_callers_key(rng):
     keys[123, 4] = 0.0
     with pytest.raises(ValueError, match=r"keys\[123, 4\] must be a non-zero quaternion"):
         wq.sample(keys, key_times, [123.0], device="cpu")
-    # a bad key is bad input wherever it lies, also where no sample reads it (as a Sampler says)
+    # a key that no sample reads cannot change a sample, and a one-shot call neither reads
+    # nor checks it (its cost grows with the keys read); a Sampler, built for any call to
+    # come, checks every key
+    times = [10.5, 50.0, 199.0]
+    repaired = keys.copy()
+    repaired[123, 4] = (0, 0, 0, 1)
+    assert np.array_equal(wq.sample(keys, key_times, times, device="cpu"),
+                          wq.Sampler(repaired, key_times, device="cpu")(times))
     with pytest.raises(ValueError, match=r"keys\[123, 4\] must be a non-zero quaternion"):
-        wq.sample(keys, key_times, [10.5], device="cpu")
+        wq.Sampler(keys, key_times, device="cpu")
     keys[123, 4] = (3e19, 0, 0, 0)  # its float32 square overflows: a valid key, normalised in float64
     assert np.isfinite(wq.sample(keys, key_times, [123.0], device="cpu")).all()
 

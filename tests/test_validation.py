@@ -48,11 +48,11 @@ def test_nan_inf_and_zero_keys_name_key_and_joint(good):
         k = keys.copy()
         k[2, 1, 0] = bad_value
         with pytest.raises(ValueError, match=rf"keys\[2, 1\] must be a {word} quaternion.*got \((nan|inf), "):
-            wq.sample(k, kt, [0.5])
+            wq.sample(k, kt, [1.5])  # the segment from key 1 to key 2
     k = keys.copy()
     k[3, 2] = 0.0
     with pytest.raises(ValueError, match=r"keys\[3, 2\] must be a non-zero quaternion.*got \(0, 0, 0, 0\)"):
-        wq.sample(k, kt, [0.5])
+        wq.sample(k, kt, [0.5, 3.0])  # a copy of key 3
 
 
 def test_non_finite_times(good):

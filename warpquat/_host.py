@@ -9,6 +9,7 @@ import numpy as np
 import warp as wp
 
 from ._kernels import prepare as prep_k
+from ._kernels.overloads import overload
 
 #: below this many samples a CPU launch is not split over threads
 _MIN_SAMPLES_PER_THREAD = 65_536
@@ -98,6 +99,45 @@ def _over_frame_ranges(launch, frames: int, width: int, threads: int, *arrays) -
     jobs = [pool.submit(launch, *(a[lo:hi] for a in arrays)) for lo, hi in zip(bounds[:-1], bounds[1:])]
     for job in jobs:
         job.result()
+
+
+def normalized_keys(keys: wp.array, *, rows: np.ndarray | None = None, threads: int = 1) -> wp.array:
+    """Unit keys (prep_k.normalize_keys), checked: a new (R, J) array of `keys`' rows `rows`
+    (every row where None), on their device. On the CPU a thread normalises whole rows and
+    the rows are split over up to `threads` threads; on CUDA a thread a key.
+
+    Raises ValueError naming the first NaN, inf or (near) zero key read, by its index in
+    `keys` (key, joint).
+    """
+    row_count = keys.shape[0] if rows is None else rows.shape[0]
+    joints = keys.shape[1]
+    out = wp.empty((row_count, joints), dtype=keys.dtype, device=keys.device)
+    if row_count == 0 or joints == 0:
+        return out
+    d = keys.device
+    first_bad = wp.full(1, np.iinfo(np.int32).max, dtype=wp.int32, device=d)
+    picked = None if rows is None else wp.array(rows, dtype=wp.int32, device=d)
+    kernel = overload(prep_k.normalize_keys, keys.dtype)
+
+    def launch(lo: int, hi: int) -> None:
+        per_thread = 1 if d.is_cuda else joints
+        wp.launch(kernel, dim=(hi - lo, joints // per_thread), inputs=[keys, picked, lo, per_thread, out, first_bad],
+                  device=d)
+
+    parts = 1 if d.is_cuda else max(1, min(threads, row_count * joints * 16 // _MIN_SAMPLES_PER_THREAD, row_count))
+    bounds = np.linspace(0, row_count, parts + 1).astype(int)
+    if parts == 1:
+        launch(0, row_count)
+    else:
+        for job in [_thread_pool(parts).submit(launch, lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:])]:
+            job.result()
+    flat = int(first_bad.numpy()[0])
+    if flat != np.iinfo(np.int32).max:
+        k, j = divmod(flat, joints)
+        value = keys[k : k + 1, j : j + 1].numpy().reshape(4)
+        nonfinite = not np.isfinite(value).all()
+        raise ValueError(describe_bad_key("keys", (k, j), value, nonfinite=nonfinite) + " (index: key, joint)")
+    return out
 
 
 def _snapped(key_times: wp.array, sample_times: wp.array) -> wp.array:

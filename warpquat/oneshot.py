@@ -7,19 +7,22 @@ segments they touch (retiming 3,000 keys to 600 frames reads at most 1,200 keys)
 
 from __future__ import annotations
 
+import os
 from typing import TYPE_CHECKING
 
 import numpy as np
 import warp as wp
 
 from ._host import (
+    QUAT_OF,
     _snapped,
     _times_on_device,
+    _to_device,
     check_choice,
     check_quat_shape,
     check_times,
-    describe_bad_key,
     float_array,
+    normalized_keys,
 )
 from .sampling import METHODS, Sampler, SamplerOptions
 
@@ -94,17 +97,24 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
         # every key read and none copied: the sampler's own pass on the device checks and
         # normalises them all at once (faster than the host's two passes below)
         return Sampler(arr, kt, check_keys=check_keys, **options)(times)
-    if check_keys:
-        _check_keys(arr)  # every key, as a sampler does: bad input is an error wherever it lies
-    subset = arr[used] if used.size < kt.size else arr
-    subset = _unit_keys(subset, check_keys)
+    # the keys read, checked and made unit length as a sampler does (normalized_keys), and
+    # those alone: a key no sample reads cannot change a sample
+    threads = options.get("threads") or os.cpu_count() or 1
+    flat = _to_device(np.ascontiguousarray(arr), QUAT_OF[arr.dtype], wp.get_device("cpu"))
+
+    def prepared(rows: np.ndarray) -> np.ndarray:
+        if not check_keys:
+            return arr[rows]
+        return normalized_keys(flat, rows=rows, threads=threads).numpy()
+
     if sampled:
-        return Sampler(subset, kt[used], check_keys=False, **options)(times)
-    out = subset[np.searchsorted(used, at[on_key])] if on_key.all() else None
-    if out is None:
-        out = np.empty((times.size,) + arr.shape[1:], dtype=subset.dtype)
-        out[on_key] = subset[np.searchsorted(used, at[on_key])]
-        out[~on_key] = Sampler(subset, kt[used], check_keys=False, **options)(times[~on_key])
+        return Sampler(prepared(used), kt[used], check_keys=False, **options)(times)
+    if on_key.all():
+        return prepared(at)
+    subset = prepared(used)
+    out = np.empty((times.size,) + arr.shape[1:], dtype=subset.dtype)
+    out[on_key] = subset[np.searchsorted(used, at[on_key])]
+    out[~on_key] = Sampler(subset, kt[used], check_keys=False, **options)(times[~on_key])
     return out
 
 
@@ -127,38 +137,3 @@ def keys_read(key_times: np.ndarray, sample_times: np.ndarray, method: str) -> n
         read[np.maximum(between - 1, 0)] = True
         read[np.minimum(between + 2, last)] = True
     return np.flatnonzero(read)
-
-
-def _check_keys(keys: np.ndarray) -> None:
-    """NaN, inf and (near) zero keys (K, J, 4) are an error naming key and joint, by the
-    normalize_keys kernel's rule (the float64 norm over 1e-12): one float32 pass, and float64
-    only for the keys whose float32 norm overflows or lies near zero."""
-    if keys.dtype == np.float32:
-        x, y, z, w = (keys[..., c] for c in range(4))
-        with np.errstate(over="ignore"):  # an overflow is rechecked in float64 below
-            n2 = x * x + y * y + z * z + w * w  # faster than einsum's reduction here
-        suspect = ~(np.isfinite(n2) & (n2 > 1.0e-10))
-    else:
-        suspect = np.ones(keys.shape[:2], dtype=bool)
-    if not suspect.any():
-        return
-    candidates = np.argwhere(suspect)
-    wide = keys[suspect].astype(np.float64)
-    n2 = np.einsum("nc,nc->n", wide, wide)
-    bad = ~(np.isfinite(n2) & (n2 > 1.0e-12))
-    if bad.any():
-        k, j = (int(x) for x in candidates[np.flatnonzero(bad)[0]])
-        value = keys[k, j]
-        raise ValueError(describe_bad_key("keys", (k, j), value, nonfinite=not np.isfinite(value).all())
-                         + " (index: key, joint)")
-
-
-def _unit_keys(keys: np.ndarray, normalize: bool) -> np.ndarray:
-    """`keys` (checked by _check_keys) made unit length as the sampler's normalize_keys
-    kernel does: the float64 norm, one scale in the keys' precision."""
-    if not normalize:
-        return np.ascontiguousarray(keys)
-    wide = keys.astype(np.float64)
-    n2 = np.einsum("kjc,kjc->kj", wide, wide)
-    scale = (1.0 / np.sqrt(n2)).astype(keys.dtype)
-    return np.ascontiguousarray(keys * scale[..., None])

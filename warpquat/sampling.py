@@ -20,14 +20,13 @@ from ._host import (
     _to_device,
     check_choice,
     check_quat_shape,
-    describe_bad_key,
     float_array,
+    normalized_keys,
     resolve_device,
 )
 from ._kernels import bezier as bezier_k
 from ._kernels import fit as fit_k
 from ._kernels import interpolate as interp_k
-from ._kernels import prepare as prep_k
 from ._kernels.lookup import sampling_inputs
 from ._kernels.overloads import overload
 from ._math import FIT_TERMS
@@ -207,13 +206,13 @@ class Sampler:
             raise ValueError(f"handle_fraction must be a number in (0, 1]; got {handle_fraction!r}")
         self.method = method
         self._wp_in = isinstance(keys, wp.array)
+        if self._wp_in and device is not None and resolve_device(device) != keys.device:
+            raise ValueError(f"keys are on {keys.device} but device={device!r} was asked for")
+        self.device = keys.device if self._wp_in else resolve_device(device)
+        self.threads = 1 if self.device.is_cuda else (threads or os.cpu_count() or 1)
         if self._wp_in:
-            if device is not None and resolve_device(device) != keys.device:
-                raise ValueError(f"keys are on {keys.device} but device={device!r} was asked for")
-            self.device = keys.device
             self._keys = self._normalized_wp_keys(keys)
         else:
-            self.device = resolve_device(device)
             arr = float_array(keys, "keys")
             check_quat_shape(arr, "keys", "(K, J, 4)")
             if arr.ndim != 3:
@@ -233,7 +232,6 @@ class Sampler:
             bezier_evaluation = "exact"  # "auto" fits only the float32 arc-form curve
         self.bezier_evaluation = bezier_evaluation
         self.slerp_form = slerp_form  # "auto": each call's plan picks the form (plan_sampling)
-        self.threads = 1 if self.device.is_cuda else (threads or os.cpu_count() or 1)
         if block is None:
             block = default_block(method, cuda=self.device.is_cuda)
         if not (len(block) == 2 and all(isinstance(b, int) and b >= 1 for b in block)):
@@ -455,18 +453,7 @@ class Sampler:
             raise ValueError(f"keys as a wp.array must have shape (K, J) of quaternions; got shape {keys.shape}")
         if keys.shape[0] == 0:
             raise ValueError("keys must hold at least one key; got shape (0, J)")
-        out = wp.empty_like(keys)
-        if keys.size:
-            first_bad = wp.full(1, np.iinfo(np.int32).max, dtype=wp.int32, device=keys.device)
-            wp.launch(overload(prep_k.normalize_keys, keys.dtype), dim=keys.shape, inputs=[keys, out, first_bad],
-                      device=keys.device)
-            flat = int(first_bad.numpy()[0])
-            if flat != np.iinfo(np.int32).max:
-                k, j = divmod(flat, keys.shape[1])
-                value = keys[k : k + 1, j : j + 1].numpy().reshape(4)
-                nonfinite = not np.isfinite(value).all()
-                raise ValueError(describe_bad_key("keys", (k, j), value, nonfinite=nonfinite) + " (index: key, joint)")
-        return out
+        return normalized_keys(keys, threads=self.threads)
 
     def _bezier_handles(self, rule: str, fraction: float):
         """(aligned keys, a, b): the hemisphere alignment along each joint's keys, then the
