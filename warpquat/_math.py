@@ -104,8 +104,9 @@ def q_to_axis_angle(q: Any):
 
 
 @wp.func
-def q_log(q: Any):
-    """log q = [v/|v| atan2(|v|, s), ln|q|]; a negative real q takes the x axis."""
+def q_log_vector(q: Any):
+    """log q without its real part ln|q| (0 for a unit q): [v/|v| atan2(|v|, s), 0]; a
+    negative real q takes the x axis."""
     vn = vec_len3(q[0], q[1], q[2])
     zero = type(vn)(0.0)
     theta = wp.atan2(vn, q[3])
@@ -114,10 +115,17 @@ def q_log(q: Any):
         f = theta / vn
     else:
         f = type(vn)(1.0) / q[3]
-    r = wp.quaternion(q[0] * f, q[1] * f, q[2] * f, wp.log(q_norm(q)))
+    r = wp.quaternion(q[0] * f, q[1] * f, q[2] * f, zero)
     if vn == zero and q[3] < zero:
-        r = wp.quaternion(theta, zero, zero, r[3])
+        r = wp.quaternion(theta, zero, zero, zero)
     return r
+
+
+@wp.func
+def q_log(q: Any):
+    """log q = [v/|v| atan2(|v|, s), ln|q|]; a negative real q takes the x axis."""
+    r = q_log_vector(q)
+    return wp.quaternion(r[0], r[1], r[2], wp.log(q_norm(q)))
 
 
 @wp.func
@@ -127,6 +135,14 @@ def q_exp(q: Any):
     e = wp.exp(q[3])
     f = e * sinc(vn)
     return wp.quaternion(q[0] * f, q[1] * f, q[2] * f, e * wp.cos(vn))
+
+
+@wp.func
+def q_exp_vector(q: Any):
+    """exp [v, 0] = [v/|v| sin|v|, cos|v|]: q_exp of q's vector part (its real part is not read)."""
+    vn = vec_len3(q[0], q[1], q[2])
+    f = sinc(vn)
+    return wp.quaternion(q[0] * f, q[1] * f, q[2] * f, wp.cos(vn))
 
 
 @wp.func

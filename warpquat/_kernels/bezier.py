@@ -16,9 +16,9 @@ from .._math import (
     q_bisect,
     q_conj,
     q_double,
-    q_exp,
+    q_exp_vector,
     q_hemisphere,
-    q_log,
+    q_log_vector,
     q_mul,
     q_slerp,
 )
@@ -138,16 +138,17 @@ def bezier_handles_time(
     hm = wp.float64(0.0)
     if n < last:
         hp = key_times[n + 1] - key_times[n]
-        vp = q_log(q_mul(qc, keys[n + 1, j])) * (type(s0)(1.0) / type(s0)(hp))
+        vp = q_log_vector(q_mul(qc, keys[n + 1, j])) * (type(s0)(1.0) / type(s0)(hp))
     if n > 0:
         hm = key_times[n] - key_times[n - 1]
-        vm = q_log(q_mul(qc, keys[n - 1, j])) * (type(s0)(-1.0) / type(s0)(hm))
+        vm = q_log_vector(q_mul(qc, keys[n - 1, j])) * (type(s0)(-1.0) / type(s0)(hm))
     w = vp + vm
     if n > 0 and n < last:
         w = (vm * type(s0)(hp) + vp * type(s0)(hm)) * (type(s0)(1.0) / type(s0)(hp + hm))
-    w = wp.quaternion(w[0], w[1], w[2], s0)
-    handle_out[n, j] = q_mul(q, q_exp(w * type(s0)(fraction * hp)))
-    handle_in[n, j] = q_mul(q, q_exp(w * type(s0)(-fraction * hm)))
+    # the logs' real parts are ln|q| = 0 of unit keys, left out (the same bits as q_log and
+    # q_exp give: exp(0) is 1)
+    handle_out[n, j] = q_mul(q, q_exp_vector(w * type(s0)(fraction * hp)))
+    handle_in[n, j] = q_mul(q, q_exp_vector(w * type(s0)(-fraction * hm)))
 
 
 @wp.kernel
