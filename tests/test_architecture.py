@@ -30,3 +30,23 @@ def test_the_kernel_library_never_names_usd_io_or_pxr_and_no_module_is_long():
     for path in sorted(PACKAGE.rglob("*.py")) + sorted((PACKAGE.parent / "usd_io").rglob("*.py")):
         lines = path.read_text().count("\n")
         assert lines <= 720, f"{path}: {lines} lines"
+
+
+def test_cpu_outputs_are_numpy_memory_of_the_asked_shape_and_type():
+    """On the CPU the library's new arrays are NumPy allocations wrapped without a copy (so
+    that Linux backs large ones with huge pages): each of the shape and element type asked
+    for, its own memory, and the NumPy view a caller gets shares it."""
+    import numpy as np
+    import warp as wp
+
+    from warpquat._host import new_array
+
+    for dtype, tail, scalar in ((wp.quatf, (4,), np.float32), (wp.mat33d, (3, 3), np.float64),
+                                (wp.vec3f, (3,), np.float32), (wp.int32, (), np.int32)):
+        a, b = new_array((5, 3), dtype, "cpu"), new_array((5, 3), dtype, "cpu")
+        assert a.shape == (5, 3) and a.dtype is dtype
+        view = a.numpy()
+        assert view.shape == (5, 3) + tail and view.dtype == scalar
+        assert isinstance(a._ref, np.ndarray) and np.shares_memory(view, a._ref)
+        assert not np.shares_memory(view, b.numpy())
+    assert new_array(7, wp.float64, "cpu").shape == (7,)

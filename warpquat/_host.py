@@ -87,6 +87,24 @@ def _to_device(arr: np.ndarray, dtype, device) -> wp.array:
     return wp.array(arr, dtype=dtype, device=device, copy=not device.is_cpu)
 
 
+def new_array(shape, dtype, device) -> wp.array:
+    """wp.empty(shape, dtype, device), but on the CPU in NumPy's memory (wrapped, not copied):
+    NumPy asks Linux for transparent huge pages on large allocations, so a fresh array's
+    first writes fault once every 2 MB rather than every 4 KB page (a new 164 MB output
+    written by a kernel: 134 against 35 ms on the development machine)."""
+    device = wp.get_device(device)
+    if not device.is_cpu:
+        return wp.empty(shape, dtype=dtype, device=device)
+    shape = (shape,) if isinstance(shape, int) else tuple(shape)
+    scalar = getattr(dtype, "_wp_scalar_type_", dtype)
+    host = np.empty(shape + tuple(getattr(dtype, "_shape_", ())), dtype=wp.dtype_to_numpy(scalar))
+    return wp.array(host, dtype=dtype, shape=shape, device=device, copy=False)
+
+
+def new_array_like(arr: wp.array) -> wp.array:
+    return new_array(arr.shape, arr.dtype, arr.device)
+
+
 def _over_frame_ranges(launch, frames: int, width: int, threads: int, *arrays) -> None:
     """launch(*slices) over `threads` frame ranges in parallel (Warp's CPU launches release
     the GIL); a single call when the work is small or threads is 1."""
@@ -111,7 +129,7 @@ def normalized_keys(keys: wp.array, *, rows: np.ndarray | None = None, threads: 
     """
     row_count = keys.shape[0] if rows is None else rows.shape[0]
     joints = keys.shape[1]
-    out = wp.empty((row_count, joints), dtype=keys.dtype, device=keys.device)
+    out = new_array((row_count, joints), keys.dtype, keys.device)
     if row_count == 0 or joints == 0:
         return out
     d = keys.device

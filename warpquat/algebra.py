@@ -12,7 +12,7 @@ from typing import Literal
 import numpy as np
 import warp as wp
 
-from ._host import QUAT_OF, SCALAR_OF, VEC3_OF, float_array, resolve_device
+from ._host import QUAT_OF, SCALAR_OF, VEC3_OF, float_array, new_array, resolve_device
 from ._kernels import elementwise as K
 
 _WIDTH = {"q": 4, "v": 3, "s": 0}
@@ -46,7 +46,7 @@ def _run(kernel, op, inputs, out_kinds, device):
         full = np.broadcast_to(arr.astype(dtype, copy=False), batch + ((width,) if width else ()))
         flat = np.ascontiguousarray(full).reshape((count, width) if width else (count,))
         wp_inputs.append(wp.array(flat, dtype=_WP_TYPE[kind][dtype], device=dev))
-    wp_outputs = [wp.empty(count, dtype=_WP_TYPE[kind][dtype], device=dev) for kind in out_kinds]
+    wp_outputs = [new_array(count, _WP_TYPE[kind][dtype], dev) for kind in out_kinds]
     if count:
         args = ([op] if op is not None else []) + wp_inputs + wp_outputs
         wp.launch(kernel, dim=count, inputs=args, device=dev)

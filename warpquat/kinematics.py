@@ -16,7 +16,7 @@ from typing import Literal, get_args
 import numpy as np
 import warp as wp
 
-from ._host import _over_frame_ranges, float_array, resolve_device
+from ._host import _over_frame_ranges, float_array, new_array, resolve_device
 from ._kernels import fk as fk_k
 
 
@@ -174,8 +174,8 @@ def world_transforms(rig: Rig, rotations: wp.array, translations: wp.array, scal
     frames, dev = rotations.shape[0], rig.device
     shape = (frames, rig.joint_count)
     if out is None:
-        world_c = wp.empty(shape, dtype=wp.mat33d, device=dev)
-        world_t = wp.empty(shape, dtype=wp.vec3d, device=dev)
+        world_c = new_array(shape, wp.mat33d, dev)
+        world_t = new_array(shape, wp.vec3d, dev)
     else:
         world_c, world_t = out
         for name, arr, dtype in (("out[0]", world_c, wp.mat33d), ("out[1]", world_t, wp.vec3d)):

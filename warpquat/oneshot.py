@@ -49,7 +49,9 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
     sample_times : array_like or wp.array, shape (F,)
         Any order; outside the key range the first or last key is held.
     check_keys : bool
-        As for :class:`Sampler`.
+        As for :class:`Sampler`, for the keys the call reads: with NumPy input a key that no
+        sample reads is neither checked nor normalised (it cannot change a sample), where a
+        Sampler, built for any call to come, checks every key.
     **options
         Sampler's method, device, handles, handle_fraction, slerp_form, threads and
         bezier_evaluation (SamplerOptions), with its defaults.
@@ -64,7 +66,7 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
     ------
     ValueError
         Wrong shapes, no keys, key_times not strictly increasing, NaN or inf, a zero
-        quaternion; the message names the key and joint index.
+        quaternion among the keys read; the message names the key and joint index.
     """
     unknown = sorted(set(options) - set(SamplerOptions.__annotations__))
     if unknown:

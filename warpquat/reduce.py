@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
-from ._host import _thread_pool, _to_device, resolve_device
+from ._host import _thread_pool, _to_device, new_array, resolve_device
 from ._kernels import fk as fk_k
 from .algebra import slerp
 from .kinematics import Rig, _threads
@@ -102,7 +102,7 @@ class _Evaluator:
             rows = frames if device.is_cuda else _threads(device)
             self.scratch = [(wp.empty((rows, r.joint_count), dtype=wp.mat33d, device=device),
                              wp.empty((rows, r.joint_count), dtype=wp.vec3d, device=device)) for r in self.rigs]
-            self.truth = [wp.empty((frames, r.joint_count, 4), dtype=wp.vec3f, device=device) for r in self.rigs]
+            self.truth = [new_array((frames, r.joint_count, 4), wp.vec3f, device) for r in self.rigs]
             self._shell_vertices(np.arange(frames), full, measure=False)
         else:
             self.truth = list(full)

@@ -21,6 +21,8 @@ from ._host import (
     check_choice,
     check_quat_shape,
     float_array,
+    new_array,
+    new_array_like,
     normalized_keys,
     resolve_device,
 )
@@ -276,9 +278,9 @@ class Sampler:
                 rows = scheme[-1][0]
             arcs = self._arc_tables()
             shape, d = self._keys.shape, self.device
-            coef = wp.empty((shape[0] * rows, terms, shape[1]), dtype=wp.quatf, device=d)
-            fit_ok = wp.empty((shape[0] * rows, shape[1]), dtype=wp.int32, device=d)
-            fit_pieces = wp.empty(shape, dtype=wp.int32, device=d)
+            coef = new_array((shape[0] * rows, terms, shape[1]), wp.quatf, d)
+            fit_ok = new_array((shape[0] * rows, shape[1]), wp.int32, d)
+            fit_pieces = new_array(shape, wp.int32, d)
             joint_misses = wp.zeros(shape[1], dtype=wp.int32, device=d)
             # CPU: over slices of joints from the thread pool, each with counters of its own
             parts = max(1, min(self.threads, self._keys.size * 16 // _MIN_SAMPLES_PER_THREAD, shape[1]))
@@ -410,13 +412,13 @@ class Sampler:
         if self._arcs is None:
             shape, d = self._keys.shape, self.device
             if self.method == "bezier":
-                perp = wp.empty(shape + (3,), dtype=wp.quatf, device=d)
-                angle = wp.empty(shape, dtype=wp.vec3f, device=d)
+                perp = new_array(shape + (3,), wp.quatf, d)
+                angle = new_array(shape, wp.vec3f, d)
                 tables = tuple(self.handles) + (perp, angle)
                 kernel = overload(bezier_k.bezier_arcs, wp.quatf)
             else:
-                perp = wp.empty_like(self._keys)
-                angle = wp.empty(shape, dtype=wp.float32, device=d)
+                perp = new_array_like(self._keys)
+                angle = new_array(shape, wp.float32, d)
                 tables = (self._keys, perp, angle)
                 kernel = overload(interp_k.slerp_arcs, wp.quatf)
 
@@ -459,9 +461,9 @@ class Sampler:
         """(aligned keys, a, b): the hemisphere alignment along each joint's keys, then the
         handles; on the CPU over slices of joints from the thread pool (Warp's CPU launches
         are serial and release the GIL)."""
-        aligned = wp.empty_like(self._keys)
-        handle_out = wp.empty_like(self._keys)
-        handle_in = wp.empty_like(self._keys)
+        aligned = new_array_like(self._keys)
+        handle_out = new_array_like(self._keys)
+        handle_in = new_array_like(self._keys)
         d, q = self.device, self._keys.dtype
 
         def build(first: int, stop: int) -> None:
@@ -506,7 +508,7 @@ class Sampler:
             check_runnable(plan, method=self.method, float32=self.dtype == np.float32)
         frames = sample_times.shape[0]
         if out is None:
-            out = wp.empty((frames, self.joint_count), dtype=self._keys.dtype, device=self.device)
+            out = new_array((frames, self.joint_count), self._keys.dtype, self.device)
         if frames == 0 or self.joint_count == 0:
             return out
         sample_times = _snapped(self._key_times, sample_times)

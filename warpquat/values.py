@@ -16,6 +16,8 @@ from ._host import (
     _to_device,
     check_choice,
     float_array,
+    new_array,
+    new_array_like,
     resolve_device,
 )
 from ._kernels import values as values_k
@@ -84,12 +86,12 @@ def sample_values(values, key_times, sample_times, *, method: ValueMethod = "lin
     if out is not None and dev.is_cpu:  # the kernels write the caller's memory
         dest = wp.array(out.reshape(frames, elements, channels), dtype=scalar, device=dev, copy=False)
     else:
-        dest = wp.empty((frames, elements, channels), dtype=scalar, device=dev)
+        dest = new_array((frames, elements, channels), scalar, dev)
     if frames and elements:
         vals = _to_device(flat, scalar, dev)
         tangents = vals  # read by the cubic mode only
         if method == "cubic":
-            tangents = wp.empty_like(vals)
+            tangents = new_array_like(vals)
             wp.launch(overload(values_k.value_tangents, scalar), dim=vals.shape[:2], inputs=[vals, kt, tangents],
                       device=dev)
         eper = 1 if dev.is_cuda else VALUE_ELEMENTS_PER_THREAD
