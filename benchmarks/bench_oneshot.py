@@ -7,7 +7,8 @@ tables) included, against USD's own `Attribute.Get(t)` loop on the same keys, in
 Rows: retiming 120 fps keys to 24, 30, 50, 240 and 1,200 fps (0.2 to 10 frames a key), on
 keys like motion capture (a few degrees a key) and wild ones (tens of degrees). Rates are
 output samples (one joint at one time) a second, medians of --repeats calls after one
-warm-up call (which compiles the kernels); ratios are against USD's loop in the same run.
+warm-up call each (which compiles the kernels), USD's loop and each method timed in turn
+within every repeat; ratios are against USD's loop in the same run.
 """
 
 from __future__ import annotations
@@ -46,14 +47,19 @@ def make_keys(rng, keys: int, joints: int, kind: str) -> np.ndarray:
     return q.astype(np.float32)
 
 
-def median_seconds(fn, repeats: int) -> float:
-    fn()  # warm-up: compiles or loads the kernels
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
+def interleaved_seconds(calls: dict, repeats: int) -> dict:
+    """Median seconds of each call, timed in turn within each repeat (USD's loop, then each
+    method), after one warm-up call each (which compiles the kernels): a burst of load on a
+    shared machine then slows all of them alike."""
+    for fn in calls.values():
         fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+    times = {name: [] for name in calls}
+    for _ in range(repeats):
+        for name, fn in calls.items():
+            start = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - start)
+    return {name: statistics.median(ts) for name, ts in times.items()}
 
 
 def main(argv=None) -> int:
@@ -85,12 +91,16 @@ def main(argv=None) -> int:
             times = np.arange(0.0, key_times[-1] + 1e-9, 120.0 / rate)
             samples = times.size * args.joints
             run, _ = peers.usd_get_loop(keys, key_times, times)
-            usd = samples / median_seconds(run, args.repeats)
-            line = f"{kind:6s} {rate:6d} {times.size / args.keys:10.2f} {usd / 1e6:11.1f} M/s"
+            calls = {"usd": run}
             for m in methods:
                 def call(m=m, keys=keys, times=times):
                     wq.sample(keys, key_times, times, method=m, device=args.device)
-                got = samples / median_seconds(call, args.repeats)
+                calls[m] = call
+            seconds = interleaved_seconds(calls, args.repeats)
+            usd = samples / seconds["usd"]
+            line = f"{kind:6s} {rate:6d} {times.size / args.keys:10.2f} {usd / 1e6:11.1f} M/s"
+            for m in methods:
+                got = samples / seconds[m]
                 worst[m] = min(worst[m], got / usd)
                 line += f" {got / 1e6:12.1f} {got / usd:6.2f}x"
             print(line, flush=True)
