@@ -23,6 +23,36 @@ print(json.dumps({"pxr": "pxr" in sys.modules, "usd_io": "usd_io" in sys.modules
     assert json.loads(out.strip().splitlines()[-1]) == {"pxr": False, "usd_io": False, "changed": []}
 
 
+def test_kernel_modules_are_built_where_a_call_first_uses_them_and_help_loads_no_warp():
+    """Defining kernels costs start-up time (the Bezier's and the fit's modules about 0.2 s
+    together): importing warpquat builds none, a slerp call builds interpolate's alone, and
+    `warpquat --help` imports neither Warp nor USD."""
+    probe = """
+import json, sys
+import numpy as np
+import warpquat as wq
+kernels = lambda: sorted(m.rsplit(".", 1)[1] for m in sys.modules
+                         if m.startswith("warpquat._kernels.") and m.rsplit(".", 1)[1] not in ("lookup", "overloads"))
+at_import = kernels()
+keys = np.tile(np.array([0, 0, 0, 1], np.float32), (4, 2, 1))
+wq.sample(keys, np.arange(4.0), [0.5, 1.5], device="cpu")
+after_slerp = kernels()
+wq.sample(keys, np.arange(4.0), [0.5, 1.5], method="bezier", device="cpu")
+print(json.dumps({"import": at_import, "slerp": after_slerp, "bezier": kernels()}))
+"""
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
+    assert json.loads(out.strip().splitlines()[-1]) == {
+        "import": ["prepare"], "slerp": ["interpolate", "prepare"], "bezier": ["bezier", "interpolate", "prepare"]}
+    probe = """
+import json, sys
+from usd_io.cli import main
+code = main(["--help"])
+print(json.dumps({"code": code, "loaded": sorted(m for m in ("warp", "pxr", "warpquat") if m in sys.modules)}))
+"""
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
+    assert json.loads(out.strip().splitlines()[-1]) == {"code": 0, "loaded": []}
+
+
 def test_the_kernel_library_never_names_usd_io_or_pxr_and_no_module_is_long():
     for path in sorted(PACKAGE.rglob("*.py")):
         text = path.read_text()

@@ -4,30 +4,30 @@ Quaternions cross the USD boundary as Vt.QuatfArray memory, which is (x, y, z, w
 Warp's wp.quat; only Gf.Quatf(w, x, y, z) takes the real part first.
 """
 
-from .errors import InputError, OutputError, UsdIoError
-from .info import describe_file
-from .pipeline import WritePlan, plan_write, resample_and_write
-from .reader import TRACKS, Animation, AnimationFile, Track, open_stage, read_animations
-from .resample import ResampledAnimation, output_sample_times, resample_file
-from .writer import check_output, write_resampled
+import importlib
 
-__all__ = [
-    "TRACKS",
-    "Animation",
-    "AnimationFile",
-    "InputError",
-    "OutputError",
-    "ResampledAnimation",
-    "Track",
-    "UsdIoError",
-    "WritePlan",
-    "check_output",
-    "describe_file",
-    "open_stage",
-    "output_sample_times",
-    "plan_write",
-    "read_animations",
-    "resample_and_write",
-    "resample_file",
-    "write_resampled",
-]
+# where each name lives: loaded on first use, so that `warpquat --help` (which imports
+# usd_io.cli) loads neither USD nor Warp
+_EXPORTS = {
+    "InputError": ".errors", "OutputError": ".errors", "UsdIoError": ".errors",
+    "describe_file": ".info",
+    "WritePlan": ".pipeline", "plan_write": ".pipeline", "resample_and_write": ".pipeline",
+    "TRACKS": ".reader", "Animation": ".reader", "AnimationFile": ".reader", "Track": ".reader",
+    "open_stage": ".reader", "read_animations": ".reader",
+    "ResampledAnimation": ".resample", "output_sample_times": ".resample", "resample_file": ".resample",
+    "check_output": ".writer", "write_resampled": ".writer",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'usd_io' has no attribute {name!r}")
+    value = getattr(importlib.import_module(_EXPORTS[name], __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_EXPORTS))

@@ -11,6 +11,7 @@ from __future__ import annotations
 import glob
 import os
 import signal
+import sys
 import threading
 import time
 from dataclasses import asdict, dataclass, field
@@ -194,12 +195,12 @@ def resample_one(src: str, dst: str, options: dict) -> dict:
     init_warp()
     started = time.perf_counter()
     worker, gpu_count = "", 0
-    try:
-        from distributed import get_worker
-
-        worker = get_worker().name
-    except (ImportError, ValueError):
-        pass
+    distributed = sys.modules.get("distributed")  # a Dask worker has it loaded; this process may not
+    if distributed is not None:
+        try:
+            worker = distributed.get_worker().name
+        except ValueError:  # not inside a worker
+            pass
     result = FileResult(input=src, output=dst, status="failed", worker=str(worker))
     try:
         if options.get("device", "auto") in ("auto", "", None):
@@ -250,8 +251,6 @@ def run_batch(jobs: list[tuple[Path, Path]], options: dict, *, workers: int | No
     to 3 times). Ctrl-C (or a signal the command line turns into KeyboardInterrupt)
     cancels what is left and raises BatchInterrupted with every file's result.
     """
-    from distributed import Client, LocalCluster, as_completed
-
     results: list[FileResult] = []
     todo = []
     for src, dst in jobs:
@@ -268,6 +267,8 @@ def run_batch(jobs: list[tuple[Path, Path]], options: dict, *, workers: int | No
     runner = choose_runner(jobs, workers=workers, scheduler=scheduler)  # as the command line prints it
     if runner.where == "here":
         return _run_here(todo, options, results, order, progress=progress, on_result=on_result, total=len(jobs))
+    from distributed import Client, LocalCluster, as_completed  # 0.4 s of imports: only where a cluster runs
+
     cluster = client = None
     futures = []
     try:

@@ -210,15 +210,27 @@ def _add_reduce_options(parser):
                              "(default 0.01)")
 
 
+class _VersionAction(argparse.Action):
+    """--version, importing warpquat (and so Warp) only when asked: --help stays instant."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None):
+        super().__init__(option_strings, dest=dest, default=default, nargs=0,
+                         help=help or "show the program's version and exit")
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from warpquat import __version__
+
+        print(f"{PROG} {__version__}")
+        parser.exit()
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=PROG,
         description="Quaternion keyframes to dense, smooth joint rotations (NVIDIA Warp kernels, UsdSkel I/O).",
         formatter_class=_Formatter,
     )
-    from warpquat import __version__
-
-    parser.add_argument("--version", action="version", version=f"{PROG} {__version__}")
+    parser.add_argument("--version", action=_VersionAction)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     p = sub.add_parser("resample", help="resample SkelAnimations to a frame rate", description=RESAMPLE_HELP,
@@ -360,11 +372,17 @@ def _interrupt_code(exc: KeyboardInterrupt) -> int:
     return 128 + getattr(exc, "signum", signal.SIGINT)
 
 
-def _needs(module: str, extra: str):
-    """Import an optional dependency, or raise a one-line UsageError naming the pip extra."""
+def _needs(module: str, extra: str, *, load: bool = True):
+    """Import an optional dependency (or, load False, only find it: a batch run in this
+    process never starts Dask), or raise a one-line UsageError naming the pip extra."""
     import importlib
+    import importlib.util
 
     try:
+        if not load:
+            if importlib.util.find_spec(module) is None:
+                raise ImportError(module)
+            return None
         return importlib.import_module(module)
     except ImportError:
         raise _Missing(f"this command needs {module}: pip install 'warpquat[{extra}]'") from None
@@ -467,7 +485,7 @@ def cmd_batch(args) -> int:
               if args.reduce else f"{PROG} batch: error: the following arguments are required: --fps (or --reduce)",
               file=sys.stderr)
         return 2
-    _needs("distributed", "batch")
+    _needs("distributed", "batch", load=False)  # imported where a cluster runs the files
     tqdm = None if args.quiet else _needs("tqdm", "batch").tqdm
     clip_frames = parse_clip_frames(args.clip_frames)
     out = Path(args.out)

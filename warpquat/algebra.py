@@ -13,7 +13,9 @@ import numpy as np
 import warp as wp
 
 from ._host import QUAT_OF, SCALAR_OF, VEC3_OF, float_array, new_array, resolve_device
-from ._kernels import elementwise as K
+from ._kernels import lazy
+
+K = lazy("elementwise")
 
 _WIDTH = {"q": 4, "v": 3, "s": 0}
 _WP_TYPE = {"q": QUAT_OF, "v": VEC3_OF, "s": SCALAR_OF}

@@ -17,7 +17,9 @@ import numpy as np
 import warp as wp
 
 from ._host import _over_frame_ranges, float_array, new_array, resolve_device
-from ._kernels import fk as fk_k
+from ._kernels import lazy
+
+fk_k = lazy("fk")
 
 
 @dataclass(frozen=True)

@@ -29,11 +29,13 @@ import numpy as np
 import warp as wp
 
 from ._host import _thread_pool, _to_device, new_array, resolve_device
-from ._kernels import fk as fk_k
+from ._kernels import lazy
 from .algebra import slerp
 from .kinematics import Rig, _threads
 from .oneshot import sample
 from .values import sample_values
+
+fk_k = lazy("fk")
 
 #: the attributes reduced, in the order they are searched
 ATTRIBUTES = ("rotations", "translations", "scales")

@@ -26,9 +26,7 @@ from ._host import (
     normalized_keys,
     resolve_device,
 )
-from ._kernels import bezier as bezier_k
-from ._kernels import fit as fit_k
-from ._kernels import interpolate as interp_k
+from ._kernels import lazy
 from ._kernels.lookup import sampling_inputs
 from ._kernels.overloads import overload
 from ._math import FIT_TERMS
@@ -68,35 +66,44 @@ HANDLE_RULES: tuple[str, ...] = get_args(HandleRule)
 SLERP_FORMS: tuple[str, ...] = get_args(SlerpForm)
 BEZIER_EVALUATIONS: tuple[str, ...] = get_args(BezierEvaluation)
 
-# (method, polynomial SLERP?, one joint a thread?) -> kernel; held and bezier take other
-# arguments. Threads of one joint (the CUDA default) run the segment-by-segment kernels.
+bezier_k, fit_k, interp_k = lazy("bezier"), lazy("fit"), lazy("interpolate")
+
+# (method, polynomial SLERP?, one joint a thread?) -> (kernel module, kernel name); held
+# and bezier take other arguments. Threads of one joint (the CUDA default) run the
+# segment-by-segment kernels.
 _SAMPLE_KERNELS = {
-    ("held", False, False): interp_k.sample_held,
-    ("lerp", False, False): interp_k.sample_lerp,
-    ("nlerp", False, False): interp_k.sample_nlerp,
-    ("slerp", False, False): interp_k.sample_slerp,
-    ("slerp", True, False): interp_k.sample_slerp_poly,
-    ("bezier", False, False): bezier_k.sample_bezier,
-    ("bezier", True, False): bezier_k.sample_bezier_poly,
-    ("held", False, True): interp_k.sample_held_by_segment,
-    ("lerp", False, True): interp_k.sample_lerp_by_segment,
-    ("nlerp", False, True): interp_k.sample_nlerp_by_segment,
-    ("slerp", False, True): interp_k.sample_slerp_by_segment,
-    ("slerp", True, True): interp_k.sample_slerp_poly_by_segment,
-    ("bezier", False, True): bezier_k.sample_bezier_by_segment,
-    ("bezier", True, True): bezier_k.sample_bezier_poly_by_segment,
+    ("held", False, False): (interp_k, "sample_held"),
+    ("lerp", False, False): (interp_k, "sample_lerp"),
+    ("nlerp", False, False): (interp_k, "sample_nlerp"),
+    ("slerp", False, False): (interp_k, "sample_slerp"),
+    ("slerp", True, False): (interp_k, "sample_slerp_poly"),
+    ("bezier", False, False): (bezier_k, "sample_bezier"),
+    ("bezier", True, False): (bezier_k, "sample_bezier_poly"),
+    ("held", False, True): (interp_k, "sample_held_by_segment"),
+    ("lerp", False, True): (interp_k, "sample_lerp_by_segment"),
+    ("nlerp", False, True): (interp_k, "sample_nlerp_by_segment"),
+    ("slerp", False, True): (interp_k, "sample_slerp_by_segment"),
+    ("slerp", True, True): (interp_k, "sample_slerp_poly_by_segment"),
+    ("bezier", False, True): (bezier_k, "sample_bezier_by_segment"),
+    ("bezier", True, True): (bezier_k, "sample_bezier_poly_by_segment"),
 }
-# (method, Bezier inner levels, one joint a thread?) -> arc-table kernel
+# (method, Bezier inner levels, one joint a thread?) -> the arc-table kernel's (module, name)
 _ARC_KERNELS = {
-    ("slerp", None, False): interp_k.sample_slerp_arc,
-    ("bezier", "near", False): bezier_k.sample_bezier_arcs,
-    ("bezier", "full", False): bezier_k.sample_bezier_arcs_full,
-    ("bezier", "short", False): bezier_k.sample_bezier_arcs_short,
-    ("slerp", None, True): interp_k.sample_slerp_arc_by_segment,
-    ("bezier", "near", True): bezier_k.sample_bezier_arcs_by_segment,
-    ("bezier", "full", True): bezier_k.sample_bezier_arcs_full_by_segment,
-    ("bezier", "short", True): bezier_k.sample_bezier_arcs_short_by_segment,
+    ("slerp", None, False): (interp_k, "sample_slerp_arc"),
+    ("bezier", "near", False): (bezier_k, "sample_bezier_arcs"),
+    ("bezier", "full", False): (bezier_k, "sample_bezier_arcs_full"),
+    ("bezier", "short", False): (bezier_k, "sample_bezier_arcs_short"),
+    ("slerp", None, True): (interp_k, "sample_slerp_arc_by_segment"),
+    ("bezier", "near", True): (bezier_k, "sample_bezier_arcs_by_segment"),
+    ("bezier", "full", True): (bezier_k, "sample_bezier_arcs_full_by_segment"),
+    ("bezier", "short", True): (bezier_k, "sample_bezier_arcs_short_by_segment"),
 }
+
+
+
+def _kernel(entry):
+    module, name = entry
+    return getattr(module, name)
 
 
 class Sampler:
@@ -544,7 +551,7 @@ class Sampler:
         rest = [self._key_times, sample_times, fper, jper, out]
         single = plan.loop == "segments"
         if self.method == "held":
-            kernel, data = _SAMPLE_KERNELS[("held", False, single)], [self._keys]
+            kernel, data = _kernel(_SAMPLE_KERNELS[("held", False, single)]), [self._keys]
         elif fit is not None:
             _, frames_alike, frames_each, lean, plain = fit_k.FIT_KERNELS[fit.terms]
             kernel = frames_each if plan.fit_pieces == "per_segment" else frames_alike
@@ -554,9 +561,9 @@ class Sampler:
             data = list(arcs) + list(fit)
         elif plan.form == "arc":
             inner = plan.inner if self.method == "bezier" else None
-            kernel, data = _ARC_KERNELS[(self.method, inner, single)], list(arcs)
+            kernel, data = _kernel(_ARC_KERNELS[(self.method, inner, single)]), list(arcs)
         else:
-            kernel = _SAMPLE_KERNELS[(self.method, plan.form == "polynomial", single)]
+            kernel = _kernel(_SAMPLE_KERNELS[(self.method, plan.form == "polynomial", single)])
             data = list(self.handles) if self.method == "bezier" else [self._keys]
         if fit is None:  # the skeleton's kernels, as the keys' dtype's overload, with their padded data
             kernel, data = overload(kernel, self._keys.dtype), sampling_inputs(data)

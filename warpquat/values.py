@@ -20,8 +20,10 @@ from ._host import (
     new_array_like,
     resolve_device,
 )
-from ._kernels import values as values_k
+from ._kernels import lazy
 from ._kernels.overloads import overload
+
+values_k = lazy("values")
 
 ValueMethod = Literal["held", "linear", "cubic"]
 VALUE_METHODS: tuple[str, ...] = get_args(ValueMethod)

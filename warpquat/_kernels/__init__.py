@@ -19,3 +19,30 @@ overloads declared in its module (overloads.declare) and launched as the overloa
 keys' dtype (overloads.overload). Sampling kernels run one thread per block of (frames,
 joints); each finds its frames' key segments itself, so that a call is one launch.
 """
+
+import importlib
+
+
+class _LazyModule:
+    """A kernel module imported on its first attribute access (Python's import lock makes
+    that safe from the CPU thread pool)."""
+
+    def __init__(self, name: str):
+        self._name = name
+        self._module = None
+
+    def __getattr__(self, attr: str):
+        module = self._module
+        if module is None:
+            module = self._module = importlib.import_module(self._name)
+        return getattr(module, attr)
+
+    def __repr__(self) -> str:
+        return f"<kernel module {self._name} ({'loaded' if self._module else 'not yet imported'})>"
+
+
+def lazy(name: str) -> _LazyModule:
+    """The kernel module `name` of this package, imported where a call first uses it: so
+    importing warpquat builds no sampling kernel (the fitted Bezier's module alone takes 0.1
+    s to define), and the command line's start is that much shorter."""
+    return _LazyModule(f"{__name__}.{name}")
