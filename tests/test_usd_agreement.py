@@ -76,3 +76,26 @@ def check_file_against_usd(path, tol, rng):
 def test_shared_files_are_all_listed():
     present = sorted(p.name for p in (SHARED_DATA / "usd").glob("*")) if (SHARED_DATA / "usd").exists() else USD_FILES
     assert present == sorted(USD_FILES)
+
+
+@pytest.mark.parametrize("name", USD_FILES)
+def test_the_reader_holds_what_usd_returns_at_every_key(name):
+    """The reader stacks each attribute's time samples (float32 buffers joined, half3 scales
+    widened): every value is USD's own Get at that time, bit for bit (but rotations off unit
+    length, which it normalises and counts)."""
+    import usd_io
+
+    path = shared_file("usd", name)
+    stage = Usd.Stage.Open(str(path))
+    for anim in usd_io.read_animations(path).animations:
+        prim = stage.GetPrimAtPath(anim.path)
+        for track_name, track in anim.tracks.items():
+            attr = prim.GetAttribute(track_name)
+            want = np.stack([np.asarray(attr.Get(Usd.TimeCode(float(t))), dtype=np.float32) for t in track.times])
+            got = track.values[..., 0] if want.ndim == 2 else track.values
+            assert got.dtype == np.float32 and got.shape == want.shape, (track_name, got.shape, want.shape)
+            if track_name == "rotations" and track.non_unit:
+                unit = np.abs(np.linalg.norm(want.astype(np.float64), axis=-1) - 1) <= 1e-6
+                assert np.array_equal(got[unit], want[unit]), track_name
+            else:
+                assert np.array_equal(got, want), track_name

@@ -189,6 +189,20 @@ def read_values(attr: Usd.Attribute, times, file) -> list:
     return values
 
 
+def _stack_samples(raw: list, shape: tuple) -> np.ndarray:
+    """The Vt arrays `raw` (one a time sample, each of shape[1] elements) as one writable
+    float32 array of `shape`: float32 buffers joined in one pass (half the time of a row
+    assignment each), others (half3 widens here) row by row."""
+    views = [memoryview(value) for value in raw]
+    if all(v.format == "f" and v.nbytes == 4 * shape[1] * shape[2] for v in views):
+        return np.frombuffer(bytearray().join(views), dtype=np.float32).reshape(shape)
+    values = np.empty(shape, dtype=np.float32)
+    rows = values[..., 0] if shape[2] == 1 else values  # float[] samples are (B,), not (B, 1)
+    for k, value in enumerate(raw):
+        rows[k] = value
+    return values
+
+
 def _read_track(attr: Usd.Attribute, name: str, elements: int, element_names: list[str], file) -> Track | None:
     prim = attr.GetPrim().GetPath()
     try:
@@ -208,10 +222,7 @@ def _read_track(attr: Usd.Attribute, name: str, elements: int, element_names: li
             what = "blend shapes" if name == "blendShapeWeights" else "joints"
             raise InputError(f"has {len(value)} entries; expected {elements} (one per entry of {what})",
                              file=file, prim=prim, attribute=name, time=times[k])
-    values = np.empty((times.size, elements, channels), dtype=np.float32)
-    rows = values[..., 0] if channels == 1 else values  # float[] samples are (B,), not (B, 1)
-    for k, value in enumerate(raw):
-        rows[k] = value  # straight from the Vt array's buffer (half3 widens to float32 here)
+    values = _stack_samples(raw, (times.size, elements, channels))
     if not np.isfinite(values).all():
         k, j = (int(i) for i in np.argwhere(~np.isfinite(values).all(axis=-1))[0])
         raise InputError(f"value {tuple(float(x) for x in values[k, j])} is not finite (NaN or inf)", file=file,
@@ -222,7 +233,8 @@ def _read_track(attr: Usd.Attribute, name: str, elements: int, element_names: li
         # leaves |norm - 1| under 8e-7 < NON_UNIT_TOLERANCE, so those keys are unit; the rest
         # (off unit, zero, or past 1.8e19, where the float32 squares overflow) in float64
         with np.errstate(over="ignore", invalid="ignore"):
-            n2 = np.einsum("kjc,kjc->kj", values, values)
+            x, y, z, w = (values[..., c] for c in range(4))
+            n2 = x * x + y * y + z * z + w * w  # faster than einsum's reduction here
         suspect = ~(np.abs(n2 - np.float32(1.0)) <= UNIT_SCREEN)
         if suspect.any():
             wide = values[suspect].astype(np.float64)
