@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import collections
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -193,9 +194,10 @@ def _stack_samples(raw: list, shape: tuple) -> np.ndarray:
     """The Vt arrays `raw` (one a time sample, each of shape[1] elements) as one writable
     float32 array of `shape`: float32 buffers joined in one pass (half the time of a row
     assignment each), others (half3 widens here) row by row."""
-    views = [memoryview(value) for value in raw]
-    if all(v.format == "f" and v.nbytes == 4 * shape[1] * shape[2] for v in views):
-        return np.frombuffer(bytearray().join(views), dtype=np.float32).reshape(shape)
+    if raw and memoryview(raw[0]).format == "f":  # an attribute's samples share its type
+        joined = bytearray().join(raw)
+        if len(joined) == 4 * math.prod(shape):  # each of shape[1] elements, as the caller checked
+            return np.frombuffer(joined, dtype=np.float32).reshape(shape)
     values = np.empty(shape, dtype=np.float32)
     rows = values[..., 0] if shape[2] == 1 else values  # float[] samples are (B,), not (B, 1)
     for k, value in enumerate(raw):
