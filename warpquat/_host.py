@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import os
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -75,6 +76,13 @@ def describe_bad_key(name: str, index: tuple[int, ...], value, *, nonfinite: boo
     if nonfinite:
         return f"{name}[{where}] must be a finite quaternion (x, y, z, w); got {got}"
     return f"{name}[{where}] must be a non-zero quaternion (x, y, z, w); got {got}"
+
+
+@functools.cache
+def cpu_threads() -> int:
+    """The CPU threads a launch is split over by default: the machine's cores (os.cpu_count,
+    read once: it costs about 20 us a call on a VM)."""
+    return os.cpu_count() or 1
 
 
 @functools.cache

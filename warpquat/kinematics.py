@@ -9,14 +9,13 @@ them: scale, then rotate, then translate.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from typing import Literal, get_args
 
 import numpy as np
 import warp as wp
 
-from ._host import _over_frame_ranges, float_array, new_array, resolve_device
+from ._host import _over_frame_ranges, cpu_threads, float_array, new_array, resolve_device
 from ._kernels import lazy
 
 fk_k = lazy("fk")
@@ -150,7 +149,7 @@ def local_arrays(rotations, translations, scales, animated: int, device) -> tupl
 
 
 def _threads(device) -> int:
-    return 1 if device.is_cuda else (os.cpu_count() or 1)
+    return 1 if device.is_cuda else cpu_threads()
 
 
 FkLayout = Literal["frames", "chains"]

@@ -7,7 +7,6 @@ segments they touch (retiming 3,000 keys to 600 frames reads at most 1,200 keys)
 
 from __future__ import annotations
 
-import os
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -21,6 +20,7 @@ from ._host import (
     check_choice,
     check_quat_shape,
     check_times,
+    cpu_threads,
     float_array,
     normalized_keys,
 )
@@ -101,7 +101,7 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
         return Sampler(arr, kt, check_keys=check_keys, **options)(times)
     # the keys read, checked and made unit length as a sampler does (normalized_keys), and
     # those alone: a key no sample reads cannot change a sample
-    threads = options.get("threads") or os.cpu_count() or 1
+    threads = options.get("threads") or cpu_threads()
     flat = _to_device(np.ascontiguousarray(arr), QUAT_OF[arr.dtype], wp.get_device("cpu"))
 
     def prepared(rows: np.ndarray) -> np.ndarray:

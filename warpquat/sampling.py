@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import functools
-import os
 from typing import Literal, TypedDict, get_args
 
 import numpy as np
@@ -20,6 +19,7 @@ from ._host import (
     _to_device,
     check_choice,
     check_quat_shape,
+    cpu_threads,
     float_array,
     new_array,
     new_array_like,
@@ -218,7 +218,7 @@ class Sampler:
         if self._wp_in and device is not None and resolve_device(device) != keys.device:
             raise ValueError(f"keys are on {keys.device} but device={device!r} was asked for")
         self.device = keys.device if self._wp_in else resolve_device(device)
-        self.threads = 1 if self.device.is_cuda else (threads or os.cpu_count() or 1)
+        self.threads = 1 if self.device.is_cuda else (threads or cpu_threads())
         if self._wp_in:
             self._keys = self._normalized_wp_keys(keys)
         else:

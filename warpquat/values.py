@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from typing import Literal, get_args
 
 import numpy as np
@@ -15,6 +14,7 @@ from ._host import (
     _times_on_device,
     _to_device,
     check_choice,
+    cpu_threads,
     float_array,
     new_array,
     new_array_like,
@@ -108,7 +108,7 @@ def sample_values(values, key_times, sample_times, *, method: ValueMethod = "lin
                       device=dev,
                       inputs=[mode, vals, tangents, kt, seg, frac, eper, block])
 
-        _over_frame_ranges(launch, frames, elements * channels, 1 if dev.is_cuda else (os.cpu_count() or 1), st, dest)
+        _over_frame_ranges(launch, frames, elements * channels, 1 if dev.is_cuda else cpu_threads(), st, dest)
     if out is None:
         return dest.numpy().reshape((frames,) + tail)
     if not dev.is_cpu:
