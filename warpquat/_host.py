@@ -113,18 +113,26 @@ def new_array_like(arr: wp.array) -> wp.array:
     return new_array(arr.shape, arr.dtype, arr.device)
 
 
+def _in_parts(run, count: int, parts: int) -> None:
+    """run(lo, hi) over `parts` contiguous ranges of range(count), in parallel from the thread
+    pool (Warp's CPU launches release the GIL); one call run(0, count) where parts <= 1."""
+    if parts <= 1:
+        run(0, count)
+        return
+    bounds = np.linspace(0, count, parts + 1).astype(int)
+    jobs = [_thread_pool(parts).submit(run, lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:])]
+    for job in jobs:
+        job.result()
+
+
 def _over_frame_ranges(launch, frames: int, width: int, threads: int, *arrays) -> None:
-    """launch(*slices) over `threads` frame ranges in parallel (Warp's CPU launches release
-    the GIL); a single call when the work is small or threads is 1."""
+    """launch(*slices) over `threads` frame ranges in parallel (_in_parts); a single call on
+    the whole arrays when the work is small or threads is 1."""
     parts = min(threads, max(1, frames * width // _MIN_SAMPLES_PER_THREAD), frames)
     if parts <= 1:
         launch(*arrays)
         return
-    bounds = np.linspace(0, frames, parts + 1).astype(int)
-    pool = _thread_pool(parts)
-    jobs = [pool.submit(launch, *(a[lo:hi] for a in arrays)) for lo, hi in zip(bounds[:-1], bounds[1:])]
-    for job in jobs:
-        job.result()
+    _in_parts(lambda lo, hi: launch(*(a[lo:hi] for a in arrays)), frames, parts)
 
 
 def normalized_keys(keys: wp.array, *, rows: np.ndarray | None = None, threads: int = 1) -> wp.array:
@@ -145,18 +153,14 @@ def normalized_keys(keys: wp.array, *, rows: np.ndarray | None = None, threads: 
     picked = None if rows is None else wp.array(rows, dtype=wp.int32, device=d)
     kernel = overload(prep_k.normalize_keys, keys.dtype)
 
+    per_thread = 1 if d.is_cuda else joints
+
     def launch(lo: int, hi: int) -> None:
-        per_thread = 1 if d.is_cuda else joints
         wp.launch(kernel, dim=(hi - lo, joints // per_thread), inputs=[keys, picked, lo, per_thread, out, first_bad],
                   device=d)
 
-    parts = 1 if d.is_cuda else max(1, min(threads, row_count * joints * 16 // _MIN_SAMPLES_PER_THREAD, row_count))
-    bounds = np.linspace(0, row_count, parts + 1).astype(int)
-    if parts == 1:
-        launch(0, row_count)
-    else:
-        for job in [_thread_pool(parts).submit(launch, lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:])]:
-            job.result()
+    parts = 1 if d.is_cuda else min(threads, row_count * joints * 16 // _MIN_SAMPLES_PER_THREAD, row_count)
+    _in_parts(launch, row_count, parts)
     flat = int(first_bad.numpy()[0])
     if flat != np.iinfo(np.int32).max:
         k, j = divmod(flat, joints)

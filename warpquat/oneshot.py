@@ -101,13 +101,11 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
         return Sampler(arr, kt, check_keys=check_keys, **options)(times)
     # the keys read, checked and made unit length as a sampler does (normalized_keys), and
     # those alone: a key no sample reads cannot change a sample
-    threads = options.get("threads") or cpu_threads()
-    flat = _to_device(np.ascontiguousarray(arr), QUAT_OF[arr.dtype], wp.get_device("cpu"))
-
-    def prepared(rows: np.ndarray) -> np.ndarray:
+    def prepared(rows: np.ndarray) -> np.ndarray:  # called once a call
         if not check_keys:
             return arr[rows]
-        return normalized_keys(flat, rows=rows, threads=threads).numpy()
+        flat = _to_device(np.ascontiguousarray(arr), QUAT_OF[arr.dtype], wp.get_device("cpu"))
+        return normalized_keys(flat, rows=rows, threads=options.get("threads") or cpu_threads()).numpy()
 
     if sampled:
         return Sampler(prepared(used), kt[used], check_keys=False, **options)(times)

@@ -12,6 +12,7 @@ from ._host import (
     _MIN_SAMPLES_PER_THREAD,
     NP_OF_QUAT,
     QUAT_OF,
+    _in_parts,
     _over_frame_ranges,
     _snapped,
     _thread_pool,
@@ -446,14 +447,8 @@ class Sampler:
         keys are many (Warp's CPU launches are serial and release the GIL), else once."""
         if not self._keys.size:
             return
-        parts = max(1, min(self.threads, self._keys.size * 16 // _MIN_SAMPLES_PER_THREAD, self.joint_count))
-        if parts == 1:
-            build(0, self.joint_count)
-            return
-        bounds = np.linspace(0, self.joint_count, parts + 1).astype(int)
-        jobs = [_thread_pool(parts).submit(build, lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:])]
-        for job in jobs:
-            job.result()
+        _in_parts(build, self.joint_count,
+                  min(self.threads, self._keys.size * 16 // _MIN_SAMPLES_PER_THREAD, self.joint_count))
 
     def _normalized_wp_keys(self, keys: wp.array) -> wp.array:
         if keys.dtype not in NP_OF_QUAT:
