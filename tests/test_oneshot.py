@@ -18,9 +18,12 @@ def walk(rng, keys, joints, step=0.3):
     return q.astype(np.float32)
 
 
+@pytest.mark.parametrize("check_keys", [True, False])
 @pytest.mark.parametrize("method", wq.METHODS)
-def test_a_one_shot_call_samples_what_a_sampler_over_every_key_samples(rng, method):
+def test_a_one_shot_call_samples_what_a_sampler_over_every_key_samples(rng, method, check_keys):
     keys = walk(rng, 300, 20)
+    if not check_keys:  # keys known unit, as the file reader gives them
+        keys = R.normalize(keys.astype(np.float64)).astype(np.float32)
     key_times = np.cumsum(rng.uniform(0.5, 1.5, 300))
     cases = {
         "sparse, between keys": np.arange(key_times[0], key_times[-1], 4.95),
@@ -30,9 +33,10 @@ def test_a_one_shot_call_samples_what_a_sampler_over_every_key_samples(rng, meth
                                                            key_times[::9]])),
         "dense": np.linspace(key_times[0], key_times[-1], 3000),
     }
-    full = wq.Sampler(keys, key_times, method=method, device="cpu")
+    full = wq.Sampler(keys, key_times, method=method, device="cpu", check_keys=check_keys)
     for name, times in cases.items():
-        got, want = wq.sample(keys, key_times, times, method=method, device="cpu"), full(times)
+        got = wq.sample(keys, key_times, times, method=method, device="cpu", check_keys=check_keys)
+        want = full(times)
         if method != "bezier":
             assert np.array_equal(got, want), name
         else:  # the hemisphere sign of the keys read may differ: the same rotations

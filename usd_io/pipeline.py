@@ -60,11 +60,12 @@ def human_bytes(count: float) -> str:
 def available_memory() -> int | None:
     """Bytes of memory available to a new allocation (MemAvailable), None if unknown."""
     try:
-        with open("/proc/meminfo") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
+        with open("/proc/meminfo", "rb") as fh:  # one read, not a line at a time: a call a file in a batch
+            text = fh.read()
+        at = text.find(b"MemAvailable:")
+        if at >= 0:
+            return int(text[at:].split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
         pass
     try:
         return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")

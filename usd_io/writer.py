@@ -54,7 +54,7 @@ def reanchor_asset_paths(layer: Sdf.Layer, source: Path, dst_dir: Path) -> None:
     from the output's directory; files inside a .usdz source become package paths into it."""
     src_dir = source.parent
     in_package = source.suffix.lower() == ".usdz"
-    if src_dir.resolve() == dst_dir.resolve() and not in_package:
+    if not in_package and os.path.realpath(src_dir) == os.path.realpath(dst_dir):  # realpath: a third of resolve()'s
         return
 
     def fix(asset: str) -> str:
@@ -222,7 +222,10 @@ def atomic_output(dst: Path):
     except (Tf.ErrorException, OSError) as exc:
         raise write_failure(dst, exc) from None
     finally:
-        shutil.rmtree(tmp_dir, ignore_errors=True)
+        try:
+            os.rmdir(tmp_dir)  # empty once the output was renamed out of it: one call
+        except OSError:
+            shutil.rmtree(tmp_dir, ignore_errors=True)
 
 
 def write_resampled(anim_file: AnimationFile, results: list[ResampledAnimation], output_path, *, fps: float,

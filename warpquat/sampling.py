@@ -494,7 +494,8 @@ class Sampler:
         return tuple(h.numpy().view(self.dtype).reshape(self.key_count, self.joint_count, 4) for h in self.handles)
 
     def sample_device(self, sample_times: wp.array, out: wp.array | None = None, *,
-                      total_frames: int | None = None, plan: SamplingPlan | None = None) -> wp.array:
+                      total_frames: int | None = None, plan: SamplingPlan | None = None,
+                      snapped: bool = False) -> wp.array:
         """Sample at float64 `sample_times` already on this device into `out` (F, J) quats.
 
         The fast path (no validation of sample_times, no host copies), for benchmarks and
@@ -504,7 +505,9 @@ class Sampler:
         within a float drift of a key time as that key time (:func:`snap_times`). `plan`
         (default: :meth:`plan` of the job) runs another plan of this sampler's, such as
         ``sampler.plan(n)._replace(inner="full")`` (CUDA's inner levels) on the CPU, for
-        tests and benchmarks that compare kernels on the same data.
+        tests and benchmarks that compare kernels on the same data. `snapped`: the times
+        went through :func:`snap_times` against these key times already (a second snap
+        changes nothing, so this saves its launch alone).
         """
         if plan is not None:
             check_runnable(plan, method=self.method, float32=self.dtype == np.float32)
@@ -513,7 +516,8 @@ class Sampler:
             out = new_array((frames, self.joint_count), self._keys.dtype, self.device)
         if frames == 0 or self.joint_count == 0:
             return out
-        sample_times = _snapped(self._key_times, sample_times)
+        if not snapped:
+            sample_times = _snapped(self._key_times, sample_times)
         plan = plan or self.plan(total_frames or frames)
         arcs = self._arc_tables() if plan.uses_arc_tables else None
         fit = self._fit_tables(plan.fit_pieces == "per_segment") if plan.bezier == "fitted" else None
