@@ -36,8 +36,13 @@ def test_bezier_inner_levels_and_the_fitted_curve():
     assert plan_sampling("bezier", cuda=False, longest_leg=0.1, **dense).inner == "short"
     assert plan_sampling("bezier", cuda=False, longest_leg=0.5, **dense).inner == "near"
     assert plan_sampling("bezier", cuda=True, longest_leg=0.5, **dense).inner == "full"
+    # the de Casteljau kernel, no arc tables: its SLERPs four series terms where they suffice
+    # on the CPU, eight everywhere on CUDA
     sparse = plan_sampling("bezier", cuda=False, float32=True, frames=10, keys=10, longest_leg=0.1)
-    assert sparse.form == "polynomial" and sparse.inner == "none"  # the de Casteljau kernel, no arc tables
+    assert sparse.form == "polynomial" and sparse.inner == "near" and not sparse.uses_arc_tables
+    assert plan_sampling("bezier", cuda=True, float32=True, frames=10, keys=10).inner == "full"
+    assert "near SLERPs" in str(sparse)
+    assert plan_sampling("bezier", cuda=False, float32=False, frames=10, keys=10).inner == "none"  # sine form
     fitted = plan_sampling("bezier", cuda=True, fitted=True, longest_leg=0.1, **dense)
     assert fitted.bezier == "fitted" and fitted.inner == "none" and fitted.uses_arc_tables
     assert "fitted curve" in str(fitted) and "segments loop" in str(fitted)

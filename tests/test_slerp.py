@@ -229,8 +229,9 @@ def test_frames_of_one_thread_cross_segments_correctly(rng, method, form):
     got = sampler(times)
     ref = R.sample(keys.astype(np.float64), key_times, times, method=method)
     assert R.rotation_angle(got, ref).max() < (1e-5 if method == "bezier" else 2e-6)
-    # the arc Bezier's inner levels with eight series terms everywhere (CUDA's choice)
-    if method == "bezier" and form == "arc":
+    # the Bezier's moving SLERPs with eight series terms everywhere (CUDA's choice): the arc
+    # form's inner levels, the polynomial form's six
+    if method == "bezier" and form in ("arc", "polynomial"):
         full = sampler.plan(times.size)._replace(inner="full")
         got = sampler.sample_device(wp.array(times, dtype=wp.float64, device="cpu"), plan=full).numpy()
         assert R.rotation_angle(got, ref).max() < 1e-5

@@ -422,6 +422,10 @@ def de_casteljau(slerp):
 #: de Casteljau of SLERPs on the control points p0, p1, p2, p3 (sine form; polynomial form)
 q_bezier = de_casteljau(q_slerp)
 q_bezier_poly = de_casteljau(q_slerp_poly)
+#: the polynomial form with q_slerp_near for all six SLERPs (four series terms where a
+#: SLERP's ends lie within 14 degrees, as a Bezier's control legs and inner ends mostly do;
+#: the CPU's choice: 2.2x the eight-term form a sample, with the same error)
+q_bezier_poly_near = de_casteljau(q_slerp_near)
 
 
 # A Bezier segment's curve fitted once per segment, in one piece or in equal pieces of it:

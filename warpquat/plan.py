@@ -27,9 +27,10 @@ class SamplingPlan(NamedTuple):
 
     form: how SLERP is evaluated ("none" for held, lerp and nlerp; the fitted Bezier builds
     on the arc tables); bezier: the exact curve or the fitted one ("none" for the other
-    methods); inner: the arc Bezier's inner levels ("short": four series terms, every leg
-    is short; "near": four where they suffice, the CPU's; "full": eight everywhere, CUDA's,
-    where a warp taking both branches pays for both); loop: "frames" (a thread writes a run
+    methods); inner: how the exact Bezier's moving SLERPs are evaluated, in the arc form
+    its two inner levels ("short": four series terms, every leg is short; "near": four
+    where they suffice, the CPU's; "full": eight everywhere, CUDA's, where a warp taking
+    both branches pays for both), in the polynomial form all six ("near" or "full"); loop: "frames" (a thread writes a run
     of joints frame by frame, the CPU's) or "segments" (a thread walks the frames of one
     joint segment by segment, any block of one joint); block: frames x joints a thread;
     threads: CPU threads the launch is split over; fit_pieces: how the fitted curve's tables
@@ -58,7 +59,7 @@ class SamplingPlan(NamedTuple):
         if self.bezier == "fitted":
             parts.append("fitted curve")
         elif self.inner != "none":
-            parts.append(f"{self.inner} inner levels")
+            parts.append(f"{self.inner} {'SLERPs' if self.form == 'polynomial' else 'inner levels'}")
         parts.append(f"{self.loop} loop, {self.block[0]}x{self.block[1]} a thread, {self.threads} thread(s)")
         return ", ".join(parts)
 
@@ -105,6 +106,8 @@ def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: 
         if bezier == "exact" and form == "arc":
             short = longest_leg is not None and longest_leg < SHORT_ARC
             inner = "short" if short else "full" if cuda else "near"
+        elif bezier == "exact" and form == "polynomial":
+            inner = "full" if cuda else "near"
     block = tuple(block) if block is not None else default_block(method, cuda=cuda)
     loop = "segments" if block[1] == 1 else "frames"
     fit_pieces = ("per_segment" if loop == "segments" else "uniform") if bezier == "fitted" else "none"
@@ -123,5 +126,7 @@ def check_runnable(plan: SamplingPlan, *, method: str, float32: bool) -> None:
         raise ValueError(f"plan ({plan}) runs float32 kernels; this sampler's keys are float64")
     if (plan.bezier == "fitted") != (plan.fit_pieces != "none"):
         raise ValueError(f"plan ({plan}): fit_pieces {plan.fit_pieces!r} does not go with bezier {plan.bezier!r}")
-    if plan.inner != "none" and not (plan.bezier == "exact" and plan.form == "arc"):
-        raise ValueError(f"plan ({plan}): inner levels {plan.inner!r} need the exact Bezier's arc form")
+    if plan.inner != "none" and not (plan.bezier == "exact" and plan.form in ("arc", "polynomial")):
+        raise ValueError(f"plan ({plan}): inner levels {plan.inner!r} need the exact Bezier's arc or polynomial form")
+    if plan.bezier == "exact" and plan.form == "polynomial" and plan.inner not in ("near", "full"):
+        raise ValueError(f"plan ({plan}): the polynomial Bezier's SLERPs are 'near' or 'full'; got {plan.inner!r}")

@@ -79,14 +79,19 @@ _SAMPLE_KERNELS = {
     ("slerp", False, False): (interp_k, "sample_slerp"),
     ("slerp", True, False): (interp_k, "sample_slerp_poly"),
     ("bezier", False, False): (bezier_k, "sample_bezier"),
-    ("bezier", True, False): (bezier_k, "sample_bezier_poly"),
     ("held", False, True): (interp_k, "sample_held_by_segment"),
     ("lerp", False, True): (interp_k, "sample_lerp_by_segment"),
     ("nlerp", False, True): (interp_k, "sample_nlerp_by_segment"),
     ("slerp", False, True): (interp_k, "sample_slerp_by_segment"),
     ("slerp", True, True): (interp_k, "sample_slerp_poly_by_segment"),
     ("bezier", False, True): (bezier_k, "sample_bezier_by_segment"),
-    ("bezier", True, True): (bezier_k, "sample_bezier_poly_by_segment"),
+}
+# (the polynomial Bezier's SLERPs, one joint a thread?) -> its kernel's (module, name)
+_POLY_BEZIER_KERNELS = {
+    ("near", False): (bezier_k, "sample_bezier_poly_near"),
+    ("full", False): (bezier_k, "sample_bezier_poly"),
+    ("near", True): (bezier_k, "sample_bezier_poly_near_by_segment"),
+    ("full", True): (bezier_k, "sample_bezier_poly_by_segment"),
 }
 # (method, Bezier inner levels, one joint a thread?) -> the arc-table kernel's (module, name)
 _ARC_KERNELS = {
@@ -535,7 +540,7 @@ class Sampler:
                        keys=self.key_count, slerp_form=self.slerp_form, fitted=fitted, block=self.block,
                        threads=self.threads)
         plan = plan_sampling(self.method, **options)
-        if plan.inner != "none":
+        if plan.inner != "none" and plan.form == "arc":  # the arc Bezier's inner levels
             self._arc_tables()
             plan = plan_sampling(self.method, longest_leg=self._longest_leg, **options)
         return plan
@@ -561,6 +566,8 @@ class Sampler:
         elif plan.form == "arc":
             inner = plan.inner if self.method == "bezier" else None
             kernel, data = _kernel(_ARC_KERNELS[(self.method, inner, single)]), list(arcs)
+        elif self.method == "bezier" and plan.form == "polynomial":
+            kernel, data = _kernel(_POLY_BEZIER_KERNELS[(plan.inner, single)]), list(self.handles)
         else:
             kernel = _kernel(_SAMPLE_KERNELS[(self.method, plan.form == "polynomial", single)])
             data = list(self.handles) if self.method == "bezier" else [self._keys]

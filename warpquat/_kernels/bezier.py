@@ -13,6 +13,7 @@ from .._math import (
     q_bezier_arcs_full,
     q_bezier_arcs_short,
     q_bezier_poly,
+    q_bezier_poly_near,
     q_bisect,
     q_conj,
     q_double,
@@ -189,6 +190,8 @@ def bezier_handles_shoemake(
 sample_bezier, sample_bezier_by_segment = sampling_kernels(control_points(q_bezier), "handles", module=__name__)
 sample_bezier_poly, sample_bezier_poly_by_segment = sampling_kernels(control_points(q_bezier_poly), "handles",
                                                                      module=__name__)
+sample_bezier_poly_near, sample_bezier_poly_near_by_segment = sampling_kernels(
+    control_points(q_bezier_poly_near), "handles", module=__name__)
 sample_bezier_arcs, sample_bezier_arcs_by_segment = sampling_kernels(arc_tables(q_bezier_arcs), "bezier_arcs",
                                                                      module=__name__)
 sample_bezier_arcs_full, sample_bezier_arcs_full_by_segment = sampling_kernels(
@@ -211,7 +214,8 @@ def _declare_overloads():
     for k in (sample_bezier_arcs, sample_bezier_arcs_full, sample_bezier_arcs_short, sample_bezier_arcs_by_segment,
               sample_bezier_arcs_full_by_segment, sample_bezier_arcs_short_by_segment):
         declare(k, wp.quatf, sampling_args("bezier_arcs", wp.quatf))
-    for k in (sample_bezier_poly, sample_bezier_poly_by_segment):
+    for k in (sample_bezier_poly, sample_bezier_poly_by_segment, sample_bezier_poly_near,
+              sample_bezier_poly_near_by_segment):
         declare(k, wp.quatf, sampling_args("handles", wp.quatf))
 
 
