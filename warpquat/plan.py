@@ -31,8 +31,9 @@ class SamplingPlan(NamedTuple):
     its two inner levels ("short": four series terms, every leg is short; "near": four
     where they suffice, the CPU's; "full": eight everywhere, CUDA's, where a warp taking
     both branches pays for both), in the polynomial form all six ("near" or "full");
-    loop: "frames" (a thread writes a run of joints frame by frame, the CPU's) or "segments" (a thread walks the frames of one
-    joint segment by segment, any block of one joint); block: frames x joints a thread;
+    loop: "frames" (a thread writes a run of joints frame by frame, the CPU's) or
+    "segments" (a thread walks the frames of one joint segment by segment, any block of one
+    joint); block: frames x joints a thread;
     threads: CPU threads the launch is split over; fit_pieces: how the fitted curve's tables
     cut the segments ("uniform": all in as many pieces, the frame loop's, whose inner loop
     over joints then reads no joint's own count; "per_segment": each in as few as its legs
