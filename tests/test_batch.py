@@ -115,6 +115,29 @@ def test_the_runner_is_chosen_from_the_flags_the_cores_and_the_input_size(tmp_pa
     assert batch.choose_runner(small + [(big, tmp_path / "out" / "big.usdc")], cores=4)[:2] == ("cluster", 4)
 
 
+def test_the_cores_counted_are_those_the_process_may_run_on(tmp_path, rng, monkeypatch):
+    """A farm's worker pinned to one core of a 64-core node (taskset, Slurm, a container's
+    cpuset) must not start a cluster of 64, nor split its launches over 64 threads."""
+    import warpquat._host as host
+
+    if not hasattr(os, "sched_getaffinity"):
+        pytest.skip("no CPU affinity on this system")
+    monkeypatch.setattr(os, "cpu_count", lambda: 64)
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {3})
+    big = tmp_path / "big.usdc"
+    with open(big, "wb") as f:  # a sparse file: its size is what counts
+        f.truncate(batch.SMALL_BATCH_BYTES + 1)
+    assert batch.choose_runner([(big, tmp_path / "out" / "big.usdc")])[:2] == ("here", 1)
+    host.cpu_threads.cache_clear()
+    try:
+        assert host.cpu_threads() == 1
+        monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1, 2})
+        host.cpu_threads.cache_clear()
+        assert host.cpu_threads() == 3
+    finally:
+        host.cpu_threads.cache_clear()
+
+
 def test_worker_killed_mid_batch_still_finishes(tmp_path, rng):
     lib = tmp_path / "lib"
     good = make_library(lib, rng, count=16, joints=60, keys=40)

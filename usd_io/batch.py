@@ -9,7 +9,6 @@ outputs made from the same input content with the same options by the same versi
 from __future__ import annotations
 
 import glob
-import os
 import signal
 import sys
 import threading
@@ -69,8 +68,11 @@ def choose_runner(jobs: list[tuple[Path, Path]], *, workers: int | None = None, 
                   cores: int | None = None) -> Runner:
     """Where `jobs` run: on `scheduler` if given; with `workers` given, here for 1 and on a
     local cluster of that many otherwise; with neither, here when there is one core or the
-    inputs total at most SMALL_BATCH_BYTES, else on a local cluster of one worker a core."""
-    cores = cores or os.cpu_count() or 1
+    inputs total at most SMALL_BATCH_BYTES, else on a local cluster of one worker a core
+    (`cores`: by default those this process may run on, its CPU affinity)."""
+    from .clip_writers import available_cores
+
+    cores = cores or available_cores()
     if scheduler:
         return Runner("scheduler", 0, f"submitted to {scheduler}")
     if workers is not None:

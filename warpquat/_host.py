@@ -80,9 +80,13 @@ def describe_bad_key(name: str, index: tuple[int, ...], value, *, nonfinite: boo
 
 @functools.cache
 def cpu_threads() -> int:
-    """The CPU threads a launch is split over by default: the machine's cores (os.cpu_count,
-    read once: it costs about 20 us a call on a VM)."""
-    return os.cpu_count() or 1
+    """The CPU threads a launch is split over by default: the cores this process may run on
+    (its CPU affinity where the system has one, as a farm's pinned worker or a container's
+    cpuset; else os.cpu_count), read once: it costs about 20 us a call on a VM."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
 
 
 @functools.cache

@@ -328,14 +328,58 @@ def q_slerp_poly(q0: Any, q1: Any, t: Any):
 
 
 @wp.func
+def cephes_sin_terms(z: Any):
+    """Cephes' sinf on |a| <= pi/4: sin a = a + a z (this), z = a^2 (float32 precision)."""
+    return type(z)(-1.6666654611e-1) + z * (type(z)(8.3321608736e-3) + z * type(z)(-1.9515295891e-4))
+
+
+@wp.func
+def cephes_cos_terms(z: Any):
+    """Cephes' cosf on |a| <= pi/4: cos a = 1 - z / 2 + z^2 (this), z = a^2."""
+    return type(z)(4.166664568298827e-2) + z * (type(z)(-1.388731625493765e-3) + z * type(z)(2.443315711809948e-5))
+
+
+@wp.func
 def sincos_quarter(a: Any):
     """(sin a, cos a) for |a| <= pi/4 by Cephes' sinf/cosf polynomials (float32 precision)."""
     z = a * a
-    s = a + a * z * (type(a)(-1.6666654611e-1) + z * (type(a)(8.3321608736e-3) + z * type(a)(-1.9515295891e-4)))
-    c = type(a)(1.0) - type(a)(0.5) * z + z * z * (
-        type(a)(4.166664568298827e-2) + z * (type(a)(-1.388731625493765e-3) + z * type(a)(2.443315711809948e-5))
-    )
+    s = a + a * z * cephes_sin_terms(z)
+    c = type(a)(1.0) - type(a)(0.5) * z + z * z * cephes_cos_terms(z)
     return s, c
+
+
+#: (pi/4)^2 and tan(pi/8)^2: where the polynomial exp and log of the Bezier's handles hold
+QUARTER_PI_SQUARED = 0.6168502750680849
+TAN_EIGHTH_PI_SQUARED = 0.17157287525381
+
+
+@wp.func
+def q_exp_vector_poly(q: Any):
+    """q_exp_vector by polynomial in |v|^2 where |v| <= pi/4 (Cephes' sinf and cosf: no
+    square root, no trigonometry; float32 precision), q_exp_vector elsewhere."""
+    z = q[0] * q[0] + q[1] * q[1] + q[2] * q[2]
+    if z > type(z)(QUARTER_PI_SQUARED):
+        return q_exp_vector(q)
+    f = type(z)(1.0) + z * cephes_sin_terms(z)  # sin |v| / |v|
+    return wp.quaternion(q[0] * f, q[1] * f, q[2] * f, type(z)(1.0) - type(z)(0.5) * z + z * z * cephes_cos_terms(z))
+
+
+@wp.func
+def q_log_vector_poly(q: Any):
+    """q_log_vector of a unit q with q.w >= 0 within 90 degrees of identity, by polynomial:
+    its angle atan2(|v|, w) is 2 atan(x) with x = |v| / (1 + w) = tan(angle / 2) <= tan(pi/8),
+    and atan(x) / x is Cephes' atanf polynomial in x^2 (no square root, no atan2; float32
+    precision); q_log_vector elsewhere."""
+    w = q[3]
+    d = type(w)(1.0) + w
+    v2 = q[0] * q[0] + q[1] * q[1] + q[2] * q[2]
+    z = v2 / (d * d)
+    if not (w >= type(w)(0.0) and z <= type(w)(TAN_EIGHTH_PI_SQUARED)):
+        return q_log_vector(q)
+    atan_over_x = type(w)(1.0) + z * (((type(w)(8.05374449538e-2) * z - type(w)(1.38776856032e-1)) * z
+                                       + type(w)(1.99777106478e-1)) * z - type(w)(3.33329491539e-1))
+    f = type(w)(2.0) * atan_over_x / d
+    return wp.quaternion(q[0] * f, q[1] * f, q[2] * f, w - w)
 
 
 @wp.func

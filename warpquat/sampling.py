@@ -477,8 +477,9 @@ class Sampler:
             keys, out = self._keys[:, first:stop], aligned[:, first:stop]
             wp.launch(overload(bezier_k.align_hemispheres, q), dim=stop - first, inputs=[keys, out], device=d)
             a, b = handle_out[:, first:stop], handle_in[:, first:stop]
-            if rule == "time":
-                wp.launch(overload(bezier_k.bezier_handles_time, q), dim=(self.key_count, stop - first),
+            if rule == "time":  # float32 keys: the log and exp by polynomial where they hold
+                kernel = bezier_k.bezier_handles_time_poly if q is wp.quatf else bezier_k.bezier_handles_time
+                wp.launch(overload(kernel, q), dim=(self.key_count, stop - first),
                           inputs=[out, self._key_times, wp.float64(fraction), a, b], device=d)
             else:
                 wp.launch(overload(bezier_k.bezier_handles_shoemake, q), dim=(self.key_count, stop - first),
