@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import warp as wp
 
 import warpquat as wq
 from warpquat import reference as R
@@ -106,6 +107,42 @@ def test_hits_keys_and_matches_reference_float32(rng, form):
     assert R.rotation_angle(out, ref).max() < 1e-5
     assert R.rotation_angle(out[:15], keys).max() < 1e-6
     np.testing.assert_allclose(np.linalg.norm(out, axis=-1), 1, atol=2e-6)
+
+
+@pytest.mark.parametrize("step", [0.01, 0.3, 1.2])
+@pytest.mark.parametrize("handle_fraction", [1.0 / 3.0, 1.0])
+def test_float32_handles_match_the_float64_rule(rng, step, handle_fraction):
+    """float32 keys take the handles' log and exp by polynomial where those hold (angles
+    under 90 degrees between neighbours, exp arguments under pi/4) and libm elsewhere:
+    steps of under a degree to over 100 degrees a key, uneven times (the exp's argument
+    grows with the ratio of neighbouring intervals) and the literal fraction 1 reach both
+    branches of both; every handle stays within float32 precision of the float64 rule."""
+    axis = R.normalize(rng.normal(size=(60, 8, 4)) * step + np.array([0.0, 0.0, 0.0, 1.0]))
+    keys = R.normalize(np.cumsum(axis, axis=0)).astype(np.float32)
+    key_times = np.cumsum(rng.choice([0.2, 1.0, 3.0], size=60))
+    aligned, a, b = wq.bezier_handles(keys, key_times, handle_fraction=handle_fraction, device="cpu")
+    _, ra, rb = R.bezier_handles(aligned.astype(np.float64), key_times, handle_fraction=handle_fraction)
+    # against float64, as close as libm's float32 log and exp on the same keys (big steps
+    # with the literal fraction amplify float32 rounding: both reach 2-3e-6 there)
+    from warpquat._kernels import bezier as bezier_k
+    from warpquat._kernels.overloads import overload
+
+    keys_wp = wp.array(aligned, dtype=wp.quatf, device="cpu")
+    times_wp = wp.array(key_times, dtype=wp.float64, device="cpu")
+    out = [wp.empty(keys_wp.shape, dtype=wp.quatf, device="cpu") for _ in range(2)]
+    wp.launch(overload(bezier_k.bezier_handles_time, wp.quatf), dim=keys_wp.shape,
+              inputs=[keys_wp, times_wp, wp.float64(handle_fraction), *out], device="cpu")
+    for got, libm, want in ((a, out[0].numpy(), ra), (b, out[1].numpy(), rb)):
+        error, libm_error = R.rotation_angle(got, want).max(), R.rotation_angle(libm, want).max()
+        assert error < 2 * libm_error + 5e-8 and error < 3e-6
+    # the angles this case covers: neighbours' relative rotation (the log's branch), and
+    # the exp's argument, |log a_n / q_n|, against pi/4
+    rel = R.rotation_angle(aligned[1:].astype(np.float64), aligned[:-1].astype(np.float64))
+    arg = R.rotation_angle(ra, aligned.astype(np.float64)) / 2
+    if step == 1.2:
+        assert rel.max() > np.pi / 2 and arg.max() > np.pi / 4
+    if step == 0.01:
+        assert rel.max() < np.pi / 2 and arg.max() < np.pi / 4
 
 
 def test_control_points_are_exposed(rng):
