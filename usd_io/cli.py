@@ -268,7 +268,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", choices=["usda", "usdc", "usdz"], help="output extension (default: the input's)")
     p.add_argument("--jobs", type=_positive_int, metavar="N",
                    help="local worker processes; 1: the files in this process, one after another (default: in this "
-                        "process for up to 64 MiB of input, else one worker per core)")
+                        "process for up to 64 MiB of input, else one worker per core this process may use)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="submit to this Dask scheduler (tcp://host:8786) instead")
     p.add_argument("--force", action="store_true", help="redo every output, current or not")
     p.add_argument("--report", type=Path, metavar="FILE", help="also write the per-file results as JSON")

@@ -153,7 +153,8 @@ class Sampler:
         "polynomial" below; on float64, "trigonometric".
     threads : int, optional, keyword-only
         CPU only: launches are split over this many threads by frame ranges (Warp's CPU
-        kernels run serially and release the GIL). Default: every core.
+        kernels run serially and release the GIL). Default: every core this process may
+        run on (its CPU affinity).
     block : (int, int), optional, keyword-only
         Frames x joints that one kernel thread writes. Default (1, 256) on the CPU, where a
         thread then writes a contiguous run of one frame (2.1x over one sample a thread),
