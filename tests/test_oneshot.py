@@ -95,7 +95,7 @@ def test_a_one_shot_error_names_the_callers_key(rng):
 
 def test_bezier_handles_built_over_threads_equal_one_thread(rng):
     """On the CPU the handles of a large sampler are built over slices of joints in parallel."""
-    keys = walk(rng, 64, 160)  # 10,240 keys: two slices
+    keys = walk(rng, 64, 320)  # 20,480 keys: two slices (_MIN_KEYS_PER_THREAD each)
     key_times = np.cumsum(rng.uniform(0.5, 1.5, 64))
     for rule in ("time", "shoemake"):
         one, two = (wq.Sampler(keys, key_times, method="bezier", handles=rule, device="cpu",
@@ -108,7 +108,7 @@ def test_bezier_handles_built_over_threads_equal_one_thread(rng):
 def test_arc_tables_built_over_threads_equal_one_thread(rng, method):
     """The arc tables of a large sampler are built over slices of joints too: a dense call
     (arc form, exact Bezier) on one thread and on two writes the same bits."""
-    keys = walk(rng, 64, 160)
+    keys = walk(rng, 64, 320)  # two slices
     key_times = np.cumsum(rng.uniform(0.5, 1.5, 64))
     times = np.linspace(key_times[0], key_times[-1], 640)  # 10 frames a key: the arc tables
     one, two = (wq.Sampler(keys, key_times, method=method, device="cpu", threads=n, bezier_evaluation="exact")
@@ -116,3 +116,26 @@ def test_arc_tables_built_over_threads_equal_one_thread(rng, method):
     assert one.plan(times.size).form == "arc"
     assert np.array_equal(one(times), two(times))
 
+
+
+def test_keys_normalised_over_threads_equal_one_thread_and_name_the_first_bad_key(rng):
+    """normalized_keys splits rows over threads from _MIN_NORMALIZED_KEYS_PER_THREAD keys a
+    thread: the same bits as one thread, and the bad key named is the first in (key, joint)
+    order whichever part met it first."""
+    import warp as wp
+
+    from warpquat._host import _MIN_NORMALIZED_KEYS_PER_THREAD, normalized_keys
+
+    joints = 100
+    count = 2 * _MIN_NORMALIZED_KEYS_PER_THREAD // joints + 8  # two parts
+    keys = rng.normal(size=(count, joints, 4)).astype(np.float32)
+    flat = wp.array(keys, dtype=wp.quatf, device="cpu")
+    rows = np.arange(count)[::-1].copy()  # the rows read, in another order
+    one, two = (normalized_keys(flat, rows=rows, threads=n).numpy() for n in (1, 2))
+    assert np.array_equal(one, two)
+    np.testing.assert_allclose(one, R.normalize(keys[rows].astype(np.float64)), atol=1e-7)
+    keys[count - 3, 7] = np.nan  # read first (second part's rows come last in `rows`)...
+    keys[2, 5] = 0.0  # ...but this one comes first in (key, joint) order
+    flat = wp.array(keys, dtype=wp.quatf, device="cpu")
+    with pytest.raises(ValueError, match=r"keys\[2, 5\] must be a non-zero quaternion"):
+        normalized_keys(flat, rows=rows, threads=2)

@@ -14,6 +14,13 @@ from ._kernels.overloads import overload
 
 #: below this many samples a CPU launch is not split over threads
 _MIN_SAMPLES_PER_THREAD = 65_536
+#: the same for the set-up kernels a key at a time: the Bezier handles and the arc tables
+#: (60-120 ns a key), and the keys' check and normalisation (7 ns a key). A thread pays for
+#: its dispatch (0.1-0.2 ms on the 2-core development VM, where two threads give 1.6x) from
+#: about 1 ms of work: measured, the split lost below 10,000 keys for the first and below
+#: 240,000 for the second
+_MIN_KEYS_PER_THREAD = 8_192
+_MIN_NORMALIZED_KEYS_PER_THREAD = 200_000
 
 QUAT_OF = {np.dtype(np.float32): wp.quatf, np.dtype(np.float64): wp.quatd}
 VEC3_OF = {np.dtype(np.float32): wp.vec3f, np.dtype(np.float64): wp.vec3d}
@@ -163,7 +170,7 @@ def normalized_keys(keys: wp.array, *, rows: np.ndarray | None = None, threads: 
         wp.launch(kernel, dim=(hi - lo, joints // per_thread), inputs=[keys, picked, lo, per_thread, out, first_bad],
                   device=d)
 
-    parts = 1 if d.is_cuda else min(threads, row_count * joints * 16 // _MIN_SAMPLES_PER_THREAD, row_count)
+    parts = 1 if d.is_cuda else min(threads, row_count * joints // _MIN_NORMALIZED_KEYS_PER_THREAD, row_count)
     _in_parts(launch, row_count, parts)
     flat = int(first_bad.numpy()[0])
     if flat != np.iinfo(np.int32).max:

@@ -9,6 +9,7 @@ import numpy as np
 import warp as wp
 
 from ._host import (
+    _MIN_KEYS_PER_THREAD,
     _MIN_SAMPLES_PER_THREAD,
     NP_OF_QUAT,
     QUAT_OF,
@@ -454,7 +455,7 @@ class Sampler:
         if not self._keys.size:
             return
         _in_parts(build, self.joint_count,
-                  min(self.threads, self._keys.size * 16 // _MIN_SAMPLES_PER_THREAD, self.joint_count))
+                  min(self.threads, self._keys.size // _MIN_KEYS_PER_THREAD, self.joint_count))
 
     def _normalized_wp_keys(self, keys: wp.array) -> wp.array:
         if keys.dtype not in NP_OF_QUAT:
