@@ -70,47 +70,33 @@ BEZIER_EVALUATIONS: tuple[str, ...] = get_args(BezierEvaluation)
 
 bezier_k, fit_k, interp_k = lazy("bezier"), lazy("fit"), lazy("interpolate")
 
-# (method, polynomial SLERP?, one joint a thread?) -> (kernel module, kernel name); held
-# and bezier take other arguments. Threads of one joint (the CUDA default) run the
-# segment-by-segment kernels.
+# Each family's kernels are a pair, the frame loop `name` and the segment loop
+# `name_by_segment` (threads of one joint, the CUDA default): the tables give the module and
+# `name`, _kernel the loop.
+# (method, polynomial SLERP?) -> held, lerp, nlerp, slerp and the sine-form Bezier
 _SAMPLE_KERNELS = {
-    ("held", False, False): (interp_k, "sample_held"),
-    ("lerp", False, False): (interp_k, "sample_lerp"),
-    ("nlerp", False, False): (interp_k, "sample_nlerp"),
-    ("slerp", False, False): (interp_k, "sample_slerp"),
-    ("slerp", True, False): (interp_k, "sample_slerp_poly"),
-    ("bezier", False, False): (bezier_k, "sample_bezier"),
-    ("held", False, True): (interp_k, "sample_held_by_segment"),
-    ("lerp", False, True): (interp_k, "sample_lerp_by_segment"),
-    ("nlerp", False, True): (interp_k, "sample_nlerp_by_segment"),
-    ("slerp", False, True): (interp_k, "sample_slerp_by_segment"),
-    ("slerp", True, True): (interp_k, "sample_slerp_poly_by_segment"),
-    ("bezier", False, True): (bezier_k, "sample_bezier_by_segment"),
+    ("held", False): (interp_k, "sample_held"),
+    ("lerp", False): (interp_k, "sample_lerp"),
+    ("nlerp", False): (interp_k, "sample_nlerp"),
+    ("slerp", False): (interp_k, "sample_slerp"),
+    ("slerp", True): (interp_k, "sample_slerp_poly"),
+    ("bezier", False): (bezier_k, "sample_bezier"),
 }
-# (the polynomial Bezier's SLERPs, one joint a thread?) -> its kernel's (module, name)
-_POLY_BEZIER_KERNELS = {
-    ("near", False): (bezier_k, "sample_bezier_poly_near"),
-    ("full", False): (bezier_k, "sample_bezier_poly"),
-    ("near", True): (bezier_k, "sample_bezier_poly_near_by_segment"),
-    ("full", True): (bezier_k, "sample_bezier_poly_by_segment"),
-}
-# (method, Bezier inner levels, one joint a thread?) -> the arc-table kernel's (module, name)
+# the polynomial Bezier's SLERPs (SamplingPlan.inner) -> its kernels
+_POLY_BEZIER_KERNELS = {"near": (bezier_k, "sample_bezier_poly_near"), "full": (bezier_k, "sample_bezier_poly")}
+# (method, the Bezier's inner levels) -> the arc-table kernels
 _ARC_KERNELS = {
-    ("slerp", None, False): (interp_k, "sample_slerp_arc"),
-    ("bezier", "near", False): (bezier_k, "sample_bezier_arcs"),
-    ("bezier", "full", False): (bezier_k, "sample_bezier_arcs_full"),
-    ("bezier", "short", False): (bezier_k, "sample_bezier_arcs_short"),
-    ("slerp", None, True): (interp_k, "sample_slerp_arc_by_segment"),
-    ("bezier", "near", True): (bezier_k, "sample_bezier_arcs_by_segment"),
-    ("bezier", "full", True): (bezier_k, "sample_bezier_arcs_full_by_segment"),
-    ("bezier", "short", True): (bezier_k, "sample_bezier_arcs_short_by_segment"),
+    ("slerp", None): (interp_k, "sample_slerp_arc"),
+    ("bezier", "near"): (bezier_k, "sample_bezier_arcs"),
+    ("bezier", "full"): (bezier_k, "sample_bezier_arcs_full"),
+    ("bezier", "short"): (bezier_k, "sample_bezier_arcs_short"),
 }
 
 
-
-def _kernel(entry):
+def _kernel(entry, single: bool):
+    """The kernel of a table's entry: its segment loop where `single` (one joint a thread)."""
     module, name = entry
-    return getattr(module, name)
+    return getattr(module, name + "_by_segment" if single else name)
 
 
 class Sampler:
@@ -558,7 +544,7 @@ class Sampler:
         rest = [self._key_times, sample_times, fper, jper, out]
         single = plan.loop == "segments"
         if self.method == "held":
-            kernel, data = _kernel(_SAMPLE_KERNELS[("held", False, single)]), [self._keys]
+            kernel, data = _kernel(_SAMPLE_KERNELS[("held", False)], single), [self._keys]
         elif fit is not None:
             _, frames_alike, frames_each, lean, plain = fit_k.FIT_KERNELS[fit.terms]
             kernel = frames_each if plan.fit_pieces == "per_segment" else frames_alike
@@ -568,11 +554,11 @@ class Sampler:
             data = list(arcs) + list(fit)
         elif plan.form == "arc":
             inner = plan.inner if self.method == "bezier" else None
-            kernel, data = _kernel(_ARC_KERNELS[(self.method, inner, single)]), list(arcs)
+            kernel, data = _kernel(_ARC_KERNELS[(self.method, inner)], single), list(arcs)
         elif self.method == "bezier" and plan.form == "polynomial":
-            kernel, data = _kernel(_POLY_BEZIER_KERNELS[(plan.inner, single)]), list(self.handles)
+            kernel, data = _kernel(_POLY_BEZIER_KERNELS[plan.inner], single), list(self.handles)
         else:
-            kernel = _kernel(_SAMPLE_KERNELS[(self.method, plan.form == "polynomial", single)])
+            kernel = _kernel(_SAMPLE_KERNELS[(self.method, plan.form == "polynomial")], single)
             data = list(self.handles) if self.method == "bezier" else [self._keys]
         if fit is None:  # the skeleton's kernels, as the keys' dtype's overload, with their padded data
             kernel, data = overload(kernel, self._keys.dtype), sampling_inputs(data)
