@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import warpquat as wq
+from warpquat import oneshot
 from warpquat import reference as R
 from warpquat.oneshot import keys_read
 
@@ -18,9 +19,12 @@ def walk(rng, keys, joints, step=0.3):
     return q.astype(np.float32)
 
 
+@pytest.mark.parametrize("split", ["always", "never"])
 @pytest.mark.parametrize("check_keys", [True, False])
 @pytest.mark.parametrize("method", wq.METHODS)
-def test_a_one_shot_call_samples_what_a_sampler_over_every_key_samples(rng, method, check_keys):
+def test_a_one_shot_call_samples_what_a_sampler_over_every_key_samples(rng, method, check_keys, split, monkeypatch):
+    # copies and samples split at every size, or at none (the kernel's fraction 0 on keys)
+    monkeypatch.setattr(oneshot, "MIN_COPIES_TO_SPLIT", 0 if split == "always" else 10**9)
     keys = walk(rng, 300, 20)
     if not check_keys:  # keys known unit, as the file reader gives them
         keys = R.normalize(keys.astype(np.float64)).astype(np.float32)

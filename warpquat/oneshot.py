@@ -36,11 +36,12 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
     A one-shot call: with NumPy input it prepares only the keys its samples read
     (:func:`keys_read`), so that its cost grows with the samples it writes and the segments
     they touch, not with the keys (retiming 3,000 keys to 600 frames reads at most 1,200),
-    and a sample on a key time is a copy of that unit key (in a call of fewer than
-    SMALL_CALL_SAMPLES samples, the kernel's sample there, at fraction 0: the same value,
-    up to the sign of a zero component). The samples are a Sampler's over every key, bit
-    for bit, but for the sign of a zero on a key time and the Bezier's hemisphere sign,
-    which its alignment along the keys read may choose otherwise (the same rotation).
+    and a sample on a key time is a copy of that unit key (where fewer than
+    MIN_COPIES_TO_SPLIT samples are copies among others, the kernel's sample there, at
+    fraction 0: the same value, up to the sign of a zero component). The samples are a
+    Sampler's over every key, bit for bit, but for the sign of a zero on a key time and the
+    Bezier's hemisphere sign, which its alignment along the keys read may choose otherwise
+    (the same rotation).
 
     Parameters
     ----------
@@ -90,23 +91,14 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
     if st.shape[0] == 0:
         return Sampler(arr, kt, **options)(st.numpy())
     snapped = _snapped(wp.array(kt, dtype=wp.float64, device="cpu"), st)
-    if st.shape[0] * arr.shape[1] < SMALL_CALL_SAMPLES and not check_keys:
-        # a small call on keys known unit: one sampler over them all, whose sample at a key
-        # time is that key (its fraction is 0), since every key read is already prepared
-        return _sampled(Sampler(arr, kt, check_keys=False, **options), snapped)
     times = snapped.numpy()
-    used = keys_read(kt, times, method)
     # a sample on a key time (or outside the key range, where the first or last is held) is a
-    # copy of that unit key, as USD's own Get returns the stored sample
+    # copy of that unit key, as USD's own Get returns the stored sample; lerp keeps the keys
+    # as given, not unit length, and nlerp its kernel's rsqrt, bit for bit: they copy none
     at = np.clip(np.searchsorted(kt, times, side="right") - 1, 0, kt.size - 1)
     on_key = (times <= kt[0]) | (times >= kt[-1]) | (times == kt[at])
-    # lerp: the keys as given, not unit length; nlerp: its kernel's rsqrt, bit for bit; a
-    # small call: the copies' own set-up would cost more than the sampler's fraction 0
-    sampled = method in ("lerp", "nlerp") or not on_key.any() or times.size * arr.shape[1] < SMALL_CALL_SAMPLES
-    if sampled and used.size == kt.size:
-        # every key read and none copied: the sampler's own pass on the device checks and
-        # normalises them all at once (faster than the host's two passes below)
-        return _sampled(Sampler(arr, kt, check_keys=check_keys, **options), snapped)
+    copied_frames = 0 if method in ("lerp", "nlerp") else int(np.count_nonzero(on_key))
+
     # the keys read, checked and made unit length as a sampler does (normalized_keys), and
     # those alone: a key no sample reads cannot change a sample
     def prepared(rows: np.ndarray) -> np.ndarray:  # called once a call
@@ -115,10 +107,20 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
         flat = _to_device(np.ascontiguousarray(arr), QUAT_OF[arr.dtype], wp.get_device("cpu"))
         return normalized_keys(flat, rows=rows, threads=options.get("threads") or cpu_threads()).numpy()
 
-    if sampled:
-        return _sampled(Sampler(prepared(used), kt[used], check_keys=False, **options), snapped)
-    if on_key.all():
+    if copied_frames == times.size:
         return prepared(at)
+    if copied_frames == 0 or copied_frames * arr.shape[1] < MIN_COPIES_TO_SPLIT:
+        # the kernel samples every time (a key time's sample is that key, at fraction 0)
+        if not check_keys and method != "bezier":
+            # keys known unit: a sampler over them all (the Bezier's handles: the keys read)
+            return _sampled(Sampler(arr, kt, check_keys=False, **options), snapped)
+        used = keys_read(kt, times, method)
+        if used.size == kt.size:
+            # every key read: the sampler's own pass on the device checks and normalises them
+            # all at once (faster than the host's two passes)
+            return _sampled(Sampler(arr, kt, check_keys=check_keys, **options), snapped)
+        return _sampled(Sampler(prepared(used), kt[used], check_keys=False, **options), snapped)
+    used = keys_read(kt, times, method)
     subset = prepared(used)
     out = np.empty((times.size,) + arr.shape[1:], dtype=subset.dtype)
     out[on_key] = subset[np.searchsorted(used, at[on_key])]
@@ -127,11 +129,11 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
     return out
 
 
-#: calls of fewer samples (frames x joints) than this sample every frame with the kernel
-#: (a key time's sample is then the key, at fraction 0), without sample()'s split between
-#: copies and samples, whose own set-up (keys_read, a sampler on the keys read, the
-#: joining) costs more than the kernel's samples on the keys there
-SMALL_CALL_SAMPLES = 16_384
+#: a call that copies fewer samples (frames x joints on key times) than this, and samples
+#: others, samples every time with the kernel: the split between copies and samples costs
+#: a sampler on the keys read and the joining (0.2-0.3 ms here), the kernel 20-30 ns a
+#: sample on a key. A call that samples only key times is a copy whatever its size.
+MIN_COPIES_TO_SPLIT = 16_384
 
 
 def _sampled(sampler: Sampler, snapped: wp.array) -> np.ndarray:

@@ -160,9 +160,9 @@ def handles_time_kernel(log_vector, exp_vector):
     return bezier_handles_time
 
 
-#: the "time" rule with the logs and exps of libm (float64 keys), and (float32 keys, whose
-#: aligned neighbours lie within 90 degrees but for wild keys) by polynomial where they
-#: hold: about 1.8x fewer cycles a key, within float32 precision of the first
+#: the "time" rule with the logs and exps of libm (float64 keys), and for float32 keys by
+#: polynomial where those hold (the log of neighbours within 90 degrees, the exp of
+#: arguments under pi/4), libm elsewhere: 1.5-1.6x a key, the same error
 bezier_handles_time = handles_time_kernel(q_log_vector, q_exp_vector)
 bezier_handles_time_poly = handles_time_kernel(q_log_vector_poly, q_exp_vector_poly)
 
