@@ -4,6 +4,7 @@ the float64 reference."""
 
 import numpy as np
 import pytest
+import warp as wp
 
 import warpquat as wq
 from warpquat import oneshot
@@ -143,3 +144,49 @@ def test_keys_normalised_over_threads_equal_one_thread_and_name_the_first_bad_ke
     flat = wp.array(keys, dtype=wp.quatf, device="cpu")
     with pytest.raises(ValueError, match=r"keys\[2, 5\] must be a non-zero quaternion"):
         normalized_keys(flat, rows=rows, threads=2)
+
+
+@pytest.mark.parametrize("kind", ["walk", "wild"])
+def test_handles_made_where_a_sparse_one_shot_bezier_samples_are_the_tables_curve(rng, kind):
+    """Under WINDOW_DENSITY frames a key a one-shot Bezier makes each segment's handles where
+    it samples, from the four keys around it aligned to the segment's first: the tables'
+    curve bit for bit, up to the sign the tables' alignment along every key gives; uneven
+    times, both ends held, samples on keys and in the first and last segments."""
+    from warpquat.plan import WINDOW_DENSITY
+
+    keys = walk(rng, 200, 12) if kind == "walk" else random_unit_quats(rng, (200, 12), np.float32)
+    key_times = np.cumsum(rng.uniform(0.2, 3.0, 200))
+    times = np.concatenate([[key_times[0] - 1, key_times[0], key_times[-1], key_times[-1] + 1],
+                            rng.uniform(key_times[0], key_times[1], 3), rng.uniform(key_times[-2], key_times[-1], 3),
+                            rng.uniform(key_times[0], key_times[-1], 90), key_times[::40]])
+    assert times.size < WINDOW_DENSITY * 200
+    sampler = wq.Sampler(keys, key_times, method="bezier", device="cpu")
+    window = sampler.plan(times.size, one_call=True)
+    assert window.handles == "window" and sampler.plan(times.size).handles == "tables"
+    st = wp.array(wq.snap_times(times, key_times), dtype=wp.float64, device="cpu")
+    got = sampler.sample_device(st, plan=window).numpy().view(np.float32).reshape(-1, 12, 4)
+    assert sampler._handles is None  # no tables were built
+    want = sampler.sample_device(st).numpy().view(np.float32).reshape(-1, 12, 4)
+    sign = np.where(np.sum(got.astype(np.float64) * want, axis=-1, keepdims=True) < 0, -1.0, 1.0).astype(np.float32)
+    assert np.array_equal(got * sign, want)
+    # and the one-shot call takes it
+    assert R.rotation_angle(wq.sample(keys, key_times, times, method="bezier", device="cpu"), want).max() < 1e-7
+
+
+def test_a_beziers_first_call_split_over_threads_builds_its_handles_before_the_launch(rng):
+    """The handle tables are built on a sampler's first call that needs them: before its
+    launch is split over the thread pool, not inside a part (whose own split over the same
+    pool would wait on itself: a hang, caught here as a call that does not return)."""
+    import threading
+
+    keys = walk(rng, 400, 200)
+    key_times = np.arange(400.0)
+    times = np.linspace(0, 399, 700)  # polynomial form, 140,000 samples: two frame ranges
+    sampler = wq.Sampler(keys, key_times, method="bezier", device="cpu", threads=2)
+    assert sampler.plan(times.size).handles == "tables"
+    done = []
+    worker = threading.Thread(target=lambda: done.append(sampler(times)), daemon=True)
+    worker.start()
+    worker.join(timeout=60)
+    assert done, "the first call did not return"
+    np.testing.assert_array_equal(done[0], wq.Sampler(keys, key_times, method="bezier", device="cpu", threads=1)(times))

@@ -65,3 +65,21 @@ def test_a_samplers_plan_is_what_it_runs(rng):
     bezier = wq.Sampler(smooth, key_times, method="bezier", device="cpu")
     assert bezier.plan(20 * wq.fitting.FIT_DENSITY).bezier == "fitted"
     assert bezier.plan(20 * 2).bezier == "exact"
+
+
+def test_a_one_call_bezier_makes_its_handles_where_it_samples_only_when_sparse():
+    from warpquat.plan import WINDOW_DENSITY, check_runnable
+
+    sparse = dict(float32=True, keys=1000, frames=int(WINDOW_DENSITY * 1000) - 1)
+    assert plan_sampling("bezier", cuda=False, window_handles=True, **sparse).handles == "window"
+    assert "handles where it samples" in str(plan_sampling("bezier", cuda=False, window_handles=True, **sparse))
+    assert plan_sampling("bezier", cuda=False, **sparse).handles == "tables"  # a sampler for calls to come
+    assert plan_sampling("bezier", cuda=True, window_handles=True, **sparse).handles == "tables"  # full SLERPs
+    assert plan_sampling("bezier", cuda=False, window_handles=True, float32=True, keys=1000,
+                         frames=int(WINDOW_DENSITY * 1000) + 1).handles == "tables"
+    assert plan_sampling("slerp", cuda=False, window_handles=True, **sparse).handles == "none"
+    dense = plan_sampling("bezier", cuda=False, float32=True, keys=10, frames=1000)
+    with pytest.raises(ValueError, match="handles 'window' runs the polynomial Bezier"):
+        check_runnable(dense._replace(handles="window"), method="bezier", float32=True)
+    with pytest.raises(ValueError, match="does not go with method"):
+        check_runnable(dense._replace(handles="none"), method="bezier", float32=True)

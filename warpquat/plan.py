@@ -10,6 +10,10 @@ from ._math import SHORT_ARC  # the arc Bezier's inner levels take four series t
 #: frames per key from which "auto" float32 slerp (and the exact Bezier) switches to the
 #: arc tables (their set-up costs about one sample per key)
 ARC_DENSITY = 4
+#: frames per key under which a one-call Bezier (the one-shot's) makes its handles where
+#: it samples (handles "window"): a sample then computes the two of its segment, where the
+#: tables compute two a key, align every key and write three arrays
+WINDOW_DENSITY = 0.7
 #: frames x joints per kernel thread
 CPU_BLOCK = (1, 256)
 CUDA_BLOCK = (32, 1)
@@ -20,6 +24,7 @@ BezierPlan = Literal["none", "exact", "fitted"]
 Inner = Literal["none", "near", "full", "short"]
 Loop = Literal["frames", "segments"]
 FitPieces = Literal["none", "uniform", "per_segment"]
+Handles = Literal["none", "tables", "window"]
 
 
 class SamplingPlan(NamedTuple):
@@ -37,7 +42,11 @@ class SamplingPlan(NamedTuple):
     threads: CPU threads the launch is split over; fit_pieces: how the fitted curve's tables
     cut the segments ("uniform": all in as many pieces, the frame loop's, whose inner loop
     over joints then reads no joint's own count; "per_segment": each in as few as its legs
-    allow, the segment loop's; "none" where nothing is fitted).
+    allow, the segment loop's; "none" where nothing is fitted); handles: the Bezier's
+    ("tables": built once a sampler over every key, aligned along them; "window": made
+    where each sample is, from its segment's four keys, for a call of under WINDOW_DENSITY
+    frames a key that the sampler makes once, as a one-shot call; "none" for the other
+    methods).
     """
 
     method: str
@@ -48,6 +57,7 @@ class SamplingPlan(NamedTuple):
     block: tuple[int, int]
     threads: int
     fit_pieces: FitPieces = "none"
+    handles: Handles = "none"
 
     @property
     def uses_arc_tables(self) -> bool:
@@ -61,6 +71,8 @@ class SamplingPlan(NamedTuple):
             parts.append("fitted curve")
         elif self.inner != "none":
             parts.append(f"{self.inner} {'SLERPs' if self.form == 'polynomial' else 'inner levels'}")
+        if self.handles == "window":
+            parts.append("handles where it samples")
         parts.append(f"{self.loop} loop, {self.block[0]}x{self.block[1]} a thread, {self.threads} thread(s)")
         return ", ".join(parts)
 
@@ -73,7 +85,7 @@ def default_block(method: str, *, cuda: bool) -> tuple[int, int]:
 
 def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: int, slerp_form: str = "auto",
                   fitted: bool = False, longest_leg: float | None = None, block: tuple[int, int] | None = None,
-                  threads: int = 1) -> SamplingPlan:
+                  threads: int = 1, window_handles: bool = False) -> SamplingPlan:
     """The plan of a call that samples `frames` frames (the whole job's) from `keys` keys.
 
     Parameters
@@ -94,6 +106,10 @@ def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: 
         Frames x joints a thread; by default CPU_BLOCK, or on CUDA one joint a thread.
     threads : int
         CPU threads (1 on CUDA).
+    window_handles : bool
+        Bezier only: the call may make its handles where it samples (the sampler's one call,
+        its tables not built, the time rule at the default fraction, float32 keys): taken
+        on the CPU's polynomial form under WINDOW_DENSITY frames a key.
     """
     form: Form = "none"
     if method in ("slerp", "bezier"):
@@ -109,11 +125,15 @@ def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: 
             inner = "short" if short else "full" if cuda else "near"
         elif bezier == "exact" and form == "polynomial":
             inner = "full" if cuda else "near"
+    handles: Handles = "none"
+    if method == "bezier":
+        window = window_handles and inner == "near" and form == "polynomial" and frames < WINDOW_DENSITY * keys
+        handles = "window" if window else "tables"
     block = tuple(block) if block is not None else default_block(method, cuda=cuda)
     loop = "segments" if block[1] == 1 else "frames"
     fit_pieces = ("per_segment" if loop == "segments" else "uniform") if bezier == "fitted" else "none"
     return SamplingPlan(method=method, form=form, bezier=bezier, inner=inner, loop=loop, block=block,
-                        threads=1 if cuda else threads, fit_pieces=fit_pieces)
+                        threads=1 if cuda else threads, fit_pieces=fit_pieces, handles=handles)
 
 
 def check_runnable(plan: SamplingPlan, *, method: str, float32: bool) -> None:
@@ -129,5 +149,9 @@ def check_runnable(plan: SamplingPlan, *, method: str, float32: bool) -> None:
         raise ValueError(f"plan ({plan}): fit_pieces {plan.fit_pieces!r} does not go with bezier {plan.bezier!r}")
     if plan.inner != "none" and not (plan.bezier == "exact" and plan.form in ("arc", "polynomial")):
         raise ValueError(f"plan ({plan}): inner levels {plan.inner!r} need the exact Bezier's arc or polynomial form")
+    if (plan.method == "bezier") == (plan.handles == "none"):
+        raise ValueError(f"plan ({plan}): handles {plan.handles!r} does not go with method {plan.method!r}")
+    if plan.handles == "window" and not (plan.form == "polynomial" and plan.inner == "near"):
+        raise ValueError(f"plan ({plan}): handles 'window' runs the polynomial Bezier with near SLERPs")
     if plan.bezier == "exact" and plan.form == "polynomial" and plan.inner not in ("near", "full"):
         raise ValueError(f"plan ({plan}): the polynomial Bezier's SLERPs are 'near' or 'full'; got {plan.inner!r}")

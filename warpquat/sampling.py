@@ -102,8 +102,8 @@ def _kernel(entry, single: bool):
 class Sampler:
     """Keyframed rotations of many joints, ready to be sampled at any times.
 
-    Validation, normalisation, hemisphere alignment and the Bezier handles happen once,
-    here; each call is then one launch.
+    Validation and normalisation happen once, here, the Bezier's hemisphere alignment and
+    handles once, at the first call that needs them; each call is then one launch.
 
     Parameters
     ----------
@@ -249,9 +249,10 @@ class Sampler:
             raise ValueError(
                 f"key_times must have one entry per key ({self.key_count}); got {self._key_times.shape[0]}"
             )
-        self.handles = None
-        if method == "bezier":
-            self.handles = self._bezier_handles(handles, float(handle_fraction))
+        # the Bezier's handle tables, built where a call first needs them (a one-shot call
+        # under WINDOW_DENSITY frames a key makes its handles where it samples instead)
+        self._handle_rule = (handles, float(handle_fraction))
+        self._handles = None
         self._arcs = None
         self._fit = None  # _FitTables while in use
         # the layout of the fit's tables (SamplingPlan.fit_pieces): at first the default
@@ -476,6 +477,14 @@ class Sampler:
         self._over_joints(build)
         return aligned, handle_out, handle_in
 
+    @property
+    def handles(self):
+        """The Bezier's (aligned keys, a, b) on the device, built on first use; None for the
+        other methods."""
+        if self._handles is None and self.method == "bezier":
+            self._handles = self._bezier_handles(*self._handle_rule)
+        return self._handles
+
     def bezier_control_points(self):
         """(aligned keys, out-handles a_n, in-handles b_n), each like the keys given.
 
@@ -513,28 +522,36 @@ class Sampler:
         if not snapped:
             sample_times = _snapped(self._key_times, sample_times)
         plan = plan or self.plan(total_frames or frames)
+        # every table the launch reads, built here: a part of the launch runs in the thread
+        # pool, where a build split over the same pool would wait on itself
+        handles = self.handles if plan.handles == "tables" else None
         arcs = self._arc_tables() if plan.uses_arc_tables else None
         fit = self._fit_tables(plan.fit_pieces == "per_segment") if plan.bezier == "fitted" else None
-        _over_frame_ranges(functools.partial(self._launch, plan=plan, arcs=arcs, fit=fit), frames, self.joint_count,
-                           plan.threads, sample_times, out)
+        _over_frame_ranges(functools.partial(self._launch, plan=plan, handles=handles, arcs=arcs, fit=fit), frames,
+                           self.joint_count, plan.threads, sample_times, out)
         return out
 
-    def plan(self, frames: int) -> SamplingPlan:
+    def plan(self, frames: int, *, one_call: bool = False) -> SamplingPlan:
         """What a call (or a job of chunks) of `frames` frames runs (plan_sampling), from
         the key statistics it needs: whether the fitted Bezier pays ("auto": its density
         and, where that passes, the fit's own checks, which build it), and the exact arc
-        Bezier's longest control leg (which builds the arc tables the call needs anyway)."""
+        Bezier's longest control leg (which builds the arc tables the call needs anyway).
+        `one_call`: the sampler serves this call alone (a one-shot call), so that a sparse
+        Bezier may make its handles where it samples rather than build their tables."""
         fitted = self.method == "bezier" and self._use_fit(frames)
+        window = (one_call and self._handles is None and self._handle_rule == ("time", 1.0 / 3.0)
+                  and self.dtype == np.float32)
         options = dict(float32=self.dtype == np.float32, cuda=self.device.is_cuda, frames=frames,
                        keys=self.key_count, slerp_form=self.slerp_form, fitted=fitted, block=self.block,
-                       threads=self.threads)
+                       threads=self.threads, window_handles=window)
         plan = plan_sampling(self.method, **options)
         if plan.inner != "none" and plan.form == "arc":  # the arc Bezier's inner levels
             self._arc_tables()
             plan = plan_sampling(self.method, longest_leg=self._longest_leg, **options)
         return plan
 
-    def _launch(self, sample_times: wp.array, out: wp.array, *, plan: SamplingPlan, arcs=None, fit=None) -> None:
+    def _launch(self, sample_times: wp.array, out: wp.array, *, plan: SamplingPlan, handles=None, arcs=None,
+                fit=None) -> None:
         """One launch of the plan's kernel: each thread finds its frames' segments and
         samples its block."""
         d = self.device
@@ -555,11 +572,13 @@ class Sampler:
         elif plan.form == "arc":
             inner = plan.inner if self.method == "bezier" else None
             kernel, data = _kernel(_ARC_KERNELS[(self.method, inner)], single), list(arcs)
+        elif plan.handles == "window":
+            kernel, data = _kernel((bezier_k, "sample_bezier_window"), single), [self._keys]
         elif self.method == "bezier" and plan.form == "polynomial":
-            kernel, data = _kernel(_POLY_BEZIER_KERNELS[plan.inner], single), list(self.handles)
+            kernel, data = _kernel(_POLY_BEZIER_KERNELS[plan.inner], single), list(handles)
         else:
             kernel = _kernel(_SAMPLE_KERNELS[(self.method, plan.form == "polynomial")], single)
-            data = list(self.handles) if self.method == "bezier" else [self._keys]
+            data = list(handles) if self.method == "bezier" else [self._keys]
         if fit is None:  # the skeleton's kernels, as the keys' dtype's overload, with their padded data
             kernel, data = overload(kernel, self._keys.dtype), sampling_inputs(data)
         wp.launch(kernel, dim=dim, inputs=data + rest, device=d)

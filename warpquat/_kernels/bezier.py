@@ -114,9 +114,45 @@ def align_hemispheres(keys: wp.array2d(dtype=Any), aligned: wp.array2d(dtype=Any
         prev = q
 
 
-def handles_time_kernel(log_vector, exp_vector):
-    """The "time" rule's handle kernel with the quaternion log and exp given (a closure, so
-    that both forms share one body)."""
+def time_rule(log_vector, exp_vector):
+    """The "time" handle rule's pieces with the quaternion log and exp given (closures, so
+    that every form shares one body): (key_velocity, handle_at).
+
+    key_velocity(q, prev, nxt, hm, hp) is w_n of key q: in q's frame v- = log(prev^-1 q) / hm
+    and v+ = log(q^-1 nxt) / hp, w = (hp v- + hm v+) / (hm + hp) (the slope of the parabola
+    through the three keys; v+ or v- alone where hm or hp is 0, an end). handle_at(q, w,
+    step) is q exp(step w): a_n = handle_at(q_n, w_n, fraction h_n) and b_n = handle_at(q_n,
+    w_n, -fraction h_{n-1}); with fraction 1/3 the curve leaves and enters every key with
+    velocity w_n in time, on both sides.
+    """
+
+    @wp.func
+    def key_velocity(q: Any, prev: Any, nxt: Any, hm: wp.float64, hp: wp.float64):
+        qc = q_conj(q)
+        s0 = q[3] - q[3]
+        vp = q * s0
+        vm = q * s0
+        zero = wp.float64(0.0)
+        if hp > zero:
+            vp = log_vector(q_mul(qc, nxt)) * (type(s0)(1.0) / type(s0)(hp))
+        if hm > zero:
+            vm = log_vector(q_mul(qc, prev)) * (type(s0)(-1.0) / type(s0)(hm))
+        w = vp + vm
+        if hm > zero and hp > zero:
+            w = (vm * type(s0)(hp) + vp * type(s0)(hm)) * (type(s0)(1.0) / type(s0)(hp + hm))
+        return w
+
+    @wp.func
+    def handle_at(q: Any, w: Any, step: wp.float64):
+        # the logs' real parts are ln|q| = 0 of unit keys, left out (the same bits as q_log
+        # and q_exp give: exp(0) is 1)
+        return q_mul(q, exp_vector(w * type(q[3])(step)))
+
+    return key_velocity, handle_at
+
+
+def handles_time_kernel(key_velocity, handle_at):
+    """The "time" rule's handle kernel from its pieces (time_rule)."""
 
     @wp.kernel(module=__name__)
     def bezier_handles_time(
@@ -126,36 +162,23 @@ def handles_time_kernel(log_vector, exp_vector):
         handle_out: wp.array2d(dtype=Any),
         handle_in: wp.array2d(dtype=Any),
     ):
-        """Handles from one angular velocity per key, scaled by the neighbouring intervals.
-
-        In q_n's frame, v- = log(q_{n-1}^-1 q_n) / h_{n-1} and v+ = log(q_n^-1 q_{n+1}) / h_n;
-        w_n = (h_n v- + h_{n-1} v+) / (h_{n-1} + h_n) (the slope of the parabola through the
-        three keys; v+ or v- alone at the ends). a_n = q_n exp(fraction h_n w_n) and
-        b_n = q_n exp(-fraction h_{n-1} w_n): with fraction 1/3 the curve leaves and enters
-        every key with velocity w_n in time, on both sides.
-        """
+        """Each key's handles a_n and b_n from its velocity w_n (time_rule)."""
         n, j = wp.tid()
         last = keys.shape[0] - 1
         q = keys[n, j]
-        qc = q_conj(q)
-        s0 = q[3] - q[3]
-        vp = q * s0
-        vm = q * s0
+        prev = q
+        nxt = q
         hp = wp.float64(0.0)
         hm = wp.float64(0.0)
         if n < last:
             hp = key_times[n + 1] - key_times[n]
-            vp = log_vector(q_mul(qc, keys[n + 1, j])) * (type(s0)(1.0) / type(s0)(hp))
+            nxt = keys[n + 1, j]
         if n > 0:
             hm = key_times[n] - key_times[n - 1]
-            vm = log_vector(q_mul(qc, keys[n - 1, j])) * (type(s0)(-1.0) / type(s0)(hm))
-        w = vp + vm
-        if n > 0 and n < last:
-            w = (vm * type(s0)(hp) + vp * type(s0)(hm)) * (type(s0)(1.0) / type(s0)(hp + hm))
-        # the logs' real parts are ln|q| = 0 of unit keys, left out (the same bits as q_log and
-        # q_exp give: exp(0) is 1)
-        handle_out[n, j] = q_mul(q, exp_vector(w * type(s0)(fraction * hp)))
-        handle_in[n, j] = q_mul(q, exp_vector(w * type(s0)(-fraction * hm)))
+            prev = keys[n - 1, j]
+        w = key_velocity(q, prev, nxt, hm, hp)
+        handle_out[n, j] = handle_at(q, w, fraction * hp)
+        handle_in[n, j] = handle_at(q, w, -fraction * hm)
 
     return bezier_handles_time
 
@@ -163,8 +186,35 @@ def handles_time_kernel(log_vector, exp_vector):
 #: the "time" rule with the logs and exps of libm (float64 keys), and for float32 keys by
 #: polynomial where those hold (the log of neighbours within 90 degrees, the exp of
 #: arguments under pi/4), libm elsewhere: 1.5-1.6x a key, the same error
-bezier_handles_time = handles_time_kernel(q_log_vector, q_exp_vector)
-bezier_handles_time_poly = handles_time_kernel(q_log_vector_poly, q_exp_vector_poly)
+TIME_RULE = time_rule(q_log_vector, q_exp_vector)
+TIME_RULE_POLY = time_rule(q_log_vector_poly, q_exp_vector_poly)
+bezier_handles_time = handles_time_kernel(*TIME_RULE)
+bezier_handles_time_poly = handles_time_kernel(*TIME_RULE_POLY)
+
+#: the handle fraction of the windowed evaluation (the default, 1/3)
+WINDOW_FRACTION = wp.constant(wp.float64(1.0 / 3.0))
+
+
+def window_evaluation(bezier, key_velocity, handle_at):
+    """The evaluation of a segment from its window of keys (layout "key_window"), the time
+    rule's handles made where the sample is, at the default fraction: the segment's a_i and
+    b_{i+1} from q_{i-1}..q_{i+2}, hemisphere-aligned to q_i, then bezier(q_i, a_i, b_{i+1},
+    q_{i+1}). The same bits as the handle tables' curve but for the sign (the tables align
+    along every key), for calls that sample under a frame a key once (plan handles
+    "window"): no alignment pass, no handles of keys no sample needs, no tables."""
+
+    @wp.func
+    def evaluate_window(segment: Any, u: wp.float64):
+        q0 = segment[1]
+        qm = q_hemisphere(q0, segment[0])
+        q1 = q_hemisphere(q0, segment[2])
+        q2 = q_hemisphere(q1, segment[3])
+        h0 = segment[5]
+        a = handle_at(q0, key_velocity(q0, qm, q1, segment[4], h0), WINDOW_FRACTION * h0)
+        b = handle_at(q1, key_velocity(q1, q0, q2, h0, segment[6]), -WINDOW_FRACTION * h0)
+        return bezier(q0, a, b, q1, type(q0[3])(u))
+
+    return evaluate_window
 
 
 @wp.kernel
@@ -207,6 +257,8 @@ sample_bezier_poly, sample_bezier_poly_by_segment = sampling_kernels(control_poi
                                                                      module=__name__)
 sample_bezier_poly_near, sample_bezier_poly_near_by_segment = sampling_kernels(
     control_points(q_bezier_poly_near), "handles", module=__name__)
+sample_bezier_window, sample_bezier_window_by_segment = sampling_kernels(
+    window_evaluation(q_bezier_poly_near, *TIME_RULE_POLY), "key_window", module=__name__)
 sample_bezier_arcs, sample_bezier_arcs_by_segment = sampling_kernels(arc_tables(q_bezier_arcs), "bezier_arcs",
                                                                      module=__name__)
 sample_bezier_arcs_full, sample_bezier_arcs_full_by_segment = sampling_kernels(
@@ -234,6 +286,8 @@ def _declare_overloads():
     for k in (sample_bezier_poly, sample_bezier_poly_by_segment, sample_bezier_poly_near,
               sample_bezier_poly_near_by_segment):
         declare(k, wp.quatf, sampling_args("handles", wp.quatf))
+    for k in (sample_bezier_window, sample_bezier_window_by_segment):
+        declare(k, wp.quatf, sampling_args("key_window", wp.quatf))
 
 
 _declare_overloads()

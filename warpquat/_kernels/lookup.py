@@ -109,7 +109,7 @@ def store_plain(out: wp.array2d(dtype=Any), f: int, j: int, q: Any):
 
 # ---------------------------------------------------------------- the loop skeleton
 #: the data layouts of the sampling kernels: the arrays each family reads (sampling_args)
-DATA_LAYOUTS = ("keys", "handles", "slerp_arcs", "bezier_arcs")
+DATA_LAYOUTS = ("keys", "handles", "slerp_arcs", "bezier_arcs", "key_window")
 #: how many data arrays every sampling kernel but the fitted Bezier's takes; a layout of
 #: fewer passes None for the rest
 DATA_ARRAYS = 5
@@ -126,6 +126,9 @@ def sampling_kernel(evaluate, data: str, *, by_segment: bool, module: str, store
     - "slerp_arcs" (keys, perp, angle): (keys[i], perp[i], angle[i])
     - "bezier_arcs" (keys, handle_out, handle_in, perp, angle): (q_i, a_i, b_i1, the three
       perp[i, ., 0..2], angle[i])
+    - "key_window" (keys): (keys[i - 1], keys[i], keys[i1], keys[i1 + 1], and the intervals
+      t_i - t_{i-1}, t_i1 - t_i, t_{i1+1} - t_i1 in float64), clamped at the ends, where
+      an interval is then 0
 
     The kernel takes DATA_ARRAYS data arrays (the layout's, then None), key_times,
     sample_times, fper, jper, out; it is built in the Warp module named `module`.
@@ -163,6 +166,10 @@ def sampling_kernel(evaluate, data: str, *, by_segment: bool, module: str, store
                     segment = (keys[i, j], a[i, j], b[i1, j], keys[i1, j])
                 elif wp.static(data == "slerp_arcs"):
                     segment = (keys[i, j], a[i, j], b[i, j])
+                elif wp.static(data == "key_window"):
+                    i0, i2 = wp.max(i - 1, 0), wp.min(i1 + 1, last)
+                    segment = (keys[i0, j], keys[i, j], keys[i1, j], keys[i2, j], key_times[i] - key_times[i0],
+                               key_times[i1] - key_times[i], key_times[i2] - key_times[i1])
                 else:
                     segment = (keys[i, j], keys[i1, j])
                 more = bool(True)
@@ -182,6 +189,10 @@ def sampling_kernel(evaluate, data: str, *, by_segment: bool, module: str, store
                         segment = (keys[i, j], a[i, j], b[i1, j], keys[i1, j])
                     elif wp.static(data == "slerp_arcs"):
                         segment = (keys[i, j], a[i, j], b[i, j])
+                    elif wp.static(data == "key_window"):
+                        i0, i2 = wp.max(i - 1, 0), wp.min(i1 + 1, last)
+                        segment = (keys[i0, j], keys[i, j], keys[i1, j], keys[i2, j], key_times[i] - key_times[i0],
+                                   key_times[i1] - key_times[i], key_times[i2] - key_times[i1])
                     else:
                         segment = (keys[i, j], keys[i1, j])
                     store(out, frame, j, evaluate(segment, (t - lo) * inv))
@@ -243,6 +254,7 @@ def sampling_args(data: str, q) -> list:
     scalar, vec3 = (wp.float32, wp.vec3f) if q is wp.quatf else (wp.float64, wp.vec3d)
     arrays = {
         "keys": [Q2],
+        "key_window": [Q2],
         "handles": [Q2, Q2, Q2],
         "slerp_arcs": [Q2, Q2, wp.array2d(dtype=scalar)],
         "bezier_arcs": [Q2, Q2, Q2, wp.array3d(dtype=q), wp.array2d(dtype=vec3)],
