@@ -25,17 +25,19 @@ def _smooth_keys(rng, keys, joints):
     return R.normalize(np.cumsum(q * 0.4, axis=0) + q).astype(np.float32)
 
 
-@pytest.mark.parametrize("method", ["slerp", "bezier"])
-def test_clipped_output_resolves_like_one_layer(tmp_path, rng, method):
-    keys = _smooth_keys(rng, 23, 6)
-    key_times = np.cumsum(rng.uniform(5.0, 20.0, 23))  # ~280 time codes at 24 per s: ~700 frames at 60 fps
+@pytest.mark.parametrize("method,density", [("slerp", "dense"), ("bezier", "dense"), ("bezier", "sparse")])
+def test_clipped_output_resolves_like_one_layer(tmp_path, rng, method, density):
+    if density == "dense":  # ~280 time codes at 24 per s: ~700 frames at 60 fps from 23 keys
+        keys, key_times, fps = _smooth_keys(rng, 23, 6), np.cumsum(rng.uniform(5.0, 20.0, 23)), "60"
+    else:  # retiming down, 0.5 frames a key: the Bezier makes its handles where it samples
+        keys, key_times, fps = _smooth_keys(rng, 1000, 6), np.cumsum(rng.uniform(0.8, 1.2, 1000)), "12"
     translations = rng.normal(size=(9, 6, 3)).astype(np.float32)
     src = write_animation(tmp_path / "in.usda", keys, key_times, translations=translations,
                           translation_times=np.linspace(key_times[0], key_times[-1], 9))
     one, clipped = tmp_path / "one.usdc", tmp_path / "clipped.usda"
-    assert main(["resample", str(src), str(one), "--fps", "60", "--method", method, "--device", "cpu",
+    assert main(["resample", str(src), str(one), "--fps", fps, "--method", method, "--device", "cpu",
                  "--clip-frames", "0", "-q"]) == 0
-    assert main(["resample", str(src), str(clipped), "--fps", "60", "--method", method, "--device", "cpu",
+    assert main(["resample", str(src), str(clipped), "--fps", fps, "--method", method, "--device", "cpu",
                  "--clip-frames", "97", "-q"]) == 0
     layer_text = clipped.read_text()
     assert "clips = {" in layer_text and "quatf[] rotations.timeSamples" not in layer_text
@@ -54,7 +56,7 @@ def test_clipped_output_resolves_like_one_layer(tmp_path, rng, method):
             a = usd_values(one, PRIM, name, at)
             b = usd_values(clipped, PRIM, name, at)
             np.testing.assert_array_equal(a, b, err_msg=f"{name}")
-    assert clip_stage.GetFramesPerSecond() == 60
+    assert clip_stage.GetFramesPerSecond() == float(fps)
     assert clip_stage.GetPrimAtPath("/Root").GetMetadata("comment") == "keep me"
 
 

@@ -161,7 +161,7 @@ def test_handles_made_where_a_sparse_one_shot_bezier_samples_are_the_tables_curv
                             rng.uniform(key_times[0], key_times[-1], 90), key_times[::40]])
     assert times.size < WINDOW_DENSITY * 200
     sampler = wq.Sampler(keys, key_times, method="bezier", device="cpu")
-    window = sampler.plan(times.size, one_call=True)
+    window = sampler.plan(times.size, single_use=True)
     assert window.handles == "window" and sampler.plan(times.size).handles == "tables"
     st = wp.array(wq.snap_times(times, key_times), dtype=wp.float64, device="cpu")
     got = sampler.sample_device(st, plan=window).numpy().view(np.float32).reshape(-1, 12, 4)

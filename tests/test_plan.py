@@ -67,7 +67,7 @@ def test_a_samplers_plan_is_what_it_runs(rng):
     assert bezier.plan(20 * 2).bezier == "exact"
 
 
-def test_a_one_call_bezier_makes_its_handles_where_it_samples_only_when_sparse():
+def test_a_single_use_bezier_makes_its_handles_where_it_samples_only_when_sparse():
     from warpquat.plan import WINDOW_DENSITY, check_runnable
 
     sparse = dict(float32=True, keys=1000, frames=int(WINDOW_DENSITY * 1000) - 1)

@@ -126,10 +126,13 @@ def _chunks(anim, times, names, *, clip_frames: int, method: str, device, take):
     import warp as wp
 
     bounds = [(a, min(a + clip_frames, times.size)) for a in range(0, times.size, clip_frames)]
-    sampler, streamed = None, iter(())
+    sampler, streamed, plan = None, iter(()), None
     if "rotations" in names:
         sampler = wq.Sampler(anim.tracks["rotations"].values, anim.tracks["rotations"].times, method=method,
                              device=device, check_keys=False)  # the reader checked and normalised every key
+        # the job's plan, its frames sampled once, as the single layer plans its one call
+        # (usd_io.resample): the same kernels, the same bits
+        plan = sampler.plan(times.size, single_use=True)
         if sampler.device.is_cuda:  # device buffers, their copies back overlapping the next chunk
             streamed = sampler.iter_chunks(times, chunk_frames=clip_frames)
     value_method = wq.VALUE_METHOD_FOR[method]
@@ -137,10 +140,10 @@ def _chunks(anim, times, names, *, clip_frames: int, method: str, device, take):
     def rotations_into(at: np.ndarray, block: np.ndarray):
         if sampler.device.is_cuda:
             block[...] = sampler.sample_device(wp.array(at, dtype=wp.float64, device=sampler.device),
-                                               total_frames=times.size).numpy().view(np.float32)
+                                               plan=plan).numpy().view(np.float32)
             return
         sampler.sample_device(wp.array(at, dtype=wp.float64, device="cpu"),
-                              wp.array(block, dtype=wp.quatf, device="cpu", copy=False), total_frames=times.size)
+                              wp.array(block, dtype=wp.quatf, device="cpu", copy=False), plan=plan)
 
     for a, b in bounds:
         buffers = take()

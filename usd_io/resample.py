@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+import warp as wp
 
 import warpquat as wq
 
@@ -88,11 +89,16 @@ def resample_file(
         # all joints side by side (one member, the usual case, needs no copy)
         keys = members[0][2] if len(members) == 1 else np.concatenate([m[2] for m in members], axis=1)
         # the reader has checked every key and normalised those off unit length. One-shot:
-        # only the keys the samples read are prepared; the Bezier over every key, so that its
-        # hemisphere signs are those of value clips' chunks (Sampler.iter_chunks), bit for bit
+        # only the keys the samples read are prepared; the Bezier over every key, its one use
+        # planned as value clips' chunks plan theirs (usd_io.clips), so that its hemisphere
+        # signs are theirs, bit for bit (under 0.7 frames a key it makes its handles where it
+        # samples, each segment aligned to its first key, no tables)
         times = members[0][0].sample_times
         if method == "bezier":
-            out = wq.Sampler(keys, members[0][1], method=method, device=device, check_keys=False)(times)
+            sampler = wq.Sampler(keys, members[0][1], method=method, device=device, check_keys=False)
+            out = sampler.sample_device(wp.array(times, dtype=wp.float64, device=sampler.device),
+                                        plan=sampler.plan(times.size, single_use=True)).numpy()
+            out = out.view(sampler.dtype).reshape(times.size, -1, 4)
         else:
             out = wq.sample(keys, members[0][1], times, method=method, device=device, check_keys=False)
         start = 0

@@ -139,7 +139,7 @@ MIN_COPIES_TO_SPLIT = 16_384
 def _sampled(sampler: Sampler, snapped: wp.array) -> np.ndarray:
     """The sampler's (F, J, 4) samples at times already snapped to its key times, as the
     sampler's one call (a sparse Bezier makes its handles where it samples)."""
-    out = sampler.sample_device(snapped, plan=sampler.plan(snapped.shape[0], one_call=True), snapped=True)
+    out = sampler.sample_device(snapped, plan=sampler.plan(snapped.shape[0], single_use=True), snapped=True)
     return out.numpy().view(sampler.dtype).reshape(snapped.shape[0], sampler.joint_count, 4)
 
 

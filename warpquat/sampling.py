@@ -531,15 +531,16 @@ class Sampler:
                            self.joint_count, plan.threads, sample_times, out)
         return out
 
-    def plan(self, frames: int, *, one_call: bool = False) -> SamplingPlan:
+    def plan(self, frames: int, *, single_use: bool = False) -> SamplingPlan:
         """What a call (or a job of chunks) of `frames` frames runs (plan_sampling), from
         the key statistics it needs: whether the fitted Bezier pays ("auto": its density
         and, where that passes, the fit's own checks, which build it), and the exact arc
         Bezier's longest control leg (which builds the arc tables the call needs anyway).
-        `one_call`: the sampler serves this call alone (a one-shot call), so that a sparse
+        `single_use`: the sampler serves this job alone and samples its frames once (a
+        one-shot call; a file's resampling, in one call or in chunks), so that a sparse
         Bezier may make its handles where it samples rather than build their tables."""
         fitted = self.method == "bezier" and self._use_fit(frames)
-        window = (one_call and self._handles is None and self._handle_rule == ("time", 1.0 / 3.0)
+        window = (single_use and self._handles is None and self._handle_rule == ("time", 1.0 / 3.0)
                   and self.dtype == np.float32)
         options = dict(float32=self.dtype == np.float32, cuda=self.device.is_cuda, frames=frames,
                        keys=self.key_count, slerp_form=self.slerp_form, fitted=fitted, block=self.block,
