@@ -53,12 +53,12 @@ def make_clip(path: Path, joints: int, keys: int, rng) -> None:
     stage.GetRootLayer().Save()
 
 
-def run_warpquat(src: Path, dst: Path, fps: float, device: str) -> dict:
+def run_warpquat(src: Path, dst: Path, fps: float, device: str, method: str = "slerp") -> dict:
     t0 = time.perf_counter()
     usd_io.check_output(src, dst)
     anim_file = usd_io.read_animations(src)
     t1 = time.perf_counter()
-    results = usd_io.resample_file(anim_file, fps=fps, method="slerp", device=device)
+    results = usd_io.resample_file(anim_file, fps=fps, method=method, device=device)
     t2 = time.perf_counter()
     usd_io.write_resampled(anim_file, results, dst, fps=fps)
     t3 = time.perf_counter()
@@ -134,6 +134,8 @@ def main(argv=None) -> int:
     parser.add_argument("--keys", type=int, default=10_000)
     parser.add_argument("--factor", type=float, default=2.0, help="output density over input density")
     parser.add_argument("--device", default="cpu")
+    parser.add_argument("--method", default="slerp", help="warpquat's method on the synthetic clip (the script's is "
+                        "USD's own slerp: other methods compare times, not values)")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--files", nargs="*", type=Path, default=None,
                         help="real files instead of the synthetic clip (none named: the bundled and shared ones)")
@@ -154,12 +156,13 @@ def main(argv=None) -> int:
         fps = 24 * args.factor
         print(
             f"warpquat end-to-end resample benchmark, {_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M UTC}; "
-            f"{args.joints} joints x {args.keys} keys ({src.stat().st_size / 1e6:.1f} MB .usdc) -> {fps:g} fps, slerp, "
+            f"{args.joints} joints x {args.keys} keys ({src.stat().st_size / 1e6:.1f} MB .usdc) -> {fps:g} fps, "
+            f"{args.method}, "
             f"device {args.device}; command: {' '.join(sys.argv)}"
         )
         runs = {"warpquat": [], "USD Get/Set loop": []}
         for r in range(args.repeats + 1):  # the first round warms up (kernel load, file cache)
-            a = run_warpquat(src, tmp / f"ours{r}.usdc", fps, args.device)  # new files on both sides
+            a = run_warpquat(src, tmp / f"ours{r}.usdc", fps, args.device, args.method)  # new files on both sides
             b = run_usd_loop(src, tmp / f"usd{r}.usdc", fps)
             if r:
                 runs["warpquat"].append(a)
@@ -172,7 +175,8 @@ def main(argv=None) -> int:
         pick = times[:: max(1, len(times) // 500)]
         err = max(float(R.rotation_angle(np.asarray(ours.Get(t)), np.asarray(theirs.Get(t))).max()) for t in pick)
         samples = len(times) * args.joints
-        print(f"output: {len(times)} samples x {args.joints} joints; max angle warpquat vs USD {err:.2e} rad")
+        print(f"output: {len(times)} samples x {args.joints} joints; max angle warpquat ({args.method}) vs USD's slerp "
+              f"{err:.2e} rad")
         med = {name: {k: statistics.median(r[k] for r in rs) for k in rs[0]} for name, rs in runs.items()}
         for name, m in med.items():
             print(f"  {name:18s} total {m['total']:7.3f} s   read {m['read']:6.3f}  kernels/Get {m['kernels']:6.3f}  "

@@ -197,3 +197,20 @@ def test_values_into_out_are_the_returned_bits_and_bad_out_is_named(rng):
     for bad in (np.empty((300, 5, 3)), np.empty((299, 5, 3), np.float32), np.empty((3, 5, 300), np.float32).T):
         with pytest.raises(ValueError, match=r"out must be a writeable C-contiguous float32 array of shape \(300, 5"):
             wq.sample_values(values, key_times, times, device="cpu", out=bad)
+
+
+def test_a_sparse_cubic_call_reads_the_keys_it_needs_and_samples_what_every_key_gives(rng):
+    """Retiming values down, the cubic's tangents are taken over the keys the samples read
+    (a segment's two keys and their neighbours; the key alone for a sample on its time):
+    the same values as with every key's tangents (a dense call over the same keys), on keys,
+    between them, in the first and last segments and outside the range."""
+    keys = 400
+    values = np.cumsum(rng.normal(size=(keys, 7, 3)), axis=0).astype(np.float32)
+    key_times = np.cumsum(rng.uniform(0.5, 2.0, keys))
+    sparse = np.concatenate([key_times[::37], rng.uniform(key_times[0], key_times[-1], 40),
+                             [key_times[0] - 1, (key_times[0] + key_times[1]) / 2, (key_times[-2] + key_times[-1]) / 2,
+                              key_times[-1] + 1]])
+    dense = np.linspace(key_times[0], key_times[-1], 4 * keys)  # every key read: every tangent
+    got = wq.sample_values(values, key_times, sparse, method="cubic", device="cpu")
+    want = wq.sample_values(values, key_times, np.concatenate([sparse, dense]), method="cubic", device="cpu")
+    np.testing.assert_array_equal(got, want[: sparse.size])

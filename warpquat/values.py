@@ -73,6 +73,15 @@ def sample_values(values, key_times, sample_times, *, method: ValueMethod = "lin
     if kt.shape[0] != arr.shape[0]:
         raise ValueError(f"key_times must have one entry per key ({arr.shape[0]}); got {kt.shape[0]}")
     st = _snapped(kt, _times_on_device(sample_times, "sample_times", dev, strictly_increasing=False))
+    if method == "cubic" and st.shape[0] and arr.shape[0] > 2:
+        # the tangents of the keys the samples read alone, where they are few (retiming down:
+        # a key no sample reads cannot change a sample, and one sampled on its time is a copy)
+        from .oneshot import keys_read
+
+        key_times_host = kt.numpy()
+        used = keys_read(key_times_host, st.numpy(), "bezier")  # a segment's keys and their neighbours
+        if 2 * used.size < arr.shape[0]:
+            arr, kt = arr[used], wp.array(key_times_host[used], dtype=wp.float64, device=dev)
     frames, tail = st.shape[0], arr.shape[1:]
     # (K, elements, channels): one thread per element, looping over up to 4 channels
     channels = tail[-1] if len(tail) >= 2 and tail[-1] <= 4 else 1

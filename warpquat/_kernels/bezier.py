@@ -206,6 +206,8 @@ def window_evaluation(bezier, key_velocity, handle_at):
     @wp.func
     def evaluate_window(segment: Any, u: wp.float64):
         q0 = segment[1]
+        if u == wp.float64(0.0):  # on a key, or held: the key (the curve's value there, but a zero's sign)
+            return q0
         qm = q_hemisphere(q0, segment[0])
         q1 = q_hemisphere(q0, segment[2])
         q2 = q_hemisphere(q1, segment[3])
