@@ -49,7 +49,9 @@ def sample_values(values, key_times, sample_times, *, method: ValueMethod = "lin
     method : {"held", "linear", "cubic"}, keyword-only
         "cubic" is a C1 Hermite whose slope at each key comes from both neighbouring
         intervals weighted by their durations (the rotation Bezier's handle rule), so it
-        reproduces linear motion exactly and its velocity is continuous in time.
+        reproduces linear motion exactly and its velocity is continuous in time. Where the
+        samples read under half the keys (retiming down), the slopes are taken over those
+        keys alone: the same samples.
     check_finite : bool, keyword-only
         False skips the NaN/inf check of `values` (as in scipy), for callers that did it.
     out : ndarray, shape (F, ...), keyword-only, optional
