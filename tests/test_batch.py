@@ -127,9 +127,9 @@ def test_the_cores_counted_are_those_the_process_may_run_on(tmp_path, rng, monke
     big = tmp_path / "big.usdc"
     with open(big, "wb") as f:  # a sparse file: its size is what counts
         f.truncate(batch.SMALL_BATCH_BYTES + 1)
-    assert batch.choose_runner([(big, tmp_path / "out" / "big.usdc")])[:2] == ("here", 1)
-    host.cpu_threads.cache_clear()
+    host.cpu_threads.cache_clear()  # read once a process: again under the patched affinity
     try:
+        assert batch.choose_runner([(big, tmp_path / "out" / "big.usdc")])[:2] == ("here", 1)
         assert host.cpu_threads() == 1
         monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1, 2})
         host.cpu_threads.cache_clear()

@@ -25,6 +25,8 @@ from pathlib import Path
 import numpy as np
 from pxr import Sdf, Tf
 
+from warpquat._host import cpu_threads
+
 from .errors import OutputError, is_disk_full, tf_reason
 from .tempfiles import make_temp_dir
 from .writer import ensure_attribute_specs, set_time_samples
@@ -80,11 +82,9 @@ def _write_from_slot(slot: str, layout: list, path: str, prim_path: str, type_na
 
 
 def available_cores() -> int:
-    """The cores this process may run on (its affinity where the system has one)."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except (AttributeError, OSError):
-        return os.cpu_count() or 1
+    """The cores this process may run on (its affinity where the system has one): warpquat's
+    default thread count, read once a process."""
+    return cpu_threads()
 
 
 #: where the slots may go, the first with room: memory, then the system's temporary folder

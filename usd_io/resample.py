@@ -6,7 +6,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import warp as wp
 
 import warpquat as wq
 
@@ -95,10 +94,8 @@ def resample_file(
         # samples, each segment aligned to its first key, no tables)
         times = members[0][0].sample_times
         if method == "bezier":
-            sampler = wq.Sampler(keys, members[0][1], method=method, device=device, check_keys=False)
-            out = sampler.sample_device(wp.array(times, dtype=wp.float64, device=sampler.device),
-                                        plan=sampler.plan(times.size, single_use=True)).numpy()
-            out = out.view(sampler.dtype).reshape(times.size, -1, 4)
+            out = wq.Sampler(keys, members[0][1], method=method, device=device, check_keys=False)(times,
+                                                                                                 single_use=True)
         else:
             out = wq.sample(keys, members[0][1], times, method=method, device=device, check_keys=False)
         start = 0

@@ -12,6 +12,9 @@ import warp as wp
 # Below this 4D half-angle (radians) SLERP falls back to NLERP, whose deviation from the
 # true arc is O(angle^3), far under float64 precision here; sinc uses its series below it.
 SMALL_ANGLE = 1.0e-4
+#: how far the Bezier's handles go by default: a third of the way reproduces constant-speed
+#: motion exactly (MATH.md)
+DEFAULT_HANDLE_FRACTION = 1.0 / 3.0
 
 
 @wp.func

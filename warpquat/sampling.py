@@ -31,7 +31,7 @@ from ._host import (
 from ._kernels import lazy
 from ._kernels.lookup import sampling_inputs
 from ._kernels.overloads import overload
-from ._math import FIT_TERMS
+from ._math import DEFAULT_HANDLE_FRACTION, FIT_TERMS
 from .fitting import (
     FIT_AUTO_ON_CUDA,
     FIT_DENSITY,
@@ -192,7 +192,7 @@ class Sampler:
         method: Method = "slerp",
         device=None,
         handles: HandleRule = "time",
-        handle_fraction: float = 1.0 / 3.0,
+        handle_fraction: float = DEFAULT_HANDLE_FRACTION,
         slerp_form: SlerpForm = "auto",
         threads: int | None = None,
         check_keys: bool = True,
@@ -540,7 +540,7 @@ class Sampler:
         one-shot call; a file's resampling, in one call or in chunks), so that a sparse
         Bezier may make its handles where it samples rather than build their tables."""
         fitted = self.method == "bezier" and self._use_fit(frames)
-        window = (single_use and self._handles is None and self._handle_rule == ("time", 1.0 / 3.0)
+        window = (single_use and self._handles is None and self._handle_rule == ("time", DEFAULT_HANDLE_FRACTION)
                   and self.dtype == np.float32)
         options = dict(float32=self.dtype == np.float32, cuda=self.device.is_cuda, frames=frames,
                        keys=self.key_count, slerp_form=self.slerp_form, fitted=fitted, block=self.block,
@@ -642,17 +642,19 @@ class Sampler:
         wp.synchronize_event(copied[c % 2])
         return a, b, pinned[c % 2].numpy()[: b - a].view(self.dtype).reshape(b - a, self.joint_count, 4)
 
-    def __call__(self, sample_times):
+    def __call__(self, sample_times, *, single_use: bool = False):
         """Rotations at `sample_times` (F,), any order: (F, J, 4) NumPy, or (F, J) wp.array
-        when the keys were a wp.array."""
+        when the keys were a wp.array. `single_use`: this call is all the sampler serves
+        (see :meth:`plan`)."""
         times = _times_on_device(sample_times, "sample_times", self.device, strictly_increasing=False)
-        out = self.sample_device(times)
+        out = self.sample_device(times, plan=self.plan(times.shape[0], single_use=single_use))
         if self._wp_in:
             return out
         return out.numpy().view(self.dtype).reshape(times.shape[0], self.joint_count, 4)
 
 
-def bezier_handles(keys, key_times, *, handles: HandleRule = "time", handle_fraction: float = 1.0 / 3.0, device=None):
+def bezier_handles(keys, key_times, *, handles: HandleRule = "time", handle_fraction: float = DEFAULT_HANDLE_FRACTION,
+                   device=None):
     """The Bezier's control points: (aligned keys, a, b), each (K, J, 4) for NumPy keys.
 
     Segment n has control points keys[n], a[n], b[n+1], keys[n+1]; see :class:`Sampler`.

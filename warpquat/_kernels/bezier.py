@@ -7,6 +7,7 @@ from typing import Any
 import warp as wp
 
 from .._math import (
+    DEFAULT_HANDLE_FRACTION,
     arc_perpendicular,
     q_bezier,
     q_bezier_arcs,
@@ -192,7 +193,7 @@ bezier_handles_time = handles_time_kernel(*TIME_RULE)
 bezier_handles_time_poly = handles_time_kernel(*TIME_RULE_POLY)
 
 #: the handle fraction of the windowed evaluation (the default, 1/3)
-WINDOW_FRACTION = wp.constant(wp.float64(1.0 / 3.0))
+WINDOW_FRACTION = wp.constant(wp.float64(DEFAULT_HANDLE_FRACTION))
 
 
 def window_evaluation(bezier, key_velocity, handle_at):
