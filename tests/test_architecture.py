@@ -25,24 +25,31 @@ print(json.dumps({"pxr": "pxr" in sys.modules, "usd_io": "usd_io" in sys.modules
 
 def test_kernel_modules_are_built_where_a_call_first_uses_them_and_help_loads_no_warp():
     """Defining kernels costs start-up time (the Bezier's and the fit's modules about 0.2 s
-    together): importing warpquat builds none, a slerp call builds interpolate's alone, and
+    together, the four two-key methods' 0.13 s): importing warpquat builds none, a slerp
+    call builds interpolate's slerp kernels alone (Warp's module of them), and
     `warpquat --help` imports neither Warp nor USD."""
     probe = """
 import json, sys
 import numpy as np
 import warpquat as wq
+from warp._src.context import user_modules  # Warp's registry of the modules kernels were defined in
 kernels = lambda: sorted(m.rsplit(".", 1)[1] for m in sys.modules
                          if m.startswith("warpquat._kernels.") and m.rsplit(".", 1)[1] not in ("lookup", "overloads"))
+methods = lambda: sorted(m.rsplit(".", 1)[1] for m in user_modules if m.startswith("warpquat._kernels.interpolate."))
 at_import = kernels()
 keys = np.tile(np.array([0, 0, 0, 1], np.float32), (4, 2, 1))
 wq.sample(keys, np.arange(4.0), [0.5, 1.5], device="cpu")
-after_slerp = kernels()
+after_slerp, slerp_methods = kernels(), methods()
 wq.sample(keys, np.arange(4.0), [0.5, 1.5], method="bezier", device="cpu")
-print(json.dumps({"import": at_import, "slerp": after_slerp, "bezier": kernels()}))
+after_bezier = kernels()
+wq.sample(keys, np.arange(4.0), [0.5, 1.5], method="held", device="cpu")
+print(json.dumps({"import": at_import, "slerp": after_slerp, "slerp methods": slerp_methods, "bezier": after_bezier,
+                  "then held": methods()}))
 """
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
     assert json.loads(out.strip().splitlines()[-1]) == {
-        "import": ["prepare"], "slerp": ["interpolate", "prepare"], "bezier": ["bezier", "interpolate", "prepare"]}
+        "import": ["prepare"], "slerp": ["interpolate", "prepare"], "slerp methods": ["slerp"],
+        "bezier": ["bezier", "interpolate", "prepare"], "then held": ["held", "slerp"]}
     probe = """
 import json, sys
 from usd_io.cli import main

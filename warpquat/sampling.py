@@ -93,6 +93,12 @@ _ARC_KERNELS = {
 }
 
 
+def _joints(table: wp.array, first: int, stop: int) -> wp.array:
+    """Joints first..stop-1 of a per-key table (key, joint, ...): the table itself where that
+    is all of them (a slice is a new wp.array, about 7 us on the CPU)."""
+    return table if first == 0 and stop == table.shape[1] else table[:, first:stop]
+
+
 def _kernel(entry, single: bool):
     """The kernel of a table's entry: its segment loop where `single` (one joint a thread)."""
     module, name = entry
@@ -425,7 +431,8 @@ class Sampler:
                 kernel = overload(interp_k.slerp_arcs, wp.quatf)
 
             def build(first: int, stop: int) -> None:
-                wp.launch(kernel, dim=(shape[0], stop - first), inputs=[t[:, first:stop] for t in tables], device=d)
+                wp.launch(kernel, dim=(shape[0], stop - first), inputs=[_joints(t, first, stop) for t in tables],
+                          device=d)
 
             self._over_joints(build)
             self._arcs = tables
@@ -463,9 +470,9 @@ class Sampler:
         d, q = self.device, self._keys.dtype
 
         def build(first: int, stop: int) -> None:
-            keys, out = self._keys[:, first:stop], aligned[:, first:stop]
+            keys, out = _joints(self._keys, first, stop), _joints(aligned, first, stop)
             wp.launch(overload(bezier_k.align_hemispheres, q), dim=stop - first, inputs=[keys, out], device=d)
-            a, b = handle_out[:, first:stop], handle_in[:, first:stop]
+            a, b = _joints(handle_out, first, stop), _joints(handle_in, first, stop)
             if rule == "time":  # float32 keys: the log and exp by polynomial where they hold
                 kernel = bezier_k.bezier_handles_time_poly if q is wp.quatf else bezier_k.bezier_handles_time
                 wp.launch(overload(kernel, q), dim=(self.key_count, stop - first),

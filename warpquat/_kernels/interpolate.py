@@ -2,10 +2,12 @@
 polynomial and arc-table forms), frame by frame and segment by segment.
 
 Each method's kernels are a Warp module of their own (warpquat._kernels.interpolate.slerp,
-...), so that a call compiles only its method's.
+...), defined where a call first asks for one of them, so that a call defines and compiles
+only its method's.
 """
 
 import functools
+import threading
 from typing import Any
 
 import warp as wp
@@ -43,8 +45,9 @@ def two_keys(interp):
 
 
 @wp.kernel(module=_module("slerp"), enable_backward=False)
-def slerp_arcs(keys: wp.array2d(dtype=Any), perp: wp.array2d(dtype=Any), angle: wp.array2d(dtype=Any)):
-    """Per interval and joint, the constants of q_slerp_arc; the last key gets angle 0."""
+def _slerp_arcs(keys: wp.array2d(dtype=Any), perp: wp.array2d(dtype=Any), angle: wp.array2d(dtype=Any)):
+    """Per interval and joint, the constants of q_slerp_arc; the last key gets angle 0
+    (found as slerp_arcs, with its overload)."""
     k, j = wp.tid()
     q0 = keys[k, j]
     k1 = wp.min(k + 1, keys.shape[0] - 1)
@@ -62,27 +65,48 @@ def slerp_arc(segment: Any, u: wp.float64):
     return q_slerp_arc(segment[0], segment[1], w, type(w)(u))
 
 
-sample_held, sample_held_by_segment = sampling_kernels(held, module=_module("held"))
-sample_lerp, sample_lerp_by_segment = sampling_kernels(two_keys(q_lerp), module=_module("lerp"))
-sample_nlerp, sample_nlerp_by_segment = sampling_kernels(two_keys(q_nlerp), module=_module("nlerp"))
-sample_slerp, sample_slerp_by_segment = sampling_kernels(two_keys(q_slerp), module=_module("slerp"))
-sample_slerp_poly, sample_slerp_poly_by_segment = sampling_kernels(two_keys(q_slerp_poly),
-                                                           module=_module("slerp"))
-sample_slerp_arc, sample_slerp_arc_by_segment = sampling_kernels(slerp_arc, "slerp_arcs",
-                                                         module=_module("slerp"))
+BOTH, FLOAT32 = (wp.quatf, wp.quatd), (wp.quatf,)
+
+#: each method's sampling families: (kernel name, its segment evaluation, the layout it
+#: reads, the key types its algorithm holds for: the polynomial and arc forms are float32's)
+FAMILIES = {
+    "held": (("sample_held", held, "keys", BOTH),),
+    "lerp": (("sample_lerp", two_keys(q_lerp), "keys", BOTH),),
+    "nlerp": (("sample_nlerp", two_keys(q_nlerp), "keys", BOTH),),
+    "slerp": (("sample_slerp", two_keys(q_slerp), "keys", BOTH),
+              ("sample_slerp_poly", two_keys(q_slerp_poly), "keys", FLOAT32),
+              ("sample_slerp_arc", slerp_arc, "slerp_arcs", FLOAT32)),
+}
+_DEFINED: dict = {}
+_DEFINING = threading.Lock()  # a call's launches may fetch their kernel from the thread pool
 
 
-def _declare_overloads():
-    for q in (wp.quatf, wp.quatd):
-        for k in (sample_held, sample_lerp, sample_nlerp, sample_slerp, sample_held_by_segment, sample_lerp_by_segment,
-                  sample_nlerp_by_segment, sample_slerp_by_segment):
-            declare(k, q, sampling_args("keys", q))
-    # the polynomial and arc forms are float32 algorithms
-    for k in (sample_slerp_poly, sample_slerp_poly_by_segment):
-        declare(k, wp.quatf, sampling_args("keys", wp.quatf))
-    declare(slerp_arcs, wp.quatf, sampling_args("slerp_arcs", wp.quatf)[:3])
-    for k in (sample_slerp_arc, sample_slerp_arc_by_segment):
-        declare(k, wp.quatf, sampling_args("slerp_arcs", wp.quatf))
+def _define(method: str) -> dict:
+    """Define `method`'s kernels (frame and segment loops of each family, and for slerp the
+    arc tables' builder) with every overload, all at once: its Warp module then holds the
+    same kernels whichever call comes first, and one cached binary serves them all. A
+    method no call uses costs nothing (defining the four took 0.13 s of a command's start)."""
+    with _DEFINING:
+        if method in _DEFINED:
+            return _DEFINED[method]
+        kernels = {}
+        for name, evaluate, data, dtypes in FAMILIES[method]:
+            frame_loop, segment_loop = sampling_kernels(evaluate, data, module=_module(method))
+            kernels[name], kernels[name + "_by_segment"] = frame_loop, segment_loop
+            for q in dtypes:
+                for kernel in (frame_loop, segment_loop):
+                    declare(kernel, q, sampling_args(data, q))
+        if method == "slerp":
+            declare(_slerp_arcs, wp.quatf, sampling_args("slerp_arcs", wp.quatf)[:3])
+            kernels["slerp_arcs"] = _slerp_arcs
+        _DEFINED[method] = kernels
+        return kernels
 
 
-_declare_overloads()
+def __getattr__(name: str):
+    """A method's kernel by name (sample_slerp, sample_lerp_by_segment, slerp_arcs, ...),
+    defined with its method's others on first access."""
+    for method, families in FAMILIES.items():
+        if name == "slerp_arcs" and method == "slerp" or any(name in (f[0], f[0] + "_by_segment") for f in families):
+            return _define(method)[name]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
