@@ -346,12 +346,57 @@ def bench_fk(path: Path, device, frames_wanted: int = 20000) -> list[str]:
         rate = rot.shape[0] * joints / best
         rows.append(f"| {path.name} | {joints} | the same into a preallocated output (out=), {where} | "
                     f"{rate / 1e6:.2f} M/s | {rate / usd_rate:.1f}x |")
+        floor = _write_floor(out, threads)
+        rows.append(f"| {path.name} | {joints} | the output's write floor: constants into the same out= (96 B a "
+                    f"joint), {where} | {floor / 1e6:.2f} M/s | {floor / usd_rate:.1f}x (FK out= at "
+                    f"{rate / floor:.0%} of it) |")
         rate = _error_rate(rot, tr, sc, rig, threads)
         rows.append(f"| {path.name} | {joints} | warpquat FK + virtual-vertex error (reduce's kernel), {where} | "
                     f"{rate / 1e6:.2f} M/s | {rate / usd_rate:.1f}x |")
         if not rig.device.is_cpu:
             break
     return rows
+
+
+@wp.kernel
+def _write_constants(world_c: wp.array2d(dtype=wp.mat33d), world_t: wp.array2d(dtype=wp.vec3d)):
+    """FK's stores alone, in its CPU layout (a thread a frame, its joints in order)."""
+    f = wp.tid()
+    for j in range(world_c.shape[1]):
+        x = wp.float64(f + j)
+        world_c[f, j] = wp.mat33d(x, x, x, x, x, x, x, x, x)
+        world_t[f, j] = wp.vec3d(x, x, x)
+
+
+def _write_floor(out, threads: int) -> float:
+    """Joint transforms a second that writing FK's output (float64 3x3 and 3-vector a joint)
+    takes at best, into memory already written once: FK cannot beat it."""
+    world_c, world_t = out
+    frames, joints = world_c.shape
+    device = world_c.device
+
+    def launch() -> None:
+        parts = 1 if device.is_cuda else max(1, min(threads, frames))
+        bounds = np.linspace(0, frames, parts + 1).astype(int)
+        if parts == 1:
+            wp.launch(_write_constants, dim=frames, inputs=[world_c, world_t], device=device)
+            return
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(parts) as pool:
+            list(pool.map(lambda lo_hi: wp.launch(_write_constants, dim=int(lo_hi[1] - lo_hi[0]), device=device,
+                                                  inputs=[world_c[lo_hi[0]:lo_hi[1]], world_t[lo_hi[0]:lo_hi[1]]]),
+                          zip(bounds[:-1], bounds[1:])))
+
+    launch()
+    best = math.inf
+    for _ in range(5):
+        wp.synchronize_device(device)
+        t0 = time.perf_counter()
+        launch()
+        wp.synchronize_device(device)
+        best = min(best, time.perf_counter() - t0)
+    return frames * joints / best
 
 
 def _error_rate(rot, tr, sc, rig, threads) -> float:
@@ -384,6 +429,7 @@ def main(argv=None) -> int:
     parser.add_argument("--big-keys", type=int, default=10000)
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--skip-peers", action="store_true")
+    parser.add_argument("--fk-only", action="store_true", help="the FK table alone")
     parser.add_argument("--bounds-cm", type=float, nargs="+", default=[0.01, 0.1],
                         help="max world error, centimetres (default ACL's 0.01 and 0.1)")
     args = parser.parse_args(argv)
@@ -393,6 +439,8 @@ def main(argv=None) -> int:
     print(f"# bench_reduce, {_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M} UTC, warp {wp.__version__}, "
           f"usd {'.'.join(map(str, Usd.GetVersion()))}, {device.alias}, {os.cpu_count()} cores")
     with tempfile.TemporaryDirectory() as tmp_name:
+        if args.fk_only:
+            return _print_fk(args.files, device)
         tmp = Path(tmp_name)
         big = tmp / "big_rig.usdc"
         t0 = time.perf_counter()
@@ -411,8 +459,12 @@ def main(argv=None) -> int:
               "|---|---|")
         for row in time_reduce_vs_resample(big, tmp, device):
             print(row, flush=True)
+    return _print_fk(args.files, device)
+
+
+def _print_fk(files, device) -> int:
     print("\n| file | joints | FK | joint transforms/s | vs UsdSkel |\n|---|---|---|---|---|")
-    for path in [p for p in args.files if p.exists()][:2]:
+    for path in [p for p in files if p.exists()][:2]:
         for row in bench_fk(path, device):
             print(row, flush=True)
     return 0
