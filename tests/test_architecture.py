@@ -87,3 +87,22 @@ def test_cpu_outputs_are_numpy_memory_of_the_asked_shape_and_type():
         assert isinstance(a._ref, np.ndarray) and np.shares_memory(view, a._ref)
         assert not np.shares_memory(view, b.numpy())
     assert new_array(7, wp.float64, "cpu").shape == (7,)
+
+
+def test_a_first_call_split_over_threads_defines_its_kernels_once():
+    """The two-key methods' kernels are defined on first use, which may come from two pool
+    threads at once (each part of a split launch fetches its kernel): a fresh process's
+    first slerp, split over two threads, gives the bits a later one-thread call gives."""
+    probe = """
+import json
+import numpy as np
+import warpquat as wq
+from warpquat._kernels import interpolate
+rng = np.random.default_rng(5)
+keys = rng.normal(size=(64, 200, 4)).astype(np.float32)
+first = wq.sample(keys, np.arange(64.0), np.linspace(0.0, 63.0, 3001), threads=2, slerp_form="polynomial")
+again = wq.sample(keys, np.arange(64.0), np.linspace(0.0, 63.0, 3001), threads=1, slerp_form="polynomial")
+print(json.dumps({"same": bool(np.array_equal(first, again)), "defined": sorted(interpolate._DEFINED)}))
+"""
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
+    assert json.loads(out.strip().splitlines()[-1]) == {"same": True, "defined": ["slerp"]}
