@@ -103,10 +103,14 @@ def _define(method: str) -> dict:
         return kernels
 
 
+#: each kernel's name (a family's frame and segment loops, the arc tables' builder) -> its method
+_METHOD_OF = {name + loop: method for method, families in FAMILIES.items() for name, *_ in families
+              for loop in ("", "_by_segment")} | {"slerp_arcs": "slerp"}
+
+
 def __getattr__(name: str):
     """A method's kernel by name (sample_slerp, sample_lerp_by_segment, slerp_arcs, ...),
     defined with its method's others on first access."""
-    for method, families in FAMILIES.items():
-        if name == "slerp_arcs" and method == "slerp" or any(name in (f[0], f[0] + "_by_segment") for f in families):
-            return _define(method)[name]
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    if name not in _METHOD_OF:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return _define(_METHOD_OF[name])[name]
