@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import warpquat  # noqa: F401  (quiets Warp's log before any test initialises it)
+import warpquat  # noqa: F401  (the package under test, importable from this checkout)
 
 SHARED_DATA = Path(os.environ.get("WARPQUAT_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
 

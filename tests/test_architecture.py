@@ -48,7 +48,7 @@ print(json.dumps({"import": at_import, "slerp": after_slerp, "slerp methods": sl
 """
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
     assert json.loads(out.strip().splitlines()[-1]) == {
-        "import": ["prepare"], "slerp": ["interpolate", "prepare"], "slerp methods": ["slerp"],
+        "import": [], "slerp": ["interpolate", "prepare"], "slerp methods": ["slerp"],
         "bezier": ["bezier", "interpolate", "prepare"], "then held": ["held", "slerp"]}
     probe = """
 import json, sys
@@ -58,6 +58,34 @@ print(json.dumps({"code": code, "loaded": sorted(m for m in ("warp", "pxr", "war
 """
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
     assert json.loads(out.strip().splitlines()[-1]) == {"code": 0, "loaded": []}
+    # `python -m warpquat` imports the package before its __main__: that import loads nothing
+    probe = """
+import json, runpy, sys
+sys.argv = ["warpquat", "--help"]
+try:
+    runpy.run_module("warpquat", run_name="__main__")
+except SystemExit as exc:
+    code = exc.code
+print(json.dumps({"code": code, "loaded": sorted(m for m in ("warp", "pxr", "numpy") if m in sys.modules)}))
+"""
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
+    assert json.loads(out.strip().splitlines()[-1]) == {"code": 0, "loaded": []}
+
+
+def test_every_public_name_resolves_to_what_its_module_defines():
+    """warpquat's names are imported on first use: each of __all__ is found, is the object
+    its module defines (a module where the name is one), and is the same object again."""
+    import importlib
+
+    import warpquat
+
+    assert set(warpquat.__all__) - {"__version__"} == set(warpquat._DEFINED_IN)
+    for name, module in warpquat._DEFINED_IN.items():
+        value = getattr(warpquat, name)
+        expected = importlib.import_module(f"warpquat.{module or name}")
+        assert value is (getattr(expected, name) if module else expected), name
+        assert getattr(warpquat, name) is value
+    assert set(warpquat.__all__) <= set(dir(warpquat))
 
 
 def test_the_kernel_library_never_names_usd_io_or_pxr_and_no_module_is_long():
