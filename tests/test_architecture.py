@@ -25,9 +25,9 @@ print(json.dumps({"pxr": "pxr" in sys.modules, "usd_io": "usd_io" in sys.modules
 
 def test_kernel_modules_are_built_where_a_call_first_uses_them_and_help_loads_no_warp():
     """Defining kernels costs start-up time (the Bezier's and the fit's modules about 0.2 s
-    together, the four two-key methods' 0.13 s): importing warpquat builds none, a slerp
-    call builds interpolate's slerp kernels alone (Warp's module of them), and
-    `warpquat --help` imports neither Warp nor USD."""
+    together, the three two-key methods a slerp call does not use 0.11 s): importing
+    warpquat builds none, a slerp call builds interpolate's slerp kernels alone (Warp's
+    module of them), and `warpquat --help` imports neither Warp nor USD."""
     probe = """
 import json, sys
 import numpy as np

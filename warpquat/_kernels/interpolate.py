@@ -85,7 +85,7 @@ def _define(method: str) -> dict:
     """Define `method`'s kernels (frame and segment loops of each family, and for slerp the
     arc tables' builder) with every overload, all at once: its Warp module then holds the
     same kernels whichever call comes first, and one cached binary serves them all. A
-    method no call uses costs nothing (defining the four took 0.13 s of a command's start)."""
+    method no call uses costs nothing (the other three took 0.11 s of a slerp command's start)."""
     with _DEFINING:
         if method in _DEFINED:
             return _DEFINED[method]
