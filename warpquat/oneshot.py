@@ -95,8 +95,7 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
     # a sample on a key time (or outside the key range, where the first or last is held) is a
     # copy of that unit key, as USD's own Get returns the stored sample; lerp keeps the keys
     # as given, not unit length, and nlerp its kernel's rsqrt, bit for bit: they copy none
-    at = np.clip(np.searchsorted(kt, times, side="right") - 1, 0, kt.size - 1)
-    on_key = (times <= kt[0]) | (times >= kt[-1]) | (times == kt[at])
+    at, on_key = _segments(kt, times)
     copied_frames = 0 if method in ("lerp", "nlerp") else int(np.count_nonzero(on_key))
 
     # the keys read, checked and made unit length as a sampler does (normalized_keys), and
@@ -114,13 +113,13 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
         if not check_keys and method != "bezier":
             # keys known unit: a sampler over them all (the Bezier's handles: the keys read)
             return _sampled(Sampler(arr, kt, check_keys=False, **options), snapped)
-        used = keys_read(kt, times, method)
+        used = _keys_read(kt, at, on_key, method)
         if used.size == kt.size:
             # every key read: the sampler's own pass on the device checks and normalises them
             # all at once (faster than the host's two passes)
             return _sampled(Sampler(arr, kt, check_keys=check_keys, **options), snapped)
         return _sampled(Sampler(prepared(used), kt[used], check_keys=False, **options), snapped)
-    used = keys_read(kt, times, method)
+    used = _keys_read(kt, at, on_key, method)
     subset = prepared(used)
     out = np.empty((times.size,) + arr.shape[1:], dtype=subset.dtype)
     out[on_key] = subset[np.searchsorted(used, at[on_key])]
@@ -150,10 +149,21 @@ def keys_read(key_times: np.ndarray, sample_times: np.ndarray, method: str) -> n
     neighbours a segment's handles are made from (the keys before and after it). A sampler
     built on these keys alone gives the same samples: no sample lies between two of them
     that are not neighbours."""
-    last = key_times.size - 1
-    i = np.clip(np.searchsorted(key_times, sample_times, side="right") - 1, 0, last)
+    return _keys_read(key_times, *_segments(key_times, sample_times), method)
+
+
+def _segments(key_times: np.ndarray, sample_times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each (snapped) sample's segment, the index of its first key (clamped to the keys), and
+    whether the sample is that key's copy: on a key time, or outside the key range (where
+    the first or last key is held), or not finite."""
+    i = np.clip(np.searchsorted(key_times, sample_times, side="right") - 1, 0, key_times.size - 1)
     on_key = (sample_times <= key_times[0]) | (sample_times >= key_times[-1]) | (sample_times == key_times[i])
-    on_key |= ~np.isfinite(sample_times)
+    return i, on_key | ~np.isfinite(sample_times)
+
+
+def _keys_read(key_times: np.ndarray, i: np.ndarray, on_key: np.ndarray, method: str) -> np.ndarray:
+    """keys_read from the samples' segments and copies (_segments)."""
+    last = key_times.size - 1
     read = np.zeros(key_times.size, dtype=bool)
     read[i] = True
     between = i[~on_key]
