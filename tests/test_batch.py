@@ -3,6 +3,7 @@
 import json
 import math
 import os
+import socket
 
 import numpy as np
 import pytest
@@ -175,6 +176,22 @@ def test_unwritable_output_directory_is_a_clear_error(tmp_path, rng, capsys):
     blocker.write_text("not a directory")
     assert cli.main(["batch", str(tmp_path / "lib"), "--out", str(blocker / "out"), "--fps", "30"]) == 1
     assert f"output directory {blocker / 'out'} is not writable" in capsys.readouterr().err
+
+
+def test_a_scheduler_that_does_not_answer_is_named_and_leaves_nothing(tmp_path, rng, monkeypatch, capsys):
+    """--scheduler at an address where no scheduler listens: one line naming the flag and
+    the address, exit 1, and no output directory made for nothing."""
+    make_library(tmp_path / "lib", rng, count=2)
+    monkeypatch.setattr(batch, "SCHEDULER_TIMEOUT_S", 1.0)
+    with socket.socket() as s:  # a port that was free a moment ago: nothing listens there
+        s.bind(("127.0.0.1", 0))
+        address = f"tcp://127.0.0.1:{s.getsockname()[1]}"
+    out = tmp_path / "out"
+    code = cli.main(["batch", str(tmp_path / "lib"), "--out", str(out), "--fps", "30", "-q", "--scheduler", address])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 1
+    assert len(err) == 1 and err[0].startswith(f"warpquat: error: --scheduler {address}: no Dask scheduler answered")
+    assert "Traceback" not in err[0] and not out.exists()
 
 
 def test_gpu_pinning_for_simulated_device_lists():

@@ -17,6 +17,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Literal, NamedTuple
 
+from .errors import UsdIoError
 from .reader import USD_EXTENSIONS
 
 FORMATS = ("usda", "usdc", "usdz")
@@ -53,6 +54,13 @@ class BatchPlan:
 #: here against 37 on a cluster of two, BENCHMARKS.md)
 SMALL_BATCH_BYTES = 64 << 20
 
+#: how long a batch waits for --scheduler's Dask scheduler to answer before it gives up
+SCHEDULER_TIMEOUT_S = 30.0
+
+
+class SchedulerError(UsdIoError):
+    """The Dask scheduler a batch was given did not answer."""
+
 
 class Runner(NamedTuple):
     """Where a batch's files run: "here" (one after another in this process), "cluster" (a
@@ -70,11 +78,11 @@ def choose_runner(jobs: list[tuple[Path, Path]], *, workers: int | None = None, 
     local cluster of that many otherwise; with neither, here when there is one core or the
     inputs total at most SMALL_BATCH_BYTES, else on a local cluster of one worker a core
     (`cores`: by default those this process may run on, its CPU affinity)."""
+    if scheduler:
+        return Runner("scheduler", 0, f"submitted to {scheduler}")
     from .clip_writers import available_cores
 
     cores = cores or available_cores()
-    if scheduler:
-        return Runner("scheduler", 0, f"submitted to {scheduler}")
     if workers is not None:
         return Runner("here", 1, "--jobs 1") if workers == 1 else Runner("cluster", workers, f"--jobs {workers}")
     if cores == 1:
@@ -275,7 +283,12 @@ def run_batch(jobs: list[tuple[Path, Path]], options: dict, *, workers: int | No
     futures = []
     try:
         if scheduler:
-            client = Client(scheduler, timeout="30s")
+            try:
+                client = Client(scheduler, timeout=f"{SCHEDULER_TIMEOUT_S}s")
+            except OSError as exc:  # distributed's TimeoutError and refused connections alike
+                raise SchedulerError(f"scheduler={scheduler}: no Dask scheduler answered within "
+                                     f"{SCHEDULER_TIMEOUT_S:g} s ({' '.join(str(exc).split())[:300]}); "
+                                     "nothing was submitted") from None
         else:
             count = runner.workers
             # the workers start with Ctrl-C ignored (a disposition that processes inherit): a

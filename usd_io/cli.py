@@ -320,6 +320,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 #: the library's parameter names in its messages, and the flags that set them here
 _FLAG_OF = ((re.compile(r"\bin_place=True\b"), "--in-place"), (re.compile(r"\bprim="), "--prim "),
+            (re.compile(r"\bscheduler="), "--scheduler "),
             (re.compile(r"\bclip_frames\b"), "--clip-frames"), (re.compile(r"\bjobs=1\b"), "--jobs 1"),
             (re.compile(r"\bfewer jobs\b"), "a smaller --jobs"))
 
@@ -507,12 +508,14 @@ def cmd_batch(args) -> int:
         return _error("no USD files to resample")
     if args.report and not (args.report.parent if str(args.report.parent) else Path(".")).is_dir():
         return _error(f"--report {args.report}: directory {args.report.parent} does not exist")
+    made = _missing_folders(out)  # removed again if the batch writes nothing into them
     try:
         out.mkdir(parents=True, exist_ok=True)
         from .tempfiles import make_temp_file
 
         make_temp_file(out).unlink()
     except OSError as exc:
+        _remove_if_empty(made)
         return _error(f"output directory {out} is not writable: {exc.strerror or exc}")
     if args.reduce:
         from .reduce import reduce_options
@@ -545,9 +548,11 @@ def cmd_batch(args) -> int:
                                   progress=progress)
     except batch.BatchInterrupted as stopped:
         results, code = stopped.results, _interrupt_code(stopped.reason)
+    finally:
+        if bar is not None:
+            bar.close()
+        _remove_if_empty(made)
     elapsed = time.perf_counter() - started
-    if bar is not None:
-        bar.close()
     print(batch_table(results, elapsed))
     if args.report:
         from .writer import write_text_atomic
@@ -559,6 +564,26 @@ def cmd_batch(args) -> int:
         print(f"{PROG}: interrupted; the table lists what finished, a rerun resumes", file=sys.stderr)
         return code
     return 1 if any(r.status == "failed" for r in results) else 0
+
+
+def _missing_folders(folder: Path) -> list[Path]:
+    """`folder` and those of its parents that do not exist yet, deepest first."""
+    missing = []
+    for path in (folder, *folder.parents):
+        if path.exists():
+            break
+        missing.append(path)
+    return missing
+
+
+def _remove_if_empty(folders: list[Path]) -> None:
+    """Remove the folders a command made (deepest first) that are still empty: a batch that
+    wrote nothing leaves nothing behind."""
+    for path in folders:
+        try:
+            path.rmdir()
+        except OSError:  # not empty (outputs, or a file someone else put there) or gone
+            return
 
 
 def batch_table(results, elapsed: float) -> str:
