@@ -547,7 +547,8 @@ def test_ctrl_c_in_a_batch_prints_the_table_and_writes_the_report(tmp_path, rng)
     files = json.loads(report.read_text())
     assert files["interrupted"] and {f["status"] for f in files["files"]} <= {"done", "interrupted"}
     assert "interrupted" in {f["status"] for f in files["files"]}
-    assert temporaries(out) == []
+    # no temporaries; and the folder the batch made is gone if nothing finished in it
+    assert (temporaries(out) == []) if out.exists() else "done" not in {f["status"] for f in files["files"]}
 
 
 # ---------------------------------------------------------------- 12, 13. set-up

@@ -508,14 +508,14 @@ def cmd_batch(args) -> int:
         return _error("no USD files to resample")
     if args.report and not (args.report.parent if str(args.report.parent) else Path(".")).is_dir():
         return _error(f"--report {args.report}: directory {args.report.parent} does not exist")
-    made = _missing_folders(out)  # removed again if the batch writes nothing into them
+    from .tempfiles import make_temp_file, missing_folders, remove_if_empty
+
+    made = missing_folders(out)  # removed again if the batch writes nothing into them
     try:
         out.mkdir(parents=True, exist_ok=True)
-        from .tempfiles import make_temp_file
-
         make_temp_file(out).unlink()
     except OSError as exc:
-        _remove_if_empty(made)
+        remove_if_empty(made)
         return _error(f"output directory {out} is not writable: {exc.strerror or exc}")
     if args.reduce:
         from .reduce import reduce_options
@@ -541,8 +541,7 @@ def cmd_batch(args) -> int:
             bar.set_postfix(failed=failed)
             bar.refresh()
 
-    started = time.perf_counter()
-    code = 0
+    started, code = time.perf_counter(), 0
     try:
         results = batch.run_batch(work.jobs, options, workers=args.jobs, scheduler=args.scheduler, force=args.force,
                                   progress=progress)
@@ -551,7 +550,7 @@ def cmd_batch(args) -> int:
     finally:
         if bar is not None:
             bar.close()
-        _remove_if_empty(made)
+        remove_if_empty(made)
     elapsed = time.perf_counter() - started
     print(batch_table(results, elapsed))
     if args.report:
@@ -564,26 +563,6 @@ def cmd_batch(args) -> int:
         print(f"{PROG}: interrupted; the table lists what finished, a rerun resumes", file=sys.stderr)
         return code
     return 1 if any(r.status == "failed" for r in results) else 0
-
-
-def _missing_folders(folder: Path) -> list[Path]:
-    """`folder` and those of its parents that do not exist yet, deepest first."""
-    missing = []
-    for path in (folder, *folder.parents):
-        if path.exists():
-            break
-        missing.append(path)
-    return missing
-
-
-def _remove_if_empty(folders: list[Path]) -> None:
-    """Remove the folders a command made (deepest first) that are still empty: a batch that
-    wrote nothing leaves nothing behind."""
-    for path in folders:
-        try:
-            path.rmdir()
-        except OSError:  # not empty (outputs, or a file someone else put there) or gone
-            return
 
 
 def batch_table(results, elapsed: float) -> str:

@@ -128,3 +128,23 @@ def make_temp_file(folder, suffix: str = "") -> Path:
     fd, name = tempfile.mkstemp(prefix=_owner_prefix(), suffix=suffix, dir=folder)
     os.close(fd)
     return Path(name)
+
+
+def missing_folders(folder: Path) -> list[Path]:
+    """`folder` and those of its parents that do not exist yet, deepest first."""
+    missing = []
+    for path in (folder, *folder.parents):
+        if path.exists():
+            break
+        missing.append(path)
+    return missing
+
+
+def remove_if_empty(folders: list[Path]) -> None:
+    """Remove the folders a command made (deepest first) that are still empty: a batch that
+    wrote nothing leaves nothing behind."""
+    for path in folders:
+        try:
+            path.rmdir()
+        except OSError:  # not empty (outputs, or a file someone else put there) or gone
+            return
