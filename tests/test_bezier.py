@@ -131,7 +131,7 @@ def test_float32_handles_match_the_float64_rule(rng, step, handle_fraction):
     times_wp = wp.array(key_times, dtype=wp.float64, device="cpu")
     out = [wp.empty(keys_wp.shape, dtype=wp.quatf, device="cpu") for _ in range(2)]
     wp.launch(overload(bezier_k.bezier_handles_time, wp.quatf), dim=keys_wp.shape,
-              inputs=[keys_wp, times_wp, wp.float64(handle_fraction), *out], device="cpu")
+              inputs=[keys_wp, times_wp, wp.float64(handle_fraction), 1, *out], device="cpu")
     for got, libm, want in ((a, out[0].numpy(), ra), (b, out[1].numpy(), rb)):
         error, libm_error = R.rotation_angle(got, want).max(), R.rotation_angle(libm, want).max()
         assert error < 2 * libm_error + 5e-8 and error < 3e-6
@@ -143,6 +143,32 @@ def test_float32_handles_match_the_float64_rule(rng, step, handle_fraction):
         assert rel.max() > np.pi / 2 and arg.max() > np.pi / 4
     if step == 0.01:
         assert rel.max() < np.pi / 2 and arg.max() < np.pi / 4
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_handles_do_not_depend_on_how_the_keys_are_split_over_threads(rng, dtype):
+    """A thread of the handle kernel walks a run of keys, each segment's log serving both its
+    keys: runs of 1 (every log computed twice), 7 and 32 keys (the library's), over 70 keys
+    of uneven times, give the same bits."""
+    from warpquat._kernels import bezier as bezier_k
+    from warpquat._kernels.overloads import overload
+
+    q = R.normalize(np.cumsum(rng.normal(size=(70, 5, 4)) * 0.3, axis=0)).astype(dtype)
+    aligned, _, _ = wq.bezier_handles(q, np.arange(70.0), device="cpu")
+    key_times = np.cumsum(rng.uniform(0.1, 3.0, size=70))
+    qtype = wp.quatf if dtype == np.float32 else wp.quatd
+    kernel = overload(bezier_k.bezier_handles_time_poly if dtype == np.float32 else bezier_k.bezier_handles_time, qtype)
+    keys_wp = wp.array(aligned, dtype=qtype, device="cpu")
+    times_wp = wp.array(key_times, dtype=wp.float64, device="cpu")
+    got = []
+    for per_thread in (1, 7, bezier_k.KEYS_PER_HANDLE_THREAD):
+        out = [wp.empty(keys_wp.shape, dtype=qtype, device="cpu") for _ in range(2)]
+        wp.launch(kernel, dim=(-(-70 // per_thread), 5),
+                  inputs=[keys_wp, times_wp, wp.float64(1 / 3), per_thread, *out], device="cpu")
+        got.append(np.stack([o.numpy() for o in out]).view(np.uint8))
+    assert all(np.array_equal(got[0], g) for g in got[1:])
+    _, ra, rb = R.bezier_handles(aligned.astype(np.float64), key_times)
+    assert R.rotation_angle(got[0].view(dtype)[0], ra).max() < (3e-6 if dtype == np.float32 else 1e-12)
 
 
 def test_control_points_are_exposed(rng):

@@ -475,8 +475,9 @@ class Sampler:
             a, b = _joints(handle_out, first, stop), _joints(handle_in, first, stop)
             if rule == "time":  # float32 keys: the log and exp by polynomial where they hold
                 kernel = bezier_k.bezier_handles_time_poly if q is wp.quatf else bezier_k.bezier_handles_time
-                wp.launch(overload(kernel, q), dim=(self.key_count, stop - first),
-                          inputs=[out, self._key_times, wp.float64(fraction), a, b], device=d)
+                per_thread = bezier_k.KEYS_PER_HANDLE_THREAD
+                wp.launch(overload(kernel, q), dim=(-(-self.key_count // per_thread), stop - first),
+                          inputs=[out, self._key_times, wp.float64(fraction), per_thread, a, b], device=d)
             else:
                 wp.launch(overload(bezier_k.bezier_handles_shoemake, q), dim=(self.key_count, stop - first),
                           inputs=[out, wp.float64(fraction), a, b], device=d)

@@ -2,7 +2,7 @@
 sampling kernels (de Casteljau's six SLERPs a sample; the fitted curve is in .fit)."""
 
 import functools
-from typing import Any
+from typing import Any, NamedTuple
 
 import warp as wp
 
@@ -115,33 +115,51 @@ def align_hemispheres(keys: wp.array2d(dtype=Any), aligned: wp.array2d(dtype=Any
         prev = q
 
 
-def time_rule(log_vector, exp_vector):
-    """The "time" handle rule's pieces with the quaternion log and exp given (closures, so
-    that every form shares one body): (key_velocity, handle_at).
+@wp.func
+def blended_velocity(q: Any, lm: Any, lp: Any, hm: wp.float64, hp: wp.float64):
+    """w_n of key q from its segments' logs (time_rule): lm the rotation from the key before
+    to q, over hm, lp that from q to the next, over hp; w = (hp vm + hm vp) / (hm + hp) with
+    vm = lm / hm and vp = lp / hp, or vp or vm alone where hm or hp is 0 (an end: that
+    segment's log is not read)."""
+    s0 = q[3] - q[3]
+    vp = q * s0
+    vm = q * s0
+    zero = wp.float64(0.0)
+    if hp > zero:
+        vp = lp * (type(s0)(1.0) / type(s0)(hp))
+    if hm > zero:
+        vm = lm * (type(s0)(1.0) / type(s0)(hm))
+    w = vp + vm
+    if hm > zero and hp > zero:
+        w = (vm * type(s0)(hp) + vp * type(s0)(hm)) * (type(s0)(1.0) / type(s0)(hp + hm))
+    return w
 
-    key_velocity(q, prev, nxt, hm, hp) is w_n of key q: in q's frame v- = log(prev^-1 q) / hm
-    and v+ = log(q^-1 nxt) / hp, w = (hp v- + hm v+) / (hm + hp) (the slope of the parabola
-    through the three keys; v+ or v- alone where hm or hp is 0, an end). handle_at(q, w,
-    step) is q exp(step w): a_n = handle_at(q_n, w_n, fraction h_n) and b_n = handle_at(q_n,
-    w_n, -fraction h_{n-1}); with fraction 1/3 the curve leaves and enters every key with
-    velocity w_n in time, on both sides.
+
+class TimeRule(NamedTuple):
+    """The "time" handle rule's Warp functions for one choice of log and exp (time_rule)."""
+
+    segment_log: Any
+    handle_at: Any
+
+
+def time_rule(log_vector, exp_vector) -> TimeRule:
+    """The "time" handle rule's pieces with the quaternion log and exp given (closures, so
+    that every form shares one body): a TimeRule.
+
+    Key q_n's velocity w_n is blended_velocity of its segments' logs: v- = log(q_{n-1}^-1
+    q_n) / h_{n-1} and v+ = log(q_n^-1 q_{n+1}) / h_n, w = (h_n v- + h_{n-1} v+) / (h_{n-1} +
+    h_n), the slope of the parabola through the three keys (v+ or v- alone at an end).
+    segment_log(q, nxt) is log(q^-1 nxt), the rotation from q to nxt; one segment's log
+    serves both its keys, and log(nxt^-1 q) would be its negative to the bit (the same
+    products with their signs flipped; both logs are odd in the vector part).
+    handle_at(q, w, step) is q exp(step w): a_n = handle_at(q_n, w_n, fraction h_n) and b_n =
+    handle_at(q_n, w_n, -fraction h_{n-1}); with fraction 1/3 the curve leaves and enters
+    every key with velocity w_n in time, on both sides.
     """
 
     @wp.func
-    def key_velocity(q: Any, prev: Any, nxt: Any, hm: wp.float64, hp: wp.float64):
-        qc = q_conj(q)
-        s0 = q[3] - q[3]
-        vp = q * s0
-        vm = q * s0
-        zero = wp.float64(0.0)
-        if hp > zero:
-            vp = log_vector(q_mul(qc, nxt)) * (type(s0)(1.0) / type(s0)(hp))
-        if hm > zero:
-            vm = log_vector(q_mul(qc, prev)) * (type(s0)(-1.0) / type(s0)(hm))
-        w = vp + vm
-        if hm > zero and hp > zero:
-            w = (vm * type(s0)(hp) + vp * type(s0)(hm)) * (type(s0)(1.0) / type(s0)(hp + hm))
-        return w
+    def segment_log(q: Any, nxt: Any):
+        return log_vector(q_mul(q_conj(q), nxt))
 
     @wp.func
     def handle_at(q: Any, w: Any, step: wp.float64):
@@ -149,37 +167,50 @@ def time_rule(log_vector, exp_vector):
         # and q_exp give: exp(0) is 1)
         return q_mul(q, exp_vector(w * type(q[3])(step)))
 
-    return key_velocity, handle_at
+    return TimeRule(segment_log, handle_at)
 
 
-def handles_time_kernel(key_velocity, handle_at):
+#: keys a thread of the "time" handle kernel walks: each segment's log serves both its keys,
+#: and a thread computes one log more than its keys (the segment before its first)
+KEYS_PER_HANDLE_THREAD = 32
+
+
+def handles_time_kernel(rule: TimeRule):
     """The "time" rule's handle kernel from its pieces (time_rule)."""
+    segment_log, handle_at = rule.segment_log, rule.handle_at
 
     @wp.kernel(module=__name__)
     def bezier_handles_time(
         keys: wp.array2d(dtype=Any),
         key_times: wp.array(dtype=wp.float64),
         fraction: wp.float64,
+        keys_per_thread: int,
         handle_out: wp.array2d(dtype=Any),
         handle_in: wp.array2d(dtype=Any),
     ):
-        """Each key's handles a_n and b_n from its velocity w_n (time_rule)."""
-        n, j = wp.tid()
+        """Each key's handles a_n and b_n from its velocity w_n (time_rule), thread (c, j)
+        for joint j's keys c * keys_per_thread up to the next thread's, in order: the log of
+        the segment after a key is that before the next."""
+        c, j = wp.tid()
         last = keys.shape[0] - 1
-        q = keys[n, j]
-        prev = q
-        nxt = q
-        hp = wp.float64(0.0)
+        first = c * keys_per_thread
         hm = wp.float64(0.0)
-        if n < last:
-            hp = key_times[n + 1] - key_times[n]
-            nxt = keys[n + 1, j]
-        if n > 0:
-            hm = key_times[n] - key_times[n - 1]
-            prev = keys[n - 1, j]
-        w = key_velocity(q, prev, nxt, hm, hp)
-        handle_out[n, j] = handle_at(q, w, fraction * hp)
-        handle_in[n, j] = handle_at(q, w, -fraction * hm)
+        lm = keys[first, j]  # read only where hm is not 0
+        if first > 0:
+            hm = key_times[first] - key_times[first - 1]
+            lm = segment_log(keys[first - 1, j], keys[first, j])
+        for n in range(first, wp.min(first + keys_per_thread, last + 1)):
+            q = keys[n, j]
+            hp = wp.float64(0.0)
+            lp = q
+            if n < last:
+                hp = key_times[n + 1] - key_times[n]
+                lp = segment_log(q, keys[n + 1, j])
+            w = blended_velocity(q, lm, lp, hm, hp)
+            handle_out[n, j] = handle_at(q, w, fraction * hp)
+            handle_in[n, j] = handle_at(q, w, -fraction * hm)
+            lm = lp
+            hm = hp
 
     return bezier_handles_time
 
@@ -189,20 +220,22 @@ def handles_time_kernel(key_velocity, handle_at):
 #: arguments under pi/4), libm elsewhere: 1.5-1.6x a key, the same error
 TIME_RULE = time_rule(q_log_vector, q_exp_vector)
 TIME_RULE_POLY = time_rule(q_log_vector_poly, q_exp_vector_poly)
-bezier_handles_time = handles_time_kernel(*TIME_RULE)
-bezier_handles_time_poly = handles_time_kernel(*TIME_RULE_POLY)
+bezier_handles_time = handles_time_kernel(TIME_RULE)
+bezier_handles_time_poly = handles_time_kernel(TIME_RULE_POLY)
 
 #: the handle fraction of the windowed evaluation (the default, 1/3)
 WINDOW_FRACTION = wp.constant(wp.float64(DEFAULT_HANDLE_FRACTION))
 
 
-def window_evaluation(bezier, key_velocity, handle_at):
+def window_evaluation(bezier, rule: TimeRule):
     """The evaluation of a segment from its window of keys (layout "key_window"), the time
     rule's handles made where the sample is, at the default fraction: the segment's a_i and
     b_{i+1} from q_{i-1}..q_{i+2}, hemisphere-aligned to q_i, then bezier(q_i, a_i, b_{i+1},
-    q_{i+1}). The same bits as the handle tables' curve but for the sign (the tables align
-    along every key), for calls that sample under a frame a key once (plan handles
-    "window"): no alignment pass, no handles of keys no sample needs, no tables."""
+    q_{i+1}); the segment's own log serves both handles (three logs, not four). The same
+    bits as the handle tables' curve but for the sign (the tables align along every key),
+    for calls that sample under a frame a key once (plan handles "window"): no alignment
+    pass, no handles of keys no sample needs, no tables."""
+    segment_log, handle_at = rule.segment_log, rule.handle_at
 
     @wp.func
     def evaluate_window(segment: Any, u: wp.float64):
@@ -212,9 +245,19 @@ def window_evaluation(bezier, key_velocity, handle_at):
         qm = q_hemisphere(q0, segment[0])
         q1 = q_hemisphere(q0, segment[2])
         q2 = q_hemisphere(q1, segment[3])
+        hm = segment[4]
         h0 = segment[5]
-        a = handle_at(q0, key_velocity(q0, qm, q1, segment[4], h0), WINDOW_FRACTION * h0)
-        b = handle_at(q1, key_velocity(q1, q0, q2, h0, segment[6]), -WINDOW_FRACTION * h0)
+        hp = segment[6]
+        zero = wp.float64(0.0)
+        l0 = segment_log(q0, q1)
+        lm = l0  # read only where its interval is not 0
+        lp = l0
+        if hm > zero:
+            lm = segment_log(qm, q0)
+        if hp > zero:
+            lp = segment_log(q1, q2)
+        a = handle_at(q0, blended_velocity(q0, lm, l0, hm, h0), WINDOW_FRACTION * h0)
+        b = handle_at(q1, blended_velocity(q1, l0, lp, h0, hp), -WINDOW_FRACTION * h0)
         return bezier(q0, a, b, q1, type(q0[3])(u))
 
     return evaluate_window
@@ -261,7 +304,7 @@ sample_bezier_poly, sample_bezier_poly_by_segment = sampling_kernels(control_poi
 sample_bezier_poly_near, sample_bezier_poly_near_by_segment = sampling_kernels(
     control_points(q_bezier_poly_near), "handles", module=__name__)
 sample_bezier_window, sample_bezier_window_by_segment = sampling_kernels(
-    window_evaluation(q_bezier_poly_near, *TIME_RULE_POLY), "key_window", module=__name__)
+    window_evaluation(q_bezier_poly_near, TIME_RULE_POLY), "key_window", module=__name__)
 sample_bezier_arcs, sample_bezier_arcs_by_segment = sampling_kernels(arc_tables(q_bezier_arcs), "bezier_arcs",
                                                                      module=__name__)
 sample_bezier_arcs_full, sample_bezier_arcs_full_by_segment = sampling_kernels(
@@ -277,11 +320,11 @@ def _declare_overloads():
         for k in (sample_bezier, sample_bezier_by_segment):
             declare(k, q, sampling_args("handles", q))
         declare(align_hemispheres, q, [Q2, Q2])
-        declare(bezier_handles_time, q, [Q2, f64, wp.float64, Q2, Q2])
+        declare(bezier_handles_time, q, [Q2, f64, wp.float64, int, Q2, Q2])
         declare(bezier_handles_shoemake, q, [Q2, wp.float64, Q2, Q2])
     # the polynomial handles and the polynomial and arc forms are float32 algorithms
     Q2f = wp.array2d(dtype=wp.quatf)
-    declare(bezier_handles_time_poly, wp.quatf, [Q2f, f64, wp.float64, Q2f, Q2f])
+    declare(bezier_handles_time_poly, wp.quatf, [Q2f, f64, wp.float64, int, Q2f, Q2f])
     declare(bezier_arcs, wp.quatf, sampling_args("bezier_arcs", wp.quatf)[:5])
     for k in (sample_bezier_arcs, sample_bezier_arcs_full, sample_bezier_arcs_short, sample_bezier_arcs_by_segment,
               sample_bezier_arcs_full_by_segment, sample_bezier_arcs_short_by_segment):
