@@ -551,6 +551,24 @@ def test_ctrl_c_in_a_batch_prints_the_table_and_writes_the_report(tmp_path, rng)
     assert (temporaries(out) == []) if out.exists() else "done" not in {f["status"] for f in files["files"]}
 
 
+@pytest.mark.skipif(__import__("warp").is_cuda_available(), reason="needs a machine without CUDA")
+@pytest.mark.parametrize("command", ["resample", "reduce", "batch"])
+def test_a_cuda_device_on_a_machine_without_one_is_one_line_before_any_work(tmp_path, rng, command):
+    """--device cuda where there is no CUDA driver: the one line naming the devices there
+    are (not Warp's own CUDA errors from its C code before it), exit 1, nothing written; a
+    batch says so once, before its first file, not once a file."""
+    src = small_clip(tmp_path / "in.usda", rng)
+    out = tmp_path / "out"
+    args = {"resample": ["resample", src, out / "o.usda", "--fps", "30"],
+            "reduce": ["reduce", src, out / "o.usda"],
+            "batch": ["batch", src, "--out", out, "--fps", "30", "-q"]}[command]
+    out.mkdir()
+    done = run_warpquat(*args, "--device", "cuda")
+    assert done.returncode == 1
+    assert done.stderr.splitlines() == ["warpquat: error: unknown device 'cuda'; available: auto, cpu"], done.stderr
+    assert done.stdout == "" and os.listdir(out) == []
+
+
 # ---------------------------------------------------------------- 12, 13. set-up
 
 

@@ -34,11 +34,14 @@ def resolve_device(device=None) -> wp.Device:
         return wp.get_device("cuda" if wp.is_cuda_available() else "cpu")
     if isinstance(device, wp.Device):
         return device
+    available = f"available: auto, {', '.join(d.alias for d in wp.get_devices())}"
+    # with no CUDA driver, Warp's own lookup of a CUDA name prints its driver errors first
+    if isinstance(device, str) and device.startswith("cuda") and not wp.is_cuda_available():
+        raise ValueError(f"unknown device {device!r}; {available}")
     try:
         return wp.get_device(device)
     except Exception as exc:  # Warp raises plain RuntimeError/ValueError variants
-        available = ", ".join(d.alias for d in wp.get_devices())
-        raise ValueError(f"unknown device {device!r}; available: auto, {available}") from exc
+        raise ValueError(f"unknown device {device!r}; {available}") from exc
 
 
 def float_array(value, name: str) -> np.ndarray:
