@@ -383,6 +383,36 @@ def test_report_gives_the_world_error_usdskel_measures(tmp_path, capsys):
     assert "exceeds --max-world-error" in capsys.readouterr().err
 
 
+def far_from_the_origin(tmp_path, offset):
+    """The bundled example with its SkelRoot translated by `offset` (its units, cm)."""
+    stage = Usd.Stage.Open(EXAMPLE)
+    UsdGeom.Xformable(stage.GetPrimAtPath("/Walk")).AddTranslateOp().Set((offset, 0.0, offset))
+    path = tmp_path / "far.usdc"
+    stage.GetRootLayer().Export(str(path))
+    return path
+
+
+def test_the_world_error_does_not_grow_with_the_distance_from_the_origin(tmp_path, capsys):
+    """A walk 1 km from the origin (1e5 cm): report's world error of the file against itself
+    stays at float32's rounding of the character's own size, not of its world position (a
+    world coordinate of 1e5 rounds to 4e-3 cm in float32, 40% of ACL's 0.01 cm bound), and
+    reduce's 0.01 cm bound holds there through UsdSkel's own FK."""
+    src = far_from_the_origin(tmp_path, 1.0e5)
+    import json
+
+    assert run_cli("report", src, src, "--json") == 0
+    world = json.loads(capsys.readouterr().out)["world"]["/Walk/Skeleton/Motion"]
+    assert world["max"] < 2e-5  # 2e-6 at the origin
+    dst, near = tmp_path / "reduced.usdc", tmp_path / "near.usdc"
+    assert run_cli("reduce", src, dst, "-q") == 0
+    assert usdskel_world_error(src, dst, 3.0) <= 0.01
+    # the same time codes kept as at the origin (where the base kept 199 translations
+    # against 147 at 1 km, and all 344 with a reported error of 0.044 cm at 10 km)
+    assert run_cli("reduce", EXAMPLE, near, "-q") == 0
+    for name in ("rotations", "translations"):
+        assert kept_times(dst, "/Walk/Skeleton/Motion", name) == kept_times(near, "/Walk/Skeleton/Motion", name)
+
+
 def test_batch_reduce_and_its_reruns(tmp_path):
     folder = tmp_path / "in"
     folder.mkdir()

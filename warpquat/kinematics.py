@@ -191,12 +191,13 @@ def world_transforms(rig: Rig, rotations: wp.array, translations: wp.array, scal
         return world_c, world_t
     index = wp.array(np.arange(frames, dtype=np.int32), dtype=wp.int32, device=dev)
     unused_points = wp.empty((1, 1, 4), dtype=wp.vec3f, device=dev)
+    unused_origin = wp.empty(1, dtype=wp.vec3d, device=dev)
     unused_error = wp.empty((1, 1), dtype=wp.float32, device=dev)
 
     def launch(rot, tr, sc, idx, wc, wt):  # a row of the output per frame: it is its own scratch
         wp.launch(fk_k.fk_frames, dim=rot.shape[0], device=dev,
                   inputs=[rot, tr, sc, idx, rig.skeleton, wp.float64(0.0), fk_k.WORLD, wc, wt, unused_points,
-                          unused_error])
+                          unused_origin, unused_error])
 
     _over_frame_ranges(launch, frames, rig.joint_count * 4, _threads(dev), rotations, translations, scales, index,
                        world_c, world_t)

@@ -105,6 +105,7 @@ class _Evaluator:
             self.scratch = [(wp.empty((rows, r.joint_count), dtype=wp.mat33d, device=device),
                              wp.empty((rows, r.joint_count), dtype=wp.vec3d, device=device)) for r in self.rigs]
             self.truth = [new_array((frames, r.joint_count, 4), wp.vec3f, device) for r in self.rigs]
+            self.origins = [new_array(frames, wp.vec3d, device) for _ in self.rigs]
             self._shell_vertices(np.arange(frames), full, measure=False)
         else:
             self.truth = list(full)
@@ -116,18 +117,18 @@ class _Evaluator:
         rot, tr, sc = local
         index = wp.array(frames.astype(np.int32), dtype=wp.int32, device=dev)
         parts = []
-        for rig, truth, (wc, wt) in zip(self.rigs, self.truth, self.scratch):
+        for rig, truth, origin, (wc, wt) in zip(self.rigs, self.truth, self.origins, self.scratch):
             err = wp.empty((n, rig.joint_count) if measure else (1, 1), dtype=wp.float32, device=dev)
             # CPU: a launch per core over a range of frames, each with its one scratch row
             pieces = 1 if dev.is_cuda else max(1, min(_threads(dev), n * rig.joint_count // 65_536))
             bounds = np.linspace(0, n, pieces + 1).astype(int)
 
-            def launch(i, rig=rig, truth=truth, wc=wc, wt=wt, err=err, bounds=bounds):
+            def launch(i, rig=rig, truth=truth, origin=origin, wc=wc, wt=wt, err=err, bounds=bounds):
                 lo, hi = int(bounds[i]), int(bounds[i + 1])
                 rows = slice(0, hi - lo) if dev.is_cuda else slice(i, i + 1)
                 wp.launch(fk_k.fk_frames, dim=hi - lo, device=dev,
                           inputs=[rot[lo:hi], tr[lo:hi], sc[lo:hi], index[lo:hi], rig.skeleton, wp.float64(self.shell),
-                                  fk_k.ERROR if measure else fk_k.VERTICES, wc[rows], wt[rows], truth,
+                                  fk_k.ERROR if measure else fk_k.VERTICES, wc[rows], wt[rows], truth, origin,
                                   err[lo:hi] if measure else err])
 
             if pieces == 1:

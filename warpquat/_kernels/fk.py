@@ -72,6 +72,7 @@ def fk_frames(
     world_c: wp.array2d(dtype=wp.mat33d),
     world_t: wp.array2d(dtype=wp.vec3d),
     points: wp.array3d(dtype=wp.vec3f),
+    origin: wp.array(dtype=wp.vec3d),
     error: wp.array2d(dtype=wp.float32),
 ):
     """One thread a frame walks the joints in order: each joint's world transform is its
@@ -82,13 +83,18 @@ def fk_frames(
     With a row per frame (mode WORLD) they are the output; on the CPU, where a launch runs
     its threads one after another, one row serves a launch and stays in cache. Mode
     VERTICES writes ACL's virtual vertices, each joint's world origin and the points
-    `shell` along its three (scaled) world axes, to points[frames[f]]; mode ERROR writes
-    per joint the largest distance from those in points[frames[f]] (the reference's) to
+    `shell` along its three (scaled) world axes, to points[frames[f]], as float32 offsets
+    from the first joint's world origin, itself in float64 in origin[frames[f]] (so that
+    their rounding is that of the skeleton's own size, wherever it stands in the world);
+    mode ERROR writes per joint the largest distance from those (the reference's) to
     error[f]."""
     f = wp.tid()
     g = frames[f]
     w = f % world_c.shape[0]
     r = wp.min(g, skel.root_c.shape[0] - 1)
+    o = wp.vec3d()
+    if mode == ERROR:
+        o = origin[g]
     for j in range(skel.parent.shape[0]):
         lc, lt = joint_local(skel, j, f, rotations, translations, scales)
         p = skel.parent[j]
@@ -102,13 +108,18 @@ def fk_frames(
         world_c[w, j] = c
         world_t[w, j] = t
         if mode == VERTICES:
-            points[g, j, 0] = wp.vec3f(t)
+            if j == 0:
+                o = t
+                origin[g] = t
+            u = t - o
+            points[g, j, 0] = wp.vec3f(u)
             for k in range(3):
-                points[g, j, k + 1] = wp.vec3f(t + shell * wp.vec3d(c[0, k], c[1, k], c[2, k]))
+                points[g, j, k + 1] = wp.vec3f(u + shell * wp.vec3d(c[0, k], c[1, k], c[2, k]))
         elif mode == ERROR:
-            worst = wp.length_sq(t - wp.vec3d(points[g, j, 0]))
+            u = t - o
+            worst = wp.length_sq(u - wp.vec3d(points[g, j, 0]))
             for k in range(3):
-                v = t + shell * wp.vec3d(c[0, k], c[1, k], c[2, k])
+                v = u + shell * wp.vec3d(c[0, k], c[1, k], c[2, k])
                 worst = wp.max(worst, wp.length_sq(v - wp.vec3d(points[g, j, k + 1])))
             error[f, j] = wp.float32(wp.sqrt(worst))
 
