@@ -315,6 +315,9 @@ def test_bad_input_is_named_as_for_resample(tmp_path, capsys, rng):
     assert "no such file" in capsys.readouterr().err
     assert run_cli("reduce", EXAMPLE, dst, "--max-error", "0") == 2
     assert "--max-error" in capsys.readouterr().err
+    for angle in ("0", "-1", "nan"):  # a bound of no angle at all is a usage error, named by its flag
+        assert run_cli("reduce", EXAMPLE, dst, "--max-angle", angle) == 2
+        assert "argument --max-angle: must be a positive" in capsys.readouterr().err
     assert run_cli("reduce", EXAMPLE, EXAMPLE) == 1
     assert "--in-place" in capsys.readouterr().err
 

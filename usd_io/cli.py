@@ -46,6 +46,7 @@ def _finite_number(unit: str, requirement: str, accept):
 
 _fps = _finite_number("frames per second", "a positive finite number", lambda v: v > 0)
 _degrees = _finite_number("degrees", "a finite number of degrees, 0 or more", lambda v: v >= 0)
+_positive_degrees = _finite_number("degrees", "a positive finite number of degrees", lambda v: v > 0)
 
 
 def _distance(text: str):
@@ -107,7 +108,7 @@ def _add_reduce_options(parser):
                              "(default 0.01cm)")
     parser.add_argument("--shell", type=_distance, metavar="DIST",
                         help="distance of the points from each joint along its axes (default 3cm)")
-    parser.add_argument("--max-angle", type=_degrees, metavar="DEG",
+    parser.add_argument("--max-angle", type=_positive_degrees, metavar="DEG",
                         help="animations bound to no skeleton: the largest joint-local rotation error in degrees "
                              "(default 0.01)")
 
