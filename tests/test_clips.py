@@ -60,6 +60,38 @@ def test_clipped_output_resolves_like_one_layer(tmp_path, rng, method, density):
     assert clip_stage.GetPrimAtPath("/Root").GetMetadata("comment") == "keep me"
 
 
+def test_a_clipped_input_resampled_into_one_layer_no_longer_needs_its_clips(tmp_path, rng):
+    """Retiming a value-clip bake (an earlier huge output) into one layer: the root layer's
+    samples shadow the clips of every attribute they supplied, so the output drops the clip
+    metadata that would still point at the input's clip folder; deleting that folder then
+    changes nothing of what USD shows for the output, which is what USD showed for the bake."""
+    keys, key_times = _smooth_keys(rng, 23, 6), np.cumsum(rng.uniform(5.0, 20.0, 23))
+    translations = rng.normal(size=(9, 6, 3)).astype(np.float32)
+    src = write_animation(tmp_path / "in.usda", keys, key_times, translations=translations,
+                          translation_times=np.linspace(key_times[0], key_times[-1], 9))
+    bake, out = tmp_path / "bake.usda", tmp_path / "out.usda"
+    assert main(["resample", str(src), str(bake), "--fps", "60", "--device", "cpu", "--clip-frames", "97", "-q"]) == 0
+    assert main(["resample", str(bake), str(out), "--fps", "24", "--device", "cpu", "--clip-frames", "0", "-q"]) == 0
+    out_stage = Usd.Stage.Open(str(out))
+    assert not out_stage.GetPrimAtPath(PRIM).HasMetadata("clips") and "clips" not in out.read_text()
+    at = out_stage.GetPrimAtPath(PRIM).GetAttribute("rotations").GetTimeSamples()
+    between = np.linspace(key_times[0], key_times[-1], 57)
+    bake_values = usd_values(bake, PRIM, "rotations", at)
+    before = {n: usd_values(out, PRIM, n, between) for n in ("rotations", "translations")}
+    reduced = tmp_path / "reduced.usda"  # the same for reduce's output
+    assert main(["reduce", str(bake), str(reduced), "--device", "cpu", "--max-angle", "0.5", "-q"]) == 0
+    assert "clips" not in reduced.read_text()
+    before_reduced = usd_values(reduced, PRIM, "rotations", between)
+    for folder in tmp_path.glob("bake.clips-*"):
+        for f in folder.iterdir():
+            f.unlink()
+        folder.rmdir()
+    for name, values in before.items():
+        np.testing.assert_array_equal(usd_values(out, PRIM, name, between), values)
+    np.testing.assert_array_equal(usd_values(reduced, PRIM, "rotations", between), before_reduced)
+    assert R.rotation_angle(usd_values(out, PRIM, "rotations", at), bake_values).max() < 1e-6
+
+
 def test_rewriting_replaces_the_clip_folder_and_bad_options_fail_first(tmp_path, rng, capsys):
     keys = _smooth_keys(rng, 5, 3)
     src = write_animation(tmp_path / "in.usda", keys, np.arange(5.0) * 10)

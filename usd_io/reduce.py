@@ -20,6 +20,7 @@ from .writer import (
     atomic_output,
     commit_layer,
     copy_root_layer,
+    drop_shadowed_clips,
     ensure_attribute_specs,
     output_format,
     set_time_samples,
@@ -232,6 +233,8 @@ def write_reduced(anim_file: AnimationFile, results: list[ReducedAnimation], out
                     track = res.animation.tracks[name]
                     set_time_samples(layer, res.animation.path.AppendProperty(name), str(track.type_name),
                                      track.times[kept], track.values[kept])
+                if res.result is not None:
+                    drop_shadowed_clips(layer, anim_file, res.animation.path, res.result.kept)
             stamp_layer(layer, stamp)
         commit_layer(layer, anim_file, dst, tmp_dir)
     return dst

@@ -10,7 +10,7 @@ import shutil
 from pathlib import Path
 
 import numpy as np
-from pxr import Sdf, Tf, UsdUtils, Vt
+from pxr import Sdf, Tf, Usd, UsdUtils, Vt
 
 from .errors import OutputError, write_failure
 from .quiet import quiet_stderr
@@ -132,6 +132,22 @@ def stamp_layer(layer: Sdf.Layer, stamp: dict | None) -> None:
         layer.customLayerData = data
 
 
+def drop_shadowed_clips(layer: Sdf.Layer, anim_file: AnimationFile, prim_path: Sdf.Path, written) -> None:
+    """Clear the value clips authored on the prim in `layer` where every attribute they
+    supply in the input is among `written`: the layer's own samples are stronger than its
+    clips, which would only keep pointing at the input's clip layers (a retimed bake of an
+    earlier huge output)."""
+    spec = layer.GetPrimAtPath(prim_path)
+    if spec is None or not (spec.HasInfo("clips") or spec.HasInfo("clipSets")):
+        return
+    prim = anim_file.stage.GetPrimAtPath(prim_path)
+    supplied = {a.GetName() for a in prim.GetAttributes()
+                if a.GetResolveInfo().GetSource() == Usd.ResolveInfoSourceValueClips}
+    if supplied <= set(written):
+        spec.ClearInfo("clips")
+        spec.ClearInfo("clipSets")
+
+
 def edited_root_layer(anim_file: AnimationFile, results: list[ResampledAnimation], fps: float, fmt: str,
                       stamp: dict | None = None) -> Sdf.Layer:
     """An anonymous copy of the root layer with the resampled time samples in place."""
@@ -144,6 +160,8 @@ def edited_root_layer(anim_file: AnimationFile, results: list[ResampledAnimation
             for name, values in res.tracks.items():
                 attr_path = res.animation.path.AppendProperty(name)
                 set_time_samples(layer, attr_path, str(res.animation.tracks[name].type_name), res.sample_times, values)
+            if res.tracks:
+                drop_shadowed_clips(layer, anim_file, res.animation.path, res.tracks)
         pin_timing(layer, anim_file, fps, last_sample_time(results))
         stamp_layer(layer, stamp)
     return layer
