@@ -72,6 +72,24 @@ print(json.dumps({"code": code, "loaded": sorted(m for m in ("warp", "pxr", "num
     assert json.loads(out.strip().splitlines()[-1]) == {"code": 0, "loaded": []}
 
 
+def test_info_and_version_load_no_warp():
+    """`warpquat info` reads USD alone, and `--version` reads the package's version: neither
+    pays for Warp's import and initialisation (0.7 s of a 1 s command)."""
+    probe = """
+import contextlib, io, json, sys
+from usd_io.cli import main
+with contextlib.redirect_stdout(io.StringIO()):
+    code = main(["info", "examples/cmu_walk_120fps.usda"])
+print(json.dumps({"code": code, "warp": "warp" in sys.modules}))
+"""
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True,
+                         cwd=Path(__file__).resolve().parent.parent).stdout
+    assert json.loads(out.strip().splitlines()[-1]) == {"code": 0, "warp": False}
+    version = subprocess.run([sys.executable, "-X", "importtime", "-m", "warpquat", "--version"], capture_output=True,
+                             text=True, check=True)
+    assert version.stdout.startswith("warpquat ") and " warp\n" not in version.stderr + "\n"
+
+
 def test_every_public_name_resolves_to_what_its_module_defines():
     """warpquat's names are imported on first use: each of __all__ is found, is the object
     its module defines (a module where the name is one), and is the same object again."""

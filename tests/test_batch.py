@@ -4,6 +4,8 @@ import json
 import math
 import os
 import socket
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -78,6 +80,24 @@ def test_directory_batch_with_failures_then_rerun_does_nothing(tmp_path, rng, cl
     assert sorted(f["status"] for f in json.loads(report.read_text())["files"]) == ["done"] * 6 + ["failed"] * 2
 
 
+def test_a_batch_submitted_to_a_scheduler_loads_no_warp_where_it_is_submitted(tmp_path, rng, cluster):
+    """With --scheduler the files run on the farm's workers: the submitting process plans,
+    submits and gathers, and neither imports nor initialises Warp (0.7 s, and no device of
+    its own is needed)."""
+    src = make_library(tmp_path / "lib", rng, count=1)[0]
+    probe = f"""
+import contextlib, io, json, sys
+from usd_io.cli import main
+with contextlib.redirect_stdout(io.StringIO()):
+    code = main(["batch", {str(src)!r}, "--out", {str(tmp_path / "out")!r}, "--fps", "30", "-q",
+                 "--scheduler", {cluster.scheduler_address!r}])
+print(json.dumps({{"code": code, "warp": "warp" in sys.modules}}))
+"""
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
+    assert json.loads(done.stdout.strip().splitlines()[-1]) == {"code": 0, "warp": False}, done.stderr[-2000:]
+    check_output(src, tmp_path / "out" / src.name)
+
+
 def test_one_job_runs_here_without_a_cluster(tmp_path, rng, monkeypatch):
     """--jobs 1 with no scheduler: the files one after another in this process (a cluster's
     start is most of a batch of small files), failures still a line each."""
@@ -119,7 +139,7 @@ def test_the_runner_is_chosen_from_the_flags_the_cores_and_the_input_size(tmp_pa
 def test_the_cores_counted_are_those_the_process_may_run_on(tmp_path, rng, monkeypatch):
     """A farm's worker pinned to one core of a 64-core node (taskset, Slurm, a container's
     cpuset) must not start a cluster of 64, nor split its launches over 64 threads."""
-    import warpquat._host as host
+    import warpquat._cores as host
 
     if not hasattr(os, "sched_getaffinity"):
         pytest.skip("no CPU affinity on this system")

@@ -439,7 +439,7 @@ def test_report_with_a_missing_output_and_ctrl_c_during_start_up(tmp_path, rng, 
         raise KeyboardInterrupt
 
     monkeypatch.setattr(usd_io.warp_setup, "init_warp", interrupted)
-    assert cli.main(["info", str(src)]) == 130
+    assert cli.main(["resample", str(src), str(tmp_path / "out.usda"), "--fps", "30"]) == 130
     assert capsys.readouterr().err.strip() == "warpquat: interrupted (SIGINT); no output was half-written"
 
 

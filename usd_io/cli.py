@@ -381,8 +381,6 @@ def cmd_info(args) -> int:
 def cmd_batch(args) -> int:
     from dataclasses import asdict
 
-    from warpquat import resolve_device
-
     from . import batch
     from .clips import parse_clip_frames
 
@@ -392,7 +390,9 @@ def cmd_batch(args) -> int:
               file=sys.stderr)
         return 2
     _needs("distributed", "batch", load=False)  # imported where a cluster runs the files
-    if not args.scheduler:  # a farm's workers may have devices this machine lacks
+    if not args.scheduler:  # a farm's workers may have devices this machine lacks (and Warp)
+        from warpquat import resolve_device
+
         resolve_device(args.device)
     tqdm = None if args.quiet else _needs("tqdm", "batch").tqdm
     clip_frames = parse_clip_frames(args.clip_frames)
@@ -606,7 +606,10 @@ def _main(argv) -> int:
     from .warp_setup import init_warp
 
     try:
-        init_warp()
+        # Warp's quiet set-up where a command samples here (info reads USD alone; a batch's
+        # files run where its tasks set Warp up, and a scheduler's batch here submits them)
+        if args.command != "info" and not (args.command == "batch" and args.scheduler):
+            init_warp()
         return COMMANDS[args.command](args)
     except _Missing as exc:
         return _error(str(exc))

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 from pxr import Sdf, Tf
 
-from warpquat._host import cpu_threads
+from warpquat._cores import cpu_threads
 
 from .errors import OutputError, is_disk_full, tf_reason
 from .tempfiles import make_temp_dir

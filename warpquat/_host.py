@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import functools
-import os
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -86,17 +85,6 @@ def describe_bad_key(name: str, index: tuple[int, ...], value, *, nonfinite: boo
     if nonfinite:
         return f"{name}[{where}] must be a finite quaternion (x, y, z, w); got {got}"
     return f"{name}[{where}] must be a non-zero quaternion (x, y, z, w); got {got}"
-
-
-@functools.cache
-def cpu_threads() -> int:
-    """The CPU threads a launch is split over by default: the cores this process may run on
-    (its CPU affinity where the system has one, as a farm's pinned worker or a container's
-    cpuset; else os.cpu_count), read once: it costs about 20 us a call on a VM."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except (AttributeError, OSError):
-        return os.cpu_count() or 1
 
 
 @functools.cache

@@ -15,7 +15,8 @@ from typing import Literal, get_args
 import numpy as np
 import warp as wp
 
-from ._host import _over_frame_ranges, cpu_threads, float_array, new_array, resolve_device
+from ._cores import cpu_threads
+from ._host import _over_frame_ranges, float_array, new_array, resolve_device
 from ._kernels import lazy
 
 fk_k = lazy("fk")

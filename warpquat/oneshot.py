@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import warp as wp
 
+from ._cores import cpu_threads
 from ._host import (
     QUAT_OF,
     _snapped,
@@ -20,7 +21,6 @@ from ._host import (
     check_choice,
     check_quat_shape,
     check_times,
-    cpu_threads,
     float_array,
     normalized_keys,
 )

@@ -8,6 +8,7 @@ from typing import Literal, TypedDict, get_args
 import numpy as np
 import warp as wp
 
+from ._cores import cpu_threads
 from ._host import (
     _MIN_KEYS_PER_THREAD,
     _MIN_SAMPLES_PER_THREAD,
@@ -21,7 +22,6 @@ from ._host import (
     _to_device,
     check_choice,
     check_quat_shape,
-    cpu_threads,
     float_array,
     new_array,
     new_array_like,

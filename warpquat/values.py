@@ -7,6 +7,7 @@ from typing import Literal, get_args
 import numpy as np
 import warp as wp
 
+from ._cores import cpu_threads
 from ._host import (
     SCALAR_OF,
     _over_frame_ranges,
@@ -14,7 +15,6 @@ from ._host import (
     _times_on_device,
     _to_device,
     check_choice,
-    cpu_threads,
     float_array,
     new_array,
     new_array_like,
