@@ -416,6 +416,26 @@ def test_the_world_error_does_not_grow_with_the_distance_from_the_origin(tmp_pat
         assert kept_times(dst, "/Walk/Skeleton/Motion", name) == kept_times(near, "/Walk/Skeleton/Motion", name)
 
 
+def test_the_bound_holds_for_a_root_that_travels_far(tmp_path):
+    """The walk with its root joint's translations 1 km out in skeleton space (1e5 cm, as a
+    long walk or a vehicle travels): there float32 translations are 7.8e-3 cm apart, and the
+    bound holds through USD's own interpolation only if the search evaluates the kept keys
+    with USD's arithmetic, (1 - a) x0 + a x1 with each product rounded to float32 (it was
+    0.018 cm against 0.01)."""
+    from pxr import Vt
+
+    layer = Sdf.Layer.OpenAsAnonymous(EXAMPLE)
+    attr = Sdf.Path("/Walk/Skeleton/Motion.translations")
+    for t in layer.ListTimeSamplesForPath(attr):
+        v = np.array(layer.QueryTimeSample(attr, t), dtype=np.float64)
+        v[0] += (1.0e5, 0.0, 1.0e5)
+        layer.SetTimeSample(attr, t, Vt.Vec3fArray.FromNumpy(v.astype(np.float32)))
+    src, dst = tmp_path / "far.usdc", tmp_path / "reduced.usdc"
+    layer.Export(str(src))
+    assert run_cli("reduce", src, dst, "-q") == 0
+    assert usdskel_world_error(src, dst, 3.0) <= 0.01
+
+
 def test_batch_reduce_and_its_reruns(tmp_path):
     folder = tmp_path / "in"
     folder.mkdir()

@@ -47,6 +47,25 @@ def test_slerp_and_held_match_usd_on_random_keys(rng):
     assert R.rotation_angle(held, usd_get(attr, times)).max() < 1e-6
 
 
+def test_linear_values_are_the_bits_usd_returns(rng):
+    """float32 translations sampled linearly are USD's own Get between two keys, bit for
+    bit (GfLerp: each product in double, rounded to float, then their float sum), from
+    values near zero to a root a kilometre out, at uneven key times; and the same for
+    float64 values, where USD's arithmetic is all double."""
+    values = (rng.normal(size=(15, 30, 3)) * np.logspace(-3, 5, 30)[None, :, None]).astype(np.float32)
+    key_times = np.cumsum(rng.uniform(0.3, 4.0, size=15))
+    times = rng.uniform(key_times[0], key_times[-1], size=500)
+    for dtype, vt, type_name in ((np.float32, Vt.Vec3fArray, Sdf.ValueTypeNames.Float3Array),
+                                 (np.float64, Vt.Vec3dArray, Sdf.ValueTypeNames.Double3Array)):
+        stage = Usd.Stage.CreateInMemory()
+        attr = stage.DefinePrim("/P").CreateAttribute("v", type_name)
+        for t, v in zip(key_times, values.astype(dtype)):
+            attr.Set(vt.FromNumpy(v), float(t))
+        want = np.stack([np.asarray(attr.Get(float(t)), dtype=dtype) for t in times])
+        got = wq.sample_values(values.astype(dtype), key_times, times, method="linear", device="cpu")
+        np.testing.assert_array_equal(got, want)
+
+
 @pytest.mark.parametrize("name", USD_FILES)
 def test_slerp_and_held_match_usd_on_shared_files(name, rng, tmp_path):
     """Within 2e-6 rad of what USD shows, on unit keys; warpquat normalises keys, USD's

@@ -112,9 +112,8 @@ def sample_values(values, key_times, sample_times, *, method: ValueMethod = "lin
 
         def launch(times, block):
             seg = wp.empty(times.shape[0], dtype=wp.int32, device=dev)
-            frac = wp.empty(times.shape[0], dtype=scalar, device=dev)
-            wp.launch(overload(values_k.segments, scalar), dim=times.shape[0], inputs=[kt, times, seg, frac],
-                      device=dev)
+            frac = wp.empty(times.shape[0], dtype=wp.float64, device=dev)
+            wp.launch(values_k.segments, dim=times.shape[0], inputs=[kt, times, seg, frac], device=dev)
             wp.launch(overload(values_k.sample_values, scalar), dim=(block.shape[0], -(-block.shape[1] // eper)),
                       device=dev,
                       inputs=[mode, vals, tangents, kt, seg, frac, eper, block])

@@ -16,13 +16,14 @@ def segments(
     key_times: wp.array(dtype=wp.float64),
     sample_times: wp.array(dtype=wp.float64),
     seg: wp.array(dtype=wp.int32),
-    frac: wp.array(dtype=Any),
+    frac: wp.array(dtype=wp.float64),
 ):
-    """locate() for each sample time, into arrays (the scalar channels' kernels read them)."""
+    """locate() for each sample time, into arrays (the scalar channels' kernels read them):
+    the fraction in float64, (t - t_i) / (t_i+1 - t_i), as USD computes it."""
     f = wp.tid()
     i, u = locate(key_times, sample_times[f], 0)
     seg[f] = i
-    frac[f] = frac.dtype(u)
+    frac[f] = u
 
 
 # ---------------------------------------------------------------- scalar channels
@@ -66,18 +67,21 @@ def sample_values(
     tangents: wp.array3d(dtype=Any),
     key_times: wp.array(dtype=wp.float64),
     seg: wp.array(dtype=wp.int32),
-    frac: wp.array(dtype=Any),
+    frac: wp.array(dtype=wp.float64),
     eper: int,
     out: wp.array3d(dtype=Any),
 ):
     """Held, linear, or the C1 cubic Hermite with `tangents` (slopes per time unit);
     one thread per frame and block of `eper` elements (the CPU's 256: a contiguous run of
     the output; CUDA's 1: neighbouring threads write neighbouring elements), looping over
-    each element's channels."""
+    each element's channels. Linear is USD's own arithmetic (GfLerp on its vectors):
+    (1 - a) x0 + a x1, each product in float64 and rounded to the values' precision, then
+    their sum, so that a float32 sample is the bits USD's Get returns between two keys."""
     f, g = wp.tid()
     i = seg[f]
     i1 = wp.min(i + 1, values.shape[0] - 1)
-    u = frac[f]
+    a = frac[f]
+    u = values.dtype(a)
     one = type(u)(1.0)
     two = type(u)(2.0)
     three = type(u)(3.0)
@@ -91,7 +95,7 @@ def sample_values(
             if mode == VALUES_HELD:
                 out[f, e, c] = p0
             elif mode == VALUES_LINEAR:
-                out[f, e, c] = p0 * (one - u) + p1 * u
+                out[f, e, c] = type(p0)(wp.float64(p0) * (wp.float64(1.0) - a)) + type(p0)(wp.float64(p1) * a)
             else:
                 out[f, e, c] = (
                     p0 * (two * u3 - three * u2 + one)
@@ -104,10 +108,9 @@ def sample_values(
 def _declare_overloads():
     i32, f64 = wp.array(dtype=wp.int32), wp.array(dtype=wp.float64)
     for s in (wp.float32, wp.float64):
-        S1, S3 = wp.array(dtype=s), wp.array3d(dtype=s)
-        declare(segments, s, [f64, f64, i32, S1])
+        S3 = wp.array3d(dtype=s)
         declare(value_tangents, s, [S3, f64, S3])
-        declare(sample_values, s, [int, S3, S3, f64, i32, S1, int, S3])
+        declare(sample_values, s, [int, S3, S3, f64, i32, f64, int, S3])
 
 
 _declare_overloads()
