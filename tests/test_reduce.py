@@ -436,6 +436,33 @@ def test_the_bound_holds_for_a_root_that_travels_far(tmp_path):
     assert usdskel_world_error(src, dst, 3.0) <= 0.01
 
 
+def with_animated_half_scales(path):
+    """The walk with half3 scales animated on the hips and the lower back (the whole upper
+    body scales), as squash and stretch does."""
+    from pxr import Vt
+
+    layer = Sdf.Layer.OpenAsAnonymous(EXAMPLE)
+    attr = Sdf.Path("/Walk/Skeleton/Motion.scales")
+    layer.GetAttributeAtPath(attr).ClearInfo("default")
+    for t in layer.ListTimeSamplesForPath(Sdf.Path("/Walk/Skeleton/Motion.rotations")):
+        s = np.ones((31, 3))
+        s[0], s[11] = 1 + 0.2 * np.cos(t / 11.0), 1 + 0.3 * np.sin(t / 7.0)
+        layer.SetTimeSample(attr, t, Vt.Vec3hArray.FromNumpy(s.astype(np.float16)))
+    layer.Export(str(path))
+    return path
+
+
+def test_the_bound_holds_with_animated_half_scales(tmp_path):
+    """UsdSkel's scales are half3, and USD interpolates them in half precision (a half's
+    spacing near 1 is 1e-3, 0.04 cm at the end of a 40 cm chain): the search evaluates kept
+    scales with USD's half arithmetic, so the bound holds through UsdSkel (0.018 cm against
+    0.01 when it interpolated them in float32)."""
+    src, dst = with_animated_half_scales(tmp_path / "scaled.usdc"), tmp_path / "reduced.usdc"
+    assert run_cli("reduce", src, dst, "-q") == 0
+    assert len(kept_times(dst, "/Walk/Skeleton/Motion", "scales")) < 344
+    assert usdskel_world_error(src, dst, 3.0) <= 0.01
+
+
 def test_batch_reduce_and_its_reruns(tmp_path):
     folder = tmp_path / "in"
     folder.mkdir()

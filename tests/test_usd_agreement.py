@@ -51,19 +51,45 @@ def test_linear_values_are_the_bits_usd_returns(rng):
     """float32 translations sampled linearly are USD's own Get between two keys, bit for
     bit (GfLerp: each product in double, rounded to float, then their float sum), from
     values near zero to a root a kilometre out, at uneven key times; and the same for
-    float64 values, where USD's arithmetic is all double."""
+    float64 values, where USD's arithmetic is all double, and float16 (half3 scales), where
+    its products are float32 rounded to halves."""
     values = (rng.normal(size=(15, 30, 3)) * np.logspace(-3, 5, 30)[None, :, None]).astype(np.float32)
     key_times = np.cumsum(rng.uniform(0.3, 4.0, size=15))
     times = rng.uniform(key_times[0], key_times[-1], size=500)
+    scales = rng.uniform(0.2, 3.0, size=(15, 30, 3))
     for dtype, vt, type_name in ((np.float32, Vt.Vec3fArray, Sdf.ValueTypeNames.Float3Array),
-                                 (np.float64, Vt.Vec3dArray, Sdf.ValueTypeNames.Double3Array)):
+                                 (np.float64, Vt.Vec3dArray, Sdf.ValueTypeNames.Double3Array),
+                                 (np.float16, Vt.Vec3hArray, Sdf.ValueTypeNames.Half3Array)):
+        if dtype == np.float16:
+            values = scales
         stage = Usd.Stage.CreateInMemory()
         attr = stage.DefinePrim("/P").CreateAttribute("v", type_name)
         for t, v in zip(key_times, values.astype(dtype)):
             attr.Set(vt.FromNumpy(v), float(t))
         want = np.stack([np.asarray(attr.Get(float(t)), dtype=dtype) for t in times])
         got = wq.sample_values(values.astype(dtype), key_times, times, method="linear", device="cpu")
+        assert got.dtype == dtype
         np.testing.assert_array_equal(got, want)
+
+
+def test_resampled_half_scales_are_the_bits_usd_shows(tmp_path):
+    """A resampled file's half3 scales, between the input's keys, are what USD's own Get
+    gives for the input there, bit for bit (halves interpolated as USD does)."""
+    from usd_io import cli
+
+    from .test_reduce import with_animated_half_scales
+
+    src = with_animated_half_scales(tmp_path / "scaled.usdc")
+    dst = tmp_path / "out.usdc"
+    assert cli.main(["resample", str(src), str(dst), "--fps", "100", "--device", "cpu", "-q"]) == 0
+    got_stage, want_stage = Usd.Stage.Open(str(dst)), Usd.Stage.Open(str(src))  # held while their prims are used
+    got_attr = got_stage.GetPrimAtPath("/Walk/Skeleton/Motion").GetAttribute("scales")
+    want_attr = want_stage.GetPrimAtPath("/Walk/Skeleton/Motion").GetAttribute("scales")
+    times = got_attr.GetTimeSamples()
+    assert str(got_attr.GetTypeName()) == "half3[]" and len(times) > 200
+    got = np.stack([np.asarray(got_attr.Get(t), dtype=np.float16) for t in times])
+    want = np.stack([np.asarray(want_attr.Get(t), dtype=np.float16) for t in times])
+    np.testing.assert_array_equal(got.view(np.uint16), want.view(np.uint16))
 
 
 @pytest.mark.parametrize("name", USD_FILES)

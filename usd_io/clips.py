@@ -111,10 +111,14 @@ def _value_chunk(track, times: np.ndarray, method: str, device, out: np.ndarray)
     """sample_values over the keys that `times` (sorted) need, into `out`, bit for bit the
     values the whole track gives: the segments' two keys and their neighbours, for the
     cubic's slopes."""
-    kt = track.times
+    kt, values = track.times, track.sampled_values
     lo = max(0, int(np.searchsorted(kt, times[0], "right")) - 2)
     hi = min(kt.size, int(np.searchsorted(kt, times[-1], "right")) + 2)
-    return wq.sample_values(track.values[lo:hi], kt[lo:hi], times, method=method, device=device, check_finite=False,
+    if values.dtype != out.dtype:  # halves, sampled as USD samples them, into the float32 buffer
+        out[...] = wq.sample_values(values[lo:hi], kt[lo:hi], times, method=method, device=device,
+                                    check_finite=False)
+        return out
+    return wq.sample_values(values[lo:hi], kt[lo:hi], times, method=method, device=device, check_finite=False,
                             out=out)
 
 

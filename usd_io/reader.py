@@ -40,6 +40,12 @@ class Track:
         return int(self.times.size)
 
     @property
+    def sampled_values(self) -> np.ndarray:
+        """values in the precision USD interpolates them in: float16 for a half attribute
+        (half3 scales; the float32 values hold halves exactly), else as they are."""
+        return self.values.astype(np.float16) if str(self.type_name).startswith("half") else self.values
+
+    @property
     def sign_flips(self) -> int:
         """Consecutive rotation keys of a joint in opposite hemispheres (q.q' < 0)."""
         v = self.values

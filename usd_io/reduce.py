@@ -164,7 +164,7 @@ def _tracks_of(anim: Animation, prim: Usd.Prim) -> dict[str, tuple]:
     tracks = {}
     for name in ATTRIBUTES:
         if name in anim.tracks:
-            tracks[name] = (anim.tracks[name].times, anim.tracks[name].values)
+            tracks[name] = (anim.tracks[name].times, anim.tracks[name].sampled_values)
             continue
         attr = prim.GetAttribute(name)
         value = attr.Get() if attr else None

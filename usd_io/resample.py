@@ -80,9 +80,10 @@ def resample_file(
             key = _group_key(track.times, times)
             if name == "rotations":
                 rotation_groups.setdefault(key, []).append((res, track.times, track.values))
-            else:  # grouped by channel count too, so that the kernel loops over a vector's channels
-                value_groups.setdefault(key + (track.values.shape[2],), []).append(
-                    (res, name, track.times, track.values)
+            else:  # grouped by channel count and precision too (a launch loops over a vector's channels)
+                values = track.sampled_values
+                value_groups.setdefault(key + (values.shape[2], values.dtype.str), []).append(
+                    (res, name, track.times, values)
                 )
     for members in rotation_groups.values():
         # all joints side by side (one member, the usual case, needs no copy)

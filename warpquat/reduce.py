@@ -33,7 +33,7 @@ from ._kernels import lazy
 from .algebra import slerp
 from .kinematics import Rig, _threads
 from .oneshot import sample
-from .values import sample_values
+from .values import lerp_as_usd, sample_values
 
 fk_k = lazy("fk")
 
@@ -75,18 +75,23 @@ class _Track:
     values: np.ndarray  # (K, A, C) float32
     at_frames: np.ndarray  # (F, A, C): the input at every evaluation time
     kept: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=np.int64))
+    half: bool = False  # halves (half3 scales): interpolated with USD's half arithmetic
 
     @property
     def reducible(self) -> bool:
         return self.times.size > 1
 
 
-def _interpolate(name: str, times: np.ndarray, values: np.ndarray, at: np.ndarray, device) -> np.ndarray:
+def _interpolate(name: str, times: np.ndarray, values: np.ndarray, at: np.ndarray, device, *,
+                 half: bool = False) -> np.ndarray:
+    """What USD shows of the keys (times, values) at times `at`, float32 (half: values
+    that are halves, interpolated as USD interpolates halves)."""
     if times.size == 1 or at.size == 0:
         return np.broadcast_to(values[:1], (at.size,) + values.shape[1:]).astype(np.float32)
     if name == "rotations":
         return sample(values, times, at, method="slerp", device=device, check_keys=False)
-    return sample_values(values, times, at, method="linear", device=device, check_finite=False)
+    held = values.astype(np.float16) if half else values
+    return sample_values(held, times, at, method="linear", device=device, check_finite=False).astype(np.float32)
 
 
 class _Evaluator:
@@ -150,7 +155,7 @@ class _Evaluator:
                 arr = np.broadcast_to(np.float32(fill), (frames.size, self.animated, channels))
             elif name in kept:
                 times, values = kept[name]
-                arr = _interpolate(name, times, values, self.frame_times[frames], self.device)
+                arr = _interpolate(name, times, values, self.frame_times[frames], self.device, half=track.half)
             elif frames.size and (np.diff(frames) == 1).all():  # a range of frames: a view, not a copy
                 arr = track.at_frames[frames[0] : frames[-1] + 1]
             else:
@@ -290,6 +295,7 @@ def _prepare(tracks: Mapping[str, tuple], rigs: Sequence[Rig], *, max_error, she
         if name not in tracks:
             continue
         times, values = tracks[name]
+        half = getattr(values, "dtype", None) == np.float16
         values = np.ascontiguousarray(values, dtype=np.float32)
         if values.ndim != 3 or values.shape[1] != animated:
             raise ValueError(f"{name} must have shape (K, {animated}, C); got shape {values.shape}")
@@ -297,9 +303,9 @@ def _prepare(tracks: Mapping[str, tuple], rigs: Sequence[Rig], *, max_error, she
         if times.shape != values.shape[:1]:
             raise ValueError(f"{name}: {times.size} times for {values.shape[0]} keys")
         same = times.size == frame_times.size and np.array_equal(times, frame_times)
-        at = values if same else _interpolate(name, times, values, frame_times, dev)
+        at = values if same else _interpolate(name, times, values, frame_times, dev, half=half)
         prepared[name] = _Track(name, times, values, np.ascontiguousarray(at, dtype=np.float32),
-                                kept=np.arange(times.size))
+                                kept=np.arange(times.size), half=half)
     for rig in rigs:
         if rig.animated_count != animated:
             raise ValueError(f"a rig drives {rig.animated_count} animated joints; the tracks have {animated}")
@@ -578,13 +584,13 @@ def _stacked_worst(ev: _Evaluator, track: _Track, base: list, frame_times, lo, h
         else:
             k0, k1 = lo[rows], hi[rows]
             t0, t1 = track.times[k0], track.times[k1]
-            u = ((frame_times[at] - t0) / (t1 - t0)).astype(np.float32)
+            a = (frame_times[at] - t0) / (t1 - t0)  # float64, as USD's fraction
             v0, v1 = track.values[k0], track.values[k1]
             if track.name == "rotations":
-                values = slerp(v0.reshape(-1, 4), v1.reshape(-1, 4), np.repeat(u, joints),
+                values = slerp(v0.reshape(-1, 4), v1.reshape(-1, 4), np.repeat(a.astype(np.float32), joints),
                                device=ev.device).reshape(v0.shape)
             else:
-                values = v0 * (np.float32(1) - u)[:, None, None] + v1 * u[:, None, None]
+                values = lerp_as_usd(v0, v1, a[:, None, None], half=track.half)
         local = [np.ascontiguousarray(b[at]) for b in base]
         local[channel] = np.ascontiguousarray(values, dtype=np.float32)
         arrays = [_to_device(x, wp.quatf if c == 0 else wp.vec3f, ev.device) for c, x in enumerate(local)]

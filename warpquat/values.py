@@ -34,6 +34,19 @@ VALUE_ELEMENTS_PER_THREAD = 256
 VALUE_METHOD_FOR = {"held": "held", "lerp": "linear", "nlerp": "linear", "slerp": "linear", "bezier": "cubic"}
 
 
+def lerp_as_usd(v0: np.ndarray, v1: np.ndarray, a: np.ndarray, *, half: bool = False) -> np.ndarray:
+    """(1 - a) v0 + a v1 with USD's arithmetic, as sample_values' linear kernel: float32
+    values' products in float64 rounded to float32, then their float32 sum; with `half`
+    (float32 arrays holding halves) the products in float32 rounded to halves, and the sum
+    too. `a` (float64) broadcasts against the values; returns float32."""
+    a = np.asarray(a, dtype=np.float64)
+    if half:
+        x0 = (v0.astype(np.float32) * (1.0 - a).astype(np.float32)).astype(np.float16).astype(np.float32)
+        x1 = (v1.astype(np.float32) * a.astype(np.float32)).astype(np.float16).astype(np.float32)
+        return (x0 + x1).astype(np.float16).astype(np.float32)
+    return (v0.astype(np.float64) * (1.0 - a)).astype(np.float32) + (v1.astype(np.float64) * a).astype(np.float32)
+
+
 def sample_values(values, key_times, sample_times, *, method: ValueMethod = "linear", device=None,
                   check_finite: bool = True, out: np.ndarray | None = None) -> np.ndarray:
     """Sample keyed values (translations, scales, weights) at many times in one launch.
@@ -60,10 +73,14 @@ def sample_values(values, key_times, sample_times, *, method: ValueMethod = "lin
 
     Returns
     -------
-    ndarray, shape (F, ...), float32 for float32 input, else float64.
+    ndarray, shape (F, ...), float32 for float32 input, float16 for float16 input (half3
+    scales), else float64. "linear" is USD's own arithmetic for each: (1 - a) x0 + a x1,
+    each product rounded to the values' precision and then their sum (a half's products in
+    float32), so that its samples are the bits USD's Get returns between two keys.
     """
     check_choice(method, "method", VALUE_METHODS)
-    arr = float_array(values, "values")
+    half = getattr(values, "dtype", None) == np.float16
+    arr = np.asarray(values, dtype=np.float32) if half else float_array(values, "values")
     if arr.ndim < 1 or arr.shape[0] == 0:
         raise ValueError(f"values must have shape (K, ...) with at least one key; got shape {arr.shape}")
     if check_finite and not np.isfinite(arr).all():
@@ -90,13 +107,14 @@ def sample_values(values, key_times, sample_times, *, method: ValueMethod = "lin
     flat = np.ascontiguousarray(arr.reshape(arr.shape[0], -1, channels))
     elements = flat.shape[1]
     scalar = SCALAR_OF[arr.dtype]
+    out_dtype = np.dtype(np.float16) if half else arr.dtype
     if out is not None:
         want = (frames,) + tail
-        if not isinstance(out, np.ndarray) or out.shape != want or out.dtype != arr.dtype \
+        if not isinstance(out, np.ndarray) or out.shape != want or out.dtype != out_dtype \
                 or not out.flags.c_contiguous or not out.flags.writeable:
             got = f"{type(out).__name__} {getattr(out, 'dtype', '')} {getattr(out, 'shape', '')}".strip()
-            raise ValueError(f"out must be a writeable C-contiguous {arr.dtype} array of shape {want}; got {got}")
-    if out is not None and dev.is_cpu:  # the kernels write the caller's memory
+            raise ValueError(f"out must be a writeable C-contiguous {out_dtype} array of shape {want}; got {got}")
+    if out is not None and dev.is_cpu and not half:  # the kernels write the caller's memory
         dest = wp.array(out.reshape(frames, elements, channels), dtype=scalar, device=dev, copy=False)
     else:
         dest = new_array((frames, elements, channels), scalar, dev)
@@ -116,11 +134,11 @@ def sample_values(values, key_times, sample_times, *, method: ValueMethod = "lin
             wp.launch(values_k.segments, dim=times.shape[0], inputs=[kt, times, seg, frac], device=dev)
             wp.launch(overload(values_k.sample_values, scalar), dim=(block.shape[0], -(-block.shape[1] // eper)),
                       device=dev,
-                      inputs=[mode, vals, tangents, kt, seg, frac, eper, block])
+                      inputs=[mode, int(half), vals, tangents, kt, seg, frac, eper, block])
 
         _over_frame_ranges(launch, frames, elements * channels, 1 if dev.is_cuda else cpu_threads(), st, dest)
     if out is None:
-        return dest.numpy().reshape((frames,) + tail)
-    if not dev.is_cpu:
+        return dest.numpy().reshape((frames,) + tail).astype(out_dtype, copy=False)
+    if not dev.is_cpu or half:
         out[...] = dest.numpy().reshape(out.shape)
     return out

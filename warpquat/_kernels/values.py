@@ -63,6 +63,7 @@ def value_tangents(
 @wp.kernel
 def sample_values(
     mode: int,
+    half: int,
     values: wp.array3d(dtype=Any),
     tangents: wp.array3d(dtype=Any),
     key_times: wp.array(dtype=wp.float64),
@@ -76,7 +77,10 @@ def sample_values(
     the output; CUDA's 1: neighbouring threads write neighbouring elements), looping over
     each element's channels. Linear is USD's own arithmetic (GfLerp on its vectors):
     (1 - a) x0 + a x1, each product in float64 and rounded to the values' precision, then
-    their sum, so that a float32 sample is the bits USD's Get returns between two keys."""
+    their sum, so that a float32 sample is the bits USD's Get returns between two keys;
+    with `half` (float32 values that are halves, as half3 scales), each product in float32
+    rounded to a half, and their sum too, as USD's GfVec3h does. Every mode's output is then
+    a half."""
     f, g = wp.tid()
     i = seg[f]
     i1 = wp.min(i + 1, values.shape[0] - 1)
@@ -92,17 +96,23 @@ def sample_values(
         for c in range(values.shape[2]):
             p0 = values[i, e, c]
             p1 = values[i1, e, c]
-            if mode == VALUES_HELD:
-                out[f, e, c] = p0
-            elif mode == VALUES_LINEAR:
-                out[f, e, c] = type(p0)(wp.float64(p0) * (wp.float64(1.0) - a)) + type(p0)(wp.float64(p1) * a)
-            else:
-                out[f, e, c] = (
+            x = p0
+            if mode == VALUES_LINEAR:
+                if half != 0:
+                    x0 = wp.float32(wp.float16(wp.float32(p0) * wp.float32(wp.float64(1.0) - a)))
+                    x = type(p0)(x0 + wp.float32(wp.float16(wp.float32(p1) * wp.float32(a))))
+                else:
+                    x = type(p0)(wp.float64(p0) * (wp.float64(1.0) - a)) + type(p0)(wp.float64(p1) * a)
+            elif mode == VALUES_CUBIC:
+                x = (
                     p0 * (two * u3 - three * u2 + one)
                     + tangents[i, e, c] * h * (u3 - two * u2 + u)
                     + p1 * (three * u2 - two * u3)
                     + tangents[i1, e, c] * h * (u3 - u2)
                 )
+            if half != 0:
+                x = type(p0)(wp.float16(wp.float32(x)))
+            out[f, e, c] = x
 
 
 def _declare_overloads():
@@ -110,7 +120,7 @@ def _declare_overloads():
     for s in (wp.float32, wp.float64):
         S3 = wp.array3d(dtype=s)
         declare(value_tangents, s, [S3, f64, S3])
-        declare(sample_values, s, [int, S3, S3, f64, i32, f64, int, S3])
+        declare(sample_values, s, [int, int, S3, S3, f64, i32, f64, int, S3])
 
 
 _declare_overloads()
