@@ -51,8 +51,9 @@ def test_linear_values_are_the_bits_usd_returns(rng):
     """float32 translations sampled linearly are USD's own Get between two keys, bit for
     bit (GfLerp: each product in double, rounded to float, then their float sum), from
     values near zero to a root a kilometre out, at uneven key times; and the same for
-    float64 values, where USD's arithmetic is all double, and float16 (half3 scales), where
-    its products are float32 rounded to halves."""
+    float64 values, where USD's arithmetic is all double, float16 (half3 scales), where
+    its products are float32 rounded to halves, and float[] scalars (blend shape weights),
+    where the whole sum is double, rounded once."""
     values = (rng.normal(size=(15, 30, 3)) * np.logspace(-3, 5, 30)[None, :, None]).astype(np.float32)
     key_times = np.cumsum(rng.uniform(0.3, 4.0, size=15))
     times = rng.uniform(key_times[0], key_times[-1], size=500)
@@ -70,6 +71,16 @@ def test_linear_values_are_the_bits_usd_returns(rng):
         got = wq.sample_values(values.astype(dtype), key_times, times, method="linear", device="cpu")
         assert got.dtype == dtype
         np.testing.assert_array_equal(got, want)
+    # a float[] (blend shape weights): GfLerp on a scalar is all double, rounded once
+    weights = rng.normal(size=(15, 40)).astype(np.float32) * 100
+    stage = Usd.Stage.CreateInMemory()
+    attr = stage.DefinePrim("/P").CreateAttribute("w", Sdf.ValueTypeNames.FloatArray)
+    for t, v in zip(key_times, weights):
+        attr.Set(Vt.FloatArray.FromNumpy(v), float(t))
+    want = np.stack([np.asarray(attr.Get(float(t)), dtype=np.float32) for t in times])
+    for shape in ((15, 40), (15, 40, 1)):  # as a (K, N) array or with its one channel
+        got = wq.sample_values(weights.reshape(shape), key_times, times, method="linear", device="cpu")
+        np.testing.assert_array_equal(got.reshape(want.shape), want)
 
 
 def test_resampled_half_scales_are_the_bits_usd_shows(tmp_path):

@@ -35,8 +35,9 @@ VALUE_METHOD_FOR = {"held": "held", "lerp": "linear", "nlerp": "linear", "slerp"
 
 
 def lerp_as_usd(v0: np.ndarray, v1: np.ndarray, a: np.ndarray, *, half: bool = False) -> np.ndarray:
-    """(1 - a) v0 + a v1 with USD's arithmetic, as sample_values' linear kernel: float32
-    values' products in float64 rounded to float32, then their float32 sum; with `half`
+    """(1 - a) v0 + a v1 with USD's arithmetic for vectors (translations, scales), as
+    sample_values' linear kernel: float32 values' products in float64 rounded to float32,
+    then their float32 sum; with `half`
     (float32 arrays holding halves) the products in float32 rounded to halves, and the sum
     too. `a` (float64) broadcasts against the values; returns float32."""
     a = np.asarray(a, dtype=np.float64)
@@ -75,8 +76,9 @@ def sample_values(values, key_times, sample_times, *, method: ValueMethod = "lin
     -------
     ndarray, shape (F, ...), float32 for float32 input, float16 for float16 input (half3
     scales), else float64. "linear" is USD's own arithmetic for each: (1 - a) x0 + a x1,
-    each product rounded to the values' precision and then their sum (a half's products in
-    float32), so that its samples are the bits USD's Get returns between two keys.
+    for a vector's channels each product rounded to the values' precision and then their
+    sum (a half's products in float32), for scalars (one channel: float[]) all in float64
+    rounded once, so that its samples are the bits USD's Get returns between two keys.
     """
     check_choice(method, "method", VALUE_METHODS)
     half = getattr(values, "dtype", None) == np.float16

@@ -75,9 +75,10 @@ def sample_values(
     """Held, linear, or the C1 cubic Hermite with `tangents` (slopes per time unit);
     one thread per frame and block of `eper` elements (the CPU's 256: a contiguous run of
     the output; CUDA's 1: neighbouring threads write neighbouring elements), looping over
-    each element's channels. Linear is USD's own arithmetic (GfLerp on its vectors):
-    (1 - a) x0 + a x1, each product in float64 and rounded to the values' precision, then
-    their sum, so that a float32 sample is the bits USD's Get returns between two keys;
+    each element's channels. Linear is USD's own arithmetic (GfLerp): (1 - a) x0 + a x1,
+    for a vector's channels each product in float64 rounded to the values' precision and
+    then their sum, for scalars (one channel: float[]) all in float64 rounded once, so that
+    a float32 sample is the bits USD's Get returns between two keys;
     with `half` (float32 values that are halves, as half3 scales), each product in float32
     rounded to a half, and their sum too, as USD's GfVec3h does. Every mode's output is then
     a half."""
@@ -101,7 +102,9 @@ def sample_values(
                 if half != 0:
                     x0 = wp.float32(wp.float16(wp.float32(p0) * wp.float32(wp.float64(1.0) - a)))
                     x = type(p0)(x0 + wp.float32(wp.float16(wp.float32(p1) * wp.float32(a))))
-                else:
+                elif values.shape[2] == 1:  # a scalar (float[]): GfLerp all in double, rounded once
+                    x = type(p0)(wp.float64(p0) * (wp.float64(1.0) - a) + wp.float64(p1) * a)
+                else:  # a vector's channels (GfVec3f): each product rounded, then their sum
                     x = type(p0)(wp.float64(p0) * (wp.float64(1.0) - a)) + type(p0)(wp.float64(p1) * a)
             elif mode == VALUES_CUBIC:
                 x = (
