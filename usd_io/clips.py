@@ -114,12 +114,12 @@ def _value_chunk(track, times: np.ndarray, method: str, device, out: np.ndarray)
     kt, values = track.times, track.sampled_values
     lo = max(0, int(np.searchsorted(kt, times[0], "right")) - 2)
     hi = min(kt.size, int(np.searchsorted(kt, times[-1], "right")) + 2)
-    if values.dtype != out.dtype:  # halves, sampled as USD samples them, into the float32 buffer
-        out[...] = wq.sample_values(values[lo:hi], kt[lo:hi], times, method=method, device=device,
-                                    check_finite=False)
-        return out
-    return wq.sample_values(values[lo:hi], kt[lo:hi], times, method=method, device=device, check_finite=False,
-                            out=out)
+    direct = values.dtype == out.dtype  # halves are sampled as USD samples them, then widened into `out`
+    got = wq.sample_values(values[lo:hi], kt[lo:hi], times, method=method, device=device, check_finite=False,
+                           out=out if direct else None)
+    if not direct:
+        out[...] = got
+    return out
 
 
 def _chunks(anim, times, names, *, clip_frames: int, method: str, device, take):

@@ -90,8 +90,9 @@ def _interpolate(name: str, times: np.ndarray, values: np.ndarray, at: np.ndarra
         return np.broadcast_to(values[:1], (at.size,) + values.shape[1:]).astype(np.float32)
     if name == "rotations":
         return sample(values, times, at, method="slerp", device=device, check_keys=False)
-    held = values.astype(np.float16) if half else values
-    return sample_values(held, times, at, method="linear", device=device, check_finite=False).astype(np.float32)
+    keys = values.astype(np.float16) if half else values  # float16 in: USD's half arithmetic
+    out = sample_values(keys, times, at, method="linear", device=device, check_finite=False)
+    return out.astype(np.float32, copy=False)  # float32 values come back without a copy
 
 
 class _Evaluator:

@@ -37,9 +37,9 @@ VALUE_METHOD_FOR = {"held": "held", "lerp": "linear", "nlerp": "linear", "slerp"
 def lerp_as_usd(v0: np.ndarray, v1: np.ndarray, a: np.ndarray, *, half: bool = False) -> np.ndarray:
     """(1 - a) v0 + a v1 with USD's arithmetic for vectors (translations, scales), as
     sample_values' linear kernel: float32 values' products in float64 rounded to float32,
-    then their float32 sum; with `half`
-    (float32 arrays holding halves) the products in float32 rounded to halves, and the sum
-    too. `a` (float64) broadcasts against the values; returns float32."""
+    then their float32 sum; with `half` (float32 arrays holding halves) the products in
+    float32 rounded to halves, and the sum too. `a` (float64) broadcasts against the
+    values; returns float32."""
     a = np.asarray(a, dtype=np.float64)
     if half:
         x0 = (v0.astype(np.float32) * (1.0 - a).astype(np.float32)).astype(np.float16).astype(np.float32)
