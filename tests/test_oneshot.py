@@ -138,12 +138,35 @@ def test_keys_normalised_over_threads_equal_one_thread_and_name_the_first_bad_ke
     rows = np.arange(count)[::-1].copy()  # the rows read, in another order
     one, two = (normalized_keys(flat, rows=rows, threads=n).numpy() for n in (1, 2))
     assert np.array_equal(one, two)
-    np.testing.assert_allclose(one, R.normalize(keys[rows].astype(np.float64)), atol=1e-7)
+    np.testing.assert_allclose(one, R.normalize(keys[rows].astype(np.float64)), atol=5e-7)
     keys[count - 3, 7] = np.nan  # read first (second part's rows come last in `rows`)...
     keys[2, 5] = 0.0  # ...but this one comes first in (key, joint) order
     flat = wp.array(keys, dtype=wp.quatf, device="cpu")
     with pytest.raises(ValueError, match=r"keys\[2, 5\] must be a non-zero quaternion"):
         normalized_keys(flat, rows=rows, threads=2)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_samples_on_key_times_are_the_stored_unit_keys_as_usd_gets_them(rng, dtype):
+    """USD's Get at a key time hands back the stored key. A key unit to its precision (here
+    normalised in float64, then rounded to its dtype) comes out as stored, bit for bit, from
+    a one-shot call and from a Sampler (the Bezier's up to the sign its hemisphere alignment
+    gives a key: the same rotation); a key off unit length comes out normalised."""
+    keys = R.normalize(rng.normal(size=(40, 30, 4))).astype(dtype)
+    keys[7, 3] *= 3.0  # off unit length
+    key_times = np.cumsum(rng.uniform(0.5, 1.5, 40))
+    times = np.concatenate([key_times, [key_times[0] - 1.0, key_times[-1] + 1.0]])
+    stored = np.concatenate([keys, keys[:1], keys[-1:]])
+    unit = np.ones(stored.shape[:2], dtype=bool)
+    unit[7, 3] = False
+    for method in ("held", "slerp", "bezier"):
+        for got in (wq.sample(keys, key_times, times, method=method, device="cpu"),
+                    wq.Sampler(keys, key_times, method=method, device="cpu")(times)):
+            assert got.dtype == dtype
+            if method == "bezier":
+                got = np.where(np.sum(got * stored, axis=-1, keepdims=True) < 0, -got, got)
+            assert np.array_equal(got[unit], stored[unit]), method
+            np.testing.assert_allclose(got[7, 3], R.normalize(keys[7, 3].astype(np.float64)), atol=2e-7)
 
 
 @pytest.mark.parametrize("kind", ["walk", "wild"])

@@ -25,6 +25,11 @@ QUAT_OF = {np.dtype(np.float32): wp.quatf, np.dtype(np.float64): wp.quatd}
 VEC3_OF = {np.dtype(np.float32): wp.vec3f, np.dtype(np.float64): wp.vec3d}
 SCALAR_OF = {np.dtype(np.float32): wp.float32, np.dtype(np.float64): wp.float64}
 NP_OF_QUAT = {wp.quatf: np.dtype(np.float32), wp.quatd: np.dtype(np.float64)}
+#: a key whose squared norm, in its own precision, lies this close to 1 is unit to that
+#: precision and is used as stored (USD's Get hands back the stored key); others are
+#: normalised. 2**-20 for float32 is eight times the rounding of a unit key's components
+#: (2**-23 on the squared norm): a norm within 4 ulps of 1
+UNIT_TOLERANCE = {wp.quatf: 2.0**-20, wp.quatd: 2.0**-49}
 
 
 def resolve_device(device=None) -> wp.Device:
@@ -139,8 +144,9 @@ def _over_frame_ranges(launch, frames: int, width: int, threads: int, *arrays) -
 
 def normalized_keys(keys: wp.array, *, rows: np.ndarray | None = None, threads: int = 1) -> wp.array:
     """Unit keys (prep_k.normalize_keys), checked: a new (R, J) array of `keys`' rows `rows`
-    (every row where None), on their device. On the CPU a thread normalises whole rows and
-    the rows are split over up to `threads` threads; on CUDA a thread a key.
+    (every row where None), on their device; a key already unit to its precision
+    (UNIT_TOLERANCE) as stored, the others normalised. On the CPU a thread takes whole rows
+    and the rows are split over up to `threads` threads; on CUDA a thread a key.
 
     Raises ValueError naming the first NaN, inf or (near) zero key read, by its index in
     `keys` (key, joint).
@@ -154,12 +160,13 @@ def normalized_keys(keys: wp.array, *, rows: np.ndarray | None = None, threads: 
     first_bad = wp.full(1, np.iinfo(np.int32).max, dtype=wp.int32, device=d)
     picked = None if rows is None else wp.array(rows, dtype=wp.int32, device=d)
     kernel = overload(prep_k.normalize_keys, keys.dtype)
+    tolerance = UNIT_TOLERANCE[keys.dtype]
 
     per_thread = 1 if d.is_cuda else joints
 
     def launch(lo: int, hi: int) -> None:
-        wp.launch(kernel, dim=(hi - lo, joints // per_thread), inputs=[keys, picked, lo, per_thread, out, first_bad],
-                  device=d)
+        wp.launch(kernel, dim=(hi - lo, joints // per_thread),
+                  inputs=[keys, picked, lo, per_thread, tolerance, out, first_bad], device=d)
 
     parts = 1 if d.is_cuda else min(threads, row_count * joints // _MIN_NORMALIZED_KEYS_PER_THREAD, row_count)
     _in_parts(launch, row_count, parts)

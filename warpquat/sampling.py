@@ -115,7 +115,9 @@ class Sampler:
     ----------
     keys : array_like, shape (K, J, 4), or wp.array2d of wp.quatf / wp.quatd, shape (K, J)
         Rotation keys as (x, y, z, w) quaternions, key-major. float32 stays float32,
-        anything else becomes float64. Keys of any non-zero length are normalised.
+        anything else becomes float64. Keys of any non-zero length are normalised; a key
+        already unit to its precision (its squared norm within 2**-20 of 1 in float32,
+        2**-49 in float64) is used as stored, as USD's Get hands back a stored key.
     key_times : array_like or wp.array, shape (K,)
         Strictly increasing key times; uneven spacing is fine.
     method : {"held", "lerp", "nlerp", "slerp", "bezier"}, keyword-only

@@ -37,14 +37,17 @@ def normalize_keys(
     rows: wp.array(dtype=wp.int32),
     row_base: int,
     joints_per_thread: int,
+    unit_tolerance: wp.float64,
     keys_out: wp.array2d(dtype=Any),
     first_bad: wp.array(dtype=wp.int32),
 ):
     """Unit keys out: row r of keys_out is key rows[r] of keys_in (key r where rows is empty),
-    for the joints of thread (r - row_base, c): c * joints_per_thread up to the next. The
-    smallest flat index (key, joint) of a NaN, inf or (near) zero key read goes to first_bad
-    (and its row out is not a unit key: the caller raises).
-    The norm is taken in float64, so that float32 keys too large to square are normalised."""
+    for the joints of thread (r - row_base, c): c * joints_per_thread up to the next. A key
+    whose squared norm, in its own precision, lies within unit_tolerance of 1 is unit to
+    that precision and goes out as stored (as USD's Get hands back a stored key); any other
+    is normalised, its norm taken in float64 so that float32 keys too large to square are
+    normalised too. The smallest flat index (key, joint) of a NaN, inf or (near) zero key
+    read goes to first_bad (and its row out is not a unit key: the caller raises)."""
     i, c = wp.tid()
     r = i + row_base
     k = r
@@ -53,12 +56,16 @@ def normalize_keys(
     joints = keys_in.shape[1]
     for j in range(c * joints_per_thread, wp.min(joints, (c + 1) * joints_per_thread)):
         q = keys_in[k, j]
-        q64 = wp.quatd(wp.float64(q[0]), wp.float64(q[1]), wp.float64(q[2]), wp.float64(q[3]))
-        n2 = q_dot(q64, q64)
-        keys_out[r, j] = q * type(q[0])(wp.float64(1.0) / wp.sqrt(n2))  # garbage where bad: the caller raises
-        # finite and over 1e-12 (a NaN fails both tests); a branch on the store costs 1.4x
-        if not (n2 > wp.float64(1.0e-12) and n2 <= wp.float64(1.7976931348623157e308)):
-            wp.atomic_min(first_bad, 0, k * joints + j)
+        # a NaN or inf fails this test too; the branch is taken alike for nearly every key
+        if wp.abs(q_dot(q, q) - type(q[0])(1.0)) <= type(q[0])(unit_tolerance):
+            keys_out[r, j] = q
+        else:
+            q64 = wp.quatd(wp.float64(q[0]), wp.float64(q[1]), wp.float64(q[2]), wp.float64(q[3]))
+            n2 = q_dot(q64, q64)
+            keys_out[r, j] = q * type(q[0])(wp.float64(1.0) / wp.sqrt(n2))  # garbage where bad: the caller raises
+            # finite and over 1e-12 (a NaN fails both tests)
+            if not (n2 > wp.float64(1.0e-12) and n2 <= wp.float64(1.7976931348623157e308)):
+                wp.atomic_min(first_bad, 0, k * joints + j)
 
 
 @wp.kernel
@@ -82,7 +89,8 @@ def to_float64(src: wp.array(dtype=Any), dst: wp.array(dtype=wp.float64)):
 def _declare_overloads():
     f64 = wp.array(dtype=wp.float64)
     for s, q in ((wp.float32, wp.quatf), (wp.float64, wp.quatd)):
-        declare(normalize_keys, q, [wp.array2d(dtype=q), wp.array(dtype=wp.int32), int, int, wp.array2d(dtype=q),
+        declare(normalize_keys, q, [wp.array2d(dtype=q), wp.array(dtype=wp.int32), int, int, wp.float64,
+                                     wp.array2d(dtype=q),
                                      wp.array(dtype=wp.int32)])
         declare(to_float64, s, [wp.array(dtype=s), f64])
 
