@@ -11,6 +11,7 @@ import pytest
 from pxr import Sdf, Usd, UsdGeom, UsdSkel
 
 from usd_io import cli
+from warpquat import reference as R
 from warpquat.kinematics import forward_kinematics, make_rig
 from warpquat.reduce import reduce_keys
 
@@ -41,6 +42,9 @@ def usdskel_points(path, times, shell):
         query = cache.GetSkelQuery(UsdSkel.Skeleton(prim))
         if not query.GetAnimQuery():
             continue
+        # UsdSkel poses a skeleton from its animation only where that has translations,
+        # rotations and scales all three (else it shows the rest pose, whatever the keys)
+        assert len(query.GetAnimQuery().ComputeJointLocalTransforms(times[0])), f"{path} poses no joints"
         frames = []
         for t in times:
             xforms.SetTime(t)
@@ -138,11 +142,13 @@ def test_forward_kinematics_matches_usdskel(name, layout):
                               device="cpu", layout=layout)
     assert ours.shape == world.shape
     scale = np.abs(world).max()
-    # UsdSkel builds each rotation matrix in float32 (GfMatrix3f): it sits up to 2e-6 of the
-    # scale from the float64 composition of the same inputs, which ours matches to 1e-6
-    assert np.abs(ours - world).max() <= 2e-6 * scale
+    # UsdSkel builds each local rotation matrix in float (GfMatrix3f of the quaternion as
+    # stored, not normalised: these files' are up to 1.7e-6 off unit length), and so does
+    # ours: the same transforms to float64's rounding (they were 1.7e-6 of the scale apart)
+    assert np.abs(ours - world).max() <= 1e-13 * scale
+    # and both within 2e-6 of the float64 composition of the normalised quaternions
     exact = float64_fk(rot, tr, sc, parents, joint_map, rest, root)
-    assert np.abs(ours - exact).max() <= 1e-6 * scale
+    assert np.abs(ours - exact).max() <= 2e-6 * scale
 
 
 def test_forward_kinematics_validates_parents():
@@ -188,12 +194,35 @@ def test_constant_speed_rotation_reduces_to_its_end_keys(tmp_path):
     rot[:, 1] = [0, 0, 0, 1]
     tr = np.tile(np.array([[0, 0, 0], [10, 0, 0]], np.float32), (keys, 1, 1))
     src = with_rest_pose(write_animation(tmp_path / "turn.usda", rot, np.arange(keys), translations=tr,
-                                         translation_times=np.arange(keys)), tr[0])
+                                         translation_times=np.arange(keys), scales=np.ones((2, 3))), tr[0])
     dst = tmp_path / "out.usda"
     assert run_cli("reduce", src, dst, "-q") == 0
     assert kept_times(dst, "/Root/Skel/Anim", "rotations") == [0.0, keys - 1.0]
     assert len(kept_times(dst, "/Root/Skel/Anim", "translations")) == 1
     assert usdskel_world_error(src, dst, 3.0) <= 0.01
+
+
+def test_a_slow_turn_keeps_the_keys_usds_unnormalised_slerp_needs(tmp_path):
+    """A joint held at 90 degrees that turns a further 0.5 degrees at constant speed, with a
+    child 2 m out: a unit SLERP between the end keys is the motion, but USD's GfSlerp mixes
+    keys under about 0.5 degrees apart linearly and does not normalise, and UsdSkel makes
+    its matrix from that shorter quaternion as it is: 1.4e-3 cm off at the child, mid-way.
+    The search measures USD's own arithmetic, so the 1e-3 cm bound holds through UsdSkel
+    (it kept the end keys alone, at 1.4e-3 cm, when it measured warpquat's SLERP)."""
+    keys = 41
+    turn = math.radians(0.5) * np.linspace(0.0, 1.0, keys)
+    base = R.from_axis_angle(np.array([1.0, 0.0, 0.0]), math.radians(90.0))
+    spin = np.stack([np.zeros(keys), np.zeros(keys), np.sin(turn / 2), np.cos(turn / 2)], -1)
+    rot = np.zeros((keys, 2, 4), np.float32)
+    rot[:, 0] = R.multiply(spin, np.broadcast_to(base, (keys, 4)))
+    rot[:, 1] = [0, 0, 0, 1]
+    tr = np.tile(np.array([[0, 0, 0], [0, 200, 0]], np.float32), (keys, 1, 1))
+    src = with_rest_pose(write_animation(tmp_path / "slow.usda", rot, np.arange(keys), translations=tr,
+                                         translation_times=np.arange(keys), scales=np.ones((2, 3))), tr[0])
+    dst = tmp_path / "out.usda"
+    assert run_cli("reduce", src, dst, "-q", "--max-error", "0.001") == 0
+    assert len(kept_times(dst, "/Root/Skel/Anim", "rotations")) > 2
+    assert usdskel_world_error(src, dst, 3.0) <= 0.001
 
 
 def test_a_minimal_file_keeps_its_keys(tmp_path):

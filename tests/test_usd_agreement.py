@@ -83,6 +83,40 @@ def test_linear_values_are_the_bits_usd_returns(rng):
         np.testing.assert_array_equal(got.reshape(want.shape), want)
 
 
+def test_reduce_evaluates_rotations_with_usds_own_slerp(rng):
+    """What reduce measures of kept rotations is the bits USD's Get returns: GfSlerp's own
+    arithmetic (a float dot, acos in double rounded to float, that angle's float sine;
+    keys under about 0.5 degrees apart mixed linearly and not normalised), on keys near
+    and far apart, with sign flips, at uneven key times, on key times and outside their
+    range. warpquat's own SLERP, exact in float64, differs from it by an ulp or more on
+    about a third of these samples, which on a long chain is a share of the bound."""
+    from warpquat.reduce import _interpolate
+    from warpquat.values import rotations_as_usd, slerp_as_usd
+
+    base = random_unit_quats(rng, (1, 60), np.float64)
+    steps = rng.normal(size=(10, 60, 4)) * np.where(rng.random((10, 60, 1)) < 0.5, 0.002, 0.3)
+    keys = R.normalize(base + np.cumsum(steps, axis=0)).astype(np.float32)
+    keys[rng.random((10, 60)) < 0.3] *= -1
+    key_times = np.cumsum(rng.uniform(0.3, 4.0, size=10))
+    times = np.concatenate([rng.uniform(key_times[0] - 1, key_times[-1] + 1, size=300), key_times])
+    stage, attr = in_memory_attr(keys, key_times)
+    want = np.stack([np.asarray(attr.Get(float(t)), dtype=np.float32) for t in times])
+    np.testing.assert_array_equal(rotations_as_usd(keys, key_times, times, device="cpu"), want)
+    np.testing.assert_array_equal(_interpolate("rotations", key_times, keys, times, wp_cpu()), want)
+    i = np.clip(np.searchsorted(key_times, times, side="right") - 1, 0, key_times.size - 2)
+    inside = (times > key_times[i]) & (times < key_times[i + 1])
+    alpha = (times - key_times[i]) / (key_times[i + 1] - key_times[i])
+    pairs = slerp_as_usd(keys[i][inside].reshape(-1, 4), keys[i + 1][inside].reshape(-1, 4),
+                         np.repeat(alpha[inside], 60), device="cpu")
+    np.testing.assert_array_equal(pairs.reshape(-1, 60, 4), want[inside])
+
+
+def wp_cpu():
+    import warp as wp
+
+    return wp.get_device("cpu")
+
+
 def test_resampled_half_scales_are_the_bits_usd_shows(tmp_path):
     """A resampled file's half3 scales, between the input's keys, are what USD's own Get
     gives for the input there, bit for bit (halves interpolated as USD does)."""

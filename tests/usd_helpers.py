@@ -7,8 +7,9 @@ from pxr import Sdf, Usd, UsdSkel, Vt
 
 
 def write_animation(path, rotations, rotation_times, *, translations=None, translation_times=None,
-                    tcps=24.0, fps=None, prim="/Root/Skel/Anim", joints=None, extra=True):
-    """A SkelRoot/Skeleton/SkelAnimation file; rotations (K, J, 4) xyzw, translations (K2, J, 3)."""
+                    scales=None, tcps=24.0, fps=None, prim="/Root/Skel/Anim", joints=None, extra=True):
+    """A SkelRoot/Skeleton/SkelAnimation file; rotations (K, J, 4) xyzw, translations (K2, J, 3),
+    scales (J, 3) as the attribute's default (UsdSkel poses joints only from all three)."""
     stage = Usd.Stage.CreateNew(str(path))
     stage.SetTimeCodesPerSecond(tcps)
     if fps is not None:
@@ -28,6 +29,8 @@ def write_animation(path, rotations, rotation_times, *, translations=None, trans
         tr = anim.GetTranslationsAttr()
         for k, t in enumerate(translation_times):
             tr.Set(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(translations[k], dtype=np.float32)), float(t))
+    if scales is not None:
+        anim.GetScalesAttr().Set(Vt.Vec3hArray.FromNumpy(np.ascontiguousarray(scales, dtype=np.float16)))
     if extra:  # things the writer must keep
         root.GetPrim().SetMetadata("comment", "keep me")
         root.GetPrim().CreateAttribute("userProperties:note", Sdf.ValueTypeNames.String).Set("untouched")

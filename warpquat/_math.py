@@ -164,6 +164,36 @@ def q_hemisphere(q0: Any, q1: Any):
 
 
 @wp.func
+def q_slerp_as_usd(q0: wp.quatf, q1: wp.quatf, alpha: wp.float64):
+    """USD's GfSlerp(alpha, q0, q1) for GfQuatf, operation for operation, so that on the
+    CPU (the same libm) it gives the bits USD's Get returns between two quatf samples:
+    the float dot (vector part, then the real part), in double from there; acos in
+    double rounded to float, that angle's float sine; each weight sin(.) / sin(angle) in
+    double rounded to float; a float sum of float products. Keys within about 0.5 degrees
+    are mixed linearly and not normalised, as USD does. alpha = 0 computes the formula,
+    not q0: USD's Get returns a stored sample on its time without calling GfSlerp."""
+    dot = q0[0] * q1[0] + q0[1] * q1[1] + q0[2] * q1[2]
+    dot = dot + q0[3] * q1[3]
+    cos_theta = wp.float64(dot)
+    flip = cos_theta < wp.float64(0.0)
+    if flip:
+        cos_theta = -cos_theta
+    scale0 = wp.float64(1.0) - alpha
+    scale1 = alpha
+    if wp.float64(1.0) - cos_theta > wp.float64(0.00001):
+        theta = wp.float32(wp.acos(cos_theta))
+        sin_theta = wp.float64(wp.sin(theta))
+        scale0 = wp.sin((wp.float64(1.0) - alpha) * wp.float64(theta)) / sin_theta
+        scale1 = wp.sin(alpha * wp.float64(theta)) / sin_theta
+    if flip:
+        scale1 = -scale1
+    s0 = wp.float32(scale0)
+    s1 = wp.float32(scale1)
+    return wp.quatf(s0 * q0[0] + s1 * q1[0], s0 * q0[1] + s1 * q1[1], s0 * q0[2] + s1 * q1[2],
+                    s0 * q0[3] + s1 * q1[3])
+
+
+@wp.func
 def q_lerp(q0: Any, q1: Any, t: Any):
     """(1 - t) q0 + t q1 after the hemisphere choice; NOT unit length in between."""
     q1s = q_hemisphere(q0, q1)

@@ -143,8 +143,8 @@ def local_arrays(rotations, translations, scales, animated: int, device) -> tupl
     if (norms <= 1e-6).any():
         f, a = (int(i) for i in np.argwhere(norms <= 1e-6)[0])
         raise ValueError(f"rotations[{f}, {a}] must be a non-zero quaternion")
-    unit = (arrays[0] / norms[..., None]).astype(np.float32)
-    return (wp.array(np.ascontiguousarray(unit), dtype=wp.quatf, device=device),
+    # as they are, not normalised: UsdSkel makes its matrices from the stored quaternions
+    return (wp.array(np.ascontiguousarray(arrays[0]), dtype=wp.quatf, device=device),
             wp.array(np.ascontiguousarray(arrays[1]), dtype=wp.vec3f, device=device),
             wp.array(np.ascontiguousarray(arrays[2]), dtype=wp.vec3f, device=device))
 
@@ -212,7 +212,8 @@ def forward_kinematics(rotations, translations, scales, parents, *, joint_map=No
     Parameters
     ----------
     rotations : array_like, shape (F, A, 4)
-        The animation's local rotations, (x, y, z, w); normalised here.
+        The animation's local rotations, (x, y, z, w), as stored: not normalised, as UsdSkel
+        makes its matrices from them (GfMatrix3f of the quaternion as it is, in float).
     translations, scales : array_like, shape (F, A, 3), or None
         Local translations (None: zero) and scales (None: one).
     parents : array_like of int, shape (J,)

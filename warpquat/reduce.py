@@ -30,17 +30,18 @@ import warp as wp
 
 from ._host import _thread_pool, _to_device, new_array, resolve_device
 from ._kernels import lazy
-from .algebra import slerp
 from .kinematics import Rig, _threads
-from .oneshot import sample
-from .values import lerp_as_usd, sample_values
+from .values import lerp_as_usd, rotations_as_usd, sample_values, slerp_as_usd
 
 fk_k = lazy("fk")
 
 #: the attributes reduced, in the order they are searched
 ATTRIBUTES = ("rotations", "translations", "scales")
-#: the search aims this far inside the bound, so that float rounding between its own
-#: evaluation and USD's cannot carry a time over it
+#: the search aims this far inside the bound (and inside the rounding of its float32
+#: reference, _Evaluator.reference_rounding), so that float rounding between its own
+#: evaluation and USD's cannot carry a time over it: its interpolation is USD's own
+#: arithmetic and its FK UsdSkel's (GfMatrix3f of the stored quaternion) on the CPU, where
+#: that leaves float64's rounding; on CUDA the sines and acos are CUDA's (an ulp or two)
 BOUND_MARGIN = 1e-3
 
 
@@ -88,8 +89,8 @@ def _interpolate(name: str, times: np.ndarray, values: np.ndarray, at: np.ndarra
     that are halves, interpolated as USD interpolates halves)."""
     if times.size == 1 or at.size == 0:
         return np.broadcast_to(values[:1], (at.size,) + values.shape[1:]).astype(np.float32)
-    if name == "rotations":
-        return sample(values, times, at, method="slerp", device=device, check_keys=False)
+    if name == "rotations":  # GfSlerp's own arithmetic: the bits USD's Get returns
+        return rotations_as_usd(values, times, at, device=device)
     keys = values.astype(np.float16) if half else values  # float16 in: USD's half arithmetic
     out = sample_values(keys, times, at, method="linear", device=device, check_finite=False)
     return out.astype(np.float32, copy=False)  # float32 values come back without a copy
@@ -115,6 +116,18 @@ class _Evaluator:
             self._shell_vertices(np.arange(frames), full, measure=False)
         else:
             self.truth = list(full)
+        self.reference_rounding = self._reference_rounding()
+
+    def _reference_rounding(self) -> float:
+        """How far the reference's vertices may lie from the input's own, as a fraction of
+        the bound: they are float32 offsets from each frame's first joint, each component
+        within 2**-24 of its size, so a vertex within 2**-24 sqrt(3) of the largest offset
+        (1.2e-5 cm 2 m out, a tenth of a 1e-4 cm bound). The search aims inside the bound by
+        this too. 0 for the joint-local error, which compares the input's own values."""
+        if not self.rigs:
+            return 0.0
+        largest = max((float(np.abs(t.numpy()).max()) for t in self.truth if t.size), default=0.0)
+        return largest * 2.0**-24 * math.sqrt(3.0) / self.max_error
 
     def _shell_vertices(self, frames: np.ndarray, local, *, measure: bool) -> list:
         """fk_k.fk_frames at `frames` for each rig: the reference's vertices into
@@ -372,7 +385,7 @@ def reduce_keys(tracks: Mapping[str, tuple], *, rigs: Sequence[Rig] = (), max_er
     """
     ev = _prepare(tracks, rigs, max_error=max_error, shell=shell, max_angle=max_angle, device=device)
     prepared, frame_times = ev.tracks, ev.frame_times
-    bound = 1.0 - BOUND_MARGIN
+    bound = 1.0 - BOUND_MARGIN - ev.reference_rounding
     reducible = [t for t in prepared.values() if t.reducible and tracks[t.name][0] is not None]
     isolated = {t.name: np.zeros(frame_times.size, dtype=np.float32) for t in reducible}
 
@@ -588,8 +601,8 @@ def _stacked_worst(ev: _Evaluator, track: _Track, base: list, frame_times, lo, h
             a = (frame_times[at] - t0) / (t1 - t0)  # float64, as USD's fraction
             v0, v1 = track.values[k0], track.values[k1]
             if track.name == "rotations":
-                values = slerp(v0.reshape(-1, 4), v1.reshape(-1, 4), np.repeat(a.astype(np.float32), joints),
-                               device=ev.device).reshape(v0.shape)
+                values = slerp_as_usd(v0.reshape(-1, 4), v1.reshape(-1, 4), np.repeat(a, joints),
+                                      device=ev.device).reshape(v0.shape)
             else:
                 values = lerp_as_usd(v0, v1, a[:, None, None], half=track.half)
         local = [np.ascontiguousarray(b[at]) for b in base]

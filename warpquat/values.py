@@ -1,4 +1,6 @@
-"""Sampling keyed values (translations, scales, blend shape weights): held, linear, cubic."""
+"""Sampling keyed values (translations, scales, blend shape weights): held, linear, cubic;
+and USD's own interpolation arithmetic (lerp_as_usd, slerp_as_usd, rotations_as_usd), to
+measure what USD shows of keys."""
 
 from __future__ import annotations
 
@@ -46,6 +48,63 @@ def lerp_as_usd(v0: np.ndarray, v1: np.ndarray, a: np.ndarray, *, half: bool = F
         x1 = (v1.astype(np.float32) * a.astype(np.float32)).astype(np.float16).astype(np.float32)
         return (x0 + x1).astype(np.float16).astype(np.float32)
     return (v0.astype(np.float64) * (1.0 - a)).astype(np.float32) + (v1.astype(np.float64) * a).astype(np.float32)
+
+
+def slerp_as_usd(q0: np.ndarray, q1: np.ndarray, alpha: np.ndarray, *, device=None) -> np.ndarray:
+    """USD's GfSlerp(alpha, q0, q1) for quatf, pair by pair (q_slerp_as_usd): on the CPU the
+    bits USD's Get returns at fraction alpha between the samples q0 and q1.
+
+    Parameters
+    ----------
+    q0, q1 : ndarray, shape (N, 4), float32
+        (x, y, z, w) quaternions as stored (not normalised, not aligned: USD does neither).
+    alpha : ndarray, shape (N,), float64
+        (t - t0) / (t1 - t0) as USD computes it; 0 returns q0 as stored.
+
+    Returns
+    -------
+    ndarray, shape (N, 4), float32
+    """
+    dev = resolve_device(device)
+    a = np.ascontiguousarray(q0, dtype=np.float32)
+    out = new_array(a.shape[0], wp.quatf, dev)
+    if a.shape[0]:
+        wp.launch(values_k.slerp_pairs_as_usd, dim=a.shape[0], device=dev,
+                  inputs=[_to_device(a, wp.quatf, dev), _to_device(np.ascontiguousarray(q1, dtype=np.float32),
+                                                                 wp.quatf, dev),
+                          _to_device(np.ascontiguousarray(alpha, dtype=np.float64), wp.float64, dev), out])
+    return out.numpy().reshape(a.shape)
+
+
+def rotations_as_usd(keys: np.ndarray, key_times: np.ndarray, sample_times: np.ndarray, *,
+                     device=None) -> np.ndarray:
+    """What USD's Get returns for quatf keys at each sample time: the stored key on a key
+    time and outside the key range, GfSlerp's arithmetic between (slerp_as_usd). Times
+    are not snapped to key times: USD does not.
+
+    Parameters
+    ----------
+    keys : ndarray, shape (K, J, 4), float32
+    key_times : ndarray, shape (K,), strictly increasing
+    sample_times : ndarray, shape (F,)
+
+    Returns
+    -------
+    ndarray, shape (F, J, 4), float32
+    """
+    dev = resolve_device(device)
+    q = np.ascontiguousarray(keys, dtype=np.float32)
+    kt = _times_on_device(key_times, "key_times", dev, strictly_increasing=True)
+    st = _times_on_device(sample_times, "sample_times", dev, strictly_increasing=False)
+    frames = st.shape[0]
+    out = new_array((frames, q.shape[1]), wp.quatf, dev)
+    if frames and q.shape[1]:
+        seg = wp.empty(frames, dtype=wp.int32, device=dev)
+        frac = wp.empty(frames, dtype=wp.float64, device=dev)
+        wp.launch(values_k.segments, dim=frames, inputs=[kt, st, seg, frac], device=dev)
+        wp.launch(values_k.sample_rotations_as_usd, dim=frames, inputs=[_to_device(q, wp.quatf, dev), seg, frac, out],
+                  device=dev)
+    return out.numpy().reshape(frames, q.shape[1], 4)
 
 
 def sample_values(values, key_times, sample_times, *, method: ValueMethod = "linear", device=None,

@@ -16,16 +16,21 @@ wp.set_module_options({"enable_backward": False})
 
 @wp.func
 def local_transform(q: wp.quatf, t: wp.vec3f, s: wp.vec3f):
-    """(C, t) of the local transform scale, rotate (unit q), translate, in float64."""
-    x, y, z, w = wp.float64(q[0]), wp.float64(q[1]), wp.float64(q[2]), wp.float64(q[3])
-    sx, sy, sz = wp.float64(s[0]), wp.float64(s[1]), wp.float64(s[2])
-    one, two = wp.float64(1.0), wp.float64(2.0)
-    xx, yy, zz = x * x, y * y, z * z
-    xy, xz, yz = x * y, x * z, y * z
-    wx, wy, wz = w * x, w * y, w * z
-    c = wp.mat33d((one - two * (yy + zz)) * sx, two * (xy - wz) * sy, two * (xz + wy) * sz,
-                  two * (xy + wz) * sx, (one - two * (xx + zz)) * sy, two * (yz - wx) * sz,
-                  two * (xz - wy) * sx, two * (yz + wx) * sy, (one - two * (xx + yy)) * sz)
+    """(C, t) of the local transform scale, rotate, translate, as UsdSkel makes it
+    (UsdSkelMakeTransform): GfMatrix3f(q), the unit quaternion's formula on q as it is
+    (not normalised: USD's own SLERP of close keys is not unit length), its products and
+    sums in float, each entry 1 - 2 (..) or 2 (..) rounded to float; each row (column
+    here) times its float scale, in float; then float64."""
+    x, y, z, w = q[0], q[1], q[2], q[3]
+    one, two = wp.float64(1.0), wp.float32(2.0)
+    sx, sy, sz = s[0], s[1], s[2]
+    xy, zw, zx, yw, yz, xw = x * y, z * w, z * x, y * w, y * z, x * w
+    c00 = wp.float32(one - wp.float64(two * (y * y + z * z)))
+    c11 = wp.float32(one - wp.float64(two * (z * z + x * x)))
+    c22 = wp.float32(one - wp.float64(two * (y * y + x * x)))
+    c = wp.mat33d(wp.float64(c00 * sx), wp.float64(two * (xy - zw) * sy), wp.float64(two * (zx + yw) * sz),
+                  wp.float64(two * (xy + zw) * sx), wp.float64(c11 * sy), wp.float64(two * (yz - xw) * sz),
+                  wp.float64(two * (zx - yw) * sx), wp.float64(two * (yz + xw) * sy), wp.float64(c22 * sz))
     return c, wp.vec3d(wp.float64(t[0]), wp.float64(t[1]), wp.float64(t[2]))
 
 

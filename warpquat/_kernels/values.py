@@ -1,9 +1,11 @@
-"""Translations, scales and blend shape weights: held, linear and the C1 cubic."""
+"""Translations, scales and blend shape weights: held, linear and the C1 cubic; and
+rotations as USD's own Get interpolates them (GfSlerp), to measure what USD shows."""
 
 from typing import Any
 
 import warp as wp
 
+from .._math import q_slerp_as_usd
 from .lookup import locate
 from .overloads import declare
 
@@ -116,6 +118,43 @@ def sample_values(
             if half != 0:
                 x = type(p0)(wp.float16(wp.float32(x)))
             out[f, e, c] = x
+
+
+@wp.kernel
+def sample_rotations_as_usd(
+    keys: wp.array2d(dtype=wp.quatf),
+    seg: wp.array(dtype=wp.int32),
+    frac: wp.array(dtype=wp.float64),
+    out: wp.array2d(dtype=wp.quatf),
+):
+    """What USD's Get returns for quatf keys (key, joint) at each sample (segments' seg,
+    frac): the stored key on a key time or outside the key range (fraction 0), else
+    GfSlerp's arithmetic (q_slerp_as_usd); one thread a frame, looping over the joints."""
+    f = wp.tid()
+    i = seg[f]
+    a = frac[f]
+    i1 = wp.min(i + 1, keys.shape[0] - 1)
+    for j in range(keys.shape[1]):
+        q = keys[i, j]
+        if a > wp.float64(0.0):
+            q = q_slerp_as_usd(q, keys[i1, j], a)
+        out[f, j] = q
+
+
+@wp.kernel
+def slerp_pairs_as_usd(
+    q0: wp.array(dtype=wp.quatf),
+    q1: wp.array(dtype=wp.quatf),
+    alpha: wp.array(dtype=wp.float64),
+    out: wp.array(dtype=wp.quatf),
+):
+    """GfSlerp(alpha[i], q0[i], q1[i]) as USD computes it between two samples (0 < alpha
+    < 1); q0 itself where alpha is 0, as Get returns a sample on its time."""
+    i = wp.tid()
+    q = q0[i]
+    if alpha[i] > wp.float64(0.0):
+        q = q_slerp_as_usd(q, q1[i], alpha[i])
+    out[i] = q
 
 
 def _declare_overloads():
