@@ -164,33 +164,52 @@ def q_hemisphere(q0: Any, q1: Any):
 
 
 @wp.func
-def q_slerp_as_usd(q0: wp.quatf, q1: wp.quatf, alpha: wp.float64):
-    """USD's GfSlerp(alpha, q0, q1) for GfQuatf, operation for operation, so that on the
-    CPU (the same libm) it gives the bits USD's Get returns between two quatf samples:
-    the float dot (vector part, then the real part), in double from there; acos in
-    double rounded to float, that angle's float sine; each weight sin(.) / sin(angle) in
-    double rounded to float; a float sum of float products. Keys within about 0.5 degrees
-    are mixed linearly and not normalised, as USD does. alpha = 0 computes the formula,
-    not q0: USD's Get returns a stored sample on its time without calling GfSlerp."""
+def slerp_as_usd_arc(q0: wp.quatf, q1: wp.quatf):
+    """The part of USD's GfSlerp(alpha, q0, q1) for GfQuatf that alpha does not change:
+    (angle, its sine, sign of q1's weight), the angle -1 where GfSlerp mixes linearly
+    (keys within about 0.5 degrees). Its float dot (vector part, then the real part) in
+    double from there; acos in double rounded to float, that angle's float sine."""
     dot = q0[0] * q1[0] + q0[1] * q1[1] + q0[2] * q1[2]
     dot = dot + q0[3] * q1[3]
     cos_theta = wp.float64(dot)
-    flip = cos_theta < wp.float64(0.0)
-    if flip:
+    sign = wp.float32(1.0)
+    if cos_theta < wp.float64(0.0):
         cos_theta = -cos_theta
-    scale0 = wp.float64(1.0) - alpha
-    scale1 = alpha
+        sign = wp.float32(-1.0)
+    theta = wp.float32(-1.0)
+    sin_theta = wp.float32(0.0)
     if wp.float64(1.0) - cos_theta > wp.float64(0.00001):
         theta = wp.float32(wp.acos(cos_theta))
-        sin_theta = wp.float64(wp.sin(theta))
-        scale0 = wp.sin((wp.float64(1.0) - alpha) * wp.float64(theta)) / sin_theta
-        scale1 = wp.sin(alpha * wp.float64(theta)) / sin_theta
-    if flip:
-        scale1 = -scale1
+        sin_theta = wp.sin(theta)
+    return wp.vec3f(theta, sin_theta, sign)
+
+
+@wp.func
+def slerp_as_usd_mix(q0: wp.quatf, q1: wp.quatf, alpha: wp.float64, arc: wp.vec3f):
+    """GfSlerp(alpha, q0, q1) from its arc (slerp_as_usd_arc): each weight sin(.) / sin(angle)
+    in double (or 1 - alpha and alpha, where it mixes linearly), rounded to float; then the
+    float sum of float products, not normalised."""
+    scale0 = wp.float64(1.0) - alpha
+    scale1 = alpha
+    if arc[0] >= wp.float32(0.0):
+        theta = wp.float64(arc[0])
+        sin_theta = wp.float64(arc[1])
+        scale0 = wp.sin((wp.float64(1.0) - alpha) * theta) / sin_theta
+        scale1 = wp.sin(alpha * theta) / sin_theta
     s0 = wp.float32(scale0)
-    s1 = wp.float32(scale1)
+    s1 = wp.float32(scale1) * arc[2]  # the sign: exact, as GfSlerp's -scale1
     return wp.quatf(s0 * q0[0] + s1 * q1[0], s0 * q0[1] + s1 * q1[1], s0 * q0[2] + s1 * q1[2],
                     s0 * q0[3] + s1 * q1[3])
+
+
+@wp.func
+def q_slerp_as_usd(q0: wp.quatf, q1: wp.quatf, alpha: wp.float64):
+    """USD's GfSlerp(alpha, q0, q1) for GfQuatf, operation for operation, so that on the
+    CPU (the same libm) it gives the bits USD's Get returns between two quatf samples
+    (slerp_as_usd_arc, then slerp_as_usd_mix). Keys within about 0.5 degrees are mixed
+    linearly and not normalised, as USD does. alpha = 0 computes the formula, not q0:
+    USD's Get returns a stored sample on its time without calling GfSlerp."""
+    return slerp_as_usd_mix(q0, q1, alpha, slerp_as_usd_arc(q0, q1))
 
 
 @wp.func

@@ -126,7 +126,8 @@ class _Evaluator:
         this too. 0 for the joint-local error, which compares the input's own values."""
         if not self.rigs:
             return 0.0
-        largest = max((float(np.abs(t.numpy()).max()) for t in self.truth if t.size), default=0.0)
+        largest = max((max(float(a.max()), -float(a.min())) for a in (t.numpy() for t in self.truth) if a.size),
+                      default=0.0)
         return largest * 2.0**-24 * math.sqrt(3.0) / self.max_error
 
     def _shell_vertices(self, frames: np.ndarray, local, *, measure: bool) -> list:

@@ -96,15 +96,22 @@ def rotations_as_usd(keys: np.ndarray, key_times: np.ndarray, sample_times: np.n
     q = np.ascontiguousarray(keys, dtype=np.float32)
     kt = _times_on_device(key_times, "key_times", dev, strictly_increasing=True)
     st = _times_on_device(sample_times, "sample_times", dev, strictly_increasing=False)
-    frames = st.shape[0]
-    out = new_array((frames, q.shape[1]), wp.quatf, dev)
-    if frames and q.shape[1]:
+    frames, joints = st.shape[0], q.shape[1]
+    out = new_array((frames, joints), wp.quatf, dev)
+    if frames and joints:
+        keys = _to_device(q, wp.quatf, dev)
+        arcs = new_array(keys.shape, wp.vec3f, dev)
+        wp.launch(values_k.arcs_as_usd, dim=keys.shape, inputs=[keys, arcs], device=dev)
         seg = wp.empty(frames, dtype=wp.int32, device=dev)
         frac = wp.empty(frames, dtype=wp.float64, device=dev)
         wp.launch(values_k.segments, dim=frames, inputs=[kt, st, seg, frac], device=dev)
-        wp.launch(values_k.sample_rotations_as_usd, dim=frames, inputs=[_to_device(q, wp.quatf, dev), seg, frac, out],
-                  device=dev)
-    return out.numpy().reshape(frames, q.shape[1], 4)
+
+        def launch(seg, frac, block):
+            wp.launch(values_k.sample_rotations_as_usd, dim=block.shape[0], inputs=[keys, arcs, seg, frac, block],
+                      device=dev)
+
+        _over_frame_ranges(launch, frames, joints, 1 if dev.is_cuda else cpu_threads(), seg, frac, out)
+    return out.numpy().reshape(frames, joints, 4)
 
 
 def sample_values(values, key_times, sample_times, *, method: ValueMethod = "linear", device=None,

@@ -5,7 +5,7 @@ from typing import Any
 
 import warp as wp
 
-from .._math import q_slerp_as_usd
+from .._math import q_slerp_as_usd, slerp_as_usd_arc, slerp_as_usd_mix
 from .lookup import locate
 from .overloads import declare
 
@@ -121,15 +121,25 @@ def sample_values(
 
 
 @wp.kernel
+def arcs_as_usd(keys: wp.array2d(dtype=wp.quatf), arcs: wp.array2d(dtype=wp.vec3f)):
+    """Per segment and joint, what GfSlerp computes of its two keys once (slerp_as_usd_arc);
+    the last key's row is unused."""
+    k, j = wp.tid()
+    arcs[k, j] = slerp_as_usd_arc(keys[k, j], keys[wp.min(k + 1, keys.shape[0] - 1), j])
+
+
+@wp.kernel
 def sample_rotations_as_usd(
     keys: wp.array2d(dtype=wp.quatf),
+    arcs: wp.array2d(dtype=wp.vec3f),
     seg: wp.array(dtype=wp.int32),
     frac: wp.array(dtype=wp.float64),
     out: wp.array2d(dtype=wp.quatf),
 ):
     """What USD's Get returns for quatf keys (key, joint) at each sample (segments' seg,
     frac): the stored key on a key time or outside the key range (fraction 0), else
-    GfSlerp's arithmetic (q_slerp_as_usd); one thread a frame, looping over the joints."""
+    GfSlerp's arithmetic from the segment's arc (arcs_as_usd); one thread a frame, looping
+    over the joints."""
     f = wp.tid()
     i = seg[f]
     a = frac[f]
@@ -137,7 +147,7 @@ def sample_rotations_as_usd(
     for j in range(keys.shape[1]):
         q = keys[i, j]
         if a > wp.float64(0.0):
-            q = q_slerp_as_usd(q, keys[i1, j], a)
+            q = slerp_as_usd_mix(q, keys[i1, j], a, arcs[i, j])
         out[f, j] = q
 
 
