@@ -102,6 +102,8 @@ def test_reduce_evaluates_rotations_with_usds_own_slerp(rng):
     stage, attr = in_memory_attr(keys, key_times)
     want = np.stack([np.asarray(attr.Get(float(t)), dtype=np.float32) for t in times])
     np.testing.assert_array_equal(rotations_as_usd(keys, key_times, times, device="cpu"), want)
+    # fewer samples than keys: each sample's arc made where it is, not a table of them all
+    np.testing.assert_array_equal(rotations_as_usd(keys, key_times, times[:7], device="cpu"), want[:7])
     np.testing.assert_array_equal(_interpolate("rotations", key_times, keys, times, wp_cpu()), want)
     i = np.clip(np.searchsorted(key_times, times, side="right") - 1, 0, key_times.size - 2)
     inside = (times > key_times[i]) & (times < key_times[i + 1])

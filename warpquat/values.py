@@ -100,8 +100,11 @@ def rotations_as_usd(keys: np.ndarray, key_times: np.ndarray, sample_times: np.n
     out = new_array((frames, joints), wp.quatf, dev)
     if frames and joints:
         keys = _to_device(q, wp.quatf, dev)
-        arcs = new_array(keys.shape, wp.vec3f, dev)
-        wp.launch(values_k.arcs_as_usd, dim=keys.shape, inputs=[keys, arcs], device=dev)
+        # the arcs once a segment where the samples outnumber the keys, else at each sample
+        arcs = wp.empty((0, 0), dtype=wp.vec3f, device=dev)
+        if frames >= keys.shape[0]:
+            arcs = new_array(keys.shape, wp.vec3f, dev)
+            wp.launch(values_k.arcs_as_usd, dim=keys.shape, inputs=[keys, arcs], device=dev)
         seg = wp.empty(frames, dtype=wp.int32, device=dev)
         frac = wp.empty(frames, dtype=wp.float64, device=dev)
         wp.launch(values_k.segments, dim=frames, inputs=[kt, st, seg, frac], device=dev)

@@ -138,8 +138,8 @@ def sample_rotations_as_usd(
 ):
     """What USD's Get returns for quatf keys (key, joint) at each sample (segments' seg,
     frac): the stored key on a key time or outside the key range (fraction 0), else
-    GfSlerp's arithmetic from the segment's arc (arcs_as_usd); one thread a frame, looping
-    over the joints."""
+    GfSlerp's arithmetic from the segment's arc (arcs_as_usd; made here where `arcs` is
+    empty, for samples fewer than the keys); one thread a frame, looping over the joints."""
     f = wp.tid()
     i = seg[f]
     a = frac[f]
@@ -147,7 +147,11 @@ def sample_rotations_as_usd(
     for j in range(keys.shape[1]):
         q = keys[i, j]
         if a > wp.float64(0.0):
-            q = slerp_as_usd_mix(q, keys[i1, j], a, arcs[i, j])
+            q1 = keys[i1, j]
+            if arcs.shape[0] > 0:
+                q = slerp_as_usd_mix(q, q1, a, arcs[i, j])
+            else:
+                q = slerp_as_usd_mix(q, q1, a, slerp_as_usd_arc(q, q1))
         out[f, j] = q
 
 
