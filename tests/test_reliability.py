@@ -594,3 +594,33 @@ def test_python_dash_m_warpquat_is_the_command_line(tmp_path):
     assert result.returncode == 0, result.stderr
     assert "31 joints, 87 samples at 30 fps" in result.stdout
     assert run_warpquat("--version").stdout.startswith("warpquat ")
+
+
+def test_an_animation_usdskel_cannot_pose_is_named(tmp_path, capsys):
+    """UsdSkel poses joints only from translations, rotations and scales together: with
+    scales missing it shows the rest pose, whatever the keys (its own
+    ComputeJointLocalTransforms gives nothing). info, resample and reduce say so, and a
+    file with all three does not draw the warning."""
+    from pxr import UsdSkel
+
+    keys = 5
+    rot = np.tile(np.array([0.0, 0.0, 0.38268343, 0.9238795], np.float32), (keys, 2, 1))
+    tr = np.tile(np.array([[0, 0, 0], [10, 0, 0]], np.float32), (keys, 1, 1))
+    src = write_animation(tmp_path / "unposed.usda", rot, np.arange(keys), translations=tr,
+                          translation_times=np.arange(keys))
+    stage = Usd.Stage.Open(str(src))
+    query = UsdSkel.Cache().GetSkelQuery(UsdSkel.Skeleton(stage.GetPrimAtPath("/Root/Skel")))
+    assert len(query.GetAnimQuery().ComputeJointLocalTransforms(0.0)) == 0  # UsdSkel's own view
+    warning = "/Root/Skel/Anim has no scales: UsdSkel poses joints only from translations, rotations and scales"
+    assert cli.main(["info", str(src)]) == 0
+    assert warning in capsys.readouterr().out
+    assert cli.main(["info", str(src), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["animations"][0]["missing_for_pose"] == ["scales"]
+    for args in (["resample", str(src), str(tmp_path / "r.usda"), "--fps", "48"],
+                 ["reduce", str(src), str(tmp_path / "d.usda")]):
+        assert cli.main(args) == 0
+        assert warning in capsys.readouterr().err
+    complete = write_animation(tmp_path / "posed.usda", rot, np.arange(keys), translations=tr,
+                               translation_times=np.arange(keys), scales=np.ones((2, 3)))
+    assert cli.main(["resample", str(complete), str(tmp_path / "p.usda"), "--fps", "48"]) == 0
+    assert "warning" not in capsys.readouterr().err

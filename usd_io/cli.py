@@ -296,6 +296,16 @@ class _Missing(Exception):
     pass
 
 
+def _warn_rest_pose(anim_file, quiet: bool) -> None:
+    """A warning for each animation UsdSkel shows in the rest pose (reader.rest_pose_warning)."""
+    from .reader import rest_pose_warning
+
+    for anim in anim_file.animations:
+        line = rest_pose_warning(anim)
+        if line and not quiet:
+            print(f"{PROG}: warning: {anim_file.path}: {line}", file=sys.stderr)
+
+
 def cmd_resample(args) -> int:
     from warpquat import resolve_device
 
@@ -308,6 +318,7 @@ def cmd_resample(args) -> int:
     clip_frames = parse_clip_frames(args.clip_frames)  # bad usage fails before the read
     device = resolve_device(args.device)  # so does an unknown device
     anim_file = read_animations(args.input, prim=args.prim)
+    _warn_rest_pose(anim_file, args.quiet)
     read_s = time.perf_counter()
     summary = resample_and_write(anim_file, args.output, fps=args.fps, method=args.method, device=device,
                                  clip_frames=clip_frames, jobs=args.jobs,
@@ -334,6 +345,7 @@ def cmd_reduce(args) -> int:
     check_output(args.input, args.output, in_place=args.in_place)
     device = resolve_device(args.device)
     anim_file = read_animations(args.input, prim=args.prim)
+    _warn_rest_pose(anim_file, args.quiet)
     input_bytes = Path(args.input).stat().st_size
     bound, results = reduce_and_write(anim_file, args.output, max_error=args.max_error, shell=args.shell,
                                       max_angle=args.max_angle, device=device)

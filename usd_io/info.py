@@ -6,7 +6,7 @@ import numpy as np
 
 from warpquat import reference as R
 
-from .reader import AnimationFile, Track
+from .reader import AnimationFile, Track, rest_pose_warning
 
 
 def _spacing(times: np.ndarray) -> dict:
@@ -47,6 +47,8 @@ def describe_file(anim_file: AnimationFile) -> dict:
                 "joints": a.joint_count,
                 "blend_shapes": len(a.blend_shapes),
                 "attributes": [describe_track(t) for t in a.tracks.values()],
+                "missing_for_pose": list(a.missing_for_pose),
+                "rest_pose_warning": rest_pose_warning(a),
             }
             for a in anim_file.animations
         ],
@@ -84,4 +86,6 @@ def format_table(summary: dict) -> str:
             )
         if not anim["attributes"]:
             lines.append("  (no time-sampled attributes)")
+        if anim["rest_pose_warning"]:
+            lines.append(f"  warning: {anim['rest_pose_warning']}")
     return "\n".join(lines)

@@ -58,6 +58,10 @@ class Animation:
     joints: list[str]
     blend_shapes: list[str]
     tracks: dict[str, Track] = field(default_factory=dict)
+    #: of translations, rotations and scales, those with no value (neither a default nor a
+    #: time sample) where the others have one: UsdSkel poses joints only from all three, so
+    #: it shows the skeletons bound to such an animation in their rest pose
+    missing_for_pose: tuple[str, ...] = ()
 
     @property
     def joint_count(self) -> int:
@@ -277,7 +281,22 @@ def read_animation(prim: Usd.Prim, file) -> Animation:
         track = _read_track(attr, name, len(names), names, file)
         if track is not None:
             result.tracks[name] = track
+    missing = tuple(n for n in POSE_COMPONENTS if not (prim.GetAttribute(n) and prim.GetAttribute(n).HasValue()))
+    if joints and len(missing) < len(POSE_COMPONENTS):
+        result.missing_for_pose = missing
     return result
+
+
+#: what UsdSkel needs, all three, to pose an animation's joints
+POSE_COMPONENTS = ("translations", "rotations", "scales")
+
+
+def rest_pose_warning(anim: Animation) -> str | None:
+    """The sentence that says UsdSkel shows `anim`'s skeletons in their rest pose, or None."""
+    if not anim.missing_for_pose:
+        return None
+    return (f"{anim.path} has no {' or '.join(anim.missing_for_pose)}: UsdSkel poses joints only from "
+            "translations, rotations and scales together, so it shows the skeletons bound to it in their rest pose")
 
 
 def read_animations(path, *, prim: str | None = None, stage: Usd.Stage | None = None) -> AnimationFile:
