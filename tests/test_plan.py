@@ -22,6 +22,38 @@ def test_slerp_form_follows_density_and_precision(cuda):
         assert plan.form == "none" and plan.bezier == "none" and not plan.uses_arc_tables
 
 
+def test_the_polynomial_slerp_takes_four_terms_where_they_suffice_on_the_cpu(rng):
+    """slerp's polynomial form evaluates "near" on the CPU (four series terms where the ends
+    lie within 14 degrees, eight elsewhere) and "full" on CUDA (where a warp taking both
+    branches pays for both); the two agree with the float64 reference alike, on keys near
+    and far apart, across the 14-degree switch."""
+    from warpquat import reference as R
+    from warpquat.plan import check_runnable
+
+    assert plan_sampling("slerp", float32=True, cuda=False, frames=10, keys=10).inner == "near"
+    assert plan_sampling("slerp", float32=True, cuda=True, frames=10, keys=10).inner == "full"
+    assert plan_sampling("slerp", float32=True, cuda=False, frames=10**4, keys=10).inner == "none"  # arc
+    base = random_unit_quats(rng, (1, 600), np.float64)
+    steps = rng.normal(size=(1, 600, 4)) * np.linspace(0.01, 1.2, 600)[None, :, None]  # 1 to 90+ degrees
+    keys = np.concatenate([base, R.normalize(base + steps)]).astype(np.float32)
+    times = np.linspace(0.0, 1.0, 41)
+    sampler = wq.Sampler(keys, np.array([0.0, 1.0]), method="slerp", device="cpu", slerp_form="polynomial")
+    near = sampler.plan(times.size)
+    full = near._replace(inner="full")
+    with pytest.raises(ValueError, match="'near' or 'full'"):
+        check_runnable(near._replace(inner="none"), method="slerp", float32=True)
+    want = R.sample(keys.astype(np.float64), np.array([0.0, 1.0]), times, method="slerp")
+    for plan in (near, full):
+        got = sampler.sample_device(wp_times(times), plan=plan).numpy().reshape(want.shape)
+        assert R.rotation_angle(got, want).max() < 4e-7
+
+
+def wp_times(times):
+    import warp as wp
+
+    return wp.array(times, dtype=wp.float64, device="cpu")
+
+
 def test_blocks_loops_and_threads():
     cpu = plan_sampling("slerp", float32=True, cuda=False, frames=100, keys=10, threads=8)
     assert cpu.block == CPU_BLOCK and cpu.loop == "frames" and cpu.threads == 8

@@ -35,7 +35,8 @@ class SamplingPlan(NamedTuple):
     methods); inner: how the exact Bezier's moving SLERPs are evaluated, in the arc form
     its two inner levels ("short": four series terms, every leg is short; "near": four
     where they suffice, the CPU's; "full": eight everywhere, CUDA's, where a warp taking
-    both branches pays for both), in the polynomial form all six ("near" or "full");
+    both branches pays for both), in the polynomial form all six ("near" or "full"), and
+    the polynomial slerp's one ("near" or "full", the same rule);
     loop: "frames" (a thread writes a run of joints frame by frame, the CPU's) or
     "segments" (a thread walks the frames of one joint segment by segment, any block of one
     joint); block: frames x joints a thread;
@@ -125,6 +126,8 @@ def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: 
             inner = "short" if short else "full" if cuda else "near"
         elif bezier == "exact" and form == "polynomial":
             inner = "full" if cuda else "near"
+    elif method == "slerp" and form == "polynomial":
+        inner = "full" if cuda else "near"
     handles: Handles = "none"
     if method == "bezier":
         window = window_handles and inner == "near" and form == "polynomial" and frames < WINDOW_DENSITY * keys
@@ -147,8 +150,13 @@ def check_runnable(plan: SamplingPlan, *, method: str, float32: bool) -> None:
         raise ValueError(f"plan ({plan}) runs float32 kernels; this sampler's keys are float64")
     if (plan.bezier == "fitted") != (plan.fit_pieces != "none"):
         raise ValueError(f"plan ({plan}): fit_pieces {plan.fit_pieces!r} does not go with bezier {plan.bezier!r}")
-    if plan.inner != "none" and not (plan.bezier == "exact" and plan.form in ("arc", "polynomial")):
-        raise ValueError(f"plan ({plan}): inner levels {plan.inner!r} need the exact Bezier's arc or polynomial form")
+    polynomial_slerp = plan.method == "slerp" and plan.form == "polynomial"
+    if plan.inner != "none" and not (plan.bezier == "exact" and plan.form in ("arc", "polynomial")) \
+            and not polynomial_slerp:
+        raise ValueError(f"plan ({plan}): inner levels {plan.inner!r} need the exact Bezier's arc or polynomial form "
+                         "or the polynomial slerp")
+    if polynomial_slerp and plan.inner not in ("near", "full"):
+        raise ValueError(f"plan ({plan}): the polynomial slerp's SLERP is 'near' or 'full'; got {plan.inner!r}")
     if (plan.method == "bezier") == (plan.handles == "none"):
         raise ValueError(f"plan ({plan}): handles {plan.handles!r} does not go with method {plan.method!r}")
     if plan.handles == "window" and not (plan.form == "polynomial" and plan.inner == "near"):

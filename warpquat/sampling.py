@@ -80,6 +80,7 @@ _SAMPLE_KERNELS = {
     ("nlerp", False): (interp_k, "sample_nlerp"),
     ("slerp", False): (interp_k, "sample_slerp"),
     ("slerp", True): (interp_k, "sample_slerp_poly"),
+    ("slerp", "near"): (interp_k, "sample_slerp_poly_near"),
     ("bezier", False): (bezier_k, "sample_bezier"),
 }
 # the polynomial Bezier's SLERPs (SamplingPlan.inner) -> its kernels
@@ -587,6 +588,8 @@ class Sampler:
             kernel, data = _kernel((bezier_k, "sample_bezier_window"), single), [self._keys]
         elif self.method == "bezier" and plan.form == "polynomial":
             kernel, data = _kernel(_POLY_BEZIER_KERNELS[plan.inner], single), list(handles)
+        elif self.method == "slerp" and plan.inner == "near":
+            kernel, data = _kernel(_SAMPLE_KERNELS[("slerp", "near")], single), [self._keys]
         else:
             kernel = _kernel(_SAMPLE_KERNELS[(self.method, plan.form == "polynomial")], single)
             data = list(handles) if self.method == "bezier" else [self._keys]

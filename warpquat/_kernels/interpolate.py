@@ -12,7 +12,7 @@ from typing import Any
 
 import warp as wp
 
-from .._math import arc_perpendicular, q_lerp, q_nlerp, q_slerp, q_slerp_arc, q_slerp_poly
+from .._math import arc_perpendicular, q_lerp, q_nlerp, q_slerp, q_slerp_arc, q_slerp_near, q_slerp_poly
 from .lookup import sampling_args, sampling_kernels
 from .overloads import declare
 
@@ -75,6 +75,7 @@ FAMILIES = {
     "nlerp": (("sample_nlerp", two_keys(q_nlerp), "keys", BOTH),),
     "slerp": (("sample_slerp", two_keys(q_slerp), "keys", BOTH),
               ("sample_slerp_poly", two_keys(q_slerp_poly), "keys", FLOAT32),
+              ("sample_slerp_poly_near", two_keys(q_slerp_near), "keys", FLOAT32),
               ("sample_slerp_arc", slerp_arc, "slerp_arcs", FLOAT32)),
 }
 _DEFINED: dict = {}
