@@ -25,6 +25,7 @@ import numpy as np
 from pxr import Sdf, Usd, UsdSkel, Vt
 
 import usd_io
+from usd_io import cli
 from warpquat import reference as R
 
 
@@ -63,6 +64,18 @@ def run_warpquat(src: Path, dst: Path, fps: float, device: str, method: str = "s
     usd_io.write_resampled(anim_file, results, dst, fps=fps)
     t3 = time.perf_counter()
     return dict(read=t1 - t0, kernels=t2 - t1, write=t3 - t2, total=t3 - t0)
+
+
+def run_command(src: Path, dst: Path, fps: float, device: str, method: str = "slerp") -> dict:
+    """`warpquat resample` as a user runs it, in this process: the output checked, the
+    input read and validated, stamped (its SHA-256), sampled and written. One phase: the
+    command's own."""
+    t0 = time.perf_counter()
+    code = cli.main(["resample", str(src), str(dst), "--fps", f"{fps:g}", "--method", method, "--device", device,
+                     "-q"])
+    if code:
+        raise SystemExit(f"warpquat resample failed ({code})")
+    return dict(total=time.perf_counter() - t0)
 
 
 def run_usd_loop(src: Path, dst: Path, fps: float) -> dict:
@@ -160,13 +173,15 @@ def main(argv=None) -> int:
             f"{args.method}, "
             f"device {args.device}; command: {' '.join(sys.argv)}"
         )
-        runs = {"warpquat": [], "USD Get/Set loop": []}
+        runs = {"warpquat": [], "USD Get/Set loop": [], "the command": []}
         for r in range(args.repeats + 1):  # the first round warms up (kernel load, file cache)
             a = run_warpquat(src, tmp / f"ours{r}.usdc", fps, args.device, args.method)  # new files on both sides
             b = run_usd_loop(src, tmp / f"usd{r}.usdc", fps)
+            c = run_command(src, tmp / f"cmd{r}.usdc", fps, args.device, args.method)
             if r:
                 runs["warpquat"].append(a)
                 runs["USD Get/Set loop"].append(b)
+                runs["the command"].append(c)
         ours_stage, theirs_stage = Usd.Stage.Open(str(tmp / "ours1.usdc")), Usd.Stage.Open(str(tmp / "usd1.usdc"))
         ours = ours_stage.GetAttributeAtPath("/Rig/Anim.rotations")
         theirs = theirs_stage.GetAttributeAtPath("/Rig/Anim.rotations")
@@ -177,13 +192,17 @@ def main(argv=None) -> int:
         samples = len(times) * args.joints
         print(f"output: {len(times)} samples x {args.joints} joints; max angle warpquat ({args.method}) vs USD's slerp "
               f"{err:.2e} rad")
+        command = statistics.median(r["total"] for r in runs.pop("the command"))
         med = {name: {k: statistics.median(r[k] for r in rs) for k in rs[0]} for name, rs in runs.items()}
         for name, m in med.items():
             print(f"  {name:18s} total {m['total']:7.3f} s   read {m['read']:6.3f}  kernels/Get {m['kernels']:6.3f}  "
                   f"write {m['write']:6.3f}   {samples / m['total'] / 1e6:7.1f} M rotation samples/s end to end")
+        print(f"  {'warpquat resample':18s} total {command:7.3f} s   (the command in this process: the check, read, "
+              "stamp, samples and write as a user runs them)")
         ratio = med["USD Get/Set loop"]["total"] / med["warpquat"]["total"]
         print(f"ratio: warpquat is {ratio:.2f}x the USD Get/Set loop end to end "
-              f"({med['USD Get/Set loop']['kernels'] / med['warpquat']['kernels']:.1f}x on the interpolation alone)")
+              f"({med['USD Get/Set loop']['kernels'] / med['warpquat']['kernels']:.1f}x on the interpolation alone); "
+              f"the command {med['USD Get/Set loop']['total'] / command:.2f}x")
     return 0
 
 

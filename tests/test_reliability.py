@@ -624,3 +624,25 @@ def test_an_animation_usdskel_cannot_pose_is_named(tmp_path, capsys):
                                translation_times=np.arange(keys), scales=np.ones((2, 3)))
     assert cli.main(["resample", str(complete), str(tmp_path / "p.usda"), "--fps", "48"]) == 0
     assert "warning" not in capsys.readouterr().err
+
+
+def test_the_stamp_records_the_inputs_digest_taken_beside_the_read(tmp_path):
+    """resample and reduce begin the input's SHA-256 on a thread of their own before they
+    read it; the stamp holds the digest of the bytes on disk, and a file replaced since a
+    digest was begun (another size or mtime) is hashed again, not given the old digest."""
+    import hashlib
+
+    from usd_io import stamp
+
+    src = tmp_path / "walk.usda"
+    shutil.copy("examples/cmu_walk_120fps.usda", src)
+    want = hashlib.sha256(src.read_bytes()).hexdigest()
+    for args in (["resample", str(src), str(tmp_path / "r.usdc"), "--fps", "30", "-q"],
+                 ["reduce", str(src), str(tmp_path / "d.usdc"), "-q"]):
+        assert cli.main(args) == 0
+        assert stamp.read_stamp(args[2])["input_sha256"] == want
+    assert not stamp._PREFETCHED  # each begun digest was taken by its stamp
+    stamp.prefetch_digest(src)
+    src.write_text(src.read_text() + "\n")  # replaced before the stamp is made
+    assert stamp.make_stamp(src, {"fps": 30})["input_sha256"] == hashlib.sha256(src.read_bytes()).hexdigest()
+    stamp._PREFETCHED.clear()

@@ -312,11 +312,13 @@ def cmd_resample(args) -> int:
     from . import check_output, read_animations
     from .clips import parse_clip_frames
     from .pipeline import resample_and_write
+    from .stamp import prefetch_digest
 
     started = time.perf_counter()
     check_output(args.input, args.output, in_place=args.in_place)
     clip_frames = parse_clip_frames(args.clip_frames)  # bad usage fails before the read
     device = resolve_device(args.device)  # so does an unknown device
+    prefetch_digest(args.input)  # the stamp's, beside the read
     anim_file = read_animations(args.input, prim=args.prim)
     _warn_rest_pose(anim_file, args.quiet)
     read_s = time.perf_counter()
@@ -340,10 +342,12 @@ def cmd_reduce(args) -> int:
 
     from . import check_output, read_animations
     from .reduce import reduce_and_write
+    from .stamp import prefetch_digest
 
     started = time.perf_counter()
     check_output(args.input, args.output, in_place=args.in_place)
     device = resolve_device(args.device)
+    prefetch_digest(args.input)  # the stamp's, beside the read and the search
     anim_file = read_animations(args.input, prim=args.prim)
     _warn_rest_pose(anim_file, args.quiet)
     input_bytes = Path(args.input).stat().st_size

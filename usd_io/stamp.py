@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import hashlib
 import os
+import threading
+from concurrent.futures import Future
 from pathlib import Path
 
 from pxr import Sdf, Tf
@@ -28,6 +30,42 @@ def file_digest(path) -> str:
         for block in iter(lambda: fh.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
+
+
+#: digests begun ahead of their stamp (prefetch_digest): (real path, size, mtime ns) -> Future
+_PREFETCHED: dict[tuple, Future] = {}
+
+
+def _digest_key(path) -> tuple:
+    stat = os.stat(path)
+    return os.path.realpath(path), stat.st_size, stat.st_mtime_ns
+
+
+def prefetch_digest(path) -> None:
+    """Begin file_digest(path) on a thread of its own, so that a stamp made later
+    (make_stamp) waits for it rather than reading the whole input again then: hashlib
+    releases the GIL over large blocks, so on a machine with a core to spare the digest
+    costs nothing beside the read (the command line begins it before it reads the input).
+    A daemon thread: a command that fails first does not wait for it at exit."""
+    key = _digest_key(path)
+    if key in _PREFETCHED:
+        return
+    future: Future = Future()
+
+    def run():
+        try:
+            future.set_result(file_digest(path))
+        except BaseException as exc:  # handed to the stamp, which raises it
+            future.set_exception(exc)
+
+    _PREFETCHED[key] = future
+    threading.Thread(target=run, name="warpquat-digest", daemon=True).start()
+
+
+def _input_digest(path) -> str:
+    """file_digest(path), from prefetch_digest where one was begun for this content."""
+    future = _PREFETCHED.pop(_digest_key(path), None)
+    return future.result() if future is not None else file_digest(path)
 
 
 def stamped_options(options: dict) -> dict:
@@ -51,7 +89,7 @@ def make_stamp(input_path, options: dict) -> dict:
     stat = Path(input_path).stat()
     return {
         "version": __version__,
-        "input_sha256": file_digest(input_path),
+        "input_sha256": _input_digest(input_path),
         "input_size": str(stat.st_size),  # strings: USD dictionaries hold ints of 32 bits or 64
         "input_mtime_ns": str(stat.st_mtime_ns),
         "options": stamped_options(options),
