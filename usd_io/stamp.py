@@ -47,7 +47,10 @@ def prefetch_digest(path) -> None:
     releases the GIL over large blocks, so on a machine with a core to spare the digest
     costs nothing beside the read (the command line begins it before it reads the input).
     A daemon thread: a command that fails first does not wait for it at exit."""
-    key = _digest_key(path)
+    try:
+        key = _digest_key(path)
+    except OSError:
+        return  # the reader names what is wrong with the input
     if key in _PREFETCHED:
         return
     future: Future = Future()
