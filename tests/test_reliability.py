@@ -641,7 +641,7 @@ def test_the_stamp_records_the_inputs_digest_taken_beside_the_read(tmp_path):
                  ["reduce", str(src), str(tmp_path / "d.usdc"), "-q"]):
         assert cli.main(args) == 0
         assert stamp.read_stamp(args[2])["input_sha256"] == want
-    assert not stamp._PREFETCHED  # each begun digest was taken by its stamp
+    assert not stamp._PREFETCHED  # each begun digest taken by its stamp, or dropped by a command that failed
     stamp.prefetch_digest(src)
     src.write_text(src.read_text() + "\n")  # replaced before the stamp is made
     assert stamp.make_stamp(src, {"fps": 30})["input_sha256"] == hashlib.sha256(src.read_bytes()).hexdigest()

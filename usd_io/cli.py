@@ -640,6 +640,9 @@ def _main(argv) -> int:
         name = exc.filename or getattr(args, "output", None) or getattr(args, "input", "")
         reason = "no space left on the device" if is_disk_full(exc) else (exc.strerror or str(exc))
         return _error(f"{name}: {reason}")
+    finally:
+        if "usd_io.stamp" in sys.modules:  # a digest begun for a stamp that a failure never made
+            sys.modules["usd_io.stamp"].forget_prefetched()
 
 
 if __name__ == "__main__":

@@ -65,6 +65,11 @@ def prefetch_digest(path) -> None:
     threading.Thread(target=run, name="warpquat-digest", daemon=True).start()
 
 
+def forget_prefetched() -> None:
+    """Drop the digests begun (prefetch_digest) that no stamp took: a command that failed."""
+    _PREFETCHED.clear()
+
+
 def _input_digest(path) -> str:
     """file_digest(path), from prefetch_digest where one was begun for this content."""
     future = _PREFETCHED.pop(_digest_key(path), None)
