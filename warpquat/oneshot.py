@@ -36,7 +36,8 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
     A one-shot call: with NumPy input it prepares only the keys its samples read
     (:func:`keys_read`), so that its cost grows with the samples it writes and the segments
     they touch, not with the keys (retiming 3,000 keys to 600 frames reads at most 1,200),
-    and a sample on a key time is a copy of that unit key (where fewer than
+    and a sample on a key time is a copy of that key, made unit as a Sampler makes it (a
+    key already unit to float precision as stored, the bits USD's Get returns; where fewer than
     MIN_COPIES_TO_SPLIT samples are copies among others, the kernel's sample there, at
     fraction 0: the same value, up to the sign of a zero component). The samples are a
     Sampler's over every key, bit for bit, but for the sign of a zero on a key time and the
@@ -93,7 +94,8 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
     snapped = _snapped(wp.array(kt, dtype=wp.float64, device="cpu"), st)
     times = snapped.numpy()
     # a sample on a key time (or outside the key range, where the first or last is held) is a
-    # copy of that unit key, as USD's own Get returns the stored sample; lerp keeps the keys
+    # copy of that key made unit (as stored where it is unit to float precision), as USD's
+    # own Get returns the stored sample; lerp keeps the keys
     # as given, not unit length, and nlerp its kernel's rsqrt, bit for bit: they copy none
     at, on_key = _segments(kt, times)
     copied_frames = 0 if method in ("lerp", "nlerp") else int(np.count_nonzero(on_key))
