@@ -11,7 +11,9 @@ import warp as wp
 
 from ._cores import cpu_threads
 from ._host import (
+    _MIN_SAMPLES_PER_THREAD,
     SCALAR_OF,
+    _in_parts,
     _over_frame_ranges,
     _snapped,
     _times_on_device,
@@ -100,11 +102,17 @@ def rotations_as_usd(keys: np.ndarray, key_times: np.ndarray, sample_times: np.n
     out = new_array((frames, joints), wp.quatf, dev)
     if frames and joints:
         keys = _to_device(q, wp.quatf, dev)
-        # the arcs once a segment where the samples outnumber the keys, else at each sample
+        # the arcs once a segment where the samples are twice the keys or more (an arc costs
+        # about two samples), else at each sample
+        threads = 1 if dev.is_cuda else cpu_threads()
         arcs = wp.empty((0, 0), dtype=wp.vec3f, device=dev)
-        if frames >= keys.shape[0]:
+        if frames >= 2 * keys.shape[0]:
             arcs = new_array(keys.shape, wp.vec3f, dev)
-            wp.launch(values_k.arcs_as_usd, dim=keys.shape, inputs=[keys, arcs], device=dev)
+
+            def build(lo: int, hi: int) -> None:
+                wp.launch(values_k.arcs_as_usd, dim=(hi - lo, joints), inputs=[keys, lo, arcs], device=dev)
+
+            _in_parts(build, keys.shape[0], min(threads, max(1, keys.shape[0] * joints // _MIN_SAMPLES_PER_THREAD)))
         seg = wp.empty(frames, dtype=wp.int32, device=dev)
         frac = wp.empty(frames, dtype=wp.float64, device=dev)
         wp.launch(values_k.segments, dim=frames, inputs=[kt, st, seg, frac], device=dev)
@@ -113,7 +121,7 @@ def rotations_as_usd(keys: np.ndarray, key_times: np.ndarray, sample_times: np.n
             wp.launch(values_k.sample_rotations_as_usd, dim=block.shape[0], inputs=[keys, arcs, seg, frac, block],
                       device=dev)
 
-        _over_frame_ranges(launch, frames, joints, 1 if dev.is_cuda else cpu_threads(), seg, frac, out)
+        _over_frame_ranges(launch, frames, joints, threads, seg, frac, out)
     return out.numpy().reshape(frames, joints, 4)
 
 

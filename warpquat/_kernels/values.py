@@ -121,10 +121,11 @@ def sample_values(
 
 
 @wp.kernel
-def arcs_as_usd(keys: wp.array2d(dtype=wp.quatf), arcs: wp.array2d(dtype=wp.vec3f)):
-    """Per segment and joint, what GfSlerp computes of its two keys once (slerp_as_usd_arc);
-    the last key's row is unused."""
-    k, j = wp.tid()
+def arcs_as_usd(keys: wp.array2d(dtype=wp.quatf), row_base: int, arcs: wp.array2d(dtype=wp.vec3f)):
+    """Per segment and joint, what GfSlerp computes of its two keys once (slerp_as_usd_arc),
+    for the rows from row_base; the last key's row is unused."""
+    i, j = wp.tid()
+    k = i + row_base
     arcs[k, j] = slerp_as_usd_arc(keys[k, j], keys[wp.min(k + 1, keys.shape[0] - 1), j])
 
 
