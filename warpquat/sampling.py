@@ -73,15 +73,16 @@ bezier_k, fit_k, interp_k = lazy("bezier"), lazy("fit"), lazy("interpolate")
 # Each family's kernels are a pair, the frame loop `name` and the segment loop
 # `name_by_segment` (threads of one joint, the CUDA default): the tables give the module and
 # `name`, _kernel the loop.
-# (method, polynomial SLERP?) -> held, lerp, nlerp, slerp and the sine-form Bezier
+# (method, the polynomial SLERP's terms: SamplingPlan.inner, "none" for the sine form) ->
+# held, lerp, nlerp, slerp and the sine-form Bezier
 _SAMPLE_KERNELS = {
-    ("held", False): (interp_k, "sample_held"),
-    ("lerp", False): (interp_k, "sample_lerp"),
-    ("nlerp", False): (interp_k, "sample_nlerp"),
-    ("slerp", False): (interp_k, "sample_slerp"),
-    ("slerp", True): (interp_k, "sample_slerp_poly"),
+    ("held", "none"): (interp_k, "sample_held"),
+    ("lerp", "none"): (interp_k, "sample_lerp"),
+    ("nlerp", "none"): (interp_k, "sample_nlerp"),
+    ("slerp", "none"): (interp_k, "sample_slerp"),
+    ("slerp", "full"): (interp_k, "sample_slerp_poly"),
     ("slerp", "near"): (interp_k, "sample_slerp_poly_near"),
-    ("bezier", False): (bezier_k, "sample_bezier"),
+    ("bezier", "none"): (bezier_k, "sample_bezier"),
 }
 # the polynomial Bezier's SLERPs (SamplingPlan.inner) -> its kernels
 _POLY_BEZIER_KERNELS = {"near": (bezier_k, "sample_bezier_poly_near"), "full": (bezier_k, "sample_bezier_poly")}
@@ -573,7 +574,7 @@ class Sampler:
         rest = [self._key_times, sample_times, fper, jper, out]
         single = plan.loop == "segments"
         if self.method == "held":
-            kernel, data = _kernel(_SAMPLE_KERNELS[("held", False)], single), [self._keys]
+            kernel, data = _kernel(_SAMPLE_KERNELS[("held", "none")], single), [self._keys]
         elif fit is not None:
             _, frames_alike, frames_each, lean, plain = fit_k.FIT_KERNELS[fit.terms]
             kernel = frames_each if plan.fit_pieces == "per_segment" else frames_alike
@@ -588,10 +589,8 @@ class Sampler:
             kernel, data = _kernel((bezier_k, "sample_bezier_window"), single), [self._keys]
         elif self.method == "bezier" and plan.form == "polynomial":
             kernel, data = _kernel(_POLY_BEZIER_KERNELS[plan.inner], single), list(handles)
-        elif self.method == "slerp" and plan.inner == "near":
-            kernel, data = _kernel(_SAMPLE_KERNELS[("slerp", "near")], single), [self._keys]
         else:
-            kernel = _kernel(_SAMPLE_KERNELS[(self.method, plan.form == "polynomial")], single)
+            kernel = _kernel(_SAMPLE_KERNELS[(self.method, plan.inner)], single)
             data = list(handles) if self.method == "bezier" else [self._keys]
         if fit is None:  # the skeleton's kernels, as the keys' dtype's overload, with their padded data
             kernel, data = overload(kernel, self._keys.dtype), sampling_inputs(data)
