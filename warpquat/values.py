@@ -68,14 +68,13 @@ def slerp_as_usd(q0: np.ndarray, q1: np.ndarray, alpha: np.ndarray, *, device=No
     ndarray, shape (N, 4), float32
     """
     dev = resolve_device(device)
-    a = np.ascontiguousarray(q0, dtype=np.float32)
-    out = new_array(a.shape[0], wp.quatf, dev)
-    if a.shape[0]:
-        wp.launch(values_k.slerp_pairs_as_usd, dim=a.shape[0], device=dev,
-                  inputs=[_to_device(a, wp.quatf, dev), _to_device(np.ascontiguousarray(q1, dtype=np.float32),
-                                                                 wp.quatf, dev),
-                          _to_device(np.ascontiguousarray(alpha, dtype=np.float64), wp.float64, dev), out])
-    return out.numpy().reshape(a.shape)
+    first = np.ascontiguousarray(q0, dtype=np.float32)
+    out = new_array(first.shape[0], wp.quatf, dev)
+    if first.shape[0]:
+        ends = [_to_device(first, wp.quatf, dev), _to_device(np.ascontiguousarray(q1, dtype=np.float32), wp.quatf, dev)]
+        fraction = _to_device(np.ascontiguousarray(alpha, dtype=np.float64), wp.float64, dev)
+        wp.launch(values_k.slerp_pairs_as_usd, dim=first.shape[0], inputs=[*ends, fraction, out], device=dev)
+    return out.numpy().reshape(first.shape)
 
 
 def rotations_as_usd(keys: np.ndarray, key_times: np.ndarray, sample_times: np.ndarray, *,
