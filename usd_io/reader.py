@@ -281,7 +281,8 @@ def read_animation(prim: Usd.Prim, file) -> Animation:
         track = _read_track(attr, name, len(names), names, file)
         if track is not None:
             result.tracks[name] = track
-    missing = tuple(n for n in POSE_COMPONENTS if not (prim.GetAttribute(n) and prim.GetAttribute(n).HasValue()))
+    attrs = (prim.GetAttribute(n) for n in POSE_COMPONENTS)
+    missing = tuple(n for n, attr in zip(POSE_COMPONENTS, attrs) if not (attr and attr.HasValue()))
     if joints and len(missing) < len(POSE_COMPONENTS):
         result.missing_for_pose = missing
     return result

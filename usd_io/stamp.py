@@ -36,8 +36,8 @@ def file_digest(path) -> str:
 _PREFETCHED: dict[tuple, Future] = {}
 
 
-def _digest_key(path) -> tuple:
-    stat = os.stat(path)
+def _digest_key(path, stat: os.stat_result | None = None) -> tuple:
+    stat = stat or os.stat(path)
     return os.path.realpath(path), stat.st_size, stat.st_mtime_ns
 
 
@@ -70,9 +70,10 @@ def forget_prefetched() -> None:
     _PREFETCHED.clear()
 
 
-def _input_digest(path) -> str:
-    """file_digest(path), from prefetch_digest where one was begun for this content."""
-    future = _PREFETCHED.pop(_digest_key(path), None)
+def _input_digest(path, stat: os.stat_result) -> str:
+    """file_digest(path), from prefetch_digest where one was begun for this content (`stat`,
+    the file's as the stamp records it)."""
+    future = _PREFETCHED.pop(_digest_key(path, stat), None)
     return future.result() if future is not None else file_digest(path)
 
 
@@ -97,7 +98,7 @@ def make_stamp(input_path, options: dict) -> dict:
     stat = Path(input_path).stat()
     return {
         "version": __version__,
-        "input_sha256": _input_digest(input_path),
+        "input_sha256": _input_digest(input_path, stat),
         "input_size": str(stat.st_size),  # strings: USD dictionaries hold ints of 32 bits or 64
         "input_mtime_ns": str(stat.st_mtime_ns),
         "options": stamped_options(options),
