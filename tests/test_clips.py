@@ -249,6 +249,37 @@ def test_a_clip_writer_error_surfaces_and_the_slots_go(tmp_path):
         ClipWriterPool(1, 10)
 
 
+def test_a_signal_while_a_write_is_handed_to_a_worker_comes_once_the_hand_off_is_done(tmp_path):
+    """Cut inside the executor's submit (where it spawns a worker), the pool loses track of a
+    process it started, and a child's traceback or a shutdown that never ends follows: the
+    signal is held until the write is handed over, then raised (and the workers all stop)."""
+    import multiprocessing
+    import signal
+
+    from usd_io import cli
+    from usd_io.clip_writers import ClipWriterPool
+
+    handed = []
+    previous = signal.signal(signal.SIGTERM, cli._raise_terminated)
+    try:
+        with pytest.raises(cli.Terminated):
+            with ClipWriterPool(2, 1 << 12) as pool:
+                executor_submit = pool._executor.submit
+
+                def submit_cut_by_a_signal(*args, **kwargs):
+                    os.kill(os.getpid(), signal.SIGTERM)  # arrives inside the executor's own code
+                    handed.append(executor_submit(*args, **kwargs))
+
+                pool._executor.submit = submit_cut_by_a_signal
+                slot = pool.take()
+                slot.array("rotations", (3, 2, 4), np.float32)[...] = [0, 0, 0, 1]
+                pool.submit(slot, tmp_path / "a.usdc", PRIM, {"rotations": "quatf[]"}, np.arange(3.0), None)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    assert len(handed) == 1  # the hand-off ran whole before the signal was raised
+    assert multiprocessing.active_children() == []
+
+
 def test_auto_jobs_take_the_cores_and_only_as_many_writers_as_memory_holds(tmp_path, rng, monkeypatch):
     from usd_io import pipeline
 

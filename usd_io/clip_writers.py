@@ -10,6 +10,7 @@ the main process waits for a free slot before it samples further.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import os
 import shutil
@@ -142,6 +143,31 @@ def _worker_start(parent_pid: int) -> None:
     threading.Thread(target=watch, daemon=True).start()
 
 
+#: the signals a command stops on (SIGHUP where the platform has it)
+_HELD_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name))
+
+
+@contextlib.contextmanager
+def _signals_held():
+    """Hold SIGINT, SIGTERM and SIGHUP back over a call into the executor, then deliver the
+    first that came to the handler there was. Cut inside submit (where it spawns a worker)
+    or shutdown, the executor loses track of a process it started: the child dies with a
+    traceback on stderr, or the shutdown waits on a worker that never gets its sentinel.
+    Handlers can be set only on the main thread; elsewhere the call runs as it is."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    came: list[int] = []
+    previous = {sig: signal.signal(sig, lambda signum, frame: came.append(signum)) for sig in _HELD_SIGNALS}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, signal.SIG_DFL if handler is None else handler)
+        if came:
+            signal.raise_signal(came[0])
+
+
 class ChunkBuffers:
     """Where a chunk's samples go: arrays carved one after another from `memory` (a byte
     array), their layout recorded as (name, is_seam, offset, shape, dtype) for a worker.
@@ -212,8 +238,9 @@ class ClipWriterPool:
             for slot in slots:
                 memory = np.memmap(slot, mode="r+", dtype=np.uint8, shape=(self.slot_bytes,))
                 self._free.append(ChunkBuffers(memory, slot))
-            self._executor = ProcessPoolExecutor(self.jobs, mp_context=get_context("spawn"),
-                                                 initializer=_worker_start, initargs=(os.getpid(),))
+            with _signals_held():
+                self._executor = ProcessPoolExecutor(self.jobs, mp_context=get_context("spawn"),
+                                                     initializer=_worker_start, initargs=(os.getpid(),))
         except BaseException:
             self.__exit__(None, None, None)
             raise
@@ -222,7 +249,8 @@ class ClipWriterPool:
     def __exit__(self, *exc):
         try:
             if self._executor is not None:
-                self._executor.shutdown(wait=True, cancel_futures=True)
+                with _signals_held():
+                    self._executor.shutdown(wait=True, cancel_futures=True)
         finally:
             self._free.clear()
             self._pending.clear()
@@ -249,10 +277,11 @@ class ClipWriterPool:
                seam_time: float | None) -> None:
         """Write the clip whose samples `slot` holds (write_clip's values and seam, as the
         slot's layout describes them) in a worker."""
-        future = self._executor.submit(_write_from_slot, slot.name, list(slot.layout), str(path), str(prim_path),
-                                       dict(type_names), np.asarray(times, dtype=np.float64),
-                                       None if seam_time is None else float(seam_time))
-        self._pending.append((future, slot))
+        with _signals_held():  # a signal is raised once the write is handed over and recorded
+            future = self._executor.submit(_write_from_slot, slot.name, list(slot.layout), str(path),
+                                           str(prim_path), dict(type_names), np.asarray(times, dtype=np.float64),
+                                           None if seam_time is None else float(seam_time))
+            self._pending.append((future, slot))
 
     def drain(self) -> None:
         """Wait for every submitted write."""
