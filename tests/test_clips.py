@@ -2,8 +2,10 @@
 same values as the single-layer output, and stays bounded in memory."""
 
 import os
+import signal
 import subprocess
 import sys
+import threading
 
 import numpy as np
 import pytest
@@ -254,7 +256,6 @@ def test_a_signal_while_a_write_is_handed_to_a_worker_comes_once_the_hand_off_is
     process it started, and a child's traceback or a shutdown that never ends follows: the
     signal is held until the write is handed over, then raised (and the workers all stop)."""
     import multiprocessing
-    import signal
 
     from usd_io import cli
     from usd_io.clip_writers import ClipWriterPool
@@ -278,6 +279,71 @@ def test_a_signal_while_a_write_is_handed_to_a_worker_comes_once_the_hand_off_is
         signal.signal(signal.SIGTERM, previous)
     assert len(handed) == 1  # the hand-off ran whole before the signal was raised
     assert multiprocessing.active_children() == []
+
+
+class _CutAfterAcquire:
+    """A Future's Condition whose __enter__ (Python code in CPython's threading) is cut by a
+    signal in the main thread just after it took the lock: the handler runs at the next
+    bytecode, as it can for a signal that came while the lock was being taken."""
+
+    def __init__(self, condition):
+        self.condition, self.fired = condition, False
+
+    def __enter__(self):
+        entered = self.condition.__enter__()
+        if threading.current_thread() is threading.main_thread() and not self.fired:
+            self.fired = True
+            os.kill(os.getpid(), signal.SIGTERM)
+        return entered
+
+    def __exit__(self, *exc):
+        return self.condition.__exit__(*exc)
+
+    def __getattr__(self, name):
+        return getattr(self.condition, name)
+
+
+def _held_by_another_thread(condition) -> bool:
+    got = []
+
+    def probe():
+        got.append(condition.acquire(timeout=0.5))
+        if got[0]:
+            condition.release()
+
+    prober = threading.Thread(target=probe)
+    prober.start()
+    prober.join()
+    return not got[0]
+
+
+def test_a_signal_while_waiting_for_a_write_leaves_no_lock_held_and_the_pool_stops(tmp_path):
+    """A signal raised inside a Future's own locking (done(), result()) left its lock held:
+    the executor's thread then waited on it for ever and so did the pool's shutdown (CI's
+    SIGHUP test timed out so). The pool waits with the signals held, in slices, and raises
+    the signal between them."""
+    from usd_io import cli
+    from usd_io.clip_writers import ClipWriterPool
+
+    previous = signal.signal(signal.SIGTERM, cli._raise_terminated)
+    leaked = None
+    try:
+        with pytest.raises(cli.Terminated):
+            with ClipWriterPool(2, 1 << 12) as pool:
+                slot = pool.take()
+                slot.array("rotations", (3, 2, 4), np.float32)[...] = [0, 0, 0, 1]
+                pool.submit(slot, tmp_path / "a.usdc", PRIM, {"rotations": "quatf[]"}, np.arange(3.0), None)
+                future = pool._pending[0][0]
+                cut = future._condition = _CutAfterAcquire(future._condition)
+                try:
+                    pool.drain()
+                finally:
+                    leaked = _held_by_another_thread(cut.condition)
+                    if leaked:  # let the pool shut down: the assertion below fails
+                        cut.condition.release()
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    assert cut.fired and leaked is False
 
 
 def test_auto_jobs_take_the_cores_and_only_as_many_writers_as_memory_holds(tmp_path, rng, monkeypatch):

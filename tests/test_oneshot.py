@@ -169,6 +169,36 @@ def test_samples_on_key_times_are_the_stored_unit_keys_as_usd_gets_them(rng, dty
             np.testing.assert_allclose(got[7, 3], R.normalize(keys[7, 3].astype(np.float64)), atol=2e-7)
 
 
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_a_one_shot_slerp_makes_the_keys_it_reads_unit_in_its_kernel_and_copies_keys_bit_for_bit(rng, dtype):
+    """Retiming under ARC_DENSITY frames a key, slerp's kernel checks and makes unit each key
+    where it reads it (plan key_check "where_read"), as a Sampler prepares its keys: between
+    keys the samples are a Sampler's over every key, bit for bit, and a sample on a key time
+    (or outside the key range) is that key as prepared, bit for bit (as stored where it is
+    unit, a -0.0 component included, which a SLERP at fraction 0 can turn into +0.0;
+    normalised where it is off unit length), with no split into copies and samples."""
+    keys = R.normalize(rng.normal(size=(300, 12, 4)))
+    keys *= rng.choice([1.0, 1.0, 0.25, 3.0], size=(300, 12, 1))  # half of them off unit length
+    keys[:, :3, 0] = -0.0  # joints turning in a plane, stored with a negative zero
+    keys = keys.astype(dtype)
+    key_times = np.cumsum(rng.uniform(0.5, 1.5, 300))
+    times = rng.permutation(np.concatenate([key_times[::4], np.linspace(key_times[0] - 1, key_times[-1] + 1, 150)]))
+    as_given = wq.Sampler(keys, key_times, device="cpu", check_keys=False)
+    assert as_given.plan(times.size, single_use=True, keys_as_given=True).key_check == "where_read"
+    got = wq.sample(keys, key_times, times, device="cpu")
+    snapped = wq.snap_times(times, key_times)
+    on_key = np.isin(snapped, key_times) | (snapped < key_times[0]) | (snapped > key_times[-1])
+    assert 50 < np.count_nonzero(on_key) < times.size - 100
+    bits = np.uint32 if dtype == np.float32 else np.uint64
+    between = wq.Sampler(keys, key_times, device="cpu")(times[~on_key])
+    assert np.array_equal(got[~on_key].view(bits), between.view(bits))
+    prepared = wq.Sampler(keys, key_times, method="held", device="cpu")(times[on_key])  # the keys as prepared
+    assert np.array_equal(got[on_key].view(bits), prepared.view(bits))
+    unit = np.abs(np.sum(keys.astype(np.float64) ** 2, axis=-1) - 1) < 1e-6
+    assert np.signbit(prepared[..., :3, 0]).all() and unit.mean() > 0.3  # the stored -0.0 came through
+    np.testing.assert_allclose(np.linalg.norm(got.astype(np.float64), axis=-1), 1.0, atol=4e-7)
+
+
 @pytest.mark.parametrize("kind", ["walk", "wild"])
 def test_handles_made_where_a_sparse_one_shot_bezier_samples_are_the_tables_curve(rng, kind):
     """Under WINDOW_DENSITY frames a key a one-shot Bezier makes each segment's handles where

@@ -54,6 +54,27 @@ def wp_times(times):
     return wp.array(times, dtype=wp.float64, device="cpu")
 
 
+def test_a_one_shot_slerp_checks_its_keys_where_they_are_read_only_where_its_kernel_reads_keys_alone():
+    """key_check "where_read" (the kernel makes each key unit where it reads it) for keys as
+    given, on the CPU, where slerp's kernel reads the keys alone (its polynomial and sine
+    forms); the arc tables, the Bezier, CUDA and keys already prepared take "before"."""
+    from warpquat.plan import check_runnable
+
+    sparse = dict(cuda=False, frames=600, keys=3000, keys_as_given=True)
+    assert plan_sampling("slerp", float32=True, **sparse).key_check == "where_read"
+    assert plan_sampling("slerp", float32=False, **sparse).key_check == "where_read"  # the sine form
+    assert "keys checked where read" in str(plan_sampling("slerp", float32=True, **sparse))
+    assert plan_sampling("slerp", float32=True, **(sparse | {"frames": ARC_DENSITY * 3000})).key_check == "before"
+    assert plan_sampling("slerp", float32=True, **(sparse | {"cuda": True})).key_check == "before"
+    assert plan_sampling("slerp", float32=True, block=(8, 1), **sparse).key_check == "before"  # segment loop
+    assert plan_sampling("slerp", float32=True, **(sparse | {"keys_as_given": False})).key_check == "before"
+    for method in ("held", "lerp", "nlerp", "bezier"):
+        assert plan_sampling(method, float32=True, **sparse).key_check == "before"
+    arc = plan_sampling("slerp", float32=True, cuda=False, frames=10**5, keys=10)
+    with pytest.raises(ValueError, match="checked where read by slerp's polynomial and sine forms alone"):
+        check_runnable(arc._replace(key_check="where_read"), method="slerp", float32=True)
+
+
 def test_blocks_loops_and_threads():
     cpu = plan_sampling("slerp", float32=True, cuda=False, frames=100, keys=10, threads=8)
     assert cpu.block == CPU_BLOCK and cpu.loop == "frames" and cpu.threads == 8

@@ -20,6 +20,7 @@ import threading
 import time
 from collections import deque
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import TimeoutError as FutureTimeout
 from multiprocessing import get_context
 from pathlib import Path
 
@@ -143,16 +144,20 @@ def _worker_start(parent_pid: int) -> None:
     threading.Thread(target=watch, daemon=True).start()
 
 
+#: seconds a wait for a worker's write lasts with the signals held (ClipWriterPool._finish_oldest)
+WAIT_SLICE = 0.05
 #: the signals a command stops on (SIGHUP where the platform has it)
 _HELD_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name))
 
 
 @contextlib.contextmanager
 def _signals_held():
-    """Hold SIGINT, SIGTERM and SIGHUP back over a call into the executor, then deliver the
-    first that came to the handler there was. Cut inside submit (where it spawns a worker)
-    or shutdown, the executor loses track of a process it started: the child dies with a
-    traceback on stderr, or the shutdown waits on a worker that never gets its sentinel.
+    """Hold SIGINT, SIGTERM and SIGHUP back over a call into the executor or its futures,
+    then deliver the first that came to the handler there was. Cut inside submit (where it
+    spawns a worker) or shutdown, the executor loses track of a process it started: the
+    child dies with a traceback on stderr, or the shutdown waits on a worker that never gets
+    its sentinel; cut inside a future's done() or result(), the future's lock stays held
+    and the executor's own thread waits on it for ever.
     Handlers can be set only on the main thread; elsewhere the call runs as it is."""
     if threading.current_thread() is not threading.main_thread():
         yield
@@ -258,16 +263,31 @@ class ClipWriterPool:
         return False
 
     def _finish_oldest(self) -> None:
-        future, slot = self._pending.popleft()
-        future.result()  # a worker's OutputError (or any error) surfaces here
+        """Wait for the oldest write: in slices of WAIT_SLICE seconds with the signals held
+        over each (a Future's done() and result() take its Condition, whose __enter__ is
+        Python: a signal's exception raised there leaves the lock held, and the shutdown
+        waits for ever on the worker's result), delivered between them."""
+        future, slot = self._pending[0]
+        while True:
+            with _signals_held():
+                try:
+                    future.result(timeout=WAIT_SLICE)  # a worker's OutputError (or any error) surfaces here
+                    break
+                except FutureTimeout:
+                    continue
+        self._pending.popleft()
         self._free.append(slot)
         self.written += 1
         if self.progress is not None:
             self.progress(self.written)
 
+    def _oldest_done(self) -> bool:
+        with _signals_held():  # see _finish_oldest
+            return self._pending[0][0].done()
+
     def take(self) -> ChunkBuffers:
         """A free slot's buffers, emptied for the next chunk."""
-        while self._pending and self._pending[0][0].done():
+        while self._pending and self._oldest_done():
             self._finish_oldest()
         if not self._free:
             self._finish_oldest()

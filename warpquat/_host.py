@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import functools
-from concurrent.futures import ThreadPoolExecutor
+import queue
+import threading
 
 import numpy as np
 import warp as wp
 
 from ._kernels import prepare as prep_k
 from ._kernels.overloads import overload
+from ._math import UNIT_TOLERANCE_FLOAT32, UNIT_TOLERANCE_FLOAT64
 
 #: below this many samples a CPU launch is not split over threads
 _MIN_SAMPLES_PER_THREAD = 65_536
@@ -25,11 +27,8 @@ QUAT_OF = {np.dtype(np.float32): wp.quatf, np.dtype(np.float64): wp.quatd}
 VEC3_OF = {np.dtype(np.float32): wp.vec3f, np.dtype(np.float64): wp.vec3d}
 SCALAR_OF = {np.dtype(np.float32): wp.float32, np.dtype(np.float64): wp.float64}
 NP_OF_QUAT = {wp.quatf: np.dtype(np.float32), wp.quatd: np.dtype(np.float64)}
-#: a key whose squared norm, in its own precision, lies this close to 1 is unit to that
-#: precision and is used as stored (USD's Get hands back the stored key); others are
-#: normalised. 2**-20 for float32 is eight times the rounding of a unit key's components
-#: (2**-23 on the squared norm): a norm within 4 ulps of 1
-UNIT_TOLERANCE = {wp.quatf: 2.0**-20, wp.quatd: 2.0**-49}
+#: keys unit to their precision are used as stored (_math.unit_key)
+UNIT_TOLERANCE = {wp.quatf: UNIT_TOLERANCE_FLOAT32, wp.quatd: UNIT_TOLERANCE_FLOAT64}
 
 
 def resolve_device(device=None) -> wp.Device:
@@ -92,9 +91,58 @@ def describe_bad_key(name: str, index: tuple[int, ...], value, *, nonfinite: boo
     return f"{name}[{where}] must be a non-zero quaternion (x, y, z, w); got {got}"
 
 
-@functools.cache
-def _thread_pool(workers: int) -> ThreadPoolExecutor:
-    return ThreadPoolExecutor(max_workers=workers, thread_name_prefix="warpquat")
+class _Workers:
+    """Daemon threads that run the parts of a call in parallel (Warp's CPU launches release
+    the GIL). Work goes to them through a SimpleQueue and each part reports on a plain lock
+    of its own, which the caller acquires: the caller waits on no Condition (a Future's),
+    so an exception a signal handler raises in it (Ctrl-C, the command line's SIGTERM) can
+    leave no lock held that a worker needs next, and no worker is joined at exit."""
+
+    def __init__(self):
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._started = 0
+        self._starting = threading.Lock()
+
+    def _serve(self) -> None:
+        while True:
+            call, done, errors = self._queue.get()
+            try:
+                call()
+            except BaseException as exc:  # handed to the caller, which raises it
+                errors.append(exc)
+            finally:
+                done.release()
+
+    def run(self, calls: list) -> None:
+        """Run every call of `calls` (no arguments), the first on this thread and the others
+        on workers; return once all have, or raise the first error, this thread's first."""
+        rest = calls[1:]
+        with self._starting:
+            while self._started < len(rest):
+                threading.Thread(target=self._serve, name=f"warpquat-{self._started}", daemon=True).start()
+                self._started += 1
+        errors: list[BaseException] = []
+        finished = []
+        for call in rest:
+            done = threading.Lock()
+            done.acquire()
+            finished.append(done)
+            self._queue.put((call, done, errors))
+        try:
+            calls[0]()
+        finally:  # the others finish first, even where this one failed
+            for done in finished:
+                done.acquire()
+        if errors:
+            raise errors[0]
+
+
+_WORKERS = _Workers()
+
+
+def _in_parallel(calls: list) -> None:
+    """Every call of `calls` (no arguments) at once, on this thread and the workers' (_Workers)."""
+    _WORKERS.run(calls)
 
 
 def _to_device(arr: np.ndarray, dtype, device) -> wp.array:
@@ -121,15 +169,13 @@ def new_array_like(arr: wp.array) -> wp.array:
 
 
 def _in_parts(run, count: int, parts: int) -> None:
-    """run(lo, hi) over `parts` contiguous ranges of range(count), in parallel from the thread
-    pool (Warp's CPU launches release the GIL); one call run(0, count) where parts <= 1."""
+    """run(lo, hi) over `parts` contiguous ranges of range(count), in parallel (_in_parallel:
+    Warp's CPU launches release the GIL); one call run(0, count) where parts <= 1."""
     if parts <= 1:
         run(0, count)
         return
     bounds = np.linspace(0, count, parts + 1).astype(int)
-    jobs = [_thread_pool(parts).submit(run, lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:])]
-    for job in jobs:
-        job.result()
+    _in_parallel([functools.partial(run, lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:])])
 
 
 def _over_frame_ranges(launch, frames: int, width: int, threads: int, *arrays) -> None:
@@ -170,13 +216,20 @@ def normalized_keys(keys: wp.array, *, rows: np.ndarray | None = None, threads: 
 
     parts = 1 if d.is_cuda else min(threads, row_count * joints // _MIN_NORMALIZED_KEYS_PER_THREAD, row_count)
     _in_parts(launch, row_count, parts)
-    flat = int(first_bad.numpy()[0])
+    raise_if_bad_key(keys, first_bad)
+    return out
+
+
+def raise_if_bad_key(keys: wp.array, first_bad: wp.array) -> None:
+    """Raise ValueError naming the key (key, joint) whose flat index a check of `keys` left
+    in first_bad (its one entry: the smallest NaN, inf or (near) zero key's, or int32's
+    largest where every key read was good)."""
+    flat = int(first_bad.numpy().reshape(-1)[0])
     if flat != np.iinfo(np.int32).max:
-        k, j = divmod(flat, joints)
+        k, j = divmod(flat, keys.shape[1])
         value = keys[k : k + 1, j : j + 1].numpy().reshape(4)
         nonfinite = not np.isfinite(value).all()
         raise ValueError(describe_bad_key("keys", (k, j), value, nonfinite=nonfinite) + " (index: key, joint)")
-    return out
 
 
 def _snapped(key_times: wp.array, sample_times: wp.array) -> wp.array:

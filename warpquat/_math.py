@@ -22,6 +22,42 @@ def q_dot(a: Any, b: Any):
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3]
 
 
+#: a key whose squared norm, in its own precision, lies this close to 1 is unit to that
+#: precision and is used as stored (USD's Get hands back the stored key); others are
+#: normalised. 2**-20 for float32 is eight times the rounding of a unit key's components
+#: (2**-23 on the squared norm): a norm within 4 ulps of 1
+UNIT_TOLERANCE_FLOAT32 = 2.0**-20
+UNIT_TOLERANCE_FLOAT64 = 2.0**-49
+_UNIT_TOLERANCE_F32 = wp.constant(wp.float64(UNIT_TOLERANCE_FLOAT32))
+_UNIT_TOLERANCE_F64 = wp.constant(wp.float64(UNIT_TOLERANCE_FLOAT64))
+
+
+@wp.func
+def unit_tolerance_of(q: wp.quatf):
+    return _UNIT_TOLERANCE_F32
+
+
+@wp.func
+def unit_tolerance_of(q: wp.quatd):  # noqa: F811 (the float64 keys' overload)
+    return _UNIT_TOLERANCE_F64
+
+
+@wp.func
+def unit_key(q: Any, unit_tolerance: wp.float64):
+    """(q made unit, whether q is bad), as every sampler prepares its keys: q as stored where
+    its squared norm, in its own precision, lies within unit_tolerance of 1 (a NaN or inf
+    fails that test too); else q over its norm taken in float64 (so that float32 keys too
+    large to square are normalised too). Bad: NaN, inf or (near) zero, whose result is no
+    unit key (the caller raises)."""
+    if wp.abs(q_dot(q, q) - type(q[0])(1.0)) <= type(q[0])(unit_tolerance):
+        return q, False
+    q64 = wp.quatd(wp.float64(q[0]), wp.float64(q[1]), wp.float64(q[2]), wp.float64(q[3]))
+    n2 = q_dot(q64, q64)
+    # finite and over 1e-12 (a NaN fails both tests)
+    bad = not (n2 > wp.float64(1.0e-12) and n2 <= wp.float64(1.7976931348623157e308))
+    return q * type(q[0])(wp.float64(1.0) / wp.sqrt(n2)), bad
+
+
 @wp.func
 def q_mul(a: Any, b: Any):
     """Hamilton product [s1 s2 - v1.v2, s1 v2 + s2 v1 + v1 x v2]."""

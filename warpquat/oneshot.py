@@ -1,4 +1,5 @@
-"""One-shot sampling: `sample()` prepares only the keys its samples read.
+"""One-shot sampling: `sample()` prepares only the keys its samples read (slerp, retiming:
+its kernel prepares each key where it reads it).
 
 A Sampler validates, normalises and builds tables over every key once, for calls to come; a
 one-shot call samples once, so its cost should grow with the samples it writes and the
@@ -23,6 +24,7 @@ from ._host import (
     check_times,
     float_array,
     normalized_keys,
+    resolve_device,
 )
 from .sampling import METHODS, Sampler, SamplerOptions
 
@@ -35,11 +37,14 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
 
     A one-shot call: with NumPy input it prepares only the keys its samples read
     (:func:`keys_read`), so that its cost grows with the samples it writes and the segments
-    they touch, not with the keys (retiming 3,000 keys to 600 frames reads at most 1,200),
-    and a sample on a key time is a copy of that key, made unit as a Sampler makes it (a
+    they touch, not with the keys (retiming 3,000 keys to 600 frames reads at most 1,200).
+    slerp on the CPU under ARC_DENSITY frames a key (its polynomial and sine forms) makes
+    each key unit in the kernel, where it reads it: no pass over the keys and no copy of
+    them. A sample on a key time is a copy of that key, made unit as a Sampler makes it (a
     key already unit to float precision as stored, the bits USD's Get returns; where fewer than
-    MIN_COPIES_TO_SPLIT samples are copies among others, the kernel's sample there, at
-    fraction 0: the same value, up to the sign of a zero component). The samples are a
+    MIN_COPIES_TO_SPLIT samples are copies among others of a method other than that slerp,
+    the kernel's sample there, at fraction 0: the same value, up to the sign of a zero
+    component). The samples are a
     Sampler's over every key, bit for bit, but for the sign of a zero on a key time and the
     Bezier's hemisphere sign, which its alignment along the keys read may choose otherwise
     (the same rotation).
@@ -110,6 +115,14 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
 
     if copied_frames == times.size:
         return prepared(at)
+    if check_keys and method == "slerp" and resolve_device(options.get("device")).is_cpu:
+        # slerp's polynomial and sine forms check and make unit each key where the kernel
+        # reads it (plan key_check "where_read"): no pass over the keys, no copy of them, and
+        # a sample on a key time is that key as prepared, bit for bit, without a split
+        sampler = Sampler(arr, kt, check_keys=False, **options)  # the keys as given, read in place
+        plan = sampler.plan(times.size, single_use=True, keys_as_given=True)
+        if plan.key_check == "where_read":
+            return _sampled(sampler, snapped, plan)
     if copied_frames == 0 or copied_frames * arr.shape[1] < MIN_COPIES_TO_SPLIT:
         # the kernel samples every time (a key time's sample is that key, at fraction 0)
         if not check_keys and method != "bezier":
@@ -137,10 +150,11 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
 MIN_COPIES_TO_SPLIT = 16_384
 
 
-def _sampled(sampler: Sampler, snapped: wp.array) -> np.ndarray:
+def _sampled(sampler: Sampler, snapped: wp.array, plan=None) -> np.ndarray:
     """The sampler's (F, J, 4) samples at times already snapped to its key times, as the
-    sampler's one call (a sparse Bezier makes its handles where it samples)."""
-    out = sampler.sample_device(snapped, plan=sampler.plan(snapped.shape[0], single_use=True), snapped=True)
+    sampler's one call (a sparse Bezier makes its handles where it samples), or by `plan`."""
+    plan = plan or sampler.plan(snapped.shape[0], single_use=True)
+    out = sampler.sample_device(snapped, plan=plan, snapped=True)
     return out.numpy().view(sampler.dtype).reshape(snapped.shape[0], sampler.joint_count, 4)
 
 

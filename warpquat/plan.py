@@ -25,6 +25,7 @@ Inner = Literal["none", "near", "full", "short"]
 Loop = Literal["frames", "segments"]
 FitPieces = Literal["none", "uniform", "per_segment"]
 Handles = Literal["none", "tables", "window"]
+KeyCheck = Literal["before", "where_read"]
 
 
 class SamplingPlan(NamedTuple):
@@ -47,7 +48,12 @@ class SamplingPlan(NamedTuple):
     ("tables": built once a sampler over every key, aligned along them; "window": made
     where each sample is, from its segment's four keys, for a call of under WINDOW_DENSITY
     frames a key that the sampler makes once, as a one-shot call; "none" for the other
-    methods).
+    methods); key_check: where the keys are made unit ("before": the sampler's keys are,
+    checked and normalised over every key before any launch, or vouched for by its caller;
+    "where_read": the kernel checks and makes unit each key it reads, as the sampler would,
+    for a one-shot call over keys as given, where the sampler's kernel reads the keys
+    alone: no pass over the keys, no copy of them, no split of the call into copies and
+    samples).
     """
 
     method: str
@@ -59,6 +65,7 @@ class SamplingPlan(NamedTuple):
     threads: int
     fit_pieces: FitPieces = "none"
     handles: Handles = "none"
+    key_check: KeyCheck = "before"
 
     @property
     def uses_arc_tables(self) -> bool:
@@ -72,6 +79,8 @@ class SamplingPlan(NamedTuple):
             parts.append("fitted curve")
         elif self.inner != "none":
             parts.append(f"{self.inner} {'SLERPs' if self.form == 'polynomial' else 'inner levels'}")
+        if self.key_check == "where_read":
+            parts.append("keys checked where read")
         if self.handles == "window":
             parts.append("handles where it samples")
         parts.append(f"{self.loop} loop, {self.block[0]}x{self.block[1]} a thread, {self.threads} thread(s)")
@@ -86,7 +95,7 @@ def default_block(method: str, *, cuda: bool) -> tuple[int, int]:
 
 def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: int, slerp_form: str = "auto",
                   fitted: bool = False, longest_leg: float | None = None, block: tuple[int, int] | None = None,
-                  threads: int = 1, window_handles: bool = False) -> SamplingPlan:
+                  threads: int = 1, window_handles: bool = False, keys_as_given: bool = False) -> SamplingPlan:
     """The plan of a call that samples `frames` frames (the whole job's) from `keys` keys.
 
     Parameters
@@ -111,6 +120,11 @@ def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: 
         Bezier only: the call may make its handles where it samples (the sampler's one call,
         its tables not built, the time rule at the default fraction, float32 keys): taken
         on the CPU's polynomial form under WINDOW_DENSITY frames a key.
+    keys_as_given : bool
+        The keys are as the caller gave them, not yet checked nor made unit (a one-shot
+        call's): slerp's polynomial and sine forms on the CPU's frame loop then check them
+        where they are read (key_check "where_read"); any other plan needs them prepared
+        before.
     """
     form: Form = "none"
     if method in ("slerp", "bezier"):
@@ -135,8 +149,11 @@ def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: 
     block = tuple(block) if block is not None else default_block(method, cuda=cuda)
     loop = "segments" if block[1] == 1 else "frames"
     fit_pieces = ("per_segment" if loop == "segments" else "uniform") if bezier == "fitted" else "none"
+    checked = (keys_as_given and not cuda and loop == "frames" and method == "slerp"
+               and form in ("polynomial", "trigonometric"))
     return SamplingPlan(method=method, form=form, bezier=bezier, inner=inner, loop=loop, block=block,
-                        threads=1 if cuda else threads, fit_pieces=fit_pieces, handles=handles)
+                        threads=1 if cuda else threads, fit_pieces=fit_pieces, handles=handles,
+                        key_check="where_read" if checked else "before")
 
 
 def check_runnable(plan: SamplingPlan, *, method: str, float32: bool) -> None:
@@ -161,5 +178,9 @@ def check_runnable(plan: SamplingPlan, *, method: str, float32: bool) -> None:
         raise ValueError(f"plan ({plan}): handles {plan.handles!r} does not go with method {plan.method!r}")
     if plan.handles == "window" and not (plan.form == "polynomial" and plan.inner == "near"):
         raise ValueError(f"plan ({plan}): handles 'window' runs the polynomial Bezier with near SLERPs")
+    if plan.key_check == "where_read" and not (plan.method == "slerp" and plan.loop == "frames"
+                                               and plan.form in ("polynomial", "trigonometric")):
+        raise ValueError(f"plan ({plan}): keys are checked where read by slerp's polynomial and sine forms alone, "
+                         "in the frame loop")
     if plan.bezier == "exact" and plan.form == "polynomial" and plan.inner not in ("near", "full"):
         raise ValueError(f"plan ({plan}): the polynomial Bezier's SLERPs are 'near' or 'full'; got {plan.inner!r}")

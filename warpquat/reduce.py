@@ -21,6 +21,7 @@ wherever the error stays within the bound, until none can go.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -28,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
-from ._host import _thread_pool, _to_device, new_array, resolve_device
+from ._host import _in_parallel, _to_device, new_array, resolve_device
 from ._kernels import lazy
 from .kinematics import Rig, _threads
 from .values import lerp_as_usd, rotations_as_usd, sample_values, slerp_as_usd
@@ -154,8 +155,7 @@ class _Evaluator:
             if pieces == 1:
                 launch(0)
             else:
-                for job in [_thread_pool(pieces).submit(launch, i) for i in range(pieces)]:
-                    job.result()
+                _in_parallel([functools.partial(launch, i) for i in range(pieces)])
             if measure:
                 parts.append(err.numpy())
         return parts

@@ -14,10 +14,10 @@ from ._host import (
     _MIN_SAMPLES_PER_THREAD,
     NP_OF_QUAT,
     QUAT_OF,
+    _in_parallel,
     _in_parts,
     _over_frame_ranges,
     _snapped,
-    _thread_pool,
     _times_on_device,
     _to_device,
     check_choice,
@@ -26,6 +26,7 @@ from ._host import (
     new_array,
     new_array_like,
     normalized_keys,
+    raise_if_bad_key,
     resolve_device,
 )
 from ._kernels import lazy
@@ -87,6 +88,14 @@ _SAMPLE_KERNELS = {
 # the polynomial Bezier's SLERPs (SamplingPlan.inner) -> its kernels
 _POLY_BEZIER_KERNELS = {"near": (bezier_k, "sample_bezier_poly_near"), "full": (bezier_k, "sample_bezier_poly")}
 # (method, the Bezier's inner levels) -> the arc-table kernels
+#: slerp's kernels over keys as given, checked and made unit where read, by inner form
+#: (plan key_check "where_read")
+_CHECKED_KERNELS = {
+    "none": (interp_k, "sample_slerp_checked"),
+    "full": (interp_k, "sample_slerp_poly_checked"),
+    "near": (interp_k, "sample_slerp_poly_near_checked"),
+}
+
 _ARC_KERNELS = {
     ("slerp", None): (interp_k, "sample_slerp_arc"),
     ("bezier", "near"): (bezier_k, "sample_bezier_arcs"),
@@ -294,7 +303,7 @@ class Sampler:
             fit_ok = new_array((shape[0] * rows, shape[1]), wp.int32, d)
             fit_pieces = new_array(shape, wp.int32, d)
             joint_misses = wp.zeros(shape[1], dtype=wp.int32, device=d)
-            # CPU: over slices of joints from the thread pool, each with counters of its own
+            # CPU: over slices of joints in parallel (_in_parallel), each with counters of its own
             parts = max(1, min(self.threads, self._keys.size * 16 // _MIN_SAMPLES_PER_THREAD, shape[1]))
             slots = 512  # per part: rows of (misses, pieces), summed after
             counts = wp.zeros((parts * slots, 2), dtype=wp.int32, device=d)
@@ -326,10 +335,8 @@ class Sampler:
                 if parts == 1:
                     fit(0, 0, shape[1])
                 else:
-                    jobs = [_thread_pool(parts).submit(fit, p, lo, hi)
-                            for p, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:]))]
-                    for job in jobs:
-                        job.result()
+                    _in_parallel([functools.partial(fit, p, lo, hi)
+                                  for p, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:]))])
             self._fit = _FitTables(coef, fit_ok, fit_pieces, rows, joint_misses)
             misses, pieces = counts.numpy().sum(axis=0)  # over segments, not the last key
             self._fit_counts = (int(misses), int(pieces))
@@ -448,7 +455,7 @@ class Sampler:
         return self._arcs
 
     def _over_joints(self, build) -> None:
-        """build(first, stop) over slices of joints: on the CPU from the thread pool where the
+        """build(first, stop) over slices of joints: on the CPU in parallel (_in_parts) where the
         keys are many (Warp's CPU launches are serial and release the GIL), else once."""
         if not self._keys.size:
             return
@@ -466,7 +473,7 @@ class Sampler:
 
     def _bezier_handles(self, rule: str, fraction: float):
         """(aligned keys, a, b): the hemisphere alignment along each joint's keys, then the
-        handles; on the CPU over slices of joints from the thread pool (Warp's CPU launches
+        handles; on the CPU over slices of joints in parallel (Warp's CPU launches
         are serial and release the GIL)."""
         aligned = new_array_like(self._keys)
         handle_out = new_array_like(self._keys)
@@ -539,24 +546,33 @@ class Sampler:
         handles = self.handles if plan.handles == "tables" else None
         arcs = self._arc_tables() if plan.uses_arc_tables else None
         fit = self._fit_tables(plan.fit_pieces == "per_segment") if plan.bezier == "fitted" else None
-        _over_frame_ranges(functools.partial(self._launch, plan=plan, handles=handles, arcs=arcs, fit=fit), frames,
-                           self.joint_count, plan.threads, sample_times, out)
+        first_bad = None
+        if plan.key_check == "where_read":  # the smallest bad key's flat index the kernel read
+            first_bad = wp.full((1, 1), np.iinfo(np.int32).max, dtype=wp.int32, device=self.device)
+        _over_frame_ranges(functools.partial(self._launch, plan=plan, handles=handles, arcs=arcs, fit=fit,
+                                             first_bad=first_bad), frames, self.joint_count, plan.threads,
+                           sample_times, out)
+        if first_bad is not None:
+            raise_if_bad_key(self._keys, first_bad)
         return out
 
-    def plan(self, frames: int, *, single_use: bool = False) -> SamplingPlan:
+    def plan(self, frames: int, *, single_use: bool = False, keys_as_given: bool = False) -> SamplingPlan:
         """What a call (or a job of chunks) of `frames` frames runs (plan_sampling), from
         the key statistics it needs: whether the fitted Bezier pays ("auto": its density
         and, where that passes, the fit's own checks, which build it), and the exact arc
         Bezier's longest control leg (which builds the arc tables the call needs anyway).
         `single_use`: the sampler serves this job alone and samples its frames once (a
         one-shot call; a file's resampling, in one call or in chunks), so that a sparse
-        Bezier may make its handles where it samples rather than build their tables."""
+        Bezier may make its handles where it samples rather than build their tables.
+        `keys_as_given`: this sampler's keys were not checked (check_keys False) because its
+        caller asks the kernel to check them where it reads them, where it can (a one-shot
+        call; plan_sampling's key_check)."""
         fitted = self.method == "bezier" and self._use_fit(frames)
         window = (single_use and self._handles is None and self._handle_rule == ("time", DEFAULT_HANDLE_FRACTION)
                   and self.dtype == np.float32)
         options = dict(float32=self.dtype == np.float32, cuda=self.device.is_cuda, frames=frames,
                        keys=self.key_count, slerp_form=self.slerp_form, fitted=fitted, block=self.block,
-                       threads=self.threads, window_handles=window)
+                       threads=self.threads, window_handles=window, keys_as_given=keys_as_given)
         plan = plan_sampling(self.method, **options)
         if plan.inner != "none" and plan.form == "arc":  # the arc Bezier's inner levels
             self._arc_tables()
@@ -564,7 +580,7 @@ class Sampler:
         return plan
 
     def _launch(self, sample_times: wp.array, out: wp.array, *, plan: SamplingPlan, handles=None, arcs=None,
-                fit=None) -> None:
+                fit=None, first_bad=None) -> None:
         """One launch of the plan's kernel: each thread finds its frames' segments and
         samples its block."""
         d = self.device
@@ -587,6 +603,8 @@ class Sampler:
             kernel, data = _kernel(_ARC_KERNELS[(self.method, inner)], single), list(arcs)
         elif plan.handles == "window":
             kernel, data = _kernel((bezier_k, "sample_bezier_window"), single), [self._keys]
+        elif plan.key_check == "where_read":
+            kernel, data = _kernel(_CHECKED_KERNELS[plan.inner], single), [self._keys, first_bad]
         elif self.method == "bezier" and plan.form == "polynomial":
             kernel, data = _kernel(_POLY_BEZIER_KERNELS[plan.inner], single), list(handles)
         else:

@@ -13,7 +13,7 @@ from typing import Any
 import warp as wp
 
 from .._math import arc_perpendicular, q_lerp, q_nlerp, q_slerp, q_slerp_arc, q_slerp_near, q_slerp_poly
-from .lookup import sampling_args, sampling_kernels
+from .lookup import sampling_args, sampling_kernel, sampling_kernels
 from .overloads import declare
 
 
@@ -42,6 +42,22 @@ def two_keys(interp):
         return interp(q0, segment[1], type(q0[3])(u))
 
     return evaluate_two_keys
+
+
+@functools.cache
+def two_keys_checked(interp):
+    """two_keys(interp) for the layout "keys_checked", whose keys are made unit where read:
+    a sample at fraction 0 (on a key time, or where the first or last key is held) is that
+    key as prepared, bit for bit, as the copy a sampler's caller would make of it."""
+
+    @wp.func
+    def evaluate_two_keys_checked(segment: Any, u: wp.float64):
+        q0 = segment[0]
+        if u == wp.float64(0.0):
+            return q0
+        return interp(q0, segment[1], type(q0[3])(u))
+
+    return evaluate_two_keys_checked
 
 
 @wp.kernel(module=_module("slerp"), enable_backward=False)
@@ -76,8 +92,16 @@ FAMILIES = {
     "slerp": (("sample_slerp", two_keys(q_slerp), "keys", BOTH),
               ("sample_slerp_poly", two_keys(q_slerp_poly), "keys", FLOAT32),
               ("sample_slerp_poly_near", two_keys(q_slerp_near), "keys", FLOAT32),
-              ("sample_slerp_arc", slerp_arc, "slerp_arcs", FLOAT32)),
+              ("sample_slerp_arc", slerp_arc, "slerp_arcs", FLOAT32),
+              # the one-shot's, over keys as given, checked and made unit where read
+              ("sample_slerp_checked", two_keys_checked(q_slerp), "keys_checked", BOTH),
+              ("sample_slerp_poly_checked", two_keys_checked(q_slerp_poly), "keys_checked", FLOAT32),
+              ("sample_slerp_poly_near_checked", two_keys_checked(q_slerp_near), "keys_checked", FLOAT32)),
 }
+#: layouts whose families run on the CPU alone and take the frame loop alone (the one-shot's
+#: keys checked where read: plan key_check "where_read"), which halves what they add to the
+#: module's first compile
+FRAME_LOOP_ONLY = {"keys_checked"}
 _DEFINED: dict = {}
 _DEFINING = threading.Lock()  # a call's launches may fetch their kernel from the thread pool
 
@@ -92,10 +116,14 @@ def _define(method: str) -> dict:
             return _DEFINED[method]
         kernels = {}
         for name, evaluate, data, dtypes in FAMILIES[method]:
-            frame_loop, segment_loop = sampling_kernels(evaluate, data, module=_module(method))
-            kernels[name], kernels[name + "_by_segment"] = frame_loop, segment_loop
+            if data in FRAME_LOOP_ONLY:
+                loops = {name: sampling_kernel(evaluate, data, by_segment=False, module=_module(method))}
+            else:
+                frame_loop, segment_loop = sampling_kernels(evaluate, data, module=_module(method))
+                loops = {name: frame_loop, name + "_by_segment": segment_loop}
+            kernels |= loops
             for q in dtypes:
-                for kernel in (frame_loop, segment_loop):
+                for kernel in loops.values():
                     declare(kernel, q, sampling_args(data, q))
         if method == "slerp":
             declare(_slerp_arcs, wp.quatf, sampling_args("slerp_arcs", wp.quatf)[:3])
@@ -105,8 +133,8 @@ def _define(method: str) -> dict:
 
 
 #: each kernel's name (a family's frame and segment loops, the arc tables' builder) -> its method
-_METHOD_OF = {name + loop: method for method, families in FAMILIES.items() for name, *_ in families
-              for loop in ("", "_by_segment")} | {"slerp_arcs": "slerp"}
+_METHOD_OF = {name + loop: method for method, families in FAMILIES.items() for name, _, data, _ in families
+              for loop in ("",) + (() if data in FRAME_LOOP_ONLY else ("_by_segment",))} | {"slerp_arcs": "slerp"}
 
 
 def __getattr__(name: str):

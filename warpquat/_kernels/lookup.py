@@ -5,6 +5,8 @@ from typing import Any
 
 import warp as wp
 
+from .._math import unit_key, unit_tolerance_of
+
 
 # ---------------------------------------------------------------- segment lookup
 @wp.func
@@ -107,9 +109,22 @@ def store_plain(out: wp.array2d(dtype=Any), f: int, j: int, q: Any):
     out[f, j] = q
 
 
+# ---------------------------------------------------------------- keys checked where read
+@wp.func
+def checked_key(keys: wp.array2d(dtype=Any), k: int, j: int, first_bad: wp.array2d(dtype=wp.int32)):
+    """keys[k, j] made unit as a sampler prepares its keys (unit_key, at its precision's
+    tolerance); where it is NaN, inf or (near) zero its flat index k * J + j goes to
+    first_bad[0, 0] (the smallest such index read, as the keys' own check reports it)."""
+    q = keys[k, j]
+    unit, bad = unit_key(q, unit_tolerance_of(q))
+    if bad:
+        wp.atomic_min(first_bad, 0, 0, k * keys.shape[1] + j)
+    return unit
+
+
 # ---------------------------------------------------------------- the loop skeleton
 #: the data layouts of the sampling kernels: the arrays each family reads (sampling_args)
-DATA_LAYOUTS = ("keys", "handles", "slerp_arcs", "bezier_arcs", "key_window")
+DATA_LAYOUTS = ("keys", "keys_checked", "handles", "slerp_arcs", "bezier_arcs", "key_window")
 #: how many data arrays every sampling kernel but the fitted Bezier's takes; a layout of
 #: fewer passes None for the rest
 DATA_ARRAYS = 5
@@ -122,6 +137,8 @@ def sampling_kernel(evaluate, data: str, *, by_segment: bool, module: str, store
     the layout `data` loads them (a tuple; i the segment's key, i1 the next, clamped):
 
     - "keys" (keys): (keys[i], keys[i1])
+    - "keys_checked" (keys as given, first_bad): (keys[i], keys[i1]), each checked and made
+      unit where it is read (checked_key), for a one-shot call that prepares no keys
     - "handles" (keys, handle_out, handle_in): the four control points q_i, a_i, b_i1, q_i1
     - "slerp_arcs" (keys, perp, angle): (keys[i], perp[i], angle[i])
     - "bezier_arcs" (keys, handle_out, handle_in, perp, angle): (q_i, a_i, b_i1, the three
@@ -170,6 +187,8 @@ def sampling_kernel(evaluate, data: str, *, by_segment: bool, module: str, store
                     i0, i2 = wp.max(i - 1, 0), wp.min(i1 + 1, last)
                     segment = (keys[i0, j], keys[i, j], keys[i1, j], keys[i2, j], key_times[i] - key_times[i0],
                                key_times[i1] - key_times[i], key_times[i2] - key_times[i1])
+                elif wp.static(data == "keys_checked"):
+                    segment = (checked_key(keys, i, j, a), checked_key(keys, i1, j, a))
                 else:
                     segment = (keys[i, j], keys[i1, j])
                 more = bool(True)
@@ -193,6 +212,8 @@ def sampling_kernel(evaluate, data: str, *, by_segment: bool, module: str, store
                         i0, i2 = wp.max(i - 1, 0), wp.min(i1 + 1, last)
                         segment = (keys[i0, j], keys[i, j], keys[i1, j], keys[i2, j], key_times[i] - key_times[i0],
                                    key_times[i1] - key_times[i], key_times[i2] - key_times[i1])
+                    elif wp.static(data == "keys_checked"):
+                        segment = (checked_key(keys, i, j, a), checked_key(keys, i1, j, a))
                     else:
                         segment = (keys[i, j], keys[i1, j])
                     store(out, frame, j, evaluate(segment, (t - lo) * inv))
@@ -246,14 +267,16 @@ def store_quat16_at(out: wp.array2d(dtype=wp.quatf), f: int, j: int, q: wp.quatf
 
 def sampling_args(data: str, q) -> list:
     """Argument types of a sampling kernel for quaternion type q: its data arrays (keys;
-    keys and both handles; keys, q_perp and W of the slerp arc tables; keys, handles, the
-    three q_perp and W of the Bezier's), padded to DATA_ARRAYS with the types of the
-    arrays it does not read, then key_times, sample_times, fper, jper, out. The arc tables'
-    builders take the layout's arrays alone (sampling_args(data, q)[:len(layout)])."""
+    keys and the (1, 1) first bad key's index; keys and both handles; keys, q_perp and W of
+    the slerp arc tables; keys, handles, the three q_perp and W of the Bezier's), padded
+    to DATA_ARRAYS with the types of the arrays it does not read, then key_times,
+    sample_times, fper, jper, out. The arc tables' builders take the layout's arrays alone
+    (sampling_args(data, q)[:len(layout)])."""
     Q2, f64 = wp.array2d(dtype=q), wp.array(dtype=wp.float64)
     scalar, vec3 = (wp.float32, wp.vec3f) if q is wp.quatf else (wp.float64, wp.vec3d)
     arrays = {
         "keys": [Q2],
+        "keys_checked": [Q2, wp.array2d(dtype=wp.int32)],
         "key_window": [Q2],
         "handles": [Q2, Q2, Q2],
         "slerp_arcs": [Q2, Q2, wp.array2d(dtype=scalar)],

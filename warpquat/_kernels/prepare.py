@@ -5,7 +5,7 @@ from typing import Any
 
 import warp as wp
 
-from .._math import q_dot
+from .._math import unit_key
 from .lookup import interval_of, snap_tolerance
 from .overloads import declare
 
@@ -55,17 +55,10 @@ def normalize_keys(
         k = rows[r]
     joints = keys_in.shape[1]
     for j in range(c * joints_per_thread, wp.min(joints, (c + 1) * joints_per_thread)):
-        q = keys_in[k, j]
-        # a NaN or inf fails this test too; the branch is taken alike for nearly every key
-        if wp.abs(q_dot(q, q) - type(q[0])(1.0)) <= type(q[0])(unit_tolerance):
-            keys_out[r, j] = q
-        else:
-            q64 = wp.quatd(wp.float64(q[0]), wp.float64(q[1]), wp.float64(q[2]), wp.float64(q[3]))
-            n2 = q_dot(q64, q64)
-            keys_out[r, j] = q * type(q[0])(wp.float64(1.0) / wp.sqrt(n2))  # garbage where bad: the caller raises
-            # finite and over 1e-12 (a NaN fails both tests)
-            if not (n2 > wp.float64(1.0e-12) and n2 <= wp.float64(1.7976931348623157e308)):
-                wp.atomic_min(first_bad, 0, k * joints + j)
+        q, bad = unit_key(keys_in[k, j], unit_tolerance)
+        keys_out[r, j] = q  # garbage where bad: the caller raises
+        if bad:
+            wp.atomic_min(first_bad, 0, k * joints + j)
 
 
 @wp.kernel
