@@ -2,6 +2,7 @@
 importing it changes no global configuration."""
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -141,6 +142,7 @@ def test_a_first_call_split_over_threads_defines_its_kernels_once():
     first slerp, split over two threads, gives the bits a later one-thread call gives."""
     probe = """
 import json
+import os
 import numpy as np
 import warpquat as wq
 from warpquat._kernels import interpolate
@@ -152,3 +154,22 @@ print(json.dumps({"same": bool(np.array_equal(first, again)), "defined": sorted(
 """
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
     assert json.loads(out.strip().splitlines()[-1]) == {"same": True, "defined": ["slerp"]}
+
+
+def test_a_first_call_split_over_threads_compiles_its_module_once(tmp_path):
+    """Warp's module load takes no lock: with an empty kernel cache, the first launches of a
+    module on two threads at once each compiled it, in parallel (a first 200-joint call took
+    6.6 s against 4.4 s here). A split loads its kernel's module first, on one thread."""
+    probe = """
+import numpy as np
+import warp as wp
+wp.config.quiet = False  # Warp names each module it loads, and whether it compiled it
+import warpquat as wq
+keys = np.random.default_rng(5).normal(size=(3000, 200, 4)).astype(np.float32)
+wq.sample(keys, np.arange(3000.0), np.arange(0.0, 2999.0, 2.4), threads=2, device="cpu")
+"""
+    env = dict(os.environ, WARP_CACHE_PATH=str(tmp_path / "kernel_cache"))
+    run = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, timeout=600)
+    compiled = [line.split()[1] for line in (run.stdout + run.stderr).splitlines() if line.endswith("(compiled)")]
+    assert run.returncode == 0, run.stderr
+    assert "warpquat._kernels.interpolate.slerp" in compiled and len(compiled) == len(set(compiled)), compiled

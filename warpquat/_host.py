@@ -140,6 +140,14 @@ class _Workers:
 _WORKERS = _Workers()
 
 
+def _load_first(kernel, device) -> None:
+    """Load `kernel`'s Warp module on `device` here, before a call splits its launches over
+    threads: Warp's module load takes no lock, so the first launches of a module on several
+    threads at once would each compile it (a cold cache's first call compiled its module
+    once a thread, in parallel). About 4 us where it is loaded already."""
+    wp.load_module(kernel.module, device)
+
+
 def _in_parallel(calls: list) -> None:
     """Every call of `calls` (no arguments) at once, on this thread and the workers' (_Workers)."""
     _WORKERS.run(calls)
@@ -168,24 +176,27 @@ def new_array_like(arr: wp.array) -> wp.array:
     return new_array(arr.shape, arr.dtype, arr.device)
 
 
-def _in_parts(run, count: int, parts: int) -> None:
+def _in_parts(run, count: int, parts: int, *, load=None) -> None:
     """run(lo, hi) over `parts` contiguous ranges of range(count), in parallel (_in_parallel:
-    Warp's CPU launches release the GIL); one call run(0, count) where parts <= 1."""
+    Warp's CPU launches release the GIL); one call run(0, count) where parts <= 1. `load`:
+    (kernel, device), the kernel run launches, whose module is loaded first (_load_first)."""
     if parts <= 1:
         run(0, count)
         return
+    if load is not None:
+        _load_first(*load)
     bounds = np.linspace(0, count, parts + 1).astype(int)
     _in_parallel([functools.partial(run, lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:])])
 
 
-def _over_frame_ranges(launch, frames: int, width: int, threads: int, *arrays) -> None:
-    """launch(*slices) over `threads` frame ranges in parallel (_in_parts); a single call on
-    the whole arrays when the work is small or threads is 1."""
+def _over_frame_ranges(launch, frames: int, width: int, threads: int, *arrays, load=None) -> None:
+    """launch(*slices) over `threads` frame ranges in parallel (_in_parts, `load` as there);
+    a single call on the whole arrays when the work is small or threads is 1."""
     parts = min(threads, max(1, frames * width // _MIN_SAMPLES_PER_THREAD), frames)
     if parts <= 1:
         launch(*arrays)
         return
-    _in_parts(lambda lo, hi: launch(*(a[lo:hi] for a in arrays)), frames, parts)
+    _in_parts(lambda lo, hi: launch(*(a[lo:hi] for a in arrays)), frames, parts, load=load)
 
 
 def normalized_keys(keys: wp.array, *, rows: np.ndarray | None = None, threads: int = 1) -> wp.array:
@@ -215,7 +226,7 @@ def normalized_keys(keys: wp.array, *, rows: np.ndarray | None = None, threads: 
                   inputs=[keys, picked, lo, per_thread, tolerance, out, first_bad], device=d)
 
     parts = 1 if d.is_cuda else min(threads, row_count * joints // _MIN_NORMALIZED_KEYS_PER_THREAD, row_count)
-    _in_parts(launch, row_count, parts)
+    _in_parts(launch, row_count, parts, load=(kernel, d))
     raise_if_bad_key(keys, first_bad)
     return out
 

@@ -201,7 +201,7 @@ def world_transforms(rig: Rig, rotations: wp.array, translations: wp.array, scal
                           unused_origin, unused_error])
 
     _over_frame_ranges(launch, frames, rig.joint_count * 4, _threads(dev), rotations, translations, scales, index,
-                       world_c, world_t)
+                       world_c, world_t, load=(fk_k.fk_frames, dev))
     return world_c, world_t
 
 

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
-from ._host import _in_parallel, _to_device, new_array, resolve_device
+from ._host import _in_parallel, _load_first, _to_device, new_array, resolve_device
 from ._kernels import lazy
 from .kinematics import Rig, _threads
 from .values import lerp_as_usd, rotations_as_usd, sample_values, slerp_as_usd
@@ -155,6 +155,7 @@ class _Evaluator:
             if pieces == 1:
                 launch(0)
             else:
+                _load_first(fk_k.fk_frames, dev)
                 _in_parallel([functools.partial(launch, i) for i in range(pieces)])
             if measure:
                 parts.append(err.numpy())

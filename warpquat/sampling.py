@@ -16,6 +16,7 @@ from ._host import (
     QUAT_OF,
     _in_parallel,
     _in_parts,
+    _load_first,
     _over_frame_ranges,
     _snapped,
     _times_on_device,
@@ -335,6 +336,7 @@ class Sampler:
                 if parts == 1:
                     fit(0, 0, shape[1])
                 else:
+                    _load_first(fit_k.FIT_KERNELS[terms][0], d)
                     _in_parallel([functools.partial(fit, p, lo, hi)
                                   for p, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:]))])
             self._fit = _FitTables(coef, fit_ok, fit_pieces, rows, joint_misses)
@@ -445,7 +447,7 @@ class Sampler:
                 wp.launch(kernel, dim=(shape[0], stop - first), inputs=[_joints(t, first, stop) for t in tables],
                           device=d)
 
-            self._over_joints(build)
+            self._over_joints(build, kernel)
             self._arcs = tables
             if self.method == "bezier":
                 longest = wp.zeros(1, dtype=wp.float32, device=d)
@@ -454,13 +456,14 @@ class Sampler:
                 self._longest_leg = float(longest.numpy()[0])
         return self._arcs
 
-    def _over_joints(self, build) -> None:
+    def _over_joints(self, build, kernel) -> None:
         """build(first, stop) over slices of joints: on the CPU in parallel (_in_parts) where the
-        keys are many (Warp's CPU launches are serial and release the GIL), else once."""
+        keys are many (Warp's CPU launches are serial and release the GIL), else once;
+        `kernel`'s module (what build launches) loaded first."""
         if not self._keys.size:
             return
-        _in_parts(build, self.joint_count,
-                  min(self.threads, self._keys.size // _MIN_KEYS_PER_THREAD, self.joint_count))
+        _in_parts(build, self.joint_count, min(self.threads, self._keys.size // _MIN_KEYS_PER_THREAD, self.joint_count),
+                  load=(kernel, self.device))
 
     def _normalized_wp_keys(self, keys: wp.array) -> wp.array:
         if keys.dtype not in NP_OF_QUAT:
@@ -493,7 +496,7 @@ class Sampler:
                 wp.launch(overload(bezier_k.bezier_handles_shoemake, q), dim=(self.key_count, stop - first),
                           inputs=[out, wp.float64(fraction), a, b], device=d)
 
-        self._over_joints(build)
+        self._over_joints(build, overload(bezier_k.align_hemispheres, q))  # the handles' module
         return aligned, handle_out, handle_in
 
     @property
@@ -549,9 +552,10 @@ class Sampler:
         first_bad = None
         if plan.key_check == "where_read":  # the smallest bad key's flat index the kernel read
             first_bad = wp.full((1, 1), np.iinfo(np.int32).max, dtype=wp.int32, device=self.device)
+        kernel, _ = self._kernel_and_data(out, plan=plan, handles=handles, arcs=arcs, fit=fit)
         _over_frame_ranges(functools.partial(self._launch, plan=plan, handles=handles, arcs=arcs, fit=fit,
                                              first_bad=first_bad), frames, self.joint_count, plan.threads,
-                           sample_times, out)
+                           sample_times, out, load=(kernel, self.device))
         if first_bad is not None:
             raise_if_bad_key(self._keys, first_bad)
         return out
@@ -583,11 +587,16 @@ class Sampler:
                 fit=None, first_bad=None) -> None:
         """One launch of the plan's kernel: each thread finds its frames' segments and
         samples its block."""
-        d = self.device
         frames = sample_times.shape[0]
         fper, jper = plan.block
         dim = ((frames + fper - 1) // fper, (self.joint_count + jper - 1) // jper)
-        rest = [self._key_times, sample_times, fper, jper, out]
+        kernel, data = self._kernel_and_data(out, plan=plan, handles=handles, arcs=arcs, fit=fit, first_bad=first_bad)
+        wp.launch(kernel, dim=dim, inputs=data + [self._key_times, sample_times, fper, jper, out], device=self.device)
+
+    def _kernel_and_data(self, out: wp.array, *, plan: SamplingPlan, handles=None, arcs=None, fit=None,
+                         first_bad=None) -> tuple:
+        """The plan's kernel (the overload of the keys' dtype) and its data inputs, for a
+        launch into `out`."""
         single = plan.loop == "segments"
         if self.method == "held":
             kernel, data = _kernel(_SAMPLE_KERNELS[("held", "none")], single), [self._keys]
@@ -612,7 +621,7 @@ class Sampler:
             data = list(handles) if self.method == "bezier" else [self._keys]
         if fit is None:  # the skeleton's kernels, as the keys' dtype's overload, with their padded data
             kernel, data = overload(kernel, self._keys.dtype), sampling_inputs(data)
-        wp.launch(kernel, dim=dim, inputs=data + rest, device=d)
+        return kernel, data
 
     def iter_chunks(self, sample_times, *, chunk_frames: int | None = None, chunk_bytes: int = 256 << 20):
         """Sample in chunks of frames with bounded memory: yields (start, stop, block).

@@ -111,7 +111,8 @@ def rotations_as_usd(keys: np.ndarray, key_times: np.ndarray, sample_times: np.n
             def build(lo: int, hi: int) -> None:
                 wp.launch(values_k.arcs_as_usd, dim=(hi - lo, joints), inputs=[keys, lo, arcs], device=dev)
 
-            _in_parts(build, keys.shape[0], min(threads, max(1, keys.shape[0] * joints // _MIN_SAMPLES_PER_THREAD)))
+            _in_parts(build, keys.shape[0], min(threads, max(1, keys.shape[0] * joints // _MIN_SAMPLES_PER_THREAD)),
+                      load=(values_k.arcs_as_usd, dev))
         seg = wp.empty(frames, dtype=wp.int32, device=dev)
         frac = wp.empty(frames, dtype=wp.float64, device=dev)
         wp.launch(values_k.segments, dim=frames, inputs=[kt, st, seg, frac], device=dev)
@@ -120,7 +121,8 @@ def rotations_as_usd(keys: np.ndarray, key_times: np.ndarray, sample_times: np.n
             wp.launch(values_k.sample_rotations_as_usd, dim=block.shape[0], inputs=[keys, arcs, seg, frac, block],
                       device=dev)
 
-        _over_frame_ranges(launch, frames, joints, threads, seg, frac, out)
+        _over_frame_ranges(launch, frames, joints, threads, seg, frac, out,
+                           load=(values_k.sample_rotations_as_usd, dev))
     return out.numpy().reshape(frames, joints, 4)
 
 
@@ -214,7 +216,8 @@ def sample_values(values, key_times, sample_times, *, method: ValueMethod = "lin
                       device=dev,
                       inputs=[mode, int(half), vals, tangents, kt, seg, frac, eper, block])
 
-        _over_frame_ranges(launch, frames, elements * channels, 1 if dev.is_cuda else cpu_threads(), st, dest)
+        _over_frame_ranges(launch, frames, elements * channels, 1 if dev.is_cuda else cpu_threads(), st, dest,
+                           load=(values_k.segments, dev))
     if out is None:
         return dest.numpy().reshape((frames,) + tail).astype(out_dtype, copy=False)
     if not dev.is_cpu or half:
