@@ -252,9 +252,10 @@ def test_a_clip_writer_error_surfaces_and_the_slots_go(tmp_path):
 
 
 def test_a_signal_while_a_write_is_handed_to_a_worker_comes_once_the_hand_off_is_done(tmp_path):
-    """Cut inside the executor's submit (where it spawns a worker), the pool loses track of a
-    process it started, and a child's traceback or a shutdown that never ends follows: the
-    signal is held until the write is handed over, then raised (and the workers all stop)."""
+    """Cut inside the executor's submit (where it spawns a worker), the writers lose track
+    of a process they started, and a child's traceback or a shutdown that never ends
+    follows: the signal is held until the write is handed over, then raised (and the
+    workers all stop)."""
     import multiprocessing
 
     from usd_io import cli
@@ -319,9 +320,9 @@ def _held_by_another_thread(condition) -> bool:
 
 def test_a_signal_while_waiting_for_a_write_leaves_no_lock_held_and_the_pool_stops(tmp_path):
     """A signal raised inside a Future's own locking (done(), result()) left its lock held:
-    the executor's thread then waited on it for ever and so did the pool's shutdown (CI's
-    SIGHUP test timed out so). The pool waits with the signals held, in slices, and raises
-    the signal between them."""
+    the executor's thread then waited on it for ever, and so did the writers' shutdown: a
+    command signalled mid-write never exited. The writers wait with the signals held, in
+    slices, and raise the signal between them."""
     from usd_io import cli
     from usd_io.clip_writers import ClipWriterPool
 
@@ -339,7 +340,7 @@ def test_a_signal_while_waiting_for_a_write_leaves_no_lock_held_and_the_pool_sto
                     pool.drain()
                 finally:
                     leaked = _held_by_another_thread(cut.condition)
-                    if leaked:  # let the pool shut down: the assertion below fails
+                    if leaked:  # let the writers shut down: the assertion below fails
                         cut.condition.release()
     finally:
         signal.signal(signal.SIGTERM, previous)
