@@ -552,10 +552,10 @@ class Sampler:
         first_bad = None
         if plan.key_check == "where_read":  # the smallest bad key's flat index the kernel read
             first_bad = wp.full((1, 1), np.iinfo(np.int32).max, dtype=wp.int32, device=self.device)
-        kernel, _ = self._kernel_and_data(out, plan=plan, handles=handles, arcs=arcs, fit=fit)
-        _over_frame_ranges(functools.partial(self._launch, plan=plan, handles=handles, arcs=arcs, fit=fit,
-                                             first_bad=first_bad), frames, self.joint_count, plan.threads,
-                           sample_times, out, load=(kernel, self.device))
+        # one kernel for every frame range: a range's rows keep the whole output's alignment
+        kernel, data = self._kernel_and_data(out, plan=plan, handles=handles, arcs=arcs, fit=fit, first_bad=first_bad)
+        _over_frame_ranges(functools.partial(self._launch, plan=plan, kernel=kernel, data=data), frames,
+                           self.joint_count, plan.threads, sample_times, out, load=(kernel, self.device))
         if first_bad is not None:
             raise_if_bad_key(self._keys, first_bad)
         return out
@@ -583,14 +583,12 @@ class Sampler:
             plan = plan_sampling(self.method, longest_leg=self._longest_leg, **options)
         return plan
 
-    def _launch(self, sample_times: wp.array, out: wp.array, *, plan: SamplingPlan, handles=None, arcs=None,
-                fit=None, first_bad=None) -> None:
-        """One launch of the plan's kernel: each thread finds its frames' segments and
-        samples its block."""
+    def _launch(self, sample_times: wp.array, out: wp.array, *, plan: SamplingPlan, kernel, data: list) -> None:
+        """One launch of the plan's kernel (_kernel_and_data): each thread finds its frames'
+        segments and samples its block."""
         frames = sample_times.shape[0]
         fper, jper = plan.block
         dim = ((frames + fper - 1) // fper, (self.joint_count + jper - 1) // jper)
-        kernel, data = self._kernel_and_data(out, plan=plan, handles=handles, arcs=arcs, fit=fit, first_bad=first_bad)
         wp.launch(kernel, dim=dim, inputs=data + [self._key_times, sample_times, fper, jper, out], device=self.device)
 
     def _kernel_and_data(self, out: wp.array, *, plan: SamplingPlan, handles=None, arcs=None, fit=None,
