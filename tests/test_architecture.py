@@ -173,3 +173,31 @@ wq.sample(keys, np.arange(3000.0), np.arange(0.0, 2999.0, 2.4), threads=2, devic
     compiled = [line.split()[1] for line in (run.stdout + run.stderr).splitlines() if line.endswith("(compiled)")]
     assert run.returncode == 0, run.stderr
     assert "warpquat._kernels.interpolate.slerp" in compiled and len(compiled) == len(set(compiled)), compiled
+
+
+def test_a_forked_child_runs_parallel_parts_on_workers_of_its_own():
+    """A child forked after a parallel call inherits none of its parent's worker threads: its
+    own parallel calls start new ones instead of waiting on parts nobody takes."""
+    probe = """
+import os, sys, time
+from warpquat._host import _in_parallel
+ran = []
+_in_parallel([lambda: ran.append(0), lambda: ran.append(1)])  # the parent's workers start
+pid = os.fork()
+if pid == 0:
+    done = []
+    _in_parallel([lambda: done.append(0), lambda: done.append(1)])  # as many parts as the parent's
+    os._exit(0 if sorted(done) == [0, 1] else 3)
+deadline = time.monotonic() + 20
+while time.monotonic() < deadline:
+    finished, status = os.waitpid(pid, os.WNOHANG)
+    if finished:
+        print("child", os.waitstatus_to_exitcode(status))
+        break
+    time.sleep(0.05)
+else:
+    os.kill(pid, 9)
+    print("child hung")
+"""
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60).stdout
+    assert out.strip().splitlines()[-1] == "child 0"

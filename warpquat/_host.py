@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import os
 import queue
 import threading
 
@@ -96,9 +97,15 @@ class _Workers:
     the GIL). Work goes to them through a SimpleQueue and each part reports on a plain lock
     of its own, which the caller acquires: the caller waits on no Condition (a Future's),
     so an exception a signal handler raises in it (Ctrl-C, the command line's SIGTERM) can
-    leave no lock held that a worker needs next, and no worker is joined at exit."""
+    leave no lock held that a worker needs next, and no worker is joined at exit. A forked
+    child starts its own workers (it inherits none of the parent's threads)."""
 
     def __init__(self):
+        self._reset()
+        if hasattr(os, "register_at_fork"):  # a forked child has none of its parent's threads
+            os.register_at_fork(after_in_child=self._reset)
+
+    def _reset(self) -> None:
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._started = 0
         self._starting = threading.Lock()
