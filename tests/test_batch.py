@@ -181,6 +181,48 @@ def test_worker_killed_mid_batch_still_finishes(tmp_path, rng):
         check_output(src, dst)
 
 
+def test_a_signal_while_a_batch_waits_for_its_files_stops_it_and_leaves_no_lock_held(tmp_path, rng, cluster,
+                                                                                       monkeypatch):
+    """Dask's as_completed hands its finished futures over through a queue whose Condition
+    its event loop takes next: a signal's exception raised inside that Condition's __enter__
+    left the lock held, the loop waited on it for ever and so did the batch's clean-up. The
+    batch takes what has finished with the signals held, waits between, and stops."""
+    import signal
+    import threading
+
+    from .interrupt_helpers import CutAfterAcquire, held_by_another_thread
+
+    good = make_library(tmp_path / "lib", rng, count=4)
+    jobs = [(p, tmp_path / "out" / p.name) for p in good]
+    cuts = []
+
+    class CutAsCompleted(distributed.as_completed):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            cuts.append(CutAfterAcquire(self.queue.not_empty))
+            self.queue.not_empty = cuts[-1]
+
+    leaked = []
+
+    def unblock():  # were the lock left held, let the loop go on: the assertion below fails
+        if cuts and held_by_another_thread(cuts[0].condition):
+            leaked.append(True)
+            cuts[0].condition.release()  # the queue's plain Lock: any thread may release it
+
+    watchdog = threading.Timer(20.0, unblock)
+    watchdog.start()
+    monkeypatch.setattr(distributed, "as_completed", CutAsCompleted)
+    previous = signal.signal(signal.SIGTERM, cli._raise_terminated)
+    try:
+        with pytest.raises(batch.BatchInterrupted) as stopped:
+            batch.run_batch(jobs, {"fps": 30, "device": "cpu"}, scheduler=cluster.scheduler_address)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        watchdog.cancel()
+    assert cuts[0].fired and not leaked and not held_by_another_thread(cuts[0].condition)
+    assert {r.status for r in stopped.value.results} <= {"done", "interrupted"}
+
+
 def test_plan_globs_formats_and_missing(tmp_path, rng):
     lib = tmp_path / "lib"
     make_library(lib, rng, count=3)

@@ -5,7 +5,6 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 
 import numpy as np
 import pytest
@@ -17,6 +16,7 @@ from usd_io.cli import main
 from warpquat import reference as R
 
 from .conftest import random_unit_quats
+from .interrupt_helpers import CutAfterAcquire, held_by_another_thread
 from .usd_helpers import usd_values, write_animation, write_crowd
 
 PRIM = "/Root/Skel/Anim"
@@ -282,42 +282,6 @@ def test_a_signal_while_a_write_is_handed_to_a_worker_comes_once_the_hand_off_is
     assert multiprocessing.active_children() == []
 
 
-class _CutAfterAcquire:
-    """A Future's Condition whose __enter__ (Python code in CPython's threading) is cut by a
-    signal in the main thread just after it took the lock: the handler runs at the next
-    bytecode, as it can for a signal that came while the lock was being taken."""
-
-    def __init__(self, condition):
-        self.condition, self.fired = condition, False
-
-    def __enter__(self):
-        entered = self.condition.__enter__()
-        if threading.current_thread() is threading.main_thread() and not self.fired:
-            self.fired = True
-            os.kill(os.getpid(), signal.SIGTERM)
-        return entered
-
-    def __exit__(self, *exc):
-        return self.condition.__exit__(*exc)
-
-    def __getattr__(self, name):
-        return getattr(self.condition, name)
-
-
-def _held_by_another_thread(condition) -> bool:
-    got = []
-
-    def probe():
-        got.append(condition.acquire(timeout=0.5))
-        if got[0]:
-            condition.release()
-
-    prober = threading.Thread(target=probe)
-    prober.start()
-    prober.join()
-    return not got[0]
-
-
 def test_a_signal_while_waiting_for_a_write_leaves_no_lock_held_and_the_pool_stops(tmp_path):
     """A signal raised inside a Future's own locking (done(), result()) left its lock held:
     the executor's thread then waited on it for ever, and so did the writers' shutdown: a
@@ -335,11 +299,11 @@ def test_a_signal_while_waiting_for_a_write_leaves_no_lock_held_and_the_pool_sto
                 slot.array("rotations", (3, 2, 4), np.float32)[...] = [0, 0, 0, 1]
                 pool.submit(slot, tmp_path / "a.usdc", PRIM, {"rotations": "quatf[]"}, np.arange(3.0), None)
                 future = pool._pending[0][0]
-                cut = future._condition = _CutAfterAcquire(future._condition)
+                cut = future._condition = CutAfterAcquire(future._condition)
                 try:
                     pool.drain()
                 finally:
-                    leaked = _held_by_another_thread(cut.condition)
+                    leaked = held_by_another_thread(cut.condition)
                     if leaked:  # let the writers shut down: the assertion below fails
                         cut.condition.release()
     finally:

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Literal, NamedTuple
 
 from .errors import UsdIoError
+from .interrupts import WAIT_SLICE, signals_held
 from .reader import USD_EXTENSIONS
 
 FORMATS = ("usda", "usdc", "usdz")
@@ -56,6 +57,8 @@ SMALL_BATCH_BYTES = 64 << 20
 
 #: how long a batch waits for --scheduler's Dask scheduler to answer before it gives up
 SCHEDULER_TIMEOUT_S = 30.0
+#: seconds the client and the local cluster each get to close, also when interrupted
+CLOSE_TIMEOUT_S = 10.0
 
 
 class SchedulerError(UsdIoError):
@@ -284,7 +287,8 @@ def run_batch(jobs: list[tuple[Path, Path]], options: dict, *, workers: int | No
     try:
         if scheduler:
             try:
-                client = Client(scheduler, timeout=f"{SCHEDULER_TIMEOUT_S}s")
+                with signals_held():  # Dask's own threads and locks: usd_io.interrupts
+                    client = Client(scheduler, timeout=f"{SCHEDULER_TIMEOUT_S}s")
             except OSError as exc:  # distributed's TimeoutError and refused connections alike
                 raise SchedulerError(f"scheduler={scheduler}: no Dask scheduler answered within "
                                      f"{SCHEDULER_TIMEOUT_S:g} s ({' '.join(str(exc).split())[:300]}); "
@@ -295,15 +299,18 @@ def run_batch(jobs: list[tuple[Path, Path]], options: dict, *, workers: int | No
             # terminal's SIGINT reaches the whole process group, and this process alone stops them
             ignored = signal.signal(signal.SIGINT, signal.SIG_IGN) if _main_thread() else None
             try:
-                cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True, dashboard_address=":0",
-                                       silence_logs=50)
+                with signals_held():
+                    cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True,
+                                           dashboard_address=":0", silence_logs=50)
             finally:
                 if ignored is not None:
                     signal.signal(signal.SIGINT, ignored)
-            client = Client(cluster)
-        futures = [client.submit(resample_one, str(s), str(d), options, key=f"resample-{i}-{s.name}", retries=3,
-                                 pure=False) for i, (s, d) in enumerate(todo)]
-        for future in as_completed(futures):
+            with signals_held():
+                client = Client(cluster)
+        with signals_held():
+            futures = [client.submit(resample_one, str(s), str(d), options, key=f"resample-{i}-{s.name}", retries=3,
+                                     pure=False) for i, (s, d) in enumerate(todo)]
+        for future in _as_completed(as_completed(futures)):
             try:
                 summary = FileResult(**future.result())
             except Exception as exc:  # the task itself could not run (worker lost too often, ...)
@@ -318,13 +325,14 @@ def run_batch(jobs: list[tuple[Path, Path]], options: dict, *, workers: int | No
             if on_result:
                 on_result(summary, client)
     except KeyboardInterrupt as exc:
-        for future, (src, _) in zip(futures, todo):
-            if future.status == "finished" and str(src) not in {r.input for r in results}:
-                try:  # done before the interrupt, not yet gathered
-                    results.append(FileResult(**future.result(timeout=1)))
-                except Exception:
-                    pass
-        _close(client, cluster)
+        with signals_held():  # a second signal waits for the clean-up (each step has a timeout)
+            for future, (src, _) in zip(futures, todo):
+                if future.status == "finished" and str(src) not in {r.input for r in results}:
+                    try:  # done before the interrupt, not yet gathered
+                        results.append(FileResult(**future.result(timeout=1)))
+                    except Exception:
+                        pass
+            _close(client, cluster)
         raise _interrupted(results, todo, order, exc) from None
     _close(client, cluster)
     results.sort(key=lambda r: order.get(r.input, 0))
@@ -362,6 +370,22 @@ def _interrupted(results: list, todo, order: dict, reason) -> BatchInterrupted:
     return BatchInterrupted(results, reason)
 
 
+def _as_completed(completed):
+    """The futures of a Dask as_completed as they finish, taken with the signals held and
+    waited for in slices of WAIT_SLICE seconds between which a signal is delivered: its own
+    iteration waits on a threading.Condition that Dask's event loop needs next
+    (usd_io.interrupts)."""
+    while True:
+        with signals_held():
+            batch = completed.next_batch(block=False)
+            left = completed.count()
+        yield from batch
+        if not batch:
+            if not left:
+                return
+            time.sleep(WAIT_SLICE)
+
+
 def _main_thread() -> bool:
     return threading.current_thread() is threading.main_thread()
 
@@ -375,4 +399,4 @@ def _close(client, cluster) -> None:
     for closing in (client, cluster):
         if closing is not None:
             with contextlib.suppress(Exception):
-                closing.close()
+                closing.close(timeout=CLOSE_TIMEOUT_S)

@@ -10,7 +10,6 @@ the main process waits for a free slot before it samples further.
 
 from __future__ import annotations
 
-import contextlib
 import errno
 import os
 import shutil
@@ -30,6 +29,7 @@ from pxr import Sdf, Tf
 from warpquat._cores import cpu_threads
 
 from .errors import OutputError, is_disk_full, tf_reason
+from .interrupts import WAIT_SLICE, signals_held
 from .tempfiles import make_temp_dir
 from .writer import ensure_attribute_specs, set_time_samples
 
@@ -144,35 +144,6 @@ def _worker_start(parent_pid: int) -> None:
     threading.Thread(target=watch, daemon=True).start()
 
 
-#: seconds a wait for a worker's write lasts with the signals held (ClipWriterPool._finish_oldest)
-WAIT_SLICE = 0.05
-#: the signals a command stops on (SIGHUP where the platform has it)
-_HELD_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name))
-
-
-@contextlib.contextmanager
-def _signals_held():
-    """Hold SIGINT, SIGTERM and SIGHUP back over a call into the executor or its futures,
-    then deliver the first that came to the handler there was. Cut inside submit (where it
-    spawns a worker) or shutdown, the executor loses track of a process it started: the
-    child dies with a traceback on stderr, or the shutdown waits on a worker that never gets
-    its sentinel; cut inside a future's done() or result(), the future's lock stays held
-    and the executor's own thread waits on it for ever.
-    Handlers can be set only on the main thread; elsewhere the call runs as it is."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    came: list[int] = []
-    previous = {sig: signal.signal(sig, lambda signum, frame: came.append(signum)) for sig in _HELD_SIGNALS}
-    try:
-        yield
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, signal.SIG_DFL if handler is None else handler)
-        if came:
-            signal.raise_signal(came[0])
-
-
 class ChunkBuffers:
     """Where a chunk's samples go: arrays carved one after another from `memory` (a byte
     array), their layout recorded as (name, is_seam, offset, shape, dtype) for a worker.
@@ -243,7 +214,7 @@ class ClipWriterPool:
             for slot in slots:
                 memory = np.memmap(slot, mode="r+", dtype=np.uint8, shape=(self.slot_bytes,))
                 self._free.append(ChunkBuffers(memory, slot))
-            with _signals_held():
+            with signals_held():
                 self._executor = ProcessPoolExecutor(self.jobs, mp_context=get_context("spawn"),
                                                      initializer=_worker_start, initargs=(os.getpid(),))
         except BaseException:
@@ -254,7 +225,7 @@ class ClipWriterPool:
     def __exit__(self, *exc):
         try:
             if self._executor is not None:
-                with _signals_held():
+                with signals_held():
                     self._executor.shutdown(wait=True, cancel_futures=True)
         finally:
             self._free.clear()
@@ -264,12 +235,11 @@ class ClipWriterPool:
 
     def _finish_oldest(self) -> None:
         """Wait for the oldest write: in slices of WAIT_SLICE seconds with the signals held
-        over each (a Future's done() and result() take its Condition, whose __enter__ is
-        Python: a signal's exception raised there leaves the lock held, and the shutdown
-        waits for ever on the worker's result), delivered between them."""
+        over each (usd_io.interrupts: a Future's done() and result() take its Condition),
+        delivered between them."""
         future, slot = self._pending[0]
         while True:
-            with _signals_held():
+            with signals_held():
                 try:
                     future.result(timeout=WAIT_SLICE)  # a worker's OutputError (or any error) surfaces here
                     break
@@ -282,7 +252,7 @@ class ClipWriterPool:
             self.progress(self.written)
 
     def _oldest_done(self) -> bool:
-        with _signals_held():  # see _finish_oldest
+        with signals_held():  # see _finish_oldest
             return self._pending[0][0].done()
 
     def take(self) -> ChunkBuffers:
@@ -297,7 +267,7 @@ class ClipWriterPool:
                seam_time: float | None) -> None:
         """Write the clip whose samples `slot` holds (write_clip's values and seam, as the
         slot's layout describes them) in a worker."""
-        with _signals_held():  # a signal is raised once the write is handed over and recorded
+        with signals_held():  # a signal is raised once the write is handed over and recorded
             future = self._executor.submit(_write_from_slot, slot.name, list(slot.layout), str(path),
                                            str(prim_path), dict(type_names), np.asarray(times, dtype=np.float64),
                                            None if seam_time is None else float(seam_time))
