@@ -38,16 +38,15 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
     A one-shot call: with NumPy input it prepares only the keys its samples read
     (:func:`keys_read`), so that its cost grows with the samples it writes and the segments
     they touch, not with the keys (retiming 3,000 keys to 600 frames reads at most 1,200).
-    slerp on the CPU under ARC_DENSITY frames a key (its polynomial and sine forms) makes
-    each key unit in the kernel, where it reads it: no pass over the keys and no copy of
-    them. A sample on a key time is a copy of that key, made unit as a Sampler makes it (a
-    key already unit to float precision as stored, the bits USD's Get returns; where fewer than
-    MIN_COPIES_TO_SPLIT samples are copies among others of a method other than that slerp,
-    the kernel's sample there, at fraction 0: the same value, up to the sign of a zero
-    component). The samples are a
-    Sampler's over every key, bit for bit, but for the sign of a zero on a key time and the
-    Bezier's hemisphere sign, which its alignment along the keys read may choose otherwise
-    (the same rotation).
+    A sample on a key time is a copy of that key, made unit as a Sampler makes it (a key
+    already unit to float precision as stored, the bits USD's Get returns). slerp on the
+    CPU under ARC_DENSITY frames a key (its polynomial and sine forms) prepares no keys: its
+    kernel makes each key unit where it reads it, and a sample at fraction 0 is that key as
+    prepared. Elsewhere, where fewer than MIN_COPIES_TO_SPLIT samples are copies among
+    others, the kernel samples there too, at fraction 0: the same value, up to the sign of
+    a zero component. The samples are a Sampler's over every key, bit for bit, but for the
+    sign of a zero on a key time and the Bezier's hemisphere sign, which its alignment along
+    the keys read may choose otherwise (the same rotation).
 
     Parameters
     ----------

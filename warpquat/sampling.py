@@ -88,7 +88,6 @@ _SAMPLE_KERNELS = {
 }
 # the polynomial Bezier's SLERPs (SamplingPlan.inner) -> its kernels
 _POLY_BEZIER_KERNELS = {"near": (bezier_k, "sample_bezier_poly_near"), "full": (bezier_k, "sample_bezier_poly")}
-# (method, the Bezier's inner levels) -> the arc-table kernels
 #: slerp's kernels over keys as given, checked and made unit where read, by inner form
 #: (plan key_check "where_read")
 _CHECKED_KERNELS = {
@@ -96,7 +95,7 @@ _CHECKED_KERNELS = {
     "full": (interp_k, "sample_slerp_poly_checked"),
     "near": (interp_k, "sample_slerp_poly_near_checked"),
 }
-
+# (method, the Bezier's inner levels) -> the arc-table kernels
 _ARC_KERNELS = {
     ("slerp", None): (interp_k, "sample_slerp_arc"),
     ("bezier", "near"): (bezier_k, "sample_bezier_arcs"),
