@@ -199,6 +199,26 @@ def test_a_one_shot_slerp_makes_the_keys_it_reads_unit_in_its_kernel_and_copies_
     np.testing.assert_allclose(np.linalg.norm(got.astype(np.float64), axis=-1), 1.0, atol=4e-7)
 
 
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("method", ["held", "lerp", "nlerp"])
+def test_one_shot_held_lerp_and_nlerp_check_their_keys_where_read_and_give_a_samplers_bits(rng, method, dtype):
+    """held, lerp and nlerp read a segment's two keys alone: retiming, their kernel makes
+    each key unit where it reads it (plan key_check "where_read"), and the call gives a
+    Sampler's samples over every key, bit for bit, keys off unit length included."""
+    keys = R.normalize(rng.normal(size=(200, 9, 4)))
+    keys *= rng.choice([1.0, 0.5, 2.0], size=(200, 9, 1))
+    keys[:, :2, 1] = -0.0
+    keys = keys.astype(dtype)
+    key_times = np.cumsum(rng.uniform(0.5, 1.5, 200))
+    times = rng.permutation(np.concatenate([key_times[::3], np.linspace(key_times[0] - 1, key_times[-1] + 1, 90)]))
+    as_given = wq.Sampler(keys, key_times, method=method, device="cpu", check_keys=False)
+    assert as_given.plan(times.size, single_use=True, keys_as_given=True).key_check == "where_read"
+    bits = np.uint32 if dtype == np.float32 else np.uint64
+    got = wq.sample(keys, key_times, times, method=method, device="cpu")
+    want = wq.Sampler(keys, key_times, method=method, device="cpu")(times)
+    assert np.array_equal(got.view(bits), want.view(bits))
+
+
 @pytest.mark.parametrize("kind", ["walk", "wild"])
 def test_handles_made_where_a_sparse_one_shot_bezier_samples_are_the_tables_curve(rng, kind):
     """Under WINDOW_DENSITY frames a key a one-shot Bezier makes each segment's handles where

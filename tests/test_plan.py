@@ -54,10 +54,11 @@ def wp_times(times):
     return wp.array(times, dtype=wp.float64, device="cpu")
 
 
-def test_a_one_shot_slerp_checks_its_keys_where_they_are_read_only_where_its_kernel_reads_keys_alone():
+def test_a_one_shot_checks_its_keys_where_they_are_read_only_where_its_kernel_reads_keys_alone():
     """key_check "where_read" (the kernel makes each key unit where it reads it) for keys as
-    given, on the CPU, where slerp's kernel reads the keys alone (its polynomial and sine
-    forms); the arc tables, the Bezier, CUDA and keys already prepared take "before"."""
+    given, on the CPU, under ARC_DENSITY frames a key, where the kernel reads two keys alone
+    (held, lerp, nlerp, slerp's polynomial and sine forms); the arc tables, the Bezier,
+    denser calls, CUDA and keys already prepared take "before"."""
     from warpquat.plan import check_runnable
 
     sparse = dict(cuda=False, frames=600, keys=3000, keys_as_given=True)
@@ -68,10 +69,12 @@ def test_a_one_shot_slerp_checks_its_keys_where_they_are_read_only_where_its_ker
     assert plan_sampling("slerp", float32=True, **(sparse | {"cuda": True})).key_check == "before"
     assert plan_sampling("slerp", float32=True, block=(8, 1), **sparse).key_check == "before"  # segment loop
     assert plan_sampling("slerp", float32=True, **(sparse | {"keys_as_given": False})).key_check == "before"
-    for method in ("held", "lerp", "nlerp", "bezier"):
-        assert plan_sampling(method, float32=True, **sparse).key_check == "before"
+    for method in ("held", "lerp", "nlerp"):
+        assert plan_sampling(method, float32=True, **sparse).key_check == "where_read"
+        assert plan_sampling(method, float32=True, **(sparse | {"frames": ARC_DENSITY * 3000})).key_check == "before"
+    assert plan_sampling("bezier", float32=True, **sparse).key_check == "before"
     arc = plan_sampling("slerp", float32=True, cuda=False, frames=10**5, keys=10)
-    with pytest.raises(ValueError, match="checked where read by slerp's polynomial and sine forms alone"):
+    with pytest.raises(ValueError, match="checked where read by the kernels that read two keys alone"):
         check_runnable(arc._replace(key_check="where_read"), method="slerp", float32=True)
 
 

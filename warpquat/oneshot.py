@@ -1,5 +1,5 @@
-"""One-shot sampling: `sample()` prepares only the keys its samples read (slerp, retiming:
-its kernel prepares each key where it reads it).
+"""One-shot sampling: `sample()` prepares only the keys its samples read (the two-key
+methods on the CPU: their kernel prepares each key where it reads it).
 
 A Sampler validates, normalises and builds tables over every key once, for calls to come; a
 one-shot call samples once, so its cost should grow with the samples it writes and the
@@ -39,12 +39,13 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
     (:func:`keys_read`), so that its cost grows with the samples it writes and the segments
     they touch, not with the keys (retiming 3,000 keys to 600 frames reads at most 1,200).
     A sample on a key time is a copy of that key, made unit as a Sampler makes it (a key
-    already unit to float precision as stored, the bits USD's Get returns). slerp on the
-    CPU under ARC_DENSITY frames a key (its polynomial and sine forms) prepares no keys: its
-    kernel makes each key unit where it reads it, and a sample at fraction 0 is that key as
-    prepared. Elsewhere, where fewer than MIN_COPIES_TO_SPLIT samples are copies among
-    others, the kernel samples there too, at fraction 0: the same value, up to the sign of
-    a zero component. The samples are a Sampler's over every key, bit for bit, but for the
+    already unit to float precision as stored, the bits USD's Get returns). On the CPU,
+    held, lerp, nlerp and slerp under ARC_DENSITY frames a key (its polynomial and sine
+    forms) prepare no keys: their kernel makes each key unit where it reads it, and slerp's
+    sample at fraction 0 is that key as prepared (lerp's and nlerp's are their arithmetic's
+    there, as a Sampler's). Elsewhere, where fewer than MIN_COPIES_TO_SPLIT samples are
+    copies among others, the kernel samples there too, at fraction 0: the same value, up to
+    the sign of a zero component. The samples are a Sampler's over every key, bit for bit, but for the
     sign of a zero on a key time and the Bezier's hemisphere sign, which its alignment along
     the keys read may choose otherwise (the same rotation).
 
@@ -114,10 +115,10 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
 
     if copied_frames == times.size:
         return prepared(at)
-    if check_keys and method == "slerp" and resolve_device(options.get("device")).is_cpu:
-        # slerp's polynomial and sine forms check and make unit each key where the kernel
-        # reads it (plan key_check "where_read"): no pass over the keys, no copy of them, and
-        # a sample on a key time is that key as prepared, bit for bit, without a split
+    if check_keys and method != "bezier" and resolve_device(options.get("device")).is_cpu:
+        # the kernels that read two keys alone check and make unit each key where they read
+        # it (plan key_check "where_read"): no pass over the keys, no copy of them, and no
+        # split into copies and samples
         sampler = Sampler(arr, kt, check_keys=False, **options)  # the keys as given, read in place
         plan = sampler.plan(times.size, single_use=True, keys_as_given=True)
         if plan.key_check == "where_read":

@@ -51,9 +51,9 @@ class SamplingPlan(NamedTuple):
     methods); key_check: where the keys are made unit ("before": the sampler's keys are,
     checked and normalised over every key before any launch, or vouched for by its caller;
     "where_read": the kernel checks and makes unit each key it reads, as the sampler would,
-    for a one-shot call over keys as given, where the sampler's kernel reads the keys
-    alone: no pass over the keys, no copy of them, no split of the call into copies and
-    samples).
+    for a one-shot call over keys as given, where the kernel reads two keys and no table
+    (reads_keys_alone): no pass over the keys, no copy of them, no split of the call into
+    copies and samples).
     """
 
     method: str
@@ -122,9 +122,9 @@ def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: 
         on the CPU's polynomial form under WINDOW_DENSITY frames a key.
     keys_as_given : bool
         The keys are as the caller gave them, not yet checked nor made unit (a one-shot
-        call's): slerp's polynomial and sine forms on the CPU's frame loop then check them
-        where they are read (key_check "where_read"); any other plan needs them prepared
-        before.
+        call's): under ARC_DENSITY frames a key, the kernels that read two keys alone
+        (reads_keys_alone) check them where they read them on the CPU's frame loop
+        (key_check "where_read"); any other plan needs them prepared before.
     """
     form: Form = "none"
     if method in ("slerp", "bezier"):
@@ -149,11 +149,20 @@ def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: 
     block = tuple(block) if block is not None else default_block(method, cuda=cuda)
     loop = "segments" if block[1] == 1 else "frames"
     fit_pieces = ("per_segment" if loop == "segments" else "uniform") if bezier == "fitted" else "none"
-    checked = (keys_as_given and not cuda and loop == "frames" and method == "slerp"
-               and form in ("polynomial", "trigonometric"))
+    # under ARC_DENSITY frames a key, where a key is read about twice: denser, a pass over
+    # the keys costs less than checking each key at every sample that reads it
+    checked = (keys_as_given and not cuda and loop == "frames" and frames < ARC_DENSITY * keys
+               and reads_keys_alone(method, form))
     return SamplingPlan(method=method, form=form, bezier=bezier, inner=inner, loop=loop, block=block,
                         threads=1 if cuda else threads, fit_pieces=fit_pieces, handles=handles,
                         key_check="where_read" if checked else "before")
+
+
+def reads_keys_alone(method: str, form: str) -> bool:
+    """Whether the kernel of `method` in SLERP form `form` reads a segment's two keys and no
+    table (held, lerp, nlerp, slerp's polynomial and sine forms): the kernels that can check
+    and make unit each key where they read it (key_check "where_read")."""
+    return method in ("held", "lerp", "nlerp") or (method == "slerp" and form in ("polynomial", "trigonometric"))
 
 
 def check_runnable(plan: SamplingPlan, *, method: str, float32: bool) -> None:
@@ -178,9 +187,8 @@ def check_runnable(plan: SamplingPlan, *, method: str, float32: bool) -> None:
         raise ValueError(f"plan ({plan}): handles {plan.handles!r} does not go with method {plan.method!r}")
     if plan.handles == "window" and not (plan.form == "polynomial" and plan.inner == "near"):
         raise ValueError(f"plan ({plan}): handles 'window' runs the polynomial Bezier with near SLERPs")
-    if plan.key_check == "where_read" and not (plan.method == "slerp" and plan.loop == "frames"
-                                               and plan.form in ("polynomial", "trigonometric")):
-        raise ValueError(f"plan ({plan}): keys are checked where read by slerp's polynomial and sine forms alone, "
-                         "in the frame loop")
+    if plan.key_check == "where_read" and not (plan.loop == "frames" and reads_keys_alone(plan.method, plan.form)):
+        raise ValueError(f"plan ({plan}): keys are checked where read by the kernels that read two keys alone "
+                         "(held, lerp, nlerp, slerp's polynomial and sine forms), in the frame loop")
     if plan.bezier == "exact" and plan.form == "polynomial" and plan.inner not in ("near", "full"):
         raise ValueError(f"plan ({plan}): the polynomial Bezier's SLERPs are 'near' or 'full'; got {plan.inner!r}")

@@ -88,12 +88,15 @@ _SAMPLE_KERNELS = {
 }
 # the polynomial Bezier's SLERPs (SamplingPlan.inner) -> its kernels
 _POLY_BEZIER_KERNELS = {"near": (bezier_k, "sample_bezier_poly_near"), "full": (bezier_k, "sample_bezier_poly")}
-#: slerp's kernels over keys as given, checked and made unit where read, by inner form
-#: (plan key_check "where_read")
+#: (method, inner) -> the two-key methods' kernels over keys as given, checked and made
+#: unit where read (plan key_check "where_read")
 _CHECKED_KERNELS = {
-    "none": (interp_k, "sample_slerp_checked"),
-    "full": (interp_k, "sample_slerp_poly_checked"),
-    "near": (interp_k, "sample_slerp_poly_near_checked"),
+    ("held", "none"): (interp_k, "sample_held_checked"),
+    ("lerp", "none"): (interp_k, "sample_lerp_checked"),
+    ("nlerp", "none"): (interp_k, "sample_nlerp_checked"),
+    ("slerp", "none"): (interp_k, "sample_slerp_checked"),
+    ("slerp", "full"): (interp_k, "sample_slerp_poly_checked"),
+    ("slerp", "near"): (interp_k, "sample_slerp_poly_near_checked"),
 }
 # (method, the Bezier's inner levels) -> the arc-table kernels
 _ARC_KERNELS = {
@@ -595,7 +598,9 @@ class Sampler:
         """The plan's kernel (the overload of the keys' dtype) and its data inputs, for a
         launch into `out`."""
         single = plan.loop == "segments"
-        if self.method == "held":
+        if plan.key_check == "where_read":
+            kernel, data = _kernel(_CHECKED_KERNELS[(self.method, plan.inner)], single), [self._keys, first_bad]
+        elif self.method == "held":
             kernel, data = _kernel(_SAMPLE_KERNELS[("held", "none")], single), [self._keys]
         elif fit is not None:
             _, frames_alike, frames_each, lean, plain = fit_k.FIT_KERNELS[fit.terms]
@@ -609,8 +614,6 @@ class Sampler:
             kernel, data = _kernel(_ARC_KERNELS[(self.method, inner)], single), list(arcs)
         elif plan.handles == "window":
             kernel, data = _kernel((bezier_k, "sample_bezier_window"), single), [self._keys]
-        elif plan.key_check == "where_read":
-            kernel, data = _kernel(_CHECKED_KERNELS[plan.inner], single), [self._keys, first_bad]
         elif self.method == "bezier" and plan.form == "polynomial":
             kernel, data = _kernel(_POLY_BEZIER_KERNELS[plan.inner], single), list(handles)
         else:

@@ -86,9 +86,14 @@ BOTH, FLOAT32 = (wp.quatf, wp.quatd), (wp.quatf,)
 #: each method's sampling families: (kernel name, its segment evaluation, the layout it
 #: reads, the key types its algorithm holds for: the polynomial and arc forms are float32's)
 FAMILIES = {
-    "held": (("sample_held", held, "keys", BOTH),),
-    "lerp": (("sample_lerp", two_keys(q_lerp), "keys", BOTH),),
-    "nlerp": (("sample_nlerp", two_keys(q_nlerp), "keys", BOTH),),
+    "held": (("sample_held", held, "keys", BOTH),
+             ("sample_held_checked", held, "keys_checked", BOTH)),
+    # lerp and nlerp over keys checked where read evaluate fraction 0 too, as their
+    # samplers do (nlerp's rsqrt of a key is not the key's bits)
+    "lerp": (("sample_lerp", two_keys(q_lerp), "keys", BOTH),
+             ("sample_lerp_checked", two_keys(q_lerp), "keys_checked", BOTH)),
+    "nlerp": (("sample_nlerp", two_keys(q_nlerp), "keys", BOTH),
+              ("sample_nlerp_checked", two_keys(q_nlerp), "keys_checked", BOTH)),
     "slerp": (("sample_slerp", two_keys(q_slerp), "keys", BOTH),
               ("sample_slerp_poly", two_keys(q_slerp_poly), "keys", FLOAT32),
               ("sample_slerp_poly_near", two_keys(q_slerp_near), "keys", FLOAT32),
