@@ -89,15 +89,9 @@ _SAMPLE_KERNELS = {
 # the polynomial Bezier's SLERPs (SamplingPlan.inner) -> its kernels
 _POLY_BEZIER_KERNELS = {"near": (bezier_k, "sample_bezier_poly_near"), "full": (bezier_k, "sample_bezier_poly")}
 #: (method, inner) -> the two-key methods' kernels over keys as given, checked and made
-#: unit where read (plan key_check "where_read")
-_CHECKED_KERNELS = {
-    ("held", "none"): (interp_k, "sample_held_checked"),
-    ("lerp", "none"): (interp_k, "sample_lerp_checked"),
-    ("nlerp", "none"): (interp_k, "sample_nlerp_checked"),
-    ("slerp", "none"): (interp_k, "sample_slerp_checked"),
-    ("slerp", "full"): (interp_k, "sample_slerp_poly_checked"),
-    ("slerp", "near"): (interp_k, "sample_slerp_poly_near_checked"),
-}
+#: unit where read (plan key_check "where_read"): each `name`'s family `name_checked`
+_CHECKED_KERNELS = {key: (module, name + "_checked") for key, (module, name) in _SAMPLE_KERNELS.items()
+                    if module is interp_k}
 # (method, the Bezier's inner levels) -> the arc-table kernels
 _ARC_KERNELS = {
     ("slerp", None): (interp_k, "sample_slerp_arc"),
