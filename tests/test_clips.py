@@ -357,3 +357,19 @@ def test_no_room_for_the_writers_shared_memory_is_one_line_and_leaves_nothing(tm
     # --jobs 1 needs no shared memory
     assert main(["resample", str(src), str(out), "--fps", "24", "--device", "cpu", "--clip-frames", "10",
                  "--jobs", "1", "-q"]) == 0
+
+
+def test_signals_held_leave_an_ignored_signal_ignored():
+    """A batch starts its Dask workers with Ctrl-C ignored, a disposition they inherit (a
+    terminal's SIGINT reaches the whole group, and the command alone stops them): holding
+    the signals over that start must not install a handler in place of SIG_IGN."""
+    from usd_io.interrupts import signals_held
+
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        with signals_held():
+            assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+            assert callable(signal.getsignal(signal.SIGTERM))  # held: recorded, delivered after
+        assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, previous)

@@ -27,13 +27,15 @@ HELD_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SI
 @contextlib.contextmanager
 def signals_held():
     """Hold SIGINT, SIGTERM and SIGHUP back over the block, then deliver the first that came
-    to the handler there was. Handlers can be set only on the main thread; elsewhere the
-    block runs as it is."""
+    to the handler there was. A signal ignored stays ignored (processes started in the block
+    inherit that: a batch starts its Dask workers with Ctrl-C ignored). Handlers can be set
+    only on the main thread; elsewhere the block runs as it is."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     came: list[int] = []
-    previous = {sig: signal.signal(sig, lambda signum, frame: came.append(signum)) for sig in HELD_SIGNALS}
+    previous = {sig: signal.signal(sig, lambda signum, frame: came.append(signum)) for sig in HELD_SIGNALS
+                if signal.getsignal(sig) != signal.SIG_IGN}
     try:
         yield
     finally:
