@@ -287,8 +287,8 @@ def run_batch(jobs: list[tuple[Path, Path]], options: dict, *, workers: int | No
     try:
         if scheduler:
             try:
-                with signals_held():  # Dask's own threads and locks: usd_io.interrupts
-                    client = Client(scheduler, timeout=f"{SCHEDULER_TIMEOUT_S}s")
+                # not held: Ctrl-C stops the wait for an answer at once (no client yet to close)
+                client = Client(scheduler, timeout=f"{SCHEDULER_TIMEOUT_S}s")
             except OSError as exc:  # distributed's TimeoutError and refused connections alike
                 raise SchedulerError(f"scheduler={scheduler}: no Dask scheduler answered within "
                                      f"{SCHEDULER_TIMEOUT_S:g} s ({' '.join(str(exc).split())[:300]}); "
@@ -299,7 +299,7 @@ def run_batch(jobs: list[tuple[Path, Path]], options: dict, *, workers: int | No
             # terminal's SIGINT reaches the whole process group, and this process alone stops them
             ignored = signal.signal(signal.SIGINT, signal.SIG_IGN) if _main_thread() else None
             try:
-                with signals_held():
+                with signals_held():  # Dask's own threads and locks (usd_io.interrupts); 2 s or so
                     cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True,
                                            dashboard_address=":0", silence_logs=50)
             finally:
