@@ -12,7 +12,6 @@ import warp as wp
 
 from ._kernels import prepare as prep_k
 from ._kernels.overloads import overload
-from ._math import UNIT_TOLERANCE_FLOAT32, UNIT_TOLERANCE_FLOAT64
 
 #: below this many samples a CPU launch is not split over threads
 _MIN_SAMPLES_PER_THREAD = 65_536
@@ -28,8 +27,6 @@ QUAT_OF = {np.dtype(np.float32): wp.quatf, np.dtype(np.float64): wp.quatd}
 VEC3_OF = {np.dtype(np.float32): wp.vec3f, np.dtype(np.float64): wp.vec3d}
 SCALAR_OF = {np.dtype(np.float32): wp.float32, np.dtype(np.float64): wp.float64}
 NP_OF_QUAT = {wp.quatf: np.dtype(np.float32), wp.quatd: np.dtype(np.float64)}
-#: keys unit to their precision are used as stored (_math.unit_key)
-UNIT_TOLERANCE = {wp.quatf: UNIT_TOLERANCE_FLOAT32, wp.quatd: UNIT_TOLERANCE_FLOAT64}
 
 
 def resolve_device(device=None) -> wp.Device:
@@ -209,7 +206,7 @@ def _over_frame_ranges(launch, frames: int, width: int, threads: int, *arrays, l
 def normalized_keys(keys: wp.array, *, rows: np.ndarray | None = None, threads: int = 1) -> wp.array:
     """Unit keys (prep_k.normalize_keys), checked: a new (R, J) array of `keys`' rows `rows`
     (every row where None), on their device; a key already unit to its precision
-    (UNIT_TOLERANCE) as stored, the others normalised. On the CPU a thread takes whole rows
+    (_math.unit_tolerance_of) as stored, the others normalised. On the CPU a thread takes whole rows
     and the rows are split over up to `threads` threads; on CUDA a thread a key.
 
     Raises ValueError naming the first NaN, inf or (near) zero key read, by its index in
@@ -224,13 +221,12 @@ def normalized_keys(keys: wp.array, *, rows: np.ndarray | None = None, threads: 
     first_bad = wp.full(1, np.iinfo(np.int32).max, dtype=wp.int32, device=d)
     picked = None if rows is None else wp.array(rows, dtype=wp.int32, device=d)
     kernel = overload(prep_k.normalize_keys, keys.dtype)
-    tolerance = UNIT_TOLERANCE[keys.dtype]
 
     per_thread = 1 if d.is_cuda else joints
 
     def launch(lo: int, hi: int) -> None:
         wp.launch(kernel, dim=(hi - lo, joints // per_thread),
-                  inputs=[keys, picked, lo, per_thread, tolerance, out, first_bad], device=d)
+                  inputs=[keys, picked, lo, per_thread, out, first_bad], device=d)
 
     parts = 1 if d.is_cuda else min(threads, row_count * joints // _MIN_NORMALIZED_KEYS_PER_THREAD, row_count)
     _in_parts(launch, row_count, parts, load=(kernel, d))

@@ -5,7 +5,7 @@ from typing import Any
 
 import warp as wp
 
-from .._math import unit_key
+from .._math import unit_key, unit_tolerance_of
 from .lookup import interval_of, snap_tolerance
 from .overloads import declare
 
@@ -37,16 +37,14 @@ def normalize_keys(
     rows: wp.array(dtype=wp.int32),
     row_base: int,
     joints_per_thread: int,
-    unit_tolerance: wp.float64,
     keys_out: wp.array2d(dtype=Any),
     first_bad: wp.array(dtype=wp.int32),
 ):
     """Unit keys out: row r of keys_out is key rows[r] of keys_in (key r where rows is empty),
-    for the joints of thread (r - row_base, c): c * joints_per_thread up to the next. A key
-    whose squared norm, in its own precision, lies within unit_tolerance of 1 is unit to
-    that precision and goes out as stored (as USD's Get hands back a stored key); any other
-    is normalised, its norm taken in float64 so that float32 keys too large to square are
-    normalised too. The smallest flat index (key, joint) of a NaN, inf or (near) zero key
+    for the joints of thread (r - row_base, c): c * joints_per_thread up to the next, made
+    unit as _math.unit_key makes it at its precision's tolerance (unit_tolerance_of): as
+    stored where it is unit to that precision (as USD's Get hands back a stored key), else
+    normalised in float64. The smallest flat index (key, joint) of a NaN, inf or (near) zero key
     read goes to first_bad (and its row out is not a unit key: the caller raises)."""
     i, c = wp.tid()
     r = i + row_base
@@ -55,7 +53,8 @@ def normalize_keys(
         k = rows[r]
     joints = keys_in.shape[1]
     for j in range(c * joints_per_thread, wp.min(joints, (c + 1) * joints_per_thread)):
-        q, bad = unit_key(keys_in[k, j], unit_tolerance)
+        q = keys_in[k, j]
+        q, bad = unit_key(q, unit_tolerance_of(q))
         keys_out[r, j] = q  # garbage where bad: the caller raises
         if bad:
             wp.atomic_min(first_bad, 0, k * joints + j)
@@ -82,8 +81,7 @@ def to_float64(src: wp.array(dtype=Any), dst: wp.array(dtype=wp.float64)):
 def _declare_overloads():
     f64 = wp.array(dtype=wp.float64)
     for s, q in ((wp.float32, wp.quatf), (wp.float64, wp.quatd)):
-        declare(normalize_keys, q, [wp.array2d(dtype=q), wp.array(dtype=wp.int32), int, int, wp.float64,
-                                     wp.array2d(dtype=q),
+        declare(normalize_keys, q, [wp.array2d(dtype=q), wp.array(dtype=wp.int32), int, int, wp.array2d(dtype=q),
                                      wp.array(dtype=wp.int32)])
         declare(to_float64, s, [wp.array(dtype=s), f64])
 
