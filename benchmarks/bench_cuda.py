@@ -90,7 +90,9 @@ def fk_rows(device, frames, repeats, bandwidth):
               f"{100 * rate / floor:.1f}% of floor |", flush=True)
 
 
-def reduce_rows(devices, joints, keys):
+def reduce_case(joints: int, keys: int):
+    """A smooth rig of `joints` joints (chains of ten from the root) and `keys` keys at 120 fps:
+    (tracks for reduce_keys, a function of the device that makes its rig)."""
     rng = np.random.default_rng(7)
     parents = np.array([-1] + [0 if (j - 1) % 10 == 0 else j - 1 for j in range(1, joints)])
     times = np.arange(keys, dtype=np.float64)
@@ -106,9 +108,14 @@ def reduce_rows(devices, joints, keys):
     tr = np.tile(np.array([0, 10.0, 0], np.float32), (keys, joints, 1))
     tr[:, 0] = np.stack([np.sin(tt) * 50, 0 * tt, tt * 100], -1)
     tracks = {"rotations": (times, q), "translations": (times, tr)}
+    rest = np.tile(np.eye(4), (joints, 1, 1))
+    return tracks, lambda device: kinematics.make_rig(parents, rest_transforms=rest, device=device)
+
+
+def reduce_rows(devices, joints, keys):
+    tracks, rig_of = reduce_case(joints, keys)
     for device in devices:
-        rest = np.tile(np.eye(4), (joints, 1, 1))
-        rig = kinematics.make_rig(parents, rest_transforms=rest, device=device)
+        rig = rig_of(device)
         reduce_keys(tracks, rigs=[rig], max_error=0.1, shell=3.0, device=device)
         t0 = time.perf_counter()
         r = reduce_keys(tracks, rigs=[rig], max_error=0.1, shell=3.0, device=device)

@@ -171,6 +171,34 @@ def test_handles_do_not_depend_on_how_the_keys_are_split_over_threads(rng, dtype
     assert R.rotation_angle(got[0].view(dtype)[0], ra).max() < (3e-6 if dtype == np.float32 else 1e-12)
 
 
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_the_scan_alignment_gives_the_walks_bits(rng, dtype):
+    """CUDA aligns the hemispheres as a scan in chunks of keys: the same bits as the CPU's walk
+    along each joint's keys, at chunk ends and on keys whose dot is exactly zero (a
+    180-degree turn, where the walk keeps the key as stored), and a hemisphere-aligned
+    sequence (each key within 90 degrees of the one before)."""
+    from warpquat._kernels import bezier as bezier_k
+    from warpquat.sampling import align_hemispheres
+
+    chunk = bezier_k.KEYS_PER_ALIGN_CHUNK
+    qtype = wp.quatf if dtype == np.float32 else wp.quatd
+    for count in (1, 2, chunk - 1, chunk, chunk + 1, 3 * chunk + 5):
+        keys = rng.normal(size=(count, 6, 4)).astype(dtype)
+        keys[: count // 2, :3] = R.align_hemispheres(keys[: count // 2, :3])  # long runs without a flip
+        for k in range(1, count - 1, 37):  # zero dots, one at a chunk's first key
+            keys[k], keys[k + 1] = [1, 0, 0, 0], [0, 1, 0, 0]
+        if count > chunk:
+            keys[chunk - 1, 4], keys[chunk, 4] = [0, 0, 1, 0], [0, 0, 0, 1]
+        given = wp.array(keys, dtype=qtype, device="cpu")
+        walked, scanned = wp.empty_like(given), wp.empty_like(given)
+        align_hemispheres(given, walked, by_scan=False)
+        align_hemispheres(given, scanned, by_scan=True)
+        assert np.array_equal(scanned.numpy().view(np.uint8), walked.numpy().view(np.uint8)), count
+        out = scanned.numpy()
+        assert (np.abs(out) == np.abs(keys)).all()
+        assert (R.dot(out[:-1].astype(np.float64), out[1:].astype(np.float64)) >= 0).all()
+
+
 def test_control_points_are_exposed(rng):
     keys = random_unit_quats(rng, (6, 3))
     key_times = np.arange(6.0)

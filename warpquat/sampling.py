@@ -481,7 +481,7 @@ class Sampler:
 
         def build(first: int, stop: int) -> None:
             keys, out = _joints(self._keys, first, stop), _joints(aligned, first, stop)
-            wp.launch(overload(bezier_k.align_hemispheres, q), dim=stop - first, inputs=[keys, out], device=d)
+            align_hemispheres(keys, out, by_scan=d.is_cuda)
             a, b = _joints(handle_out, first, stop), _joints(handle_in, first, stop)
             if rule == "time":  # float32 keys: the log and exp by polynomial where they hold
                 kernel = bezier_k.bezier_handles_time_poly if q is wp.quatf else bezier_k.bezier_handles_time
@@ -684,6 +684,27 @@ class Sampler:
         if self._wp_in:
             return out
         return out.numpy().view(self.dtype).reshape(times.shape[0], self.joint_count, 4)
+
+
+def align_hemispheres(keys: wp.array, aligned: wp.array, *, by_scan: bool) -> None:
+    """Each joint's keys (K, J) into `aligned`, each flipped into the hemisphere of the aligned
+    key before it. By a walk along the keys a thread a joint (bezier_k.align_hemispheres: the
+    CPU's, whose threads take slices of joints), or `by_scan`, as a scan in chunks of
+    KEYS_PER_ALIGN_CHUNK keys (CUDA's: a thread a joint walks K / KEYS_PER_ALIGN_CHUNK
+    chunks, not K keys, and the chunks' two passes run a thread a chunk and joint); the
+    same bits."""
+    q = keys.dtype
+    if not by_scan:
+        wp.launch(overload(bezier_k.align_hemispheres, q), dim=keys.shape[1], inputs=[keys, aligned],
+                  device=keys.device)
+        return
+    per_chunk = bezier_k.KEYS_PER_ALIGN_CHUNK
+    dim = (-(-keys.shape[0] // per_chunk), keys.shape[1])
+    signs = wp.empty(dim, dtype=wp.int32, device=keys.device)
+    wp.launch(overload(bezier_k.align_chunk_signs, q), dim=dim, inputs=[keys, per_chunk, signs], device=keys.device)
+    wp.launch(bezier_k.align_chunk_prefix, dim=dim[1], inputs=[signs], device=keys.device)
+    wp.launch(overload(bezier_k.align_from_signs, q), dim=dim, inputs=[keys, per_chunk, signs, aligned],
+              device=keys.device)
 
 
 def bezier_handles(keys, key_times, *, handles: HandleRule = "time", handle_fraction: float = DEFAULT_HANDLE_FRACTION,

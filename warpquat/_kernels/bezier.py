@@ -17,6 +17,7 @@ from .._math import (
     q_bezier_poly_near,
     q_bisect,
     q_conj,
+    q_dot,
     q_double,
     q_exp_vector,
     q_exp_vector_poly,
@@ -113,6 +114,82 @@ def align_hemispheres(keys: wp.array2d(dtype=Any), aligned: wp.array2d(dtype=Any
         q = q_hemisphere(prev, keys[k, j])
         aligned[k, j] = q
         prev = q
+
+
+#: keys a thread of the scan's alignment walks (align_chunk_signs, align_from_signs): about
+#: the square root of a clip's keys, so that the joint-a-thread pass over the chunks
+#: (align_chunk_prefix) is as short as the chunks
+KEYS_PER_ALIGN_CHUNK = 128
+
+
+@wp.func
+def hemisphere_sign_after(prev: Any, q: Any, odd: int):
+    """Along align_hemispheres, q's sign against its stored value (1: negated, 0: as stored)
+    from prev's (`odd`), where prev is the key before q as stored: the dot of -a and b is
+    exactly minus that of a and b, so q_hemisphere's test against the aligned key before
+    flips with that key's sign. A negative dot negates q against prev's sign; a zero one
+    (or NaN: never a checked key's) keeps q as stored whatever that sign was."""
+    d = q_dot(prev, q)
+    if d < type(d)(0.0):
+        return odd ^ 1
+    if d > type(d)(0.0):
+        return odd
+    return 0
+
+
+@wp.kernel
+def align_chunk_signs(keys: wp.array2d(dtype=Any), keys_per_chunk: int, chunk_sign: wp.array2d(dtype=wp.int32)):
+    """align_hemispheres as a scan, pass 1 of 3: thread (c, j) writes what joint j's keys c *
+    keys_per_chunk up to the next chunk's make of the sign of the key before the chunk
+    (hemisphere_sign_after along them): bit s the sign of the chunk's last key where that
+    sign was s."""
+    c, j = wp.tid()
+    first = c * keys_per_chunk
+    stop = wp.min(first + keys_per_chunk, keys.shape[0])
+    from_0 = int(0)
+    from_1 = int(1)
+    if first < stop:
+        prev = keys[wp.max(first - 1, 0), j]
+        for k in range(wp.max(first, 1), stop):
+            q = keys[k, j]
+            from_0 = hemisphere_sign_after(prev, q, from_0)
+            from_1 = hemisphere_sign_after(prev, q, from_1)
+            prev = q
+    chunk_sign[c, j] = from_0 | (from_1 << 1)
+
+
+@wp.kernel
+def align_chunk_prefix(chunk_sign: wp.array2d(dtype=wp.int32)):
+    """Pass 2 of 3, a thread a joint: each chunk's entry in place becomes the sign (0 or 1)
+    of the key before the chunk, the chunks before applied in order from key 0's (0)."""
+    j = wp.tid()
+    before = int(0)
+    for c in range(chunk_sign.shape[0]):
+        step = chunk_sign[c, j]
+        chunk_sign[c, j] = before
+        before = (step >> before) & 1
+
+
+@wp.kernel
+def align_from_signs(keys: wp.array2d(dtype=Any), keys_per_chunk: int, chunk_sign: wp.array2d(dtype=wp.int32),
+                     aligned: wp.array2d(dtype=Any)):
+    """Pass 3 of 3: thread (c, j) writes joint j's keys of chunk c, each negated where its
+    sign (hemisphere_sign_after, from the key before the chunk's) is 1: align_hemispheres'
+    keys bit for bit (a negation is exact)."""
+    c, j = wp.tid()
+    first = c * keys_per_chunk
+    stop = wp.min(first + keys_per_chunk, keys.shape[0])
+    if first < stop:
+        odd = chunk_sign[c, j]
+        prev = keys[wp.max(first - 1, 0), j]
+        for k in range(first, stop):
+            q = keys[k, j]
+            if k > 0:
+                odd = hemisphere_sign_after(prev, q, odd)
+            prev = q
+            if odd != 0:
+                q = -q
+            aligned[k, j] = q
 
 
 @wp.func
@@ -320,6 +397,8 @@ def _declare_overloads():
         for k in (sample_bezier, sample_bezier_by_segment):
             declare(k, q, sampling_args("handles", q))
         declare(align_hemispheres, q, [Q2, Q2])
+        declare(align_chunk_signs, q, [Q2, int, wp.array2d(dtype=wp.int32)])
+        declare(align_from_signs, q, [Q2, int, wp.array2d(dtype=wp.int32), Q2])
         declare(bezier_handles_time, q, [Q2, f64, wp.float64, int, Q2, Q2])
         declare(bezier_handles_shoemake, q, [Q2, wp.float64, Q2, Q2])
     # the polynomial handles and the polynomial and arc forms are float32 algorithms

@@ -1,0 +1,97 @@
+"""Where a one-shot call's time goes on CUDA: each kernel, copy and fill, and the host between.
+
+    python benchmarks/cuda_profile.py [--joints 1024] [--keys 10000,1000] [--parts oneshot,reduce]
+
+For each case (a fresh Sampler's set-up and one call, as bench_cuda times it) it prints the
+wall time, the device time of each activity Warp records (wp.timing_begin: kernels, copies,
+fills), summed by name, and the host functions that took the most time of their own
+(cProfile). "reduce": the same for reduce_keys of bench_cuda's 200-joint rig. Needs CUDA.
+"""
+
+from __future__ import annotations
+
+import cProfile
+import collections
+import io
+import pstats
+import re
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_cuda import reduce_case
+from bench_kernels import make_data
+from options import parse_options
+
+import warpquat as wq
+from warpquat.reduce import reduce_keys
+
+
+def profiled(fn, device, label: str) -> None:
+    """Run fn once to warm up, then once timed (wall), once under Warp's activity timing and
+    once under cProfile; print the three."""
+    fn()
+    wp.synchronize_device(device)
+    t0 = time.perf_counter()
+    fn()
+    wp.synchronize_device(device)
+    wall = time.perf_counter() - t0
+    wp.timing_begin(cuda_filter=wp.TIMING_ALL)
+    fn()
+    results = wp.timing_end()
+    by_name = collections.defaultdict(lambda: [0.0, 0])
+    for r in results:
+        by_name[r.name][0] += r.elapsed
+        by_name[r.name][1] += 1
+    busy = sum(v[0] for v in by_name.values())
+    print(f"\n## {label}: wall {wall * 1e3:.3f} ms, device activity {busy:.3f} ms in {len(results)} activities")
+    for name, (ms, n) in sorted(by_name.items(), key=lambda kv: -kv[1][0])[:14]:
+        print(f"  {ms:8.3f} ms  x{n:<3d} {name}")
+    profile = cProfile.Profile()
+    profile.enable()
+    fn()
+    wp.synchronize_device(device)
+    profile.disable()
+    text = io.StringIO()
+    pstats.Stats(profile, stream=text).sort_stats("tottime").print_stats(12)
+    lines = [ln for ln in text.getvalue().splitlines() if ln.strip()]
+    start = next(i for i, ln in enumerate(lines) if ln.lstrip().startswith("ncalls"))
+    print("  host (cProfile, tottime):")
+    for ln in lines[start : start + 13]:
+        print("   ", re.sub(r"\S*/(\S+:\d+\()", r"\1", ln)[:130])
+
+
+def main(argv=None) -> int:
+    args = parse_options(__doc__, argv, joints=1024, keys="10000,1000", parts="oneshot,reduce")
+    wp.config.quiet = True
+    wp.init()
+    device = wq.resolve_device("auto")
+    print(f"# cuda_profile, warp {wp.__version__}, {device.alias} {device.name}")
+    if "oneshot" in args.parts:
+        for keys in (int(k) for k in str(args.keys).split(",")):
+            frames = 100_000
+            q, kt, st = make_data(np.random.default_rng(3), args.joints, frames, keys, smooth=True)
+            kd = wp.array(q, dtype=wp.quatf, device=device)
+            ktd = wp.array(kt, dtype=wp.float64, device=device)
+            std = wp.array(st, dtype=wp.float64, device=device)
+            out = wp.empty((frames, args.joints), dtype=wp.quatf, device=device)
+            for method, evaluation in (("slerp", "auto"), ("bezier", "exact"), ("bezier", "fitted")):
+                def one(method=method, evaluation=evaluation, kd=kd, ktd=ktd, std=std, out=out):
+                    sampler = wq.Sampler(kd, ktd, method=method, device=device, bezier_evaluation=evaluation)
+                    sampler.sample_device(std, out)
+                profiled(one, device, f"one-shot {method} {evaluation}, {args.joints} joints x {keys} keys -> "
+                                      f"{frames} frames ({frames // keys} a key)")
+    if "reduce" in args.parts:
+        tracks, rig_of = reduce_case(200, 10000)
+        rig = rig_of(device)
+        profiled(lambda: reduce_keys(tracks, rigs=[rig], max_error=0.1, shell=3.0, device=device), device,
+                 "reduce_keys, 200 joints x 10000 keys, 0.1 units")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
