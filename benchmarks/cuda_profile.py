@@ -10,8 +10,8 @@ fills), summed by name, and the host functions that took the most time of their 
 
 from __future__ import annotations
 
-import cProfile
 import collections
+import cProfile
 import io
 import pstats
 import re
