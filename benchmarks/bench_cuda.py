@@ -1,11 +1,11 @@
 """CUDA rows of the one-shot call, FK and reduce, against the device's write floor.
 
-    python benchmarks/bench_cuda.py [--joints 1024] [--keys 10000] [--repeats 5]
+    python benchmarks/bench_cuda.py [--joints 1024] [--keys 10000] [--per-key 10,100] [--repeats 5]
 
 - one-shot: a fresh Sampler on device arrays, its set-up and one call together (as a job
-  that samples once pays), at 10 frames a key, for slerp and bezier (exact, fitted, and
-  what "auto" picks), as a share of the write floor (the copy bandwidth over the output's
-  bytes); the call alone beside it;
+  that samples once pays), at 10 frames a key (--per-key: at each rate, the frames kept),
+  for slerp and bezier (exact, fitted, and what "auto" picks), as a share of the write
+  floor (the copy bandwidth over the output's bytes); the call alone beside it;
 - FK: world_transforms in both layouts (a thread a frame; a thread a frame and joint) on a
   31-joint CMU-like rig, as a share of the floor of its float64 output (96 bytes a joint);
 - reduce: reduce_keys of a 200-joint x 10,000-key rig on CUDA beside the CPU, same process.
@@ -46,8 +46,8 @@ def timed(fn, device, repeats: int) -> float:
     return statistics.median(times)
 
 
-def oneshot_rows(device, joints, keys, repeats, floor):
-    frames = keys * 10
+def oneshot_rows(device, joints, keys, repeats, floor, per_key=10):
+    frames = keys * per_key
     for data in ("smooth", "wild"):
         q, kt, st = make_data(np.random.default_rng(3), joints, frames, keys, smooth=data == "smooth")
         kd = wp.array(q, dtype=wp.quatf, device=device)
@@ -66,7 +66,7 @@ def oneshot_rows(device, joints, keys, repeats, floor):
             samples = frames * joints
             label = f"{method} {evaluation}" + (f" -> {plan.bezier if method == 'bezier' else plan.form}, {plan.loop}"
                                                 if evaluation == "auto" else "")
-            print(f"| one-shot, {data} keys | {label} | {joints} x {keys} keys -> {frames} | "
+            print(f"| one-shot, {data} keys | {label} | {joints} x {keys} keys -> {frames} ({per_key} a key) | "
                   f"{samples / one / 1e9:.2f} G/s, {100 * samples / one / floor:.1f}% | "
                   f"{samples / call / 1e9:.2f} G/s, {100 * samples / call / floor:.1f}% |", flush=True)
 
@@ -124,7 +124,8 @@ def reduce_rows(devices, joints, keys):
 
 
 def main(argv=None) -> int:
-    args = parse_options(__doc__, argv, joints=1024, keys=10000, fk_frames=200000, repeats=5, parts="oneshot,fk,reduce")
+    args = parse_options(__doc__, argv, joints=1024, keys=10000, per_key="10", fk_frames=200000, repeats=5,
+                         parts="oneshot,fk,reduce")
     wp.config.quiet = True
     wp.init()
     device = wq.resolve_device("auto")
@@ -135,7 +136,8 @@ def main(argv=None) -> int:
     parts = args.parts.split(",")
     if "oneshot" in parts:
         print("\n| rows | method | size | set-up + one call | call alone |\n|---|---|---|---|---|")
-        oneshot_rows(device, args.joints, args.keys, args.repeats, floor)
+        for per_key in (int(n) for n in str(args.per_key).split(",")):
+            oneshot_rows(device, args.joints, args.keys * 10 // per_key, args.repeats, floor, per_key)
     if "fk" in parts:
         print("\n| FK | size | rate | share |\n|---|---|---|---|")
         fk_rows(device, args.fk_frames, args.repeats, bandwidth)
