@@ -565,7 +565,8 @@ def test_a_cuda_device_on_a_machine_without_one_is_one_line_before_any_work(tmp_
     out.mkdir()
     done = run_warpquat(*args, "--device", "cuda")
     assert done.returncode == 1
-    assert done.stderr.splitlines() == ["warpquat: error: unknown device 'cuda'; available: auto, cpu"], done.stderr
+    assert done.stderr.splitlines() == ["warpquat: error: device 'cuda' is not on this machine (Warp found no CUDA "
+                                        "driver); available: auto, cpu"], done.stderr
     assert done.stdout == "" and os.listdir(out) == []
 
 

@@ -38,7 +38,7 @@ def resolve_device(device=None) -> wp.Device:
     available = f"available: auto, {', '.join(d.alias for d in wp.get_devices())}"
     # with no CUDA driver, Warp's own lookup of a CUDA name prints its driver errors first
     if isinstance(device, str) and device.startswith("cuda") and not wp.is_cuda_available():
-        raise ValueError(f"unknown device {device!r}; {available}")
+        raise ValueError(f"device {device!r} is not on this machine (Warp found no CUDA driver); {available}")
     try:
         return wp.get_device(device)
     except Exception as exc:  # Warp raises plain RuntimeError/ValueError variants
