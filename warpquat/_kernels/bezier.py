@@ -139,22 +139,21 @@ def hemisphere_sign_after(prev: Any, q: Any, odd: int):
 
 @wp.kernel
 def align_chunk_signs(keys: wp.array2d(dtype=Any), keys_per_chunk: int, chunk_sign: wp.array2d(dtype=wp.int32)):
-    """align_hemispheres as a scan, pass 1 of 3: thread (c, j) writes what joint j's keys c *
-    keys_per_chunk up to the next chunk's make of the sign of the key before the chunk
-    (hemisphere_sign_after along them): bit s the sign of the chunk's last key where that
-    sign was s."""
+    """align_hemispheres as a scan, pass 1 of 3, a thread a chunk and joint (c *
+    keys_per_chunk < K, as for pass 3): thread (c, j) writes what joint j's keys c * keys_per_chunk up
+    to the next chunk's make of the sign of the key before the chunk (hemisphere_sign_after
+    along them): bit s the sign of the chunk's last key where that sign was s."""
     c, j = wp.tid()
     first = c * keys_per_chunk
     stop = wp.min(first + keys_per_chunk, keys.shape[0])
     from_0 = int(0)
     from_1 = int(1)
-    if first < stop:
-        prev = keys[wp.max(first - 1, 0), j]
-        for k in range(wp.max(first, 1), stop):
-            q = keys[k, j]
-            from_0 = hemisphere_sign_after(prev, q, from_0)
-            from_1 = hemisphere_sign_after(prev, q, from_1)
-            prev = q
+    prev = keys[wp.max(first - 1, 0), j]
+    for k in range(wp.max(first, 1), stop):
+        q = keys[k, j]
+        from_0 = hemisphere_sign_after(prev, q, from_0)
+        from_1 = hemisphere_sign_after(prev, q, from_1)
+        prev = q
     chunk_sign[c, j] = from_0 | (from_1 << 1)
 
 
@@ -179,17 +178,16 @@ def align_from_signs(keys: wp.array2d(dtype=Any), keys_per_chunk: int, chunk_sig
     c, j = wp.tid()
     first = c * keys_per_chunk
     stop = wp.min(first + keys_per_chunk, keys.shape[0])
-    if first < stop:
-        odd = chunk_sign[c, j]
-        prev = keys[wp.max(first - 1, 0), j]
-        for k in range(first, stop):
-            q = keys[k, j]
-            if k > 0:
-                odd = hemisphere_sign_after(prev, q, odd)
-            prev = q
-            if odd != 0:
-                q = -q
-            aligned[k, j] = q
+    odd = chunk_sign[c, j]
+    prev = keys[wp.max(first - 1, 0), j]
+    for k in range(first, stop):
+        q = keys[k, j]
+        if k > 0:
+            odd = hemisphere_sign_after(prev, q, odd)
+        prev = q
+        if odd != 0:
+            q = -q
+        aligned[k, j] = q
 
 
 @wp.func
