@@ -139,10 +139,11 @@ def hemisphere_sign_after(prev: Any, q: Any, odd: int):
 
 @wp.kernel
 def align_chunk_signs(keys: wp.array2d(dtype=Any), keys_per_chunk: int, chunk_sign: wp.array2d(dtype=wp.int32)):
-    """align_hemispheres as a scan, pass 1 of 3, a thread a chunk and joint (c *
-    keys_per_chunk < K, as for pass 3): thread (c, j) writes what joint j's keys c * keys_per_chunk up
-    to the next chunk's make of the sign of the key before the chunk (hemisphere_sign_after
-    along them): bit s the sign of the chunk's last key where that sign was s."""
+    """align_hemispheres as a scan, pass 1 of 3, a thread a chunk and joint (every chunk
+    holds a key: c * keys_per_chunk < K, as for pass 3): thread (c, j) writes what joint
+    j's keys c * keys_per_chunk up to the next chunk's make of the sign of the key before
+    the chunk (hemisphere_sign_after along them): bit s the sign of the chunk's last key
+    where that sign was s."""
     c, j = wp.tid()
     first = c * keys_per_chunk
     stop = wp.min(first + keys_per_chunk, keys.shape[0])
