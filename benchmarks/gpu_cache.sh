@@ -8,8 +8,10 @@
 # hash of their source and compiles what it lacks.
 set -eu
 pack=/tmp/warp-pack
-if [ ! -d $pack/warp ] || ! cat .gpu/a/part_* .gpu/b/part_* | xz -d -T0 | tar -t 2>/dev/null | grep -q "$(ls -d $pack/warp_lang-*.dist-info | xargs basename)"; then
+# unpacked again where the pack changed (pack-warp.sh writes its digest to .gpu/SHA256)
+if ! cmp -s .gpu/SHA256 $pack/.pack-sha256; then
     rm -rf $pack && mkdir -p $pack && cat .gpu/a/part_* .gpu/b/part_* | xz -d -T0 | tar -C $pack -xf -
+    cp .gpu/SHA256 $pack/.pack-sha256
 fi
 rm -rf .gpu/cache
 WARP_CACHE_PATH=$PWD/.gpu/cache PYTHONPATH=$pack:$PWD python3 - <<'PY'
