@@ -200,6 +200,43 @@ def test_a_one_shot_slerp_makes_the_keys_it_reads_unit_in_its_kernel_and_copies_
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_a_small_dense_one_shot_checks_its_keys_where_read_and_gives_the_polynomial_samplers_bits(rng, dtype):
+    """A one-shot slerp of a few samples at many frames a key (a short clip densified, as the
+    real files are) checks its keys where it reads them, where a call as dense over more
+    samples builds the arc tables: between keys its samples are those of a Sampler over
+    every key in the polynomial form (float32; float64's sine form), bit for bit, and on a
+    key time the key as prepared, keys off unit length and a stored -0.0 included; a NaN
+    key among those read is named by key and joint."""
+    from warpquat.plan import ARC_DENSITY, SMALL_ONE_SHOT
+
+    keys = R.normalize(rng.normal(size=(6, 5, 4)))
+    keys *= rng.choice([1.0, 0.25, 3.0], size=(6, 5, 1))
+    keys[:, :2, 0] = -0.0
+    keys = keys.astype(dtype)
+    key_times = np.cumsum(rng.uniform(0.5, 1.5, 6))
+    times = np.linspace(key_times[0] - 0.5, key_times[-1] + 0.5, 30 * ARC_DENSITY)
+    assert times.size >= ARC_DENSITY * 6 and times.size * 5 < SMALL_ONE_SHOT
+    as_given = wq.Sampler(keys, key_times, device="cpu", check_keys=False)
+    assert as_given.plan(times.size, single_use=True, keys_as_given=True).key_check == "where_read"
+    bits = np.uint32 if dtype == np.float32 else np.uint64
+    form = "polynomial" if dtype == np.float32 else "trigonometric"
+    got = wq.sample(keys, key_times, times, device="cpu")
+    snapped = wq.snap_times(times, key_times)
+    on_key = np.isin(snapped, key_times) | (snapped < key_times[0]) | (snapped > key_times[-1])
+    assert 10 < np.count_nonzero(on_key) < times.size - 50
+    between = wq.Sampler(keys, key_times, device="cpu", slerp_form=form)(times[~on_key])
+    assert np.array_equal(got[~on_key].view(bits), between.view(bits))
+    prepared = wq.Sampler(keys, key_times, method="held", device="cpu")(times[on_key])  # the keys as prepared
+    assert np.array_equal(got[on_key].view(bits), prepared.view(bits))
+    assert np.signbit(got[on_key][..., :2, 0]).all()  # the stored -0.0 came through
+    truth = R.sample(keys.astype(np.float64), key_times, times)
+    assert R.rotation_angle(got, truth).max() < 2e-6
+    keys[3, 4] = np.nan
+    with pytest.raises(ValueError, match=r"keys\[3, 4\] must be a finite quaternion"):
+        wq.sample(keys, key_times, times, device="cpu")
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
 @pytest.mark.parametrize("method", ["held", "lerp", "nlerp"])
 def test_one_shot_held_lerp_and_nlerp_check_their_keys_where_read_and_give_a_samplers_bits(rng, method, dtype):
     """held, lerp and nlerp read a segment's two keys alone: retiming, their kernel makes

@@ -78,6 +78,35 @@ def test_a_one_shot_checks_its_keys_where_they_are_read_only_where_its_kernel_re
         check_runnable(arc._replace(key_check="where_read"), method="slerp", float32=True)
 
 
+def test_a_small_one_shot_checks_its_keys_where_read_at_any_density():
+    """A one-shot call of under SMALL_ONE_SHOT samples (frames x joints) over keys as given
+    on the CPU checks them where its kernel reads them, and float32's "auto" takes the
+    polynomial form, at any density: the key pass and the arc tables cost more in launches
+    and arrays than they save there. A larger call, a sampler's own keys, CUDA and the
+    Bezier keep the density's rule."""
+    from warpquat.plan import SMALL_ONE_SHOT
+
+    frames, keys = 40 * ARC_DENSITY, 40  # dense: the arc tables by the density alone
+    joints = SMALL_ONE_SHOT // frames - 1
+    small = dict(cuda=False, frames=frames, keys=keys, joints=joints, keys_as_given=True)
+    plan = plan_sampling("slerp", float32=True, **small)
+    assert (plan.key_check, plan.form) == ("where_read", "polynomial")
+    assert plan_sampling("slerp", float32=False, **small).key_check == "where_read"  # the sine form
+    for method in ("held", "lerp", "nlerp"):
+        assert plan_sampling(method, float32=True, **small).key_check == "where_read"
+    large = plan_sampling("slerp", float32=True, **(small | {"joints": joints + 2}))
+    assert (large.key_check, large.form) == ("before", "arc")
+    assert plan_sampling("slerp", float32=True, **(small | {"joints": None})).form == "arc"
+    prepared = plan_sampling("slerp", float32=True, single_use=True, **(small | {"keys_as_given": False}))
+    assert (prepared.key_check, prepared.form) == ("before", "polynomial")  # keys checked before: no tables
+    sampler = plan_sampling("slerp", float32=True, **(small | {"keys_as_given": False}))
+    assert (sampler.key_check, sampler.form) == ("before", "arc")  # a sampler for calls to come
+    assert plan_sampling("slerp", float32=True, **(small | {"cuda": True})).form == "arc"
+    assert plan_sampling("slerp", float32=True, slerp_form="arc", **small).key_check == "before"
+    bezier = plan_sampling("bezier", float32=True, **small)
+    assert (bezier.key_check, bezier.form) == ("before", "arc")
+
+
 def test_blocks_loops_and_threads():
     cpu = plan_sampling("slerp", float32=True, cuda=False, frames=100, keys=10, threads=8)
     assert cpu.block == CPU_BLOCK and cpu.loop == "frames" and cpu.threads == 8

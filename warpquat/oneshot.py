@@ -26,6 +26,7 @@ from ._host import (
     normalized_keys,
     resolve_device,
 )
+from .plan import checked_block, plan_sampling
 from .sampling import METHODS, Sampler, SamplerOptions
 
 if TYPE_CHECKING:
@@ -40,14 +41,17 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
     they touch, not with the keys (retiming 3,000 keys to 600 frames reads at most 1,200).
     A sample on a key time is a copy of that key, made unit as a Sampler makes it (a key
     already unit to float precision as stored, the bits USD's Get returns). On the CPU,
-    held, lerp, nlerp and slerp under ARC_DENSITY frames a key (its polynomial and sine
-    forms) prepare no keys: their kernel makes each key unit where it reads it, and slerp's
-    sample at fraction 0 is that key as prepared (lerp's and nlerp's are their arithmetic's
-    there, as a Sampler's). Elsewhere, where fewer than MIN_COPIES_TO_SPLIT samples are
-    copies among others, the kernel samples there too, at fraction 0: the same value, up to
-    the sign of a zero component. The samples are a Sampler's over every key, bit for bit, but for the
-    sign of a zero on a key time and the Bezier's hemisphere sign, which its alignment along
-    the keys read may choose otherwise (the same rotation).
+    held, lerp, nlerp and slerp prepare no keys under ARC_DENSITY frames a key, and in calls
+    of under SMALL_ONE_SHOT samples at any density (slerp then in its polynomial or sine
+    form): their kernel makes each key unit where it reads it, and slerp's sample at
+    fraction 0 is that key as prepared (lerp's and nlerp's are their arithmetic's there, as
+    a Sampler's). Elsewhere, where fewer than MIN_COPIES_TO_SPLIT samples are copies among
+    others, the kernel samples there too, at fraction 0: the same value, up to the sign of a
+    zero component. The samples are those of a Sampler over every key in the same SLERP
+    form, bit for bit (a small call's polynomial form is within 1e-6 rad of the arc form a
+    Sampler's dense call takes), but for the sign of a zero on a key time and the Bezier's
+    hemisphere sign, which its alignment along the keys read may choose otherwise (the same
+    rotation).
 
     Parameters
     ----------
@@ -115,13 +119,14 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
 
     if copied_frames == times.size:
         return prepared(at)
-    if check_keys and method != "bezier" and resolve_device(options.get("device")).is_cpu:
+    if check_keys and method != "bezier" and resolve_device(options.get("device")).is_cpu \
+            and _key_check(arr, times.size, options) == "where_read":
         # the kernels that read two keys alone check and make unit each key where they read
         # it (plan key_check "where_read"): no pass over the keys, no copy of them, and no
         # split into copies and samples
         sampler = Sampler(arr, kt, check_keys=False, **options)  # the keys as given, read in place
         plan = sampler.plan(times.size, single_use=True, keys_as_given=True)
-        if plan.key_check == "where_read":
+        if plan.key_check == "where_read":  # the same decision, from the sampler's own options
             return _sampled(sampler, snapped, plan)
     if copied_frames == 0 or copied_frames * arr.shape[1] < MIN_COPIES_TO_SPLIT:
         # the kernel samples every time (a key time's sample is that key, at fraction 0)
@@ -148,6 +153,17 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
 #: a sampler on the keys read and the joining (0.2-0.3 ms here), the kernel 20-30 ns a
 #: sample on a key. A call that samples only key times is a copy whatever its size.
 MIN_COPIES_TO_SPLIT = 16_384
+
+
+def _key_check(keys: np.ndarray, frames: int, options: dict) -> str:
+    """The key_check of the plan of a one-shot CPU call of `frames` frames over `keys` as
+    given (plan_sampling), decided before any Sampler is built (one costs a few arrays)."""
+    method = options.get("method", "slerp")
+    plan = plan_sampling(method, float32=keys.dtype == np.float32, cuda=False, frames=frames, keys=keys.shape[0],
+                         joints=keys.shape[1], slerp_form=options.get("slerp_form", "auto"),
+                         block=checked_block(options.get("block"), method, cuda=False), keys_as_given=True,
+                         single_use=True)
+    return plan.key_check
 
 
 def _sampled(sampler: Sampler, snapped: wp.array, plan=None) -> np.ndarray:

@@ -10,6 +10,12 @@ from ._math import SHORT_ARC  # the arc Bezier's inner levels take four series t
 #: frames per key from which "auto" float32 slerp (and the exact Bezier) switches to the
 #: arc tables (their set-up costs about one sample per key)
 ARC_DENSITY = 4
+#: samples (frames x joints) under which a single-use call on the CPU (a one-shot call's)
+#: takes slerp's polynomial form (float32's "auto") at any density and, over keys as
+#: given, checks them where its kernel reads them: the key pass and the arc tables cost a
+#: few launches and arrays (0.1-0.25 ms), more than the arc form saves over so few samples
+#: (measured break-even: about 16,000 samples at 10 frames a key, 8,000 at 30)
+SMALL_ONE_SHOT = 8192
 #: frames per key under which a one-call Bezier (the one-shot's) makes its handles where
 #: it samples (handles "window"): a sample then computes the two of its segment, where the
 #: tables compute two a key, align every key and write three arrays
@@ -93,9 +99,20 @@ def default_block(method: str, *, cuda: bool) -> tuple[int, int]:
     return CUDA_BEZIER_BLOCK if method == "bezier" else CUDA_BLOCK
 
 
+def checked_block(block, method: str, *, cuda: bool) -> tuple[int, int]:
+    """`block` (frames x joints a thread) as a tuple, default_block where None; raises
+    ValueError where it is not two positive integers."""
+    if block is None:
+        return default_block(method, cuda=cuda)
+    if not (isinstance(block, (tuple, list)) and len(block) == 2 and all(isinstance(b, int) and b >= 1 for b in block)):
+        raise ValueError(f"block must be two positive integers (frames, joints) per thread; got {block!r}")
+    return tuple(block)
+
+
 def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: int, slerp_form: str = "auto",
                   fitted: bool = False, longest_leg: float | None = None, block: tuple[int, int] | None = None,
-                  threads: int = 1, window_handles: bool = False, keys_as_given: bool = False) -> SamplingPlan:
+                  threads: int = 1, window_handles: bool = False, keys_as_given: bool = False,
+                  single_use: bool = False, joints: int | None = None) -> SamplingPlan:
     """The plan of a call that samples `frames` frames (the whole job's) from `keys` keys.
 
     Parameters
@@ -125,12 +142,21 @@ def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: 
         call's): under ARC_DENSITY frames a key, the kernels that read two keys alone
         (reads_keys_alone) check them where they read them on the CPU's frame loop
         (key_check "where_read"); any other plan needs them prepared before.
+    single_use, joints : bool, int, optional
+        The sampler samples these frames once and serves no other call (a one-shot call's,
+        as keys_as_given is), and the joints a frame samples: a single-use call of under
+        SMALL_ONE_SHOT samples (frames x joints) on the CPU builds no arc tables (float32
+        slerp's "auto" takes the polynomial form there, at any density), and with
+        keys_as_given checks its keys where read.
     """
+    small = ((single_use or keys_as_given) and not cuda and joints is not None and frames * joints < SMALL_ONE_SHOT
+             and method != "bezier")
     form: Form = "none"
     if method in ("slerp", "bezier"):
         form = slerp_form
         if slerp_form == "auto":
-            form = ("arc" if frames >= ARC_DENSITY * keys else "polynomial") if float32 else "trigonometric"
+            dense = frames >= ARC_DENSITY * keys and not small
+            form = ("arc" if dense else "polynomial") if float32 else "trigonometric"
     bezier: BezierPlan = "none"
     inner: Inner = "none"
     if method == "bezier":
@@ -150,8 +176,9 @@ def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: 
     loop = "segments" if block[1] == 1 else "frames"
     fit_pieces = ("per_segment" if loop == "segments" else "uniform") if bezier == "fitted" else "none"
     # under ARC_DENSITY frames a key, where a key is read about twice: denser, a pass over
-    # the keys costs less than checking each key at every sample that reads it
-    checked = (keys_as_given and not cuda and loop == "frames" and frames < ARC_DENSITY * keys
+    # the keys costs less than checking each key at every sample that reads it, but for a
+    # small call, where the pass's launch and arrays cost more
+    checked = (keys_as_given and not cuda and loop == "frames" and (frames < ARC_DENSITY * keys or small)
                and reads_keys_alone(method, form))
     return SamplingPlan(method=method, form=form, bezier=bezier, inner=inner, loop=loop, block=block,
                         threads=1 if cuda else threads, fit_pieces=fit_pieces, handles=handles,

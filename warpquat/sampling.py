@@ -45,7 +45,7 @@ from .fitting import (
     _FitLayout,
     _FitTables,
 )
-from .plan import SamplingPlan, check_runnable, default_block, plan_sampling
+from .plan import SamplingPlan, check_runnable, checked_block, plan_sampling
 
 Method = Literal["held", "lerp", "nlerp", "slerp", "bezier"]
 HandleRule = Literal["time", "shoemake"]
@@ -251,11 +251,7 @@ class Sampler:
             bezier_evaluation = "exact"  # "auto" fits only the float32 arc-form curve
         self.bezier_evaluation = bezier_evaluation
         self.slerp_form = slerp_form  # "auto": each call's plan picks the form (plan_sampling)
-        if block is None:
-            block = default_block(method, cuda=self.device.is_cuda)
-        if not (len(block) == 2 and all(isinstance(b, int) and b >= 1 for b in block)):
-            raise ValueError(f"block must be two positive integers (frames, joints) per thread; got {block!r}")
-        self.block = tuple(block)
+        self.block = checked_block(block, method, cuda=self.device.is_cuda)
         # the arc Bezier's longest control leg, once its arc tables are built (the plan's
         # inner levels follow from it)
         self._longest_leg = None
@@ -572,7 +568,8 @@ class Sampler:
                   and self.dtype == np.float32)
         options = dict(float32=self.dtype == np.float32, cuda=self.device.is_cuda, frames=frames,
                        keys=self.key_count, slerp_form=self.slerp_form, fitted=fitted, block=self.block,
-                       threads=self.threads, window_handles=window, keys_as_given=keys_as_given)
+                       threads=self.threads, window_handles=window, keys_as_given=keys_as_given,
+                       single_use=single_use, joints=self.joint_count)
         plan = plan_sampling(self.method, **options)
         if plan.inner != "none" and plan.form == "arc":  # the arc Bezier's inner levels
             self._arc_tables()
