@@ -109,6 +109,24 @@ def test_hits_keys_and_matches_reference_float32(rng, form):
     np.testing.assert_allclose(np.linalg.norm(out, axis=-1), 1, atol=2e-6)
 
 
+@pytest.mark.parametrize("step", [0.02, 0.4, 1.5])
+def test_the_curve_at_one_half_by_bisectors_is_the_curve(rng, step):
+    """At t = 1/2 of a segment (every sample between the keys of a curve at twice their
+    rate) the CPU's polynomial Bezier takes de Casteljau by bisectors: SLERP at 1/2 is
+    (q0 + q1) / |q0 + q1|, Shoemake's Bisect. On keys a few degrees to tens of degrees a key
+    apart, with sign flips, its samples lie within 1e-6 rad of the float64 curve, and of the
+    series form's a hair away (t = 1/2 + 2^-30)."""
+    keys = R.normalize(np.cumsum(R.normalize(rng.normal(size=(40, 16, 4))) * step, axis=0) + rng.normal(size=(16, 4)))
+    keys *= np.where(rng.random((40, 16, 1)) < 0.2, -1.0, 1.0)
+    key_times = np.arange(40.0)  # the fraction of a midpoint is 1/2 exactly
+    half = key_times[:-1] + 0.5
+    sampler = wq.Sampler(keys.astype(np.float32), key_times, method="bezier", slerp_form="polynomial", device="cpu")
+    got = sampler(half)
+    assert R.rotation_angle(got, R.sample(keys, key_times, half, method="bezier")).max() < 1e-6
+    assert R.rotation_angle(got, sampler(half + 2.0**-30)).max() < 1e-6
+    np.testing.assert_allclose(np.linalg.norm(got.astype(np.float64), axis=-1), 1.0, atol=3e-7)
+
+
 @pytest.mark.parametrize("step", [0.01, 0.3, 1.2])
 @pytest.mark.parametrize("handle_fraction", [1.0 / 3.0, 1.0])
 def test_float32_handles_match_the_float64_rule(rng, step, handle_fraction):

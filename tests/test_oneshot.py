@@ -199,6 +199,28 @@ def test_a_one_shot_slerp_makes_the_keys_it_reads_unit_in_its_kernel_and_copies_
     np.testing.assert_allclose(np.linalg.norm(got.astype(np.float64), axis=-1), 1.0, atol=4e-7)
 
 
+def test_a_one_shot_bezier_at_twice_the_key_rate_samples_its_keys_in_the_kernel(rng):
+    """Doubling a clip's rate, half the samples land on keys (more than MIN_COPIES_TO_SPLIT):
+    the exact Bezier's kernel returns the key itself at fraction 0, so the call samples
+    every time in one launch, with no split into copies and samples. Its samples on keys
+    are the stored keys up to the sign the hemisphere alignment gives, bit for bit, and
+    between them a Sampler's, bit for bit."""
+    from warpquat.oneshot import MIN_COPIES_TO_SPLIT
+
+    keys = R.normalize(np.cumsum(rng.normal(size=(80, 240, 4)) * 0.05, axis=0) + rng.normal(size=(240, 4)))
+    keys = keys.astype(np.float32)
+    key_times = np.arange(80.0)
+    times = np.arange(0.0, 79.0 + 1e-9, 0.5)
+    assert 80 * 240 >= MIN_COPIES_TO_SPLIT
+    got = wq.sample(keys, key_times, times, method="bezier", device="cpu")
+    on_key = got[::2]
+    aligned = np.where(np.sum(on_key * keys, axis=-1, keepdims=True) < 0, -on_key, on_key)
+    assert np.array_equal(aligned.view(np.uint32), keys.view(np.uint32))
+    want = wq.Sampler(keys, key_times, method="bezier", device="cpu")(times)
+    assert np.array_equal(got[1::2].view(np.uint32), want[1::2].view(np.uint32))
+    assert R.rotation_angle(got, R.sample(keys.astype(np.float64), key_times, times, method="bezier")).max() < 1e-6
+
+
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 def test_a_small_dense_one_shot_checks_its_keys_where_read_and_gives_the_polynomial_samplers_bits(rng, dtype):
     """A one-shot slerp of a few samples at many frames a key (a short clip densified, as the

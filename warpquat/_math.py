@@ -554,10 +554,28 @@ def de_casteljau(slerp):
 #: de Casteljau of SLERPs on the control points p0, p1, p2, p3 (sine form; polynomial form)
 q_bezier = de_casteljau(q_slerp)
 q_bezier_poly = de_casteljau(q_slerp_poly)
-#: the polynomial form with q_slerp_near for all six SLERPs (four series terms where a
-#: SLERP's ends lie within 14 degrees, as a Bezier's control legs and inner ends mostly do;
-#: the CPU's choice: 2.2x the eight-term form a sample, with the same error)
-q_bezier_poly_near = de_casteljau(q_slerp_near)
+_q_bezier_near = de_casteljau(q_slerp_near)
+
+
+@wp.func
+def q_slerp_half(q0: Any, q1: Any):
+    """Shortest-path SLERP at t = 1/2: the bisector (q0 + q1) / |q0 + q1| of q0 and q1 in
+    its hemisphere (Shoemake's Bisect), at any angle."""
+    m = q0 + q_hemisphere(q0, q1)
+    return m * rsqrt(q_dot(m, m))
+
+
+@wp.func
+def q_bezier_poly_near(p0: Any, p1: Any, p2: Any, p3: Any, t: Any):
+    """The polynomial form with q_slerp_near for all six SLERPs (four series terms where a
+    SLERP's ends lie within 14 degrees, as a Bezier's control legs and inner ends mostly
+    do; the CPU's choice: 2.2x the eight-term form a sample, with the same error), and at
+    t = 1/2 (every sample a curve at twice its keys' rate takes between them) de Casteljau
+    by bisectors, q_slerp_half: no series, a quarter less time a sample."""
+    if t == type(t)(0.5):
+        p11 = q_slerp_half(p1, p2)
+        return q_slerp_half(q_slerp_half(q_slerp_half(p0, p1), p11), q_slerp_half(p11, q_slerp_half(p2, p3)))
+    return _q_bezier_near(p0, p1, p2, p3, t)
 
 
 # A Bezier segment's curve fitted once per segment, in one piece or in equal pieces of it:

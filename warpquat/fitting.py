@@ -47,6 +47,14 @@ def _fit_schemes():
     return ((FIT_LOW_TERMS, FIT_LOW_PIECES), (FIT_TERMS, FIT_PIECES))
 
 
+def fit_ruled_out(frames: int, keys: int) -> bool:
+    """Whether the density alone rules "auto"'s fit out for a call of `frames` frames over
+    `keys` keys, before anything is built: under FIT_DENSITY frames a piece of the cheapest
+    scheme, every segment taking a piece at least."""
+    cheapest = min((2 * terms - 5) / (2 * FIT_TERMS - 5) for terms, _ in _fit_schemes())
+    return frames < FIT_DENSITY * cheapest * keys
+
+
 class FitSummary(NamedTuple):
     """The fitted curve's tables as built (Sampler.fit_summary): terms of its polynomials,
     rows a segment (the most pieces any takes), pieces (K - 1, J) each segment's, misses and

@@ -26,6 +26,7 @@ from ._host import (
     normalized_keys,
     resolve_device,
 )
+from .fitting import fit_ruled_out
 from .plan import checked_block, plan_sampling
 from .sampling import METHODS, Sampler, SamplerOptions
 
@@ -128,18 +129,20 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
         plan = sampler.plan(times.size, single_use=True, keys_as_given=True)
         if plan.key_check == "where_read":  # the same decision, from the sampler's own options
             return _sampled(sampler, snapped, plan)
-    if copied_frames == 0 or copied_frames * arr.shape[1] < MIN_COPIES_TO_SPLIT:
-        # the kernel samples every time (a key time's sample is that key, at fraction 0)
-        if not check_keys and method != "bezier":
-            # keys known unit: a sampler over them all (the Bezier's handles: the keys read)
-            return _sampled(Sampler(arr, kt, check_keys=False, **options), snapped)
-        used = _keys_read(kt, at, on_key, method)
+    few_copies = copied_frames == 0 or copied_frames * arr.shape[1] < MIN_COPIES_TO_SPLIT
+    if few_copies and not check_keys and method != "bezier":
+        # keys known unit: a sampler over them all (the kernel samples every time)
+        return _sampled(Sampler(arr, kt, check_keys=False, **options), snapped)
+    used = _keys_read(kt, at, on_key, method)
+    if few_copies or (method == "bezier" and not _may_fit(times.size, used.size, options)):
+        # the kernel samples every time: a key time's sample is that key, at fraction 0 (the
+        # exact Bezier's returns the key itself, in its aligned hemisphere), and the
+        # Bezier's handles take the keys read
         if used.size == kt.size:
             # every key read: the sampler's own pass on the device checks and normalises them
             # all at once (faster than the host's two passes)
             return _sampled(Sampler(arr, kt, check_keys=check_keys, **options), snapped)
         return _sampled(Sampler(prepared(used), kt[used], check_keys=False, **options), snapped)
-    used = _keys_read(kt, at, on_key, method)
     subset = prepared(used)
     out = np.empty((times.size,) + arr.shape[1:], dtype=subset.dtype)
     out[on_key] = subset[np.searchsorted(used, at[on_key])]
@@ -153,6 +156,14 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
 #: a sampler on the keys read and the joining (0.2-0.3 ms here), the kernel 20-30 ns a
 #: sample on a key. A call that samples only key times is a copy whatever its size.
 MIN_COPIES_TO_SPLIT = 16_384
+
+
+def _may_fit(frames: int, keys: int, options: dict) -> bool:
+    """Whether a one-shot Bezier of `frames` frames over `keys` keys may take the fitted
+    curve, whose samples on key times are its fit's, not the keys: asked for, or "auto"
+    where the density does not rule it out (fitting.fit_ruled_out)."""
+    evaluation = options.get("bezier_evaluation", "auto")
+    return evaluation == "fitted" or (evaluation == "auto" and not fit_ruled_out(frames, keys))
 
 
 def _key_check(keys: np.ndarray, frames: int, options: dict) -> str:

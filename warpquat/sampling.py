@@ -44,6 +44,7 @@ from .fitting import (
     _fit_schemes,
     _FitLayout,
     _FitTables,
+    fit_ruled_out,
 )
 from .plan import SamplingPlan, check_runnable, checked_block, plan_sampling
 
@@ -396,10 +397,7 @@ class Sampler:
             return True
         if self.bezier_evaluation != "auto" or self.key_count < 2 or (self.device.is_cuda and not FIT_AUTO_ON_CUDA):
             return False
-        # a density at which no scheme's fit can pay for itself (every segment takes a piece
-        # at least): decided before anything is built
-        cheapest = min((2 * terms - 5) / (2 * FIT_TERMS - 5) for terms, _ in self._fit_candidates())
-        if total_frames < FIT_DENSITY * cheapest * self.key_count:
+        if fit_ruled_out(total_frames, self.key_count):  # decided before anything is built
             return False
         # where too many legs are long the fit is not even built; else built and counted
         layout = self._fit_layout()

@@ -44,6 +44,8 @@ def control_points(bezier):
     @wp.func
     def evaluate_control_points(segment: Any, u: wp.float64):
         p0 = segment[0]
+        if u == wp.float64(0.0):  # on a key, or held: the key (the curve's value there, but a zero's sign)
+            return p0
         return bezier(p0, segment[1], segment[2], segment[3], type(p0[3])(u))
 
     return evaluate_control_points
