@@ -108,14 +108,15 @@ def count_long_arcs(angle: wp.array2d(dtype=wp.vec3f), threshold: wp.float32, ou
 
 @wp.kernel
 def align_hemispheres(keys: wp.array2d(dtype=Any), aligned: wp.array2d(dtype=Any)):
-    """Per joint, flip each key into the hemisphere of the (aligned) key before it."""
-    j = wp.tid()
-    prev = keys[0, j]
-    aligned[0, j] = prev
+    """Per joint, flip each key into the hemisphere of the (aligned) key before it: one
+    thread walks every joint's keys row by row (the CPU's: a row's joints are independent
+    chains, neighbours in memory, where a walk along one joint's keys waits on each step
+    and strides over the rows)."""
+    for j in range(keys.shape[1]):
+        aligned[0, j] = keys[0, j]
     for k in range(1, keys.shape[0]):
-        q = q_hemisphere(prev, keys[k, j])
-        aligned[k, j] = q
-        prev = q
+        for j in range(keys.shape[1]):
+            aligned[k, j] = q_hemisphere(aligned[k - 1, j], keys[k, j])
 
 
 #: keys a thread of the scan's alignment walks (align_chunk_signs, align_from_signs): about
