@@ -685,10 +685,9 @@ def align_hemispheres(keys: wp.array, aligned: wp.array, *, by_scan: bool) -> No
     """Each joint's keys (K, J) into `aligned`, each flipped into the hemisphere of the aligned
     key before it. By a walk along the keys, every joint's in one thread row by row
     (bezier_k.align_hemispheres: the CPU's, whose threads take slices of joints), or
-    `by_scan`, as a scan in chunks of
-    KEYS_PER_ALIGN_CHUNK keys (CUDA's: a thread a joint walks K / KEYS_PER_ALIGN_CHUNK
-    chunks, not K keys, and the chunks' two passes run a thread a chunk and joint); the
-    same bits."""
+    `by_scan`, as a scan in chunks of KEYS_PER_ALIGN_CHUNK keys (CUDA's: a thread a joint
+    walks K / KEYS_PER_ALIGN_CHUNK chunks, not K keys, and the chunks' two passes run a
+    thread a chunk and joint); the same bits."""
     q = keys.dtype
     if not by_scan:
         wp.launch(overload(bezier_k.align_hemispheres, q), dim=1, inputs=[keys, aligned], device=keys.device)
