@@ -245,6 +245,41 @@ def test_snap_is_within_its_tolerance_and_nowhere_else(rng):
     np.testing.assert_array_equal(wq.snap_times(far, key_times), far)
 
 
+@pytest.mark.parametrize("spacing", ["even", "drifted", "uneven"])
+def test_snap_follows_its_rule_on_even_drifted_and_uneven_keys(rng, spacing):
+    """wq.snap_times against the rule it documents, written here with NumPy: a time inside
+    the key range within max(2**-22 |key time|, 1e-6 of its interval), capped at 1e-3 of
+    it, of either key of its interval is that key time; others are kept. On even keys, on
+    a drifted bake (1.0000000521540642 * k) and on uneven ones, at every key time, a hair
+    either side of it, inside and outside the tolerance, at random and outside the range
+    (the kernel guesses each time's interval from even spacing, and searches where the
+    guess fails)."""
+    import warpquat as wq
+
+    count = 3000
+    key_times = {"even": np.arange(count, dtype=np.float64),
+                 "drifted": np.arange(count) * 1.0000000521540642,
+                 "uneven": np.cumsum(rng.uniform(0.1, 3.0, count))}[spacing] + 7.0
+    step = np.diff(key_times).min()
+    times = np.concatenate([key_times, key_times + 1e-9 * step, key_times - 1e-9 * step,
+                            key_times + 5e-3 * step, key_times - 5e-3 * step,
+                            rng.uniform(key_times[0] - 10, key_times[-1] + 10, 5000)])
+    inside = (times >= key_times[0]) & (times < key_times[-1])
+    i = np.searchsorted(key_times, times[inside], side="right") - 1
+    lo, hi, t = key_times[i], key_times[i + 1], times[inside]
+    h = hi - lo
+
+    def tolerance(k):
+        return np.clip(2.0**-22 * np.abs(k), 1e-6 * h, 1e-3 * h)
+
+    want = times.copy()
+    want[inside] = np.where(t - lo <= tolerance(lo), lo, np.where(hi - t <= tolerance(hi), hi, t))
+    got = wq.snap_times(times, key_times)
+    np.testing.assert_array_equal(got, want)
+    near = slice(0, 3 * count)  # on and a hair off every key: snapped, inside the range
+    assert np.isin(got[near][inside[near]], key_times).all() and inside[near].sum() >= 3 * count - 3
+
+
 # ---------------------------------------------------------------- 7. temporaries and signals
 
 

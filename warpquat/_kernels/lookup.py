@@ -33,6 +33,23 @@ def interval_of(key_times: wp.array(dtype=wp.float64), t: wp.float64, hint: int)
 
 
 @wp.func
+def even_keys_hint(key_times: wp.array(dtype=wp.float64), t: wp.float64):
+    """A hint for interval_of where a thread has no previous frame's: the interval before
+    the one t would lie in were the keys evenly spaced, so that on even keys (rounding either
+    way) interval_of's first two tests find it, and on uneven ones it searches as from any
+    hint."""
+    last = key_times.shape[0] - 1
+    first = key_times[0]
+    span = key_times[last] - first
+    g = int(0)
+    if span > wp.float64(0.0):
+        x = (t - first) / span * wp.float64(last)
+        if x >= wp.float64(1.0) and x < wp.float64(last):  # and not NaN
+            g = int(x) - 1
+    return g
+
+
+@wp.func
 def locate(key_times: wp.array(dtype=wp.float64), t: wp.float64, hint: int):
     """(i, u): the key at or before t (clamped) and the fraction of the way to the next.
 

@@ -6,7 +6,7 @@ from typing import Any
 import warp as wp
 
 from .._math import unit_key, unit_tolerance_of
-from .lookup import interval_of, snap_tolerance
+from .lookup import even_keys_hint, interval_of, snap_tolerance
 from .overloads import declare
 
 # forward-only kernels: no adjoints to generate, so the module compiles in about half the time
@@ -22,7 +22,7 @@ def snap_to_keys(key_times: wp.array(dtype=wp.float64), times: wp.array(dtype=wp
     out[f] = t
     last = key_times.shape[0] - 1
     if last >= 1 and t >= key_times[0] and t < key_times[last]:
-        i = interval_of(key_times, t, 0)
+        i = interval_of(key_times, t, even_keys_hint(key_times, t))
         lo = key_times[i]
         hi = key_times[i + 1]
         if t - lo <= snap_tolerance(lo, hi - lo):

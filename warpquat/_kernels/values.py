@@ -6,7 +6,7 @@ from typing import Any
 import warp as wp
 
 from .._math import q_slerp_as_usd, slerp_as_usd_arc, slerp_as_usd_mix
-from .lookup import locate
+from .lookup import even_keys_hint, locate
 from .overloads import declare
 
 # forward-only kernels: no adjoints to generate, so the module compiles in about half the time
@@ -23,7 +23,8 @@ def segments(
     """locate() for each sample time, into arrays (the scalar channels' kernels read them):
     the fraction in float64, (t - t_i) / (t_i+1 - t_i), as USD computes it."""
     f = wp.tid()
-    i, u = locate(key_times, sample_times[f], 0)
+    t = sample_times[f]
+    i, u = locate(key_times, t, even_keys_hint(key_times, t))
     seg[f] = i
     frac[f] = u
 
