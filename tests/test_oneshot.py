@@ -199,6 +199,34 @@ def test_a_one_shot_slerp_makes_the_keys_it_reads_unit_in_its_kernel_and_copies_
     np.testing.assert_allclose(np.linalg.norm(got.astype(np.float64), axis=-1), 1.0, atol=4e-7)
 
 
+@pytest.mark.parametrize("form", ["arc", "polynomial", "trigonometric"])
+def test_slerp_on_key_times_gives_the_stored_keys_bits_in_every_form(rng, form):
+    """USD's Get at a key time hands back the stored key; so do slerp's kernels, at fraction
+    0, in each SLERP form, a stored -0.0 included (the SLERP's arithmetic there gives +0.0).
+    A Sampler's call and a dense one-shot call (10 frames a key, a tenth of its samples on
+    keys, more than MIN_COPIES_TO_SPLIT), which samples its key times in the kernel, with no
+    copies of the keys joined in."""
+    from warpquat.oneshot import MIN_COPIES_TO_SPLIT
+
+    dtype = np.float64 if form == "trigonometric" else np.float32
+    keys = np.cumsum(rng.normal(size=(60, 300, 4)) * 0.05, axis=0) + rng.normal(size=(300, 4))
+    keys[:, :40, 2] = 0.0
+    keys = R.normalize(keys)
+    keys[::2, :40, 2] = -0.0  # joints turning in a plane, stored with negative zeros
+    keys = keys.astype(dtype)
+    key_times = np.arange(60.0)
+    times = np.arange(0.0, 59.0 + 1e-9, 0.1)
+    on_key = slice(None, None, 10)
+    assert 60 * 300 >= MIN_COPIES_TO_SPLIT
+    bits = np.uint32 if dtype == np.float32 else np.uint64
+    sampler = wq.Sampler(keys, key_times, slerp_form=form, device="cpu")
+    assert sampler.plan(times.size).form == form
+    for got in (sampler(times), wq.sample(keys, key_times, times, slerp_form=form, device="cpu")):
+        assert np.array_equal(got[on_key].view(bits), keys.view(bits)), form
+    held = wq.sample(keys, key_times, times, method="held", device="cpu")
+    assert np.array_equal(held[on_key].view(bits), keys.view(bits))
+
+
 def test_a_one_shot_bezier_at_twice_the_key_rate_samples_its_keys_in_the_kernel(rng):
     """Doubling a clip's rate, half the samples land on keys (more than MIN_COPIES_TO_SPLIT):
     the exact Bezier's kernel returns the key itself at fraction 0, so the call samples

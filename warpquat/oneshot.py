@@ -46,9 +46,10 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
     of under SMALL_ONE_SHOT samples at any density (slerp then in its polynomial or sine
     form): their kernel makes each key unit where it reads it, and slerp's sample at
     fraction 0 is that key as prepared (lerp's and nlerp's are their arithmetic's there, as
-    a Sampler's). Elsewhere, where fewer than MIN_COPIES_TO_SPLIT samples are copies among
-    others, the kernel samples there too, at fraction 0: the same value, up to the sign of a
-    zero component. The samples are those of a Sampler over every key in the same SLERP
+    a Sampler's). Elsewhere the kernel samples key times too: held's, slerp's and the exact
+    Bezier's sample at fraction 0 is the key itself, as prepared (a fitted Bezier's call of
+    over MIN_COPIES_TO_SPLIT samples on keys copies them, its curve there being its fit's).
+    The samples are those of a Sampler over every key in the same SLERP
     form, bit for bit (a small call's polynomial form is within 1e-6 rad of the arc form a
     Sampler's dense call takes), but for the sign of a zero on a key time and the Bezier's
     hemisphere sign, which its alignment along the keys read may choose otherwise (the same
@@ -129,20 +130,21 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
         plan = sampler.plan(times.size, single_use=True, keys_as_given=True)
         if plan.key_check == "where_read":  # the same decision, from the sampler's own options
             return _sampled(sampler, snapped, plan)
-    few_copies = copied_frames == 0 or copied_frames * arr.shape[1] < MIN_COPIES_TO_SPLIT
-    if few_copies and not check_keys and method != "bezier":
+    if not check_keys and method != "bezier":
         # keys known unit: a sampler over them all (the kernel samples every time)
         return _sampled(Sampler(arr, kt, check_keys=False, **options), snapped)
     used = _keys_read(kt, at, on_key, method)
-    if few_copies or (method == "bezier" and not _may_fit(times.size, used.size, options)):
-        # the kernel samples every time: a key time's sample is that key, at fraction 0 (the
-        # exact Bezier's returns the key itself, in its aligned hemisphere), and the
+    if method != "bezier" or copied_frames * arr.shape[1] < MIN_COPIES_TO_SPLIT \
+            or not _may_fit(times.size, used.size, options):
+        # the kernel samples every time: held's, slerp's and the exact Bezier's sample at
+        # fraction 0 is the key itself (the Bezier's in its aligned hemisphere), and the
         # Bezier's handles take the keys read
         if used.size == kt.size:
             # every key read: the sampler's own pass on the device checks and normalises them
             # all at once (faster than the host's two passes)
             return _sampled(Sampler(arr, kt, check_keys=check_keys, **options), snapped)
         return _sampled(Sampler(prepared(used), kt[used], check_keys=False, **options), snapped)
+    # a fitted Bezier's curve on a key is its fit's: the samples on keys are copies of them
     subset = prepared(used)
     out = np.empty((times.size,) + arr.shape[1:], dtype=subset.dtype)
     out[on_key] = subset[np.searchsorted(used, at[on_key])]
@@ -151,10 +153,11 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
     return out
 
 
-#: a call that copies fewer samples (frames x joints on key times) than this, and samples
-#: others, samples every time with the kernel: the split between copies and samples costs
-#: a sampler on the keys read and the joining (0.2-0.3 ms here), the kernel 20-30 ns a
-#: sample on a key. A call that samples only key times is a copy whatever its size.
+#: a Bezier call that may take the fitted curve and copies fewer samples (frames x joints
+#: on key times) than this samples every time with the kernel, its fit's value on the
+#: keys within 1e-6 rad of them: the split between copies and samples costs a sampler on
+#: the keys read and the joining (0.2-0.3 ms here). Every other call samples its key times
+#: in the kernel, which returns the key there; one that samples only key times is a copy.
 MIN_COPIES_TO_SPLIT = 16_384
 
 

@@ -45,19 +45,20 @@ def two_keys(interp):
 
 
 @functools.cache
-def two_keys_checked(interp):
-    """two_keys(interp) for the layout "keys_checked", whose keys are made unit where read:
-    a sample at fraction 0 (on a key time, or where the first or last key is held) is that
-    key as prepared, bit for bit, as the copy a sampler's caller would make of it."""
+def two_keys_keyed(interp):
+    """two_keys(interp), but a sample at fraction 0 (on a key time, or where the first or
+    last key is held) is that key as prepared, bit for bit, as USD's Get hands back a stored
+    key (slerp's arithmetic there gives the key but for a zero's sign); over keys checked
+    where read (layout "keys_checked"), the key as that check made it unit."""
 
     @wp.func
-    def evaluate_two_keys_checked(segment: Any, u: wp.float64):
+    def evaluate_two_keys_keyed(segment: Any, u: wp.float64):
         q0 = segment[0]
         if u == wp.float64(0.0):
             return q0
         return interp(q0, segment[1], type(q0[3])(u))
 
-    return evaluate_two_keys_checked
+    return evaluate_two_keys_keyed
 
 
 @wp.kernel(module=_module("slerp"), enable_backward=False)
@@ -76,9 +77,13 @@ def _slerp_arcs(keys: wp.array2d(dtype=Any), perp: wp.array2d(dtype=Any), angle:
 
 @wp.func
 def slerp_arc(segment: Any, u: wp.float64):
-    """The arc-table SLERP (layout "slerp_arcs")."""
+    """The arc-table SLERP (layout "slerp_arcs"); at fraction 0 the key itself, bit for bit
+    (two_keys_keyed)."""
+    q0 = segment[0]
+    if u == wp.float64(0.0):
+        return q0
     w = segment[2]
-    return q_slerp_arc(segment[0], segment[1], w, type(w)(u))
+    return q_slerp_arc(q0, segment[1], w, type(w)(u))
 
 
 BOTH, FLOAT32 = (wp.quatf, wp.quatd), (wp.quatf,)
@@ -94,14 +99,16 @@ FAMILIES = {
              ("sample_lerp_checked", two_keys(q_lerp), "keys_checked", BOTH)),
     "nlerp": (("sample_nlerp", two_keys(q_nlerp), "keys", BOTH),
               ("sample_nlerp_checked", two_keys(q_nlerp), "keys_checked", BOTH)),
-    "slerp": (("sample_slerp", two_keys(q_slerp), "keys", BOTH),
-              ("sample_slerp_poly", two_keys(q_slerp_poly), "keys", FLOAT32),
-              ("sample_slerp_poly_near", two_keys(q_slerp_near), "keys", FLOAT32),
+    # slerp's samples at fraction 0 are the keys' bits (two_keys_keyed), so a one-shot call
+    # whose samples land on keys needs no copies of them
+    "slerp": (("sample_slerp", two_keys_keyed(q_slerp), "keys", BOTH),
+              ("sample_slerp_poly", two_keys_keyed(q_slerp_poly), "keys", FLOAT32),
+              ("sample_slerp_poly_near", two_keys_keyed(q_slerp_near), "keys", FLOAT32),
               ("sample_slerp_arc", slerp_arc, "slerp_arcs", FLOAT32),
               # the one-shot's, over keys as given, checked and made unit where read
-              ("sample_slerp_checked", two_keys_checked(q_slerp), "keys_checked", BOTH),
-              ("sample_slerp_poly_checked", two_keys_checked(q_slerp_poly), "keys_checked", FLOAT32),
-              ("sample_slerp_poly_near_checked", two_keys_checked(q_slerp_near), "keys_checked", FLOAT32)),
+              ("sample_slerp_checked", two_keys_keyed(q_slerp), "keys_checked", BOTH),
+              ("sample_slerp_poly_checked", two_keys_keyed(q_slerp_poly), "keys_checked", FLOAT32),
+              ("sample_slerp_poly_near_checked", two_keys_keyed(q_slerp_near), "keys_checked", FLOAT32)),
 }
 #: layouts whose families run on the CPU alone and take the frame loop alone (the one-shot's
 #: keys checked where read: plan key_check "where_read"), which halves what they add to the
