@@ -112,11 +112,18 @@ def align_hemispheres(keys: wp.array2d(dtype=Any), aligned: wp.array2d(dtype=Any
     thread walks every joint's keys row by row (the CPU's: a row's joints are independent
     chains, neighbours in memory, where a walk along one joint's keys waits on each step
     and strides over the rows)."""
-    for j in range(keys.shape[1]):
+    joints = keys.shape[1]
+    j = int(0)
+    while j < joints:  # while loops: Warp's range loop costs a few instructions an iteration
         aligned[0, j] = keys[0, j]
-    for k in range(1, keys.shape[0]):
-        for j in range(keys.shape[1]):
+        j += 1
+    k = int(1)
+    while k < keys.shape[0]:
+        j = int(0)
+        while j < joints:
             aligned[k, j] = q_hemisphere(aligned[k - 1, j], keys[k, j])
+            j += 1
+        k += 1
 
 
 #: keys a thread of the scan's alignment walks (align_chunk_signs, align_from_signs): about

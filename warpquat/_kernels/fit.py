@@ -285,14 +285,18 @@ def _bezier_fit_sampler(*, by_segment: bool, terms=FIT_TERMS, store=store_plain,
             last = keys.shape[0] - 1
             j0 = h * jper
             i, lo, hi, inv = int(0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
-            for f in range(g * fper, wp.min(g * fper + fper, out.shape[0])):
+            f = g * fper
+            f_end = wp.min(f + fper, out.shape[0])
+            j_end = wp.min(j0 + jper, out.shape[1])
+            while f < f_end:  # while loops: Warp's range loop costs a few instructions an iteration
                 t = sample_times[f]
                 i, lo, hi, inv = advance(key_times, t, i, lo, hi, inv)
                 i1 = wp.min(i + 1, last)
                 # a segment cut in `pieces` (every one where the fit is uniform, the frame loop's
                 # own) needs nothing of the joint's own
                 p_all, x_all = fit_position(t, lo, inv, pieces)
-                for j in range(j0, wp.min(j0 + jper, out.shape[1])):
+                j = j0
+                while j < j_end:
                     p = p_all
                     x = x_all
                     if wp.static(per_segment):
@@ -306,6 +310,8 @@ def _bezier_fit_sampler(*, by_segment: bool, terms=FIT_TERMS, store=store_plain,
                         q = q_bezier_arcs_full(keys[i, j], handle_out[i, j], handle_in[i1, j], perp[i, j, 0],
                                                perp[i, j, 1], perp[i, j, 2], angle[i, j], wp.float32((t - lo) * inv))
                     store(out, f, j, q)
+                    j += 1
+                f += 1
 
 
     return sample_bezier_fit

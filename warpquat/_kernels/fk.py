@@ -100,7 +100,8 @@ def fk_frames(
     o = wp.vec3d()
     if mode == ERROR:
         o = origin[g]
-    for j in range(skel.parent.shape[0]):
+    j = int(0)
+    while j < skel.parent.shape[0]:  # a while loop: Warp's range loop costs a few instructions an iteration
         lc, lt = joint_local(skel, j, f, rotations, translations, scales)
         p = skel.parent[j]
         pc = skel.root_c[r]
@@ -127,6 +128,7 @@ def fk_frames(
                 v = u + shell * wp.vec3d(c[0, k], c[1, k], c[2, k])
                 worst = wp.max(worst, wp.length_sq(v - wp.vec3d(points[g, j, k + 1])))
             error[f, j] = wp.float32(wp.sqrt(worst))
+        j += 1
 
 
 @wp.kernel

@@ -214,11 +214,14 @@ def sampling_kernel(evaluate, data: str, *, by_segment: bool, module: str, store
                     f, t, more = next_frame(sample_times, f, f_end, lo, hi)
         else:
             lo, hi, inv = wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)
-            for frame in range(f, f_end):
-                t = sample_times[frame]
+            j_first = h * jper
+            j_end = wp.min(j_first + jper, out.shape[1])
+            while f < f_end:
+                t = sample_times[f]
                 i, lo, hi, inv = advance(key_times, t, i, lo, hi, inv)
                 i1 = wp.min(i + 1, last)
-                for j in range(h * jper, wp.min(h * jper + jper, out.shape[1])):
+                j = j_first
+                while j < j_end:
                     if wp.static(data == "bezier_arcs"):
                         segment = (keys[i, j], a[i, j], b[i1, j], c[i, j, 0], c[i, j, 1], c[i, j, 2], d[i, j])
                     elif wp.static(data == "handles"):
@@ -233,7 +236,9 @@ def sampling_kernel(evaluate, data: str, *, by_segment: bool, module: str, store
                         segment = (checked_key(keys, i, j, a), checked_key(keys, i1, j, a))
                     else:
                         segment = (keys[i, j], keys[i1, j])
-                    store(out, frame, j, evaluate(segment, (t - lo) * inv))
+                    store(out, f, j, evaluate(segment, (t - lo) * inv))
+                    j += 1
+                f += 1
 
     return sample
 

@@ -52,12 +52,15 @@ def normalize_keys(
     if rows.shape[0] > 0:
         k = rows[r]
     joints = keys_in.shape[1]
-    for j in range(c * joints_per_thread, wp.min(joints, (c + 1) * joints_per_thread)):
+    j = c * joints_per_thread
+    j_end = wp.min(joints, j + joints_per_thread)
+    while j < j_end:  # a while loop: Warp's range loop costs a few instructions an iteration
         q = keys_in[k, j]
         q, bad = unit_key(q, unit_tolerance_of(q))
         keys_out[r, j] = q  # garbage where bad: the caller raises
         if bad:
             wp.atomic_min(first_bad, 0, k * joints + j)
+        j += 1
 
 
 @wp.kernel

@@ -96,8 +96,11 @@ def sample_values(
     u2 = u * u
     u3 = u2 * u
     h = type(u)(key_times[i1] - key_times[i])
-    for e in range(g * eper, wp.min(g * eper + eper, out.shape[1])):
-        for c in range(values.shape[2]):
+    e = g * eper
+    e_end = wp.min(e + eper, out.shape[1])
+    while e < e_end:  # while loops: Warp's range loop costs a few instructions an iteration
+        c = int(0)
+        while c < values.shape[2]:
             p0 = values[i, e, c]
             p1 = values[i1, e, c]
             x = p0
@@ -119,6 +122,8 @@ def sample_values(
             if half != 0:
                 x = type(p0)(wp.float16(wp.float32(x)))
             out[f, e, c] = x
+            c += 1
+        e += 1
 
 
 @wp.kernel
@@ -146,7 +151,8 @@ def sample_rotations_as_usd(
     i = seg[f]
     a = frac[f]
     i1 = wp.min(i + 1, keys.shape[0] - 1)
-    for j in range(keys.shape[1]):
+    j = int(0)
+    while j < keys.shape[1]:
         q = keys[i, j]
         if a > wp.float64(0.0):
             q1 = keys[i1, j]
@@ -155,6 +161,7 @@ def sample_rotations_as_usd(
             else:
                 q = slerp_as_usd_mix(q, q1, a, slerp_as_usd_arc(q, q1))
         out[f, j] = q
+        j += 1
 
 
 @wp.kernel
