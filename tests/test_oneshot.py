@@ -124,26 +124,31 @@ def test_arc_tables_built_over_threads_equal_one_thread(rng, method):
 
 
 def test_keys_normalised_over_threads_equal_one_thread_and_name_the_first_bad_key(rng):
-    """normalized_keys splits rows over threads from _MIN_NORMALIZED_KEYS_PER_THREAD keys a
-    thread: the same bits as one thread, and the bad key named is the first in (key, joint)
-    order whichever part met it first."""
+    """normalized_rows (the one-shot's keys read) and normalized_keys (a Sampler's) split rows
+    over threads from _MIN_NORMALIZED_KEYS_PER_THREAD keys a thread: the same bits as one
+    thread and as each other, and the bad key named is the first in (key, joint) order
+    whichever part met it first."""
     import warp as wp
 
-    from warpquat._host import _MIN_NORMALIZED_KEYS_PER_THREAD, normalized_keys
+    from warpquat._host import _MIN_NORMALIZED_KEYS_PER_THREAD, normalized_keys, normalized_rows
 
     joints = 100
     count = 2 * _MIN_NORMALIZED_KEYS_PER_THREAD // joints + 8  # two parts
     keys = rng.normal(size=(count, joints, 4)).astype(np.float32)
-    flat = wp.array(keys, dtype=wp.quatf, device="cpu")
+    keys[::3] /= np.linalg.norm(keys[::3], axis=-1, keepdims=True)  # some unit as stored
     rows = np.arange(count)[::-1].copy()  # the rows read, in another order
-    one, two = (normalized_keys(flat, rows=rows, threads=n).numpy() for n in (1, 2))
+    one, two = (normalized_rows(keys, rows, threads=n) for n in (1, 2))
     assert np.array_equal(one, two)
     np.testing.assert_allclose(one, R.normalize(keys[rows].astype(np.float64)), atol=5e-7)
+    flat = wp.array(keys, dtype=wp.quatf, device="cpu")
+    every = [normalized_keys(flat, threads=n).numpy() for n in (1, 2)]
+    assert np.array_equal(every[0], every[1]) and np.array_equal(every[0][rows], one)
     keys[count - 3, 7] = np.nan  # read first (second part's rows come last in `rows`)...
     keys[2, 5] = 0.0  # ...but this one comes first in (key, joint) order
-    flat = wp.array(keys, dtype=wp.quatf, device="cpu")
     with pytest.raises(ValueError, match=r"keys\[2, 5\] must be a non-zero quaternion"):
-        normalized_keys(flat, rows=rows, threads=2)
+        normalized_rows(keys, rows, threads=2)
+    with pytest.raises(ValueError, match=r"keys\[2, 5\] must be a non-zero quaternion"):
+        normalized_keys(wp.array(keys, dtype=wp.quatf, device="cpu"), threads=2)
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])

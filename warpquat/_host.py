@@ -203,35 +203,65 @@ def _over_frame_ranges(launch, frames: int, width: int, threads: int, *arrays, l
     _in_parts(lambda lo, hi: launch(*(a[lo:hi] for a in arrays)), frames, parts, load=load)
 
 
-def normalized_keys(keys: wp.array, *, rows: np.ndarray | None = None, threads: int = 1) -> wp.array:
-    """Unit keys (prep_k.normalize_keys), checked: a new (R, J) array of `keys`' rows `rows`
-    (every row where None), on their device; a key already unit to its precision
-    (_math.unit_tolerance_of) as stored, the others normalised. On the CPU a thread takes whole rows
-    and the rows are split over up to `threads` threads; on CUDA a thread a key.
+def normalized_keys(keys: wp.array, *, threads: int = 1) -> wp.array:
+    """Unit keys (prep_k.normalize_keys), checked: a new (K, J) array of `keys`, on their
+    device; a key already unit to its precision (_math.unit_tolerance_of) as stored, the
+    others normalised. On the CPU a thread takes whole rows and the rows are split over up
+    to `threads` threads; on CUDA a thread a key.
 
-    Raises ValueError naming the first NaN, inf or (near) zero key read, by its index in
-    `keys` (key, joint).
+    Raises ValueError naming the first NaN, inf or (near) zero key, by its index in `keys`
+    (key, joint).
     """
-    row_count = keys.shape[0] if rows is None else rows.shape[0]
-    joints = keys.shape[1]
-    out = new_array((row_count, joints), keys.dtype, keys.device)
+    out = new_array(keys.shape, keys.dtype, keys.device)
+    first_bad = _normalize(keys, out, threads=threads)
+    if first_bad is not None:
+        raise_bad_key(keys, first_bad)
+    return out
+
+
+def normalized_rows(keys: np.ndarray, rows: np.ndarray, *, threads: int = 1) -> np.ndarray:
+    """normalized_keys of the host keys (K, J, 4) at rows `rows` (a row may repeat), on the
+    CPU: a new (R, J, 4) array, NumPy's copy of the rows normalised in place, where a key
+    unit as stored (nearly all) is read and not written again (a kernel's copy costs about
+    twice NumPy's).
+
+    Raises ValueError naming the first NaN, inf or (near) zero key read in (key, joint)
+    order, by its index in `keys`.
+    """
+    out = np.take(keys, rows, axis=0)
+    if out.size:
+        cpu = wp.get_device("cpu")
+        picked = _to_device(out, QUAT_OF[out.dtype], cpu)
+        first_bad = _normalize(picked, picked, rows=rows, threads=threads)
+        if first_bad is not None:
+            raise_bad_key(_to_device(np.ascontiguousarray(keys), QUAT_OF[keys.dtype], cpu), first_bad)
+    return out
+
+
+def _normalize(keys: wp.array, out: wp.array, *, rows: np.ndarray | None = None,
+               threads: int) -> tuple[int, int] | None:
+    """Launch prep_k.normalize_keys of `keys` into `out` (in place where they are the same
+    array), split over up to `threads` threads on the CPU; the (key, joint) of the first bad
+    key in that order, the key being rows[r] for keys' row r where `rows` is given, or None
+    where every key is good."""
+    row_count, joints = keys.shape
     if row_count == 0 or joints == 0:
-        return out
+        return None
     d = keys.device
     first_bad = wp.full(1, np.iinfo(np.int32).max, dtype=wp.int32, device=d)
-    picked = None if rows is None else wp.array(rows, dtype=wp.int32, device=d)
     kernel = overload(prep_k.normalize_keys, keys.dtype)
-
     per_thread = 1 if d.is_cuda else joints
+    in_place = int(out.ptr == keys.ptr)
+    picked = None if rows is None else wp.array(rows, dtype=wp.int32, device=d)  # None: an empty array
 
     def launch(lo: int, hi: int) -> None:
         wp.launch(kernel, dim=(hi - lo, joints // per_thread),
-                  inputs=[keys, picked, lo, per_thread, out, first_bad], device=d)
+                  inputs=[keys, picked, lo, per_thread, in_place, out, first_bad], device=d)
 
     parts = 1 if d.is_cuda else min(threads, row_count * joints // _MIN_NORMALIZED_KEYS_PER_THREAD, row_count)
     _in_parts(launch, row_count, parts, load=(kernel, d))
-    raise_if_bad_key(keys, first_bad)
-    return out
+    flat = int(first_bad.numpy().reshape(-1)[0])
+    return None if flat == np.iinfo(np.int32).max else divmod(flat, joints)
 
 
 def raise_if_bad_key(keys: wp.array, first_bad: wp.array) -> None:
@@ -240,10 +270,15 @@ def raise_if_bad_key(keys: wp.array, first_bad: wp.array) -> None:
     largest where every key read was good)."""
     flat = int(first_bad.numpy().reshape(-1)[0])
     if flat != np.iinfo(np.int32).max:
-        k, j = divmod(flat, keys.shape[1])
-        value = keys[k : k + 1, j : j + 1].numpy().reshape(4)
-        nonfinite = not np.isfinite(value).all()
-        raise ValueError(describe_bad_key("keys", (k, j), value, nonfinite=nonfinite) + " (index: key, joint)")
+        raise_bad_key(keys, divmod(flat, keys.shape[1]))
+
+
+def raise_bad_key(keys: wp.array, index: tuple[int, int]) -> None:
+    """Raise ValueError naming the bad key keys[index] (key, joint) and its value."""
+    k, j = index
+    value = keys[k : k + 1, j : j + 1].numpy().reshape(4)
+    nonfinite = not np.isfinite(value).all()
+    raise ValueError(describe_bad_key("keys", (k, j), value, nonfinite=nonfinite) + " (index: key, joint)")
 
 
 def _snapped(key_times: wp.array, sample_times: wp.array) -> wp.array:

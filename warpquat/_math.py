@@ -43,13 +43,19 @@ def unit_tolerance_of(q: wp.quatd):  # noqa: F811 (the float64 keys' overload)
 
 
 @wp.func
+def is_unit(q: Any, unit_tolerance: wp.float64):
+    """Whether q's squared norm, in its own precision, lies within unit_tolerance of 1 (a
+    NaN or inf fails the test): unit_key then takes q as stored."""
+    return wp.abs(q_dot(q, q) - type(q[0])(1.0)) <= type(q[0])(unit_tolerance)
+
+
+@wp.func
 def unit_key(q: Any, unit_tolerance: wp.float64):
     """(q made unit, whether q is bad), as every sampler prepares its keys: q as stored where
-    its squared norm, in its own precision, lies within unit_tolerance of 1 (a NaN or inf
-    fails that test too); else q over its norm taken in float64 (so that float32 keys too
-    large to square are normalised too). Bad: NaN, inf or (near) zero, whose result is no
-    unit key (the caller raises)."""
-    if wp.abs(q_dot(q, q) - type(q[0])(1.0)) <= type(q[0])(unit_tolerance):
+    it is unit to its precision (is_unit); else q over its norm taken in float64 (so that
+    float32 keys too large to square are normalised too). Bad: NaN, inf or (near) zero,
+    whose result is no unit key (the caller raises)."""
+    if is_unit(q, unit_tolerance):
         return q, False
     q64 = wp.quatd(wp.float64(q[0]), wp.float64(q[1]), wp.float64(q[2]), wp.float64(q[3]))
     n2 = q_dot(q64, q64)

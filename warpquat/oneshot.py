@@ -15,15 +15,13 @@ import warp as wp
 
 from ._cores import cpu_threads
 from ._host import (
-    QUAT_OF,
     _snapped,
     _times_on_device,
-    _to_device,
     check_choice,
     check_quat_shape,
     check_times,
     float_array,
-    normalized_keys,
+    normalized_rows,
     resolve_device,
 )
 from .fitting import fit_ruled_out
@@ -110,13 +108,12 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
     at, on_key = _segments(kt, times)
     copied_frames = 0 if method in ("lerp", "nlerp") else int(np.count_nonzero(on_key))
 
-    # the keys read, checked and made unit length as a sampler does (normalized_keys), and
+    # the keys read, checked and made unit length as a sampler does (normalized_rows), and
     # those alone: a key no sample reads cannot change a sample
     def prepared(rows: np.ndarray) -> np.ndarray:  # called once a call
         if not check_keys:
             return arr[rows]
-        flat = _to_device(np.ascontiguousarray(arr), QUAT_OF[arr.dtype], wp.get_device("cpu"))
-        return normalized_keys(flat, rows=rows, threads=options.get("threads") or cpu_threads()).numpy()
+        return normalized_rows(arr, rows, threads=options.get("threads") or cpu_threads())
 
     if copied_frames == times.size:
         return prepared(at)

@@ -287,6 +287,41 @@ def store_quat16_at(out: wp.array2d(dtype=wp.quatf), f: int, j: int, q: wp.quatf
     ...
 
 
+_QUAT_AT = """
+    return *reinterpret_cast<const {T}*>(reinterpret_cast<const char*>(a.data)
+                                         + static_cast<size_t>(static_cast<unsigned>(i)) * a.strides[0]
+                                         + static_cast<size_t>(static_cast<unsigned>(j)) * a.strides[1]);
+"""
+_SET_QUAT_AT = """
+    *reinterpret_cast<{T}*>(reinterpret_cast<char*>(a.data)
+                            + static_cast<size_t>(static_cast<unsigned>(i)) * a.strides[0]
+                            + static_cast<size_t>(static_cast<unsigned>(j)) * a.strides[1]) = q;
+"""
+
+
+@wp.func_native(_QUAT_AT.format(T="wp::quatf"))
+def quat_at(a: wp.array2d(dtype=wp.quatf), i: int, j: int) -> wp.quatf:
+    """a[i, j] for 0 <= i, j within a, addressed from its pointer and strides (no negative
+    index's wrap: on the CPU a copy-like loop's address arithmetic is most of its work)."""
+    ...
+
+
+@wp.func_native(_QUAT_AT.format(T="wp::quatd"))
+def quat_at(a: wp.array2d(dtype=wp.quatd), i: int, j: int) -> wp.quatd:  # noqa: F811 (the float64 overload)
+    ...
+
+
+@wp.func_native(_SET_QUAT_AT.format(T="wp::quatf"))
+def set_quat_at(a: wp.array2d(dtype=wp.quatf), i: int, j: int, q: wp.quatf):
+    """a[i, j] = q for 0 <= i, j within a (quat_at's addressing)."""
+    ...
+
+
+@wp.func_native(_SET_QUAT_AT.format(T="wp::quatd"))
+def set_quat_at(a: wp.array2d(dtype=wp.quatd), i: int, j: int, q: wp.quatd):  # noqa: F811 (the float64 overload)
+    ...
+
+
 def sampling_args(data: str, q) -> list:
     """Argument types of a sampling kernel for quaternion type q: its data arrays (keys;
     keys and the (1, 1) first bad key's index; keys and both handles; keys, q_perp and W of

@@ -5,8 +5,8 @@ from typing import Any
 
 import warp as wp
 
-from .._math import unit_key, unit_tolerance_of
-from .lookup import even_keys_hint, interval_of, snap_tolerance
+from .._math import is_unit, unit_key, unit_tolerance_of
+from .lookup import even_keys_hint, interval_of, quat_at, set_quat_at, snap_tolerance
 from .overloads import declare
 
 # forward-only kernels: no adjoints to generate, so the module compiles in about half the time
@@ -37,15 +37,18 @@ def normalize_keys(
     rows: wp.array(dtype=wp.int32),
     row_base: int,
     joints_per_thread: int,
+    in_place: int,
     keys_out: wp.array2d(dtype=Any),
     first_bad: wp.array(dtype=wp.int32),
 ):
-    """Unit keys out: row r of keys_out is key rows[r] of keys_in (key r where rows is empty),
-    for the joints of thread (r - row_base, c): c * joints_per_thread up to the next, made
-    unit as _math.unit_key makes it at its precision's tolerance (unit_tolerance_of): as
-    stored where it is unit to that precision (as USD's Get hands back a stored key), else
-    normalised in float64. The smallest flat index (key, joint) of a NaN, inf or (near) zero key
-    read goes to first_bad (and its row out is not a unit key: the caller raises)."""
+    """Unit keys out: key (r, j) of keys_out is key (r, j) of keys_in, thread (r - row_base,
+    c) taking joints c * joints_per_thread up to the next, made unit as _math.unit_key makes
+    it at its precision's tolerance (unit_tolerance_of): as stored where it is unit to that
+    precision (as USD's Get hands back a stored key), else normalised in float64. With
+    in_place 1 (keys_out is keys_in) a key unit as stored is not written again. The
+    smallest flat index (k, j) of a NaN, inf or (near) zero key goes to first_bad, k the
+    caller's index of row r, rows[r] (r where rows is empty); its entry out is then no unit
+    key: the caller raises."""
     i, c = wp.tid()
     r = i + row_base
     k = r
@@ -55,11 +58,15 @@ def normalize_keys(
     j = c * joints_per_thread
     j_end = wp.min(joints, j + joints_per_thread)
     while j < j_end:  # a while loop: Warp's range loop costs a few instructions an iteration
-        q = keys_in[k, j]
-        q, bad = unit_key(q, unit_tolerance_of(q))
-        keys_out[r, j] = q  # garbage where bad: the caller raises
-        if bad:
-            wp.atomic_min(first_bad, 0, k * joints + j)
+        q = quat_at(keys_in, r, j)
+        write = in_place == 0
+        if not write:
+            write = not is_unit(q, unit_tolerance_of(q))
+        if write:
+            q, bad = unit_key(q, unit_tolerance_of(q))
+            set_quat_at(keys_out, r, j, q)  # garbage where bad: the caller raises
+            if bad:
+                wp.atomic_min(first_bad, 0, k * joints + j)
         j += 1
 
 
@@ -84,7 +91,7 @@ def to_float64(src: wp.array(dtype=Any), dst: wp.array(dtype=wp.float64)):
 def _declare_overloads():
     f64 = wp.array(dtype=wp.float64)
     for s, q in ((wp.float32, wp.quatf), (wp.float64, wp.quatd)):
-        declare(normalize_keys, q, [wp.array2d(dtype=q), wp.array(dtype=wp.int32), int, int, wp.array2d(dtype=q),
+        declare(normalize_keys, q, [wp.array2d(dtype=q), wp.array(dtype=wp.int32), int, int, int, wp.array2d(dtype=q),
                                      wp.array(dtype=wp.int32)])
         declare(to_float64, s, [wp.array(dtype=s), f64])
 
