@@ -200,9 +200,7 @@ def q_pow(q: Any, t: Any):
 def q_hemisphere(q0: Any, q1: Any):
     """q1 or -q1, whichever lies in q0's hemisphere (q0.q1 >= 0; exactly 0 keeps q1)."""
     d = q_dot(q0, q1)
-    if d < type(d)(0.0):
-        return -q1
-    return q1
+    return wp.where(d < type(d)(0.0), -q1, q1)  # a select, not a branch: signs flip unpredictably
 
 
 @wp.func
