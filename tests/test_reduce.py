@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 import pytest
+import warp as wp
 from pxr import Sdf, Usd, UsdGeom, UsdSkel
 
 from usd_io import cli
@@ -364,21 +365,23 @@ def _fewest_translation_keys(times, values, bound):
     return times.size
 
 
+@pytest.mark.parametrize("device", ["cpu", pytest.param("cuda", marks=pytest.mark.skipif(
+    not wp.is_cuda_available(), reason="no CUDA device"))])  # CUDA: candidates stacked past the frames
 @pytest.mark.parametrize("seed", [2, 10])  # seeds where removal alone keeps one or two keys more
-def test_a_root_translation_keeps_the_fewest_keys_brute_force_finds(seed):
+def test_a_root_translation_keeps_the_fewest_keys_brute_force_finds(seed, device):
     # one joint that only moves: every virtual vertex moves with it, so the world error is
     # the translation's own distance, and the fewest keys can be found by trying them all
     rng = np.random.default_rng(seed)
     times = np.arange(14, dtype=np.float64)
     values = np.cumsum(rng.normal(size=(14, 3)), axis=0).astype(np.float32).astype(np.float64)
     rotations = np.tile([0, 0, 0, 1.0], (14, 1, 1))
-    rig = make_rig(np.array([-1]), device="cpu")
+    rig = make_rig(np.array([-1]), device=device)
     for bound in (0.5, 1.0, 2.0):
         fewest = _fewest_translation_keys(times, values, bound * (1 - 1e-3))
         for near in (0.98, 1.02):  # no subset near the bound: float32 rounding cannot decide
             assert fewest == _fewest_translation_keys(times, values, bound * near), (bound, near)
         result = reduce_keys({"rotations": (times, rotations), "translations": (times, values[:, None])},
-                             rigs=[rig], max_error=bound, shell=3.0, device="cpu")
+                             rigs=[rig], max_error=bound, shell=3.0, device=device)
         assert result.kept["translations"].size == fewest, bound
         assert result.max_error <= bound
 

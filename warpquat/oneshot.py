@@ -180,7 +180,7 @@ def _sampled(sampler: Sampler, snapped: wp.array, plan=None) -> np.ndarray:
     """The sampler's (F, J, 4) samples at times already snapped to its key times, as the
     sampler's one call (a sparse Bezier makes its handles where it samples), or by `plan`."""
     plan = plan or sampler.plan(snapped.shape[0], single_use=True)
-    out = sampler.sample_device(snapped, plan=plan, snapped=True)
+    out = sampler.sample_device(snapped.to(sampler.device), plan=plan, snapped=True)  # times snapped on the host
     return out.numpy().view(sampler.dtype).reshape(snapped.shape[0], sampler.joint_count, 4)
 
 

@@ -97,6 +97,13 @@ def _interpolate(name: str, times: np.ndarray, values: np.ndarray, at: np.ndarra
     return out.astype(np.float32, copy=False)  # float32 values come back without a copy
 
 
+def _fk_scratch(rows: int, joints: int, device) -> tuple[wp.array, wp.array]:
+    """fk_k.fk_frames' scratch for `rows` rows of `joints` joints: world rotation-scales
+    and translations, float64."""
+    return (wp.empty((rows, joints), dtype=wp.mat33d, device=device),
+            wp.empty((rows, joints), dtype=wp.vec3d, device=device))
+
+
 class _Evaluator:
     """The error of a choice of kept keys at a set of evaluation times, normalised so that
     1 is the bound."""
@@ -109,9 +116,10 @@ class _Evaluator:
         frames = frame_times.size
         full = self._locals(np.arange(frames), {})
         if self.rigs:
+            # FK's scratch: on CUDA a row per evaluation row, grown where a call stacks more
+            # (_shell_vertices); on the CPU a row per launch
             rows = frames if device.is_cuda else _threads(device)
-            self.scratch = [(wp.empty((rows, r.joint_count), dtype=wp.mat33d, device=device),
-                             wp.empty((rows, r.joint_count), dtype=wp.vec3d, device=device)) for r in self.rigs]
+            self.scratch = [_fk_scratch(rows, r.joint_count, device) for r in self.rigs]
             self.truth = [new_array((frames, r.joint_count, 4), wp.vec3f, device) for r in self.rigs]
             self.origins = [new_array(frames, wp.vec3d, device) for _ in self.rigs]
             self._shell_vertices(np.arange(frames), full, measure=False)
@@ -138,7 +146,10 @@ class _Evaluator:
         rot, tr, sc = local
         index = wp.array(frames.astype(np.int32), dtype=wp.int32, device=dev)
         parts = []
-        for rig, truth, origin, (wc, wt) in zip(self.rigs, self.truth, self.origins, self.scratch):
+        for r, (rig, truth, origin) in enumerate(zip(self.rigs, self.truth, self.origins)):
+            if dev.is_cuda and self.scratch[r][0].shape[0] < n:  # candidates stacked: more rows than frames
+                self.scratch[r] = _fk_scratch(max(n, 2 * self.scratch[r][0].shape[0]), rig.joint_count, dev)
+            wc, wt = self.scratch[r]
             err = wp.empty((n, rig.joint_count) if measure else (1, 1), dtype=wp.float32, device=dev)
             # CPU: a launch per core over a range of frames, each with its one scratch row
             pieces = 1 if dev.is_cuda else max(1, min(_threads(dev), n * rig.joint_count // 65_536))

@@ -526,6 +526,11 @@ class Sampler:
         """
         if plan is not None:
             check_runnable(plan, method=self.method, float32=self.dtype == np.float32)
+        # a kernel launched on arrays of another device reads wild memory (on CUDA an illegal
+        # access that ends the process's CUDA context): the one check this path keeps
+        for name, array in (("sample_times", sample_times), ("out", out)):
+            if array is not None and array.device != self.device:
+                raise ValueError(f"{name} must be on the sampler's device {self.device}; got {array.device}")
         frames = sample_times.shape[0]
         if out is None:
             out = new_array((frames, self.joint_count), self._keys.dtype, self.device)
