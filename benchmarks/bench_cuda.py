@@ -5,7 +5,9 @@
 - one-shot: a fresh Sampler on device arrays, its set-up and one call together (as a job
   that samples once pays), at 10 frames a key (--per-key: at each rate, the frames kept),
   for slerp and bezier (exact, fitted, and what "auto" picks), as a share of the write
-  floor (the copy bandwidth over the output's bytes); the call alone beside it;
+  floor (the copy bandwidth over the output's bytes): with CUDA's default memory pool
+  (freed memory handed back at each synchronisation), with the pool keeping it (the
+  command line's set-up, usd_io.warp_setup), and the call alone;
 - FK: world_transforms in both layouts (a thread a frame; a thread a frame and joint) on a
   31-joint CMU-like rig, as a share of the floor of its float64 output (96 bytes a joint);
 - reduce: reduce_keys of a 200-joint x 10,000-key rig on CUDA beside the CPU, same process.
@@ -29,6 +31,7 @@ from bench_kernels import copy_bandwidth, make_data
 from options import parse_options
 
 import warpquat as wq
+from usd_io.warp_setup import KEEP_FREED_SHARE, keep_freed_device_memory
 from warpquat import kinematics
 from warpquat.reduce import reduce_keys
 
@@ -63,12 +66,26 @@ def oneshot_rows(device, joints, keys, repeats, floor, per_key=10):
             call = timed(lambda sampler=sampler, std=std, out=out: sampler.sample_device(std, out), device, repeats)
             one = timed(lambda fresh=fresh, std=std, out=out: fresh().sample_device(std, out), device,
                         max(2, repeats // 2))
+            kept = pool_keeping_freed(device, lambda fresh=fresh, std=std, out=out: timed(
+                lambda: fresh().sample_device(std, out), device, max(2, repeats // 2)))
             samples = frames * joints
             label = f"{method} {evaluation}" + (f" -> {plan.bezier if method == 'bezier' else plan.form}, {plan.loop}"
                                                 if evaluation == "auto" else "")
             print(f"| one-shot, {data} keys | {label} | {joints} x {keys} keys -> {frames} ({per_key} a key) | "
                   f"{samples / one / 1e9:.2f} G/s, {100 * samples / one / floor:.1f}% | "
+                  f"{samples / kept / 1e9:.2f} G/s, {100 * samples / kept / floor:.1f}% | "
                   f"{samples / call / 1e9:.2f} G/s, {100 * samples / call / floor:.1f}% |", flush=True)
+
+
+def pool_keeping_freed(device, fn):
+    """fn() with the device's memory pool keeping what it frees, as the command line sets it
+    (usd_io.warp_setup), and CUDA's default (keep none) restored after."""
+    before = wp.get_mempool_release_threshold(device)
+    keep_freed_device_memory(KEEP_FREED_SHARE)
+    try:
+        return fn()
+    finally:
+        wp.set_mempool_release_threshold(device, before)
 
 
 def fk_rows(device, frames, repeats, bandwidth):
@@ -135,7 +152,8 @@ def main(argv=None) -> int:
           f"{device.alias} {device.name}: copy {bandwidth / 1e9:.0f} GB/s, write floor {floor / 1e9:.1f} G quatf/s")
     parts = args.parts.split(",")
     if "oneshot" in parts:
-        print("\n| rows | method | size | set-up + one call | call alone |\n|---|---|---|---|---|")
+        print("\n| rows | method | size | set-up + one call | the same, pool keeping freed memory | call alone |"
+              "\n|---|---|---|---|---|---|")
         for per_key in (int(n) for n in str(args.per_key).split(",")):
             oneshot_rows(device, args.joints, args.keys * 10 // per_key, args.repeats, floor, per_key)
     if "fk" in parts:

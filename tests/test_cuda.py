@@ -2,11 +2,15 @@
 against the float64 reference; arrays of another device are refused, never launched on.
 Skipped where Warp finds no CUDA device (run them on a machine with a GPU)."""
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 import warp as wp
 
 import warpquat as wq
+from usd_io.warp_setup import KEEP_FREED_SHARE
 from warpquat import reference as R
 
 from .test_oneshot import walk
@@ -50,3 +54,26 @@ def test_a_cuda_sampler_refuses_times_and_output_on_the_cpu(rng):
     out = wp.empty((50, 3), dtype=wp.quatf, device="cpu")
     with pytest.raises(ValueError, match="out must be on the sampler's device"):
         sampler.sample_device(on_cpu.to("cuda"), out)
+
+
+def test_the_command_lines_warp_set_up_keeps_freed_device_memory_and_the_library_sets_nothing():
+    # each in a process of its own: the setting is the process's
+    probe = """
+import sys, warp as wp
+wp.config.quiet = True
+if sys.argv[1] == "cli":
+    from usd_io.warp_setup import init_warp
+    init_warp()
+else:
+    import warpquat
+    wp.init()
+d = wp.get_device("cuda:0")
+print(wp.get_mempool_release_threshold(d), d.total_memory)
+"""
+    def threshold(kind):
+        out = subprocess.run([sys.executable, "-c", probe, kind], capture_output=True, text=True, check=True)
+        return [int(v) for v in out.stdout.split()[-2:]]
+
+    kept, total = threshold("cli")
+    assert kept == int(KEEP_FREED_SHARE * total)
+    assert threshold("library")[0] == 0  # CUDA's default: the library changes no global setting
