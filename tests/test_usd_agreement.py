@@ -90,7 +90,7 @@ def test_reduce_evaluates_rotations_with_usds_own_slerp(rng):
     and far apart, with sign flips, at uneven key times, on key times and outside their
     range. warpquat's own SLERP, exact in float64, differs from it by an ulp or more on
     about a third of these samples, which on a long chain is a share of the bound."""
-    from warpquat.reduce import _interpolate
+    from warpquat._reduce_error import _interpolate
     from warpquat.values import rotations_as_usd, slerp_as_usd
 
     base = random_unit_quats(rng, (1, 60), np.float64)

@@ -93,7 +93,13 @@ def rotations_as_usd(keys: np.ndarray, key_times: np.ndarray, sample_times: np.n
     -------
     ndarray, shape (F, J, 4), float32
     """
-    dev = resolve_device(device)
+    out = rotations_as_usd_on_device(keys, key_times, sample_times, device=resolve_device(device))
+    return out.numpy().reshape(out.shape[0], -1, 4)
+
+
+def rotations_as_usd_on_device(keys: np.ndarray, key_times, sample_times, *, device: wp.Device) -> wp.array:
+    """rotations_as_usd's samples as a (F, J) quatf array on `device`, not copied back."""
+    dev = device
     q = np.ascontiguousarray(keys, dtype=np.float32)
     kt = _times_on_device(key_times, "key_times", dev, strictly_increasing=True)
     st = _times_on_device(sample_times, "sample_times", dev, strictly_increasing=False)
@@ -123,7 +129,7 @@ def rotations_as_usd(keys: np.ndarray, key_times: np.ndarray, sample_times: np.n
 
         _over_frame_ranges(launch, frames, joints, threads, seg, frac, out,
                            load=(values_k.sample_rotations_as_usd, dev))
-    return out.numpy().reshape(frames, joints, 4)
+    return out
 
 
 def sample_values(values, key_times, sample_times, *, method: ValueMethod = "linear", device=None,
@@ -172,6 +178,53 @@ def sample_values(values, key_times, sample_times, *, method: ValueMethod = "lin
     if kt.shape[0] != arr.shape[0]:
         raise ValueError(f"key_times must have one entry per key ({arr.shape[0]}); got {kt.shape[0]}")
     st = _snapped(kt, _times_on_device(sample_times, "sample_times", dev, strictly_increasing=False))
+    frames, tail = st.shape[0], arr.shape[1:]
+    out_dtype = np.dtype(np.float16) if half else arr.dtype
+    if out is not None:
+        want = (frames,) + tail
+        if not isinstance(out, np.ndarray) or out.shape != want or out.dtype != out_dtype \
+                or not out.flags.c_contiguous or not out.flags.writeable:
+            got = f"{type(out).__name__} {getattr(out, 'dtype', '')} {getattr(out, 'shape', '')}".strip()
+            raise ValueError(f"out must be a writeable C-contiguous {out_dtype} array of shape {want}; got {got}")
+    direct = out is not None and dev.is_cpu and not half  # the kernels write the caller's memory
+    dest = None
+    if direct:
+        dest = wp.array(out.reshape((frames,) + _value_layout(tail)), dtype=SCALAR_OF[arr.dtype], device=dev,
+                        copy=False)
+    dest = _values_on_device(arr, kt, st, method=method, half=half, device=dev, dest=dest)
+    if out is None:
+        return dest.numpy().reshape((frames,) + tail).astype(out_dtype, copy=False)
+    if not direct:
+        out[...] = dest.numpy().reshape(out.shape)
+    return out
+
+
+def _value_layout(tail: tuple) -> tuple[int, int]:
+    """(elements, channels) of values whose entries have shape `tail`: one thread per
+    element, looping over up to 4 channels."""
+    channels = tail[-1] if len(tail) >= 2 and tail[-1] <= 4 else 1
+    return int(np.prod(tail, dtype=np.int64)) // max(channels, 1), channels
+
+
+def linear_values_on_device(values: np.ndarray, key_times: np.ndarray, sample_times: np.ndarray, *,
+                            device: wp.Device, dest: wp.array, half: bool = False) -> wp.array:
+    """sample_values(method="linear", check_finite=False) of float32 `values` (K, ...) into
+    `dest`, a (F, elements, channels) float32 array on `device` (_value_layout), not copied
+    back; `half`: values that are halves, in USD's half arithmetic."""
+    arr = np.asarray(values, dtype=np.float32)
+    if half:
+        arr = arr.astype(np.float16).astype(np.float32)
+    kt = _times_on_device(key_times, "key_times", device, strictly_increasing=True)
+    st = _snapped(kt, _times_on_device(sample_times, "sample_times", device, strictly_increasing=False))
+    return _values_on_device(arr, kt, st, method="linear", half=half, device=device, dest=dest)
+
+
+def _values_on_device(arr: np.ndarray, kt: wp.array, st: wp.array, *, method: ValueMethod, half: bool,
+                      device: wp.Device, dest: wp.array | None = None) -> wp.array:
+    """sample_values' samples of the (K, ...) values `arr` (float32 holding halves where
+    `half`) at the snapped times `st`, as a (F, elements, channels) array of arr's scalar on
+    `device` (_value_layout): into `dest` where given."""
+    dev = device
     if method == "cubic" and st.shape[0] and arr.shape[0] > 2:
         # the tangents of the keys the samples read alone, where they are few (retiming down:
         # a key no sample reads cannot change a sample, and one sampled on its time is a copy)
@@ -181,22 +234,11 @@ def sample_values(values, key_times, sample_times, *, method: ValueMethod = "lin
         used = keys_read(key_times_host, st.numpy(), "bezier")  # a segment's keys and their neighbours
         if 2 * used.size < arr.shape[0]:
             arr, kt = arr[used], wp.array(key_times_host[used], dtype=wp.float64, device=dev)
-    frames, tail = st.shape[0], arr.shape[1:]
-    # (K, elements, channels): one thread per element, looping over up to 4 channels
-    channels = tail[-1] if len(tail) >= 2 and tail[-1] <= 4 else 1
-    flat = np.ascontiguousarray(arr.reshape(arr.shape[0], -1, channels))
-    elements = flat.shape[1]
+    frames = st.shape[0]
+    elements, channels = _value_layout(arr.shape[1:])
+    flat = np.ascontiguousarray(arr.reshape(arr.shape[0], elements, channels))
     scalar = SCALAR_OF[arr.dtype]
-    out_dtype = np.dtype(np.float16) if half else arr.dtype
-    if out is not None:
-        want = (frames,) + tail
-        if not isinstance(out, np.ndarray) or out.shape != want or out.dtype != out_dtype \
-                or not out.flags.c_contiguous or not out.flags.writeable:
-            got = f"{type(out).__name__} {getattr(out, 'dtype', '')} {getattr(out, 'shape', '')}".strip()
-            raise ValueError(f"out must be a writeable C-contiguous {out_dtype} array of shape {want}; got {got}")
-    if out is not None and dev.is_cpu and not half:  # the kernels write the caller's memory
-        dest = wp.array(out.reshape(frames, elements, channels), dtype=scalar, device=dev, copy=False)
-    else:
+    if dest is None:
         dest = new_array((frames, elements, channels), scalar, dev)
     if frames and elements:
         vals = _to_device(flat, scalar, dev)
@@ -218,8 +260,4 @@ def sample_values(values, key_times, sample_times, *, method: ValueMethod = "lin
 
         _over_frame_ranges(launch, frames, elements * channels, 1 if dev.is_cuda else cpu_threads(), st, dest,
                            load=(values_k.segments, dev))
-    if out is None:
-        return dest.numpy().reshape((frames,) + tail).astype(out_dtype, copy=False)
-    if not dev.is_cpu or half:
-        out[...] = dest.numpy().reshape(out.shape)
-    return out
+    return dest
