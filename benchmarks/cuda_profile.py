@@ -1,11 +1,13 @@
 """Where a one-shot call's time goes on CUDA: each kernel, copy and fill, and the host between.
 
-    python benchmarks/cuda_profile.py [--joints 1024] [--keys 10000,1000] [--parts oneshot,reduce]
+    python benchmarks/cuda_profile.py [--joints 1024] [--keys 10000,1000] [--parts oneshot,reduce] [--pool keep]
 
 For each case (a fresh Sampler's set-up and one call, as bench_cuda times it) it prints the
 wall time, the device time of each activity Warp records (wp.timing_begin: kernels, copies,
 fills), summed by name, and the host functions that took the most time of their own
-(cProfile). "reduce": the same for reduce_keys of bench_cuda's 200-joint rig. Needs CUDA.
+(cProfile). "reduce": the same for reduce_keys of bench_cuda's 200-joint rig. --pool keep:
+with the memory pool keeping freed memory, as the command line sets it (default: CUDA's
+default, keeping none). Needs CUDA.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from bench_kernels import make_data
 from options import parse_options
 
 import warpquat as wq
+from usd_io.warp_setup import KEEP_FREED_SHARE, keep_freed_device_memory
 from warpquat.reduce import reduce_keys
 
 
@@ -66,11 +69,13 @@ def profiled(fn, device, label: str) -> None:
 
 
 def main(argv=None) -> int:
-    args = parse_options(__doc__, argv, joints=1024, keys="10000,1000", parts="oneshot,reduce")
+    args = parse_options(__doc__, argv, joints=1024, keys="10000,1000", parts="oneshot,reduce", pool="default")
     wp.config.quiet = True
     wp.init()
     device = wq.resolve_device("auto")
-    print(f"# cuda_profile, warp {wp.__version__}, {device.alias} {device.name}")
+    if args.pool == "keep":
+        keep_freed_device_memory(KEEP_FREED_SHARE)
+    print(f"# cuda_profile, warp {wp.__version__}, {device.alias} {device.name}, memory pool: {args.pool}")
     if "oneshot" in args.parts:
         for keys in (int(k) for k in str(args.keys).split(",")):
             frames = 100_000
