@@ -72,7 +72,7 @@ class _Evaluator:
         # on CUDA each evaluation's inputs are made on the device: the input's own rows are
         # views of `full`, a kept curve is sampled there (copies both ways were 70% of a
         # reduce's time on an H100); on the CPU they are host arrays, aliased
-        self._on_device = device.is_cuda
+        self.on_device = device.is_cuda
         self._full = None
         full = self._locals(np.arange(frames), {})
         self._full = full
@@ -140,7 +140,7 @@ class _Evaluator:
         for c, (name, channels, fill) in enumerate((("rotations", 4, None), ("translations", 3, 0.0),
                                                     ("scales", 3, 1.0))):
             track = self.tracks.get(name)
-            made = self._local_on_device(c, track, frames, kept) if self._on_device else None
+            made = self._local_on_device(c, track, frames, kept) if self.on_device else None
             if made is not None:
                 out.append(made)
                 continue

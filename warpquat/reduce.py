@@ -459,11 +459,21 @@ def _stacked_worst(ev: _Evaluator, track: _Track, base: list, frame_times, lo, h
                                       device=ev.device).reshape(v0.shape)
             else:
                 values = lerp_as_usd(v0, v1, a[:, None, None], half=track.half)
-        local = [np.ascontiguousarray(b[at]) for b in base]
-        local[channel] = np.ascontiguousarray(values, dtype=np.float32)
-        arrays = [_to_device(x, wp.quatf if c == 0 else wp.vec3f, ev.device) for c, x in enumerate(local)]
+        values = _to_device(np.ascontiguousarray(values, dtype=np.float32), wp.quatf if channel == 0 else wp.vec3f,
+                            ev.device)
+        arrays = [values if c == channel else _rows_of(b, at, ev.device) for c, b in enumerate(base)]
         np.maximum.at(worst, rows, ev.local_errors(at, arrays).max(axis=1))
     return worst
+
+
+def _rows_of(values, rows: np.ndarray, device) -> wp.array:
+    """values[rows] on `device`: gathered there from a device array (_fewest_keys' base on
+    CUDA), or on the host and aliased (the CPU's base, NumPy)."""
+    if isinstance(values, wp.array):
+        out = wp.empty((rows.size,) + values.shape[1:], dtype=values.dtype, device=device)
+        wp.copy(out, values[wp.array(rows.astype(np.int32), dtype=wp.int32, device=device)])
+        return out
+    return _to_device(np.ascontiguousarray(values[rows]), wp.quatf if values.shape[-1] == 4 else wp.vec3f, device)
 
 
 def _fewest_keys(ev: _Evaluator, reducible, track: _Track, frame_times, every, bound, window: int) -> bool:
@@ -480,7 +490,9 @@ def _fewest_keys(ev: _Evaluator, reducible, track: _Track, frame_times, every, b
     state = {t.name: t.kept for t in reducible}
     others = {t.name: (t.times[t.kept], t.values[t.kept]) for t in reducible
               if t is not track and t.kept.size < t.times.size}
-    base = [a.numpy() for a in ev._locals(every, others)]  # every attribute at every frame
+    base = ev._locals(every, others)  # every attribute at every frame: device arrays on CUDA, else NumPy
+    if not ev.on_device:
+        base = [a.numpy() for a in base]
     ok = np.zeros((count, window + 1), dtype=bool)  # ok[s, d]: keys s and s + d, none between
     ok[:, 1] = True
     for d in range(2, min(window, count - 1) + 1):
