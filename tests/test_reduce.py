@@ -496,6 +496,7 @@ def test_the_bound_holds_with_animated_half_scales(tmp_path):
 
 
 def test_batch_reduce_and_its_reruns(tmp_path):
+    pytest.importorskip("distributed")  # batch's extra, as in test_batch.py
     folder = tmp_path / "in"
     folder.mkdir()
     for name in ("a.usda", "b.usda"):
