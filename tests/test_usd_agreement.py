@@ -104,6 +104,7 @@ def test_reduce_evaluates_rotations_with_usds_own_slerp(rng):
     np.testing.assert_array_equal(rotations_as_usd(keys, key_times, times, device="cpu"), want)
     # fewer samples than keys: each sample's arc made where it is, not a table of them all
     np.testing.assert_array_equal(rotations_as_usd(keys, key_times, times[:7], device="cpu"), want[:7])
+    assert rotations_as_usd(keys, key_times, times[:0], device="cpu").shape == (0, 60, 4)  # no samples
     np.testing.assert_array_equal(_interpolate("rotations", key_times, keys, times, wp_cpu()), want)
     i = np.clip(np.searchsorted(key_times, times, side="right") - 1, 0, key_times.size - 2)
     inside = (times > key_times[i]) & (times < key_times[i + 1])

@@ -94,7 +94,7 @@ def rotations_as_usd(keys: np.ndarray, key_times: np.ndarray, sample_times: np.n
     ndarray, shape (F, J, 4), float32
     """
     out = rotations_as_usd_on_device(keys, key_times, sample_times, device=resolve_device(device))
-    return out.numpy().reshape(out.shape[0], -1, 4)
+    return out.numpy().reshape(out.shape[0], out.shape[1], 4)
 
 
 def rotations_as_usd_on_device(keys: np.ndarray, key_times, sample_times, *, device: wp.Device) -> wp.array:
