@@ -402,12 +402,13 @@ def _write_floor(out, threads: int) -> float:
 def _error_rate(rot, tr, sc, rig, threads) -> float:
     """Joint transforms a second of reduce's evaluation: FK and the error of every joint's
     virtual vertices against the reference, at every frame (the input's own curve)."""
+    from warpquat import _reduce_error
     from warpquat import reduce as reduce_module
 
     times = np.arange(rot.shape[0], dtype=np.float64)
     tracks = {"rotations": (times, rot), "translations": (times, tr), "scales": (times, sc)}
-    original = reduce_module._threads
-    reduce_module._threads = lambda d, n=threads: n
+    original = _reduce_error._threads  # the evaluator's launches split over `threads` cores
+    _reduce_error._threads = lambda d, n=threads: n
     try:
         ev = reduce_module._prepare(tracks, [rig], max_error=1.0, shell=3.0, max_angle=1e-4, device=rig.device)
         frames = np.arange(times.size)
@@ -418,7 +419,7 @@ def _error_rate(rot, tr, sc, rig, threads) -> float:
             ev.curve_errors(frames, {})
             best = min(best, time.perf_counter() - t0)
     finally:
-        reduce_module._threads = original
+        _reduce_error._threads = original
     return times.size * rig.joint_count / best
 
 
