@@ -79,7 +79,10 @@ def oneshot_rows(device, joints, keys, repeats, floor, per_key=10):
 
 def pool_keeping_freed(device, fn):
     """fn() with the device's memory pool keeping what it frees, as the command line sets it
-    (usd_io.warp_setup), and CUDA's default (keep none) restored after."""
+    (usd_io.warp_setup), and CUDA's default (keep none) restored after; on the CPU,
+    which has no such pool, fn() as it is."""
+    if not device.is_cuda:
+        return fn()
     before = wp.get_mempool_release_threshold(device)
     keep_freed_device_memory(KEEP_FREED_SHARE)
     try:
