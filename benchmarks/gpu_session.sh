@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # One benchmark run on a machine with a GPU: unpack the carried Warp wheel,
-# then run the CUDA check and the kernel benchmark, saving their output under $OUT.
+# then run the CUDA check, bench_cuda.py and the kernel benchmark, saving their output under $OUT.
 # --quick (little device time left): the benchmark at the issue's main size only;
 # --bezier: the same, the Bezier's rows only; --lean: each method's default kernel and
 # the fitted Bezier's rows, without the variants (what the targets read).
@@ -34,6 +34,9 @@ date -u | tee -a "$out/gpu.txt"
 python3 -c "import torch; print('torch', torch.__version__)" 2>&1 | tee -a "$out/gpu.txt"
 check() { timeout 90 python3 benchmarks/cuda_check.py 2>&1 | tee "$out/cuda_check.txt"; }
 if [ $check_first = 1 ]; then check; fi
+# the open targets' rows first: one-shot set-up + call (both memory pool settings) at 10, 100
+# and 1,000 frames a key, where "auto" on CUDA would have to choose the fitted curve; FK; reduce
+timeout 240 python3 benchmarks/bench_cuda.py --per-key 10,100,1000 2>&1 | tee "$out/bench_cuda.txt"
 timeout 480 python3 benchmarks/bench_kernels.py --device cuda "${bench[@]}" --json "$out/gpu.json" \
     2>&1 | tee "$out/bench_gpu.txt"
 if [ $check_first = 0 ]; then check; fi
