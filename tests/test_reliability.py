@@ -16,10 +16,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import warp as wp
 from pxr import Sdf, Usd
 
 from usd_io import cli
 from warpquat import reference as R
+from warpquat._host import _snapped
 
 from .conftest import random_unit_quats, shared_file
 from .usd_helpers import usd_values, write_animation
@@ -274,8 +276,12 @@ def test_snap_follows_its_rule_on_even_drifted_and_uneven_keys(rng, spacing):
 
     want = times.copy()
     want[inside] = np.where(t - lo <= tolerance(lo), lo, np.where(hi - t <= tolerance(hi), hi, t))
-    got = wq.snap_times(times, key_times)
+    got = wq.snap_times(times, key_times)  # NumPy, as one-shot calls snap
     np.testing.assert_array_equal(got, want)
+    # the kernel every Sampler call and device array snaps with
+    on_device = _snapped(wp.array(key_times, dtype=wp.float64, device="cpu"),
+                         wp.array(times, dtype=wp.float64, device="cpu")).numpy()
+    np.testing.assert_array_equal(on_device, want)
     near = slice(0, 3 * count)  # on and a hair off every key: snapped, inside the range
     assert np.isin(got[near][inside[near]], key_times).all() and inside[near].sum() >= 3 * count - 3
 

@@ -291,6 +291,33 @@ def _snapped(key_times: wp.array, sample_times: wp.array) -> wp.array:
     return out
 
 
+#: the snap's tolerance, as prep_k.snap_to_keys takes it (lookup.snap_tolerance): a time within
+#: SNAP_TIME_RELATIVE |key time|, at least SNAP_INTERVAL_MIN and at most SNAP_INTERVAL_MAX of
+#: its interval, of a key time counts as that key time
+SNAP_TIME_RELATIVE, SNAP_INTERVAL_MIN, SNAP_INTERVAL_MAX = 2.0**-22, 1.0e-6, 1.0e-3
+
+
+def snapped_on_host(key_times: np.ndarray, sample_times: np.ndarray) -> np.ndarray:
+    """prep_k.snap_to_keys' result, bit for bit, for float64 host arrays already checked
+    (key_times strictly increasing, sample_times finite): a new array. NumPy's few passes
+    cost less than a Warp launch and its arrays, most where a call finds its caches cold
+    (0.19-0.28 against 0.56-0.78 ms for 600 times over 3,000 keys after 64 MB of other reads)."""
+    out = sample_times.copy()
+    last = key_times.size - 1
+    if last < 1 or out.size == 0:
+        return out
+    i = np.searchsorted(key_times, out, side="right") - 1
+    inside = np.flatnonzero((i >= 0) & (i < last))  # key_times[0] <= t < key_times[last]
+    i, t = i[inside], out[inside]
+    lo, hi = key_times[i], key_times[i + 1]
+    interval = hi - lo
+    low, high = SNAP_INTERVAL_MIN * interval, SNAP_INTERVAL_MAX * interval
+    to_lo = t - lo <= np.minimum(np.maximum(SNAP_TIME_RELATIVE * np.abs(lo), low), high)
+    to_hi = hi - t <= np.minimum(np.maximum(SNAP_TIME_RELATIVE * np.abs(hi), low), high)
+    out[inside] = np.where(to_lo, lo, np.where(to_hi, hi, t))
+    return out
+
+
 def snap_times(sample_times, key_times) -> np.ndarray:
     """`sample_times` with each time that lies within a float drift of a key time set to it.
 
@@ -309,15 +336,23 @@ def snap_times(sample_times, key_times) -> np.ndarray:
     -------
     ndarray, shape (F,), float64
     """
-    cpu = wp.get_device("cpu")
-    kt = _times_on_device(key_times, "key_times", cpu, strictly_increasing=True)
-    st = _times_on_device(sample_times, "sample_times", cpu, strictly_increasing=False)
-    return _snapped(kt, st).numpy()
+    kt = host_times(key_times, "key_times", strictly_increasing=True)
+    return snapped_on_host(kt, host_times(sample_times, "sample_times", strictly_increasing=False))
 
 
 def check_choice(value, name: str, choices: tuple[str, ...]) -> None:
     if value not in choices:
         raise ValueError(f"{name} must be one of {', '.join(choices)}; got {value!r}")
+
+
+def host_times(times, name: str, *, strictly_increasing: bool) -> np.ndarray:
+    """float64 times as a one-dimensional NumPy array, validated (finite; strictly
+    increasing where asked)."""
+    arr = float_array(times, name).astype(np.float64)
+    if arr.ndim != 1:
+        raise ValueError(f"{name} must be one-dimensional; got shape {arr.shape}")
+    check_times(arr, name, strictly_increasing=strictly_increasing)
+    return arr
 
 
 def _times_on_device(times, name: str, device, *, strictly_increasing: bool) -> wp.array:
@@ -344,8 +379,5 @@ def _times_on_device(times, name: str, device, *, strictly_increasing: bool) -> 
                 check_times(window, name, strictly_increasing=strictly_increasing, offset=start)
                 raise ValueError(f"{name}[{i}] is invalid")  # not reached: the slice above raises
         return t64
-    arr = float_array(times, name).astype(np.float64)
-    if arr.ndim != 1:
-        raise ValueError(f"{name} must be one-dimensional; got shape {arr.shape}")
-    check_times(arr, name, strictly_increasing=strictly_increasing)
-    return wp.array(arr, dtype=wp.float64, device=device)
+    return wp.array(host_times(times, name, strictly_increasing=strictly_increasing), dtype=wp.float64,
+                    device=device)

@@ -15,14 +15,15 @@ import warp as wp
 
 from ._cores import cpu_threads
 from ._host import (
-    _snapped,
-    _times_on_device,
+    _to_device,
     check_choice,
     check_quat_shape,
     check_times,
     float_array,
+    host_times,
     normalized_rows,
     resolve_device,
+    snapped_on_host,
 )
 from .fitting import fit_ruled_out
 from .plan import checked_block, plan_sampling
@@ -96,11 +97,11 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
     if kt.ndim != 1 or kt.shape[0] != arr.shape[0]:
         return Sampler(arr, kt, **options)(sample_times)
     check_times(kt, "key_times", strictly_increasing=True)
-    st = _times_on_device(sample_times, "sample_times", wp.get_device("cpu"), strictly_increasing=False)
+    st = host_times(sample_times, "sample_times", strictly_increasing=False)
     if st.shape[0] == 0:
-        return Sampler(arr, kt, **options)(st.numpy())
-    snapped = _snapped(wp.array(kt, dtype=wp.float64, device="cpu"), st)
-    times = snapped.numpy()
+        return Sampler(arr, kt, **options)(st)
+    times = snapped_on_host(kt, st)
+    snapped = _to_device(times, wp.float64, wp.get_device("cpu"))
     # a sample on a key time (or outside the key range, where the first or last is held) is a
     # copy of that key made unit (as stored where it is unit to float precision), as USD's
     # own Get returns the stored sample; lerp keeps the keys
