@@ -20,9 +20,11 @@ from ._host import (
     _to_device,
     check_choice,
     float_array,
+    host_times,
     new_array,
     new_array_like,
     resolve_device,
+    snapped_on_host,
 )
 from ._kernels import lazy
 from ._kernels.overloads import overload
@@ -174,10 +176,19 @@ def sample_values(values, key_times, sample_times, *, method: ValueMethod = "lin
         idx = ", ".join(str(int(i)) for i in bad)
         raise ValueError(f"values[{idx}] must be finite; got {arr[tuple(bad)]}")
     dev = resolve_device(device)
-    kt = _times_on_device(key_times, "key_times", dev, strictly_increasing=True)
+    # host times bound for the CPU are snapped with NumPy (as a one-shot call's), others by
+    # the kernel on their device
+    on_host = dev.is_cpu and not isinstance(key_times, wp.array) and not isinstance(sample_times, wp.array)
+    kt = (host_times(key_times, "key_times", strictly_increasing=True) if on_host
+          else _times_on_device(key_times, "key_times", dev, strictly_increasing=True))
     if kt.shape[0] != arr.shape[0]:
         raise ValueError(f"key_times must have one entry per key ({arr.shape[0]}); got {kt.shape[0]}")
-    st = _snapped(kt, _times_on_device(sample_times, "sample_times", dev, strictly_increasing=False))
+    if on_host:
+        st = _to_device(snapped_on_host(kt, host_times(sample_times, "sample_times", strictly_increasing=False)),
+                        wp.float64, dev)
+        kt = _to_device(kt, wp.float64, dev)
+    else:
+        st = _snapped(kt, _times_on_device(sample_times, "sample_times", dev, strictly_increasing=False))
     frames, tail = st.shape[0], arr.shape[1:]
     out_dtype = np.dtype(np.float16) if half else arr.dtype
     if out is not None:
