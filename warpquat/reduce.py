@@ -461,17 +461,19 @@ def _stacked_worst(ev: _Evaluator, track: _Track, base: list, frame_times, lo, h
                 values = lerp_as_usd(v0, v1, a[:, None, None], half=track.half)
         values = _to_device(np.ascontiguousarray(values, dtype=np.float32), wp.quatf if channel == 0 else wp.vec3f,
                             ev.device)
-        arrays = [values if c == channel else _rows_of(b, at, ev.device) for c, b in enumerate(base)]
+        # the rows' index on the device once a stack, for both attributes gathered there
+        index = wp.array(at.astype(np.int32), dtype=wp.int32, device=ev.device) if ev.on_device else None
+        arrays = [values if c == channel else _rows_of(b, at, index, ev.device) for c, b in enumerate(base)]
         np.maximum.at(worst, rows, ev.local_errors(at, arrays).max(axis=1))
     return worst
 
 
-def _rows_of(values, rows: np.ndarray, device) -> wp.array:
+def _rows_of(values, rows: np.ndarray, index: wp.array | None, device) -> wp.array:
     """values[rows] on `device`: gathered there from a device array (_fewest_keys' base on
-    CUDA), or on the host and aliased (the CPU's base, NumPy)."""
+    CUDA) by `index`, rows on the device, or on the host and aliased (the CPU's base, NumPy)."""
     if isinstance(values, wp.array):
         out = wp.empty((rows.size,) + values.shape[1:], dtype=values.dtype, device=device)
-        wp.copy(out, values[wp.array(rows.astype(np.int32), dtype=wp.int32, device=device)])
+        wp.copy(out, values[index])
         return out
     return _to_device(np.ascontiguousarray(values[rows]), wp.quatf if values.shape[-1] == 4 else wp.vec3f, device)
 

@@ -176,19 +176,7 @@ def sample_values(values, key_times, sample_times, *, method: ValueMethod = "lin
         idx = ", ".join(str(int(i)) for i in bad)
         raise ValueError(f"values[{idx}] must be finite; got {arr[tuple(bad)]}")
     dev = resolve_device(device)
-    # host times bound for the CPU are snapped with NumPy (as a one-shot call's), others by
-    # the kernel on their device
-    on_host = dev.is_cpu and not isinstance(key_times, wp.array) and not isinstance(sample_times, wp.array)
-    kt = (host_times(key_times, "key_times", strictly_increasing=True) if on_host
-          else _times_on_device(key_times, "key_times", dev, strictly_increasing=True))
-    if kt.shape[0] != arr.shape[0]:
-        raise ValueError(f"key_times must have one entry per key ({arr.shape[0]}); got {kt.shape[0]}")
-    if on_host:
-        st = _to_device(snapped_on_host(kt, host_times(sample_times, "sample_times", strictly_increasing=False)),
-                        wp.float64, dev)
-        kt = _to_device(kt, wp.float64, dev)
-    else:
-        st = _snapped(kt, _times_on_device(sample_times, "sample_times", dev, strictly_increasing=False))
+    kt, st = _key_and_snapped_times(key_times, sample_times, dev, key_count=arr.shape[0])
     frames, tail = st.shape[0], arr.shape[1:]
     out_dtype = np.dtype(np.float16) if half else arr.dtype
     if out is not None:
@@ -225,9 +213,23 @@ def linear_values_on_device(values: np.ndarray, key_times: np.ndarray, sample_ti
     arr = np.asarray(values, dtype=np.float32)
     if half:
         arr = arr.astype(np.float16).astype(np.float32)
-    kt = _times_on_device(key_times, "key_times", device, strictly_increasing=True)
-    st = _snapped(kt, _times_on_device(sample_times, "sample_times", device, strictly_increasing=False))
+    kt, st = _key_and_snapped_times(key_times, sample_times, device, key_count=arr.shape[0])
     return _values_on_device(arr, kt, st, method="linear", half=half, device=device, dest=dest)
+
+
+def _key_and_snapped_times(key_times, sample_times, device: wp.Device, *, key_count: int) -> tuple[wp.array, wp.array]:
+    """(key times, sample times snapped to them), validated float64 arrays on `device`, the
+    key times one a key: host times bound for the CPU snapped with NumPy (as a one-shot
+    call's), others by the kernel on their device."""
+    on_host = device.is_cpu and not isinstance(key_times, wp.array) and not isinstance(sample_times, wp.array)
+    kt = (host_times(key_times, "key_times", strictly_increasing=True) if on_host
+          else _times_on_device(key_times, "key_times", device, strictly_increasing=True))
+    if kt.shape[0] != key_count:
+        raise ValueError(f"key_times must have one entry per key ({key_count}); got {kt.shape[0]}")
+    if not on_host:
+        return kt, _snapped(kt, _times_on_device(sample_times, "sample_times", device, strictly_increasing=False))
+    st = snapped_on_host(kt, host_times(sample_times, "sample_times", strictly_increasing=False))
+    return _to_device(kt, wp.float64, device), _to_device(st, wp.float64, device)
 
 
 def _values_on_device(arr: np.ndarray, kt: wp.array, st: wp.array, *, method: ValueMethod, half: bool,
