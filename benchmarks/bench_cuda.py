@@ -2,12 +2,14 @@
 
     python benchmarks/bench_cuda.py [--joints 1024] [--keys 10000] [--per-key 10,100] [--repeats 5]
 
-- one-shot: a fresh Sampler on device arrays, its set-up and one call together (as a job
-  that samples once pays), at 10 frames a key (--per-key: at each rate, the frames kept),
-  for slerp and bezier (exact, fitted, and what "auto" picks), as a share of the write
-  floor (the copy bandwidth over the output's bytes): with CUDA's default memory pool
-  (freed memory handed back at each synchronisation), with the pool keeping it (the
-  command line's set-up, usd_io.warp_setup), and the call alone;
+- one-shot: set-up and one call together (as a job that samples once pays), at 10 frames
+  a key (--per-key: at each rate, the frames kept), for slerp and bezier (exact, fitted,
+  and what "auto" picks), as a share of the write floor (the copy bandwidth over the
+  output's bytes): a fresh Sampler on device arrays and its sample_device into a given
+  output, with CUDA's default memory pool (freed memory handed back at each
+  synchronisation) and with the pool keeping it (the command line's set-up,
+  usd_io.warp_setup); wq.sample, the one-shot call (its output allocated), with the pool
+  keeping it; and the call alone (medians of 3 x --repeats runs, --repeats for the call);
 - FK: world_transforms in both layouts (a thread a frame; a thread a frame and joint) on a
   31-joint CMU-like rig, as a share of the floor of its float64 output (96 bytes a joint);
 - reduce: reduce_keys of a 200-joint x 10,000-key rig on CUDA beside the CPU, same process.
@@ -65,15 +67,21 @@ def oneshot_rows(device, joints, keys, repeats, floor, per_key=10):
             plan = sampler.plan(frames)
             call = timed(lambda sampler=sampler, std=std, out=out: sampler.sample_device(std, out), device, repeats)
             one = timed(lambda fresh=fresh, std=std, out=out: fresh().sample_device(std, out), device,
-                        max(2, repeats // 2))
+                        3 * repeats)
             kept = pool_keeping_freed(device, lambda fresh=fresh, std=std, out=out: timed(
-                lambda: fresh().sample_device(std, out), device, max(2, repeats // 2)))
+                lambda: fresh().sample_device(std, out), device, 3 * repeats))
+
+            def one_shot(method=method, evaluation=evaluation, kd=kd, ktd=ktd, std=std):
+                return wq.sample(kd, ktd, std, method=method, bezier_evaluation=evaluation)
+
+            once = pool_keeping_freed(device, lambda one_shot=one_shot: timed(one_shot, device, 3 * repeats))
             samples = frames * joints
             label = f"{method} {evaluation}" + (f" -> {plan.bezier if method == 'bezier' else plan.form}, {plan.loop}"
                                                 if evaluation == "auto" else "")
             print(f"| one-shot, {data} keys | {label} | {joints} x {keys} keys -> {frames} ({per_key} a key) | "
                   f"{samples / one / 1e9:.2f} G/s, {100 * samples / one / floor:.1f}% | "
                   f"{samples / kept / 1e9:.2f} G/s, {100 * samples / kept / floor:.1f}% | "
+                  f"{samples / once / 1e9:.2f} G/s, {100 * samples / once / floor:.1f}% | "
                   f"{samples / call / 1e9:.2f} G/s, {100 * samples / call / floor:.1f}% |", flush=True)
 
 
@@ -155,8 +163,8 @@ def main(argv=None) -> int:
           f"{device.alias} {device.name}: copy {bandwidth / 1e9:.0f} GB/s, write floor {floor / 1e9:.1f} G quatf/s")
     parts = args.parts.split(",")
     if "oneshot" in parts:
-        print("\n| rows | method | size | set-up + one call | the same, pool keeping freed memory | call alone |"
-              "\n|---|---|---|---|---|---|")
+        print("\n| rows | method | size | Sampler set-up + one call | the same, pool keeping freed memory | "
+              "wq.sample one-shot, pool keeping freed memory | call alone |\n|---|---|---|---|---|---|---|")
         for per_key in (int(n) for n in str(args.per_key).split(",")):
             oneshot_rows(device, args.joints, args.keys * 10 // per_key, args.repeats, floor, per_key)
     if "fk" in parts:

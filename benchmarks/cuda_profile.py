@@ -1,13 +1,16 @@
 """Where a one-shot call's time goes on CUDA: each kernel, copy and fill, and the host between.
 
-    python benchmarks/cuda_profile.py [--joints 1024] [--keys 10000,1000] [--parts oneshot,reduce] [--pool keep]
+    python benchmarks/cuda_profile.py [--joints 1024] [--keys 10000,1000] [--parts oneshot,phases,reduce] [--pool keep]
 
-For each case (a fresh Sampler's set-up and one call, as bench_cuda times it) it prints the
+For each case (a one-shot wq.sample on device arrays, set-up included) it prints the
 wall time, the device time of each activity Warp records (wp.timing_begin: kernels, copies,
 fills), summed by name, and the host functions that took the most time of their own
-(cProfile). "reduce": the same for reduce_keys of bench_cuda's 200-joint rig. --pool keep:
-with the memory pool keeping freed memory, as the command line sets it (default: CUDA's
-default, keeping none). Needs CUDA.
+(cProfile). "phases": the host's time in each step of the one-shot call (wq.sample's own
+steps, nothing synchronised between them) to the moment its sampling launch returns, then to
+its checks' readback (which waits for the device), medians of 21, at 10 frames a key and
+for a 1-joint, 10-key call (the host's cost alone). "reduce": the same as "oneshot" for
+reduce_keys of bench_cuda's 200-joint rig. --pool keep: with the memory pool keeping freed
+memory, as the command line sets it (default: CUDA's default, keeping none). Needs CUDA.
 """
 
 from __future__ import annotations
@@ -68,6 +71,31 @@ def profiled(fn, device, label: str) -> None:
         print("   ", re.sub(r"\S*/(\S+:\d+\()", r"\1", ln)[:130])
 
 
+def phase_times(device, keys, key_times, sample_times, method: str, repeats: int = 21) -> list[float]:
+    """Medians (ms) of the host's time in each step of wq.sample on device arrays (as
+    oneshot._sampled_once runs them), unsynchronised, and of their total."""
+    from warpquat._host import _times_on_device
+    from warpquat.sampling import Sampler
+
+    steps = []
+    for _ in range(repeats + 1):
+        wp.synchronize_device(device)
+        t = [time.perf_counter()]
+        sampler = Sampler._unresolved(keys, key_times, method=method)
+        t.append(time.perf_counter())
+        times = _times_on_device(sample_times, "sample_times", device, strictly_increasing=False,
+                                 checks=sampler._checks)
+        t.append(time.perf_counter())
+        plan = sampler.plan(times.shape[0], single_use=True)
+        t.append(time.perf_counter())
+        sampler.sample_device(times, plan=plan)
+        t.append(time.perf_counter())
+        sampler._checks.resolve()
+        t.append(time.perf_counter())
+        steps.append(np.diff(t).tolist() + [t[-1] - t[0]])
+    return [1e3 * float(np.median(column)) for column in zip(*steps[1:])]
+
+
 def main(argv=None) -> int:
     args = parse_options(__doc__, argv, joints=1024, keys="10000,1000", parts="oneshot,reduce", pool="default")
     wp.config.quiet = True
@@ -83,13 +111,21 @@ def main(argv=None) -> int:
             kd = wp.array(q, dtype=wp.quatf, device=device)
             ktd = wp.array(kt, dtype=wp.float64, device=device)
             std = wp.array(st, dtype=wp.float64, device=device)
-            out = wp.empty((frames, args.joints), dtype=wp.quatf, device=device)
             for method, evaluation in (("slerp", "auto"), ("bezier", "exact"), ("bezier", "fitted")):
-                def one(method=method, evaluation=evaluation, kd=kd, ktd=ktd, std=std, out=out):
-                    sampler = wq.Sampler(kd, ktd, method=method, device=device, bezier_evaluation=evaluation)
-                    sampler.sample_device(std, out)
+                def one(method=method, evaluation=evaluation, kd=kd, ktd=ktd, std=std):
+                    wq.sample(kd, ktd, std, method=method, bezier_evaluation=evaluation)
                 profiled(one, device, f"one-shot {method} {evaluation}, {args.joints} joints x {keys} keys -> "
                                       f"{frames} frames ({frames // keys} a key)")
+    if "phases" in args.parts:
+        print("\n| one-shot phases (median ms) | Sampler | times | plan | sampling launch | checks' readback | total |"
+              "\n|---|---|---|---|---|---|---|")
+        for joints, keys in ((args.joints, int(str(args.keys).split(",")[0])), (1, 10)):
+            q, kt, st = make_data(np.random.default_rng(3), joints, keys * 10, keys, smooth=True)
+            arrays = (wp.array(q, dtype=wp.quatf, device=device), wp.array(kt, dtype=wp.float64, device=device),
+                      wp.array(st, dtype=wp.float64, device=device))
+            for method in ("slerp", "bezier"):
+                print(f"| {method}, {joints} joints x {keys} keys -> {keys * 10} | "
+                      + " | ".join(f"{ms:.3f}" for ms in phase_times(device, *arrays, method)) + " |", flush=True)
     if "reduce" in args.parts:
         tracks, rig_of = reduce_case(200, 10000)
         rig = rig_of(device)

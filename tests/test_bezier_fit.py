@@ -204,3 +204,18 @@ def test_fit_built_over_threads_equals_one_thread(rng):
                 for n in (1, 2))
     assert np.array_equal(one(times), two(times))
     assert one.fit_misses() == two.fit_misses()
+
+
+@pytest.mark.parametrize("step", [0.05, 0.8])
+def test_the_control_legs_statistics_of_one_launch_are_numpys_of_the_arc_tables(rng, step):
+    # the longest control leg (the plan's inner levels) and the segments past each of the
+    # schemes' legs (the fit's layout), all from one launch: NumPy's over the same tables
+    keys, key_times = smooth_keys(rng, keys=300, joints=7, step=step)
+    sampler = wq.Sampler(keys, key_times, method="bezier", device="cpu")
+    angle = sampler._arc_tables(leg_counts=True)[4].numpy()  # (K, J, 3): W01, W12, W23
+    longest = angle.max(axis=-1)
+    assert sampler._longest_leg == longest.max()
+    legs = wq.fitting._fit_legs(wq.fitting._fit_schemes())
+    assert sampler._leg_counts == {leg: int((longest[:-1] > np.float32(leg)).sum()) for leg in legs}
+    segments = (keys.shape[0] - 1) * keys.shape[1]
+    assert 0 < sampler._leg_counts[legs[0]] < segments  # the counts tell the keys apart

@@ -104,6 +104,82 @@ def test_wp_array_in_gives_wp_array_out_on_same_device(rng, good):
     assert isinstance(out, wp.array)
 
 
+DEVICES = ["cpu", pytest.param("cuda", marks=pytest.mark.skipif(not wp.is_cuda_available(), reason="no CUDA device"))]
+
+
+@pytest.mark.parametrize("device", DEVICES)
+@pytest.mark.parametrize("method", wq.METHODS)
+def test_a_one_shot_call_on_device_arrays_reads_its_checks_back_once_after_its_launch(rng, good, method, device,
+                                                                                    monkeypatch):
+    # keys, key times and sample times checked on the device and read back together, after the
+    # sampling launch (one wait: on CUDA the host's set-up runs while the device works); the
+    # float32 Bezier reads its longest control leg before (its plan's inner levels)
+    keys, kt = good
+    times = rng.uniform(-1, 4, 50)
+    reads = []
+    numpy_of = wp.array.numpy
+    monkeypatch.setattr(wp.array, "numpy", lambda self: reads.append(self.shape) or numpy_of(self))
+    for dtype, qtype in ((np.float32, wp.quatf), (np.float64, wp.quatd)):
+        on_device = [wp.array(keys.astype(dtype), dtype=qtype, device=device),
+                     wp.array(kt, dtype=wp.float64, device=device), wp.array(times, dtype=wp.float64, device=device)]
+        reads.clear()
+        out = wq.sample(*on_device, method=method)
+        assert len(reads) == (2 if method == "bezier" and dtype == np.float32 else 1), reads
+        expected = wq.sample(keys.astype(dtype), kt, times, method=method, device="cpu")
+        assert R.rotation_angle(numpy_of(out), expected).max() < (2e-6 if dtype == np.float32 else 1e-12)
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_checks_read_back_together_raise_in_the_order_of_the_arguments(good, device):
+    # the first bad argument is named, as where each check raised at once: keys, then key
+    # times, then sample times; a call with bad input launched on them and the next call works
+    keys, kt = good
+    bad_keys = keys.copy()
+    bad_keys[2, 1] = np.nan
+    bad_key_times = np.array([0.0, 1.0, 1.0, 3.0])
+    bad_times = np.array([0.5, np.inf])
+    cases = [((bad_keys, bad_key_times, bad_times), r"keys\[2, 1\] must be a finite quaternion"),
+             ((keys, bad_key_times, bad_times), r"key_times\[2\] = 1.0 after key_times\[1\] = 1.0"),
+             ((keys, kt, bad_times), r"sample_times\[1\] must be finite")]
+    for method in ("slerp", "bezier"):
+        for (k, t, s), message in cases:
+            arrays = (wp.array(k, dtype=wp.quatd, device=device), wp.array(t, dtype=wp.float64, device=device),
+                      wp.array(s, dtype=wp.float64, device=device))
+            with pytest.raises(ValueError, match=message):
+                wq.sample(*arrays, method=method)
+            with pytest.raises(ValueError, match=message):
+                wq.Sampler(*arrays[:2], method=method)(arrays[2])
+        good_call = wq.sample(wp.array(keys, dtype=wp.quatd, device=device), wp.array(kt, device=device),
+                              wp.array([0.5, 2.5], dtype=wp.float64, device=device), method=method)
+        expected = wq.sample(keys, kt, [0.5, 2.5], method=method, device="cpu")
+        assert R.rotation_angle(good_call.numpy(), expected).max() < 1e-12
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_a_one_shot_slerp_makes_its_keys_unit_in_its_arc_tables_pass_with_a_samplers_bits(rng, device, monkeypatch):
+    # device arrays, float32, dense (the arc form): the arc tables' builder makes the keys unit
+    # in its own pass (no normalize_keys launch); the samples are a Sampler's, whose keys were
+    # made unit first, bit for bit, and a bad key is named as a Sampler names it
+    keys = (random_unit_quats(rng, (40, 5)) * rng.uniform(0.5, 2.0, (40, 5, 1))).astype(np.float32)
+    keys[::3] /= np.linalg.norm(keys[::3], axis=-1, keepdims=True)  # some unit as stored
+    key_times = np.cumsum(rng.uniform(0.5, 1.5, 40))
+    times = np.linspace(key_times[0] - 1, key_times[-1] + 1, 2000)  # 10,000 samples: over SMALL_ONE_SHOT
+    on_device = [wp.array(keys, dtype=wp.quatf, device=device), wp.array(key_times, dtype=wp.float64, device=device),
+                 wp.array(times, dtype=wp.float64, device=device)]
+    launched = []
+    launch = wp.launch
+    monkeypatch.setattr(wp, "launch", lambda kernel, *a, **k: launched.append(kernel.key) or launch(kernel, *a, **k))
+    got = wq.sample(*on_device).numpy()
+    assert "_slerp_arcs_unit" in launched and "normalize_keys" not in launched, launched
+    monkeypatch.setattr(wp, "launch", launch)
+    sampler = wq.Sampler(*on_device[:2])
+    assert sampler.plan(times.size, single_use=True).form == "arc"
+    np.testing.assert_array_equal(got, sampler(on_device[2]).numpy())
+    keys[7, 3] = [0, 0, 0, 0]
+    with pytest.raises(ValueError, match=r"keys\[7, 3\] must be a non-zero quaternion"):
+        wq.sample(wp.array(keys, dtype=wp.quatf, device=device), *on_device[1:])
+
+
 def test_wp_array_validation_names_indices(good):
     keys, kt = good
     k = keys.copy()

@@ -6,10 +6,12 @@ import functools
 import os
 import queue
 import threading
+from typing import NamedTuple
 
 import numpy as np
 import warp as wp
 
+from ._kernels import lazy
 from ._kernels import prepare as prep_k
 from ._kernels.overloads import overload
 
@@ -203,19 +205,46 @@ def _over_frame_ranges(launch, frames: int, width: int, threads: int, *arrays, l
     _in_parts(lambda lo, hi: launch(*(a[lo:hi] for a in arrays)), frames, parts, load=load)
 
 
-def normalized_keys(keys: wp.array, *, threads: int = 1) -> wp.array:
+class KeysToNormalize(NamedTuple):
+    """Keys whose check and normalisation into `out` are still to launch (normalize_into),
+    or to be made by a kernel that makes them unit where it reads them for tables of its
+    own (the slerp arc tables' builder); `first_bad` is the check's DeviceChecks slot."""
+
+    keys: wp.array
+    out: wp.array
+    first_bad: wp.array
+
+
+def keys_to_normalize(keys: wp.array, checks: DeviceChecks) -> KeysToNormalize:
+    """The keys' output array and their check's slot in `checks`, which raises naming the
+    first NaN, inf or (near) zero key, by its index in `keys` (key, joint)."""
+    joints = keys.shape[1]
+    return KeysToNormalize(keys, new_array(keys.shape, keys.dtype, keys.device),
+                           checks.slot(lambda flat: raise_bad_key(keys, divmod(flat, joints))))
+
+
+def normalize_into(pending: KeysToNormalize, *, threads: int = 1) -> wp.array:
+    """Launch the keys' check and normalisation (prep_k.normalize_keys); their output."""
+    _normalize(pending.keys, pending.out, threads=threads, first_bad=pending.first_bad)
+    return pending.out
+
+
+def normalized_keys(keys: wp.array, *, threads: int = 1, checks: DeviceChecks | None = None) -> wp.array:
     """Unit keys (prep_k.normalize_keys), checked: a new (K, J) array of `keys`, on their
     device; a key already unit to its precision (_math.unit_tolerance_of) as stored, the
     others normalised. On the CPU a thread takes whole rows and the rows are split over up
     to `threads` threads; on CUDA a thread a key.
 
     Raises ValueError naming the first NaN, inf or (near) zero key, by its index in `keys`
-    (key, joint).
+    (key, joint): here, or where `checks` is given, when it is resolved (the keys out are
+    then not unit until it has passed).
     """
-    out = new_array(keys.shape, keys.dtype, keys.device)
-    first_bad = _normalize(keys, out, threads=threads)
-    if first_bad is not None:
-        raise_bad_key(keys, first_bad)
+    own = checks is None
+    if own:
+        checks = DeviceChecks(keys.device)
+    out = normalize_into(keys_to_normalize(keys, checks), threads=threads)
+    if own:
+        checks.resolve()
     return out
 
 
@@ -232,23 +261,24 @@ def normalized_rows(keys: np.ndarray, rows: np.ndarray, *, threads: int = 1) -> 
     if out.size:
         cpu = wp.get_device("cpu")
         picked = _to_device(out, QUAT_OF[out.dtype], cpu)
-        first_bad = _normalize(picked, picked, rows=rows, threads=threads)
-        if first_bad is not None:
-            raise_bad_key(_to_device(np.ascontiguousarray(keys), QUAT_OF[keys.dtype], cpu), first_bad)
+        checks = DeviceChecks(cpu)
+        first_bad = checks.slot(lambda flat: raise_bad_key(_to_device(np.ascontiguousarray(keys), QUAT_OF[keys.dtype],
+                                                                      cpu), divmod(flat, keys.shape[1])))
+        _normalize(picked, picked, rows=rows, threads=threads, first_bad=first_bad)
+        checks.resolve()
     return out
 
 
-def _normalize(keys: wp.array, out: wp.array, *, rows: np.ndarray | None = None,
-               threads: int) -> tuple[int, int] | None:
+def _normalize(keys: wp.array, out: wp.array, *, rows: np.ndarray | None = None, threads: int,
+               first_bad: wp.array) -> None:
     """Launch prep_k.normalize_keys of `keys` into `out` (in place where they are the same
-    array), split over up to `threads` threads on the CPU; the (key, joint) of the first bad
-    key in that order, the key being rows[r] for keys' row r where `rows` is given, or None
-    where every key is good."""
+    array), split over up to `threads` threads on the CPU; the flat index k * J + j of the
+    first bad key (key, joint) in that order goes to first_bad[0] (a DeviceChecks slot), the
+    key being rows[r] for keys' row r where `rows` is given."""
     row_count, joints = keys.shape
     if row_count == 0 or joints == 0:
-        return None
+        return
     d = keys.device
-    first_bad = wp.full(1, np.iinfo(np.int32).max, dtype=wp.int32, device=d)
     kernel = overload(prep_k.normalize_keys, keys.dtype)
     per_thread = 1 if d.is_cuda else joints
     in_place = int(out.ptr == keys.ptr)
@@ -260,8 +290,50 @@ def _normalize(keys: wp.array, out: wp.array, *, rows: np.ndarray | None = None,
 
     parts = 1 if d.is_cuda else min(threads, row_count * joints // _MIN_NORMALIZED_KEYS_PER_THREAD, row_count)
     _in_parts(launch, row_count, parts, load=(kernel, d))
-    flat = int(first_bad.numpy().reshape(-1)[0])
-    return None if flat == np.iinfo(np.int32).max else divmod(flat, joints)
+
+
+class DeviceChecks:
+    """Checks of a call's inputs launched on one device, read back together: one
+    synchronisation for all of them, after whatever the caller launches meanwhile (a
+    kernel over unchecked keys or times reads no memory outside its arrays; what it
+    writes is thrown away where a check fails).
+
+    Each check's kernel writes the smallest bad index it finds into its slot (int32's
+    largest where it finds none); :meth:`resolve` reads the slots and calls the `raise_for`
+    of the first check, in the order they were taken, that found one.
+    """
+
+    #: a slot's value where its check found nothing
+    NONE = int(np.iinfo(np.int32).max)
+    #: slots a set holds (a call checks its keys, key times and sample times)
+    CAPACITY = 4
+
+    def __init__(self, device: wp.Device):
+        self.device = device
+        self._slots = None
+        self._raisers = []
+
+    def slot(self, raise_for) -> wp.array:
+        """A one-entry int32 array on the device for a check's smallest bad index;
+        raise_for(index) raises its error when resolve finds one there."""
+        if len(self._raisers) == self.CAPACITY:
+            raise RuntimeError(f"a DeviceChecks holds {self.CAPACITY} checks")
+        if self._slots is None:  # one fill for every slot
+            self._slots = wp.full(self.CAPACITY, self.NONE, dtype=wp.int32, device=self.device)
+        n = len(self._raisers)
+        self._raisers.append(raise_for)
+        return self._slots[n : n + 1]
+
+    def resolve(self) -> None:
+        """Wait for the checks (one readback), raise the first failed check's error; the
+        set is then empty."""
+        raisers, self._raisers = self._raisers, []
+        if not raisers:
+            return
+        found, self._slots = self._slots.numpy(), None
+        for raise_for, index in zip(raisers, found):
+            if index != self.NONE:
+                raise_for(int(index))
 
 
 def raise_if_bad_key(keys: wp.array, first_bad: wp.array) -> None:
@@ -355,8 +427,11 @@ def host_times(times, name: str, *, strictly_increasing: bool) -> np.ndarray:
     return arr
 
 
-def _times_on_device(times, name: str, device, *, strictly_increasing: bool) -> wp.array:
-    """float64 times on `device`, validated (finite; strictly increasing where asked)."""
+def _times_on_device(times, name: str, device, *, strictly_increasing: bool,
+                     checks: DeviceChecks | None = None) -> wp.array:
+    """float64 times on `device`, validated (finite; strictly increasing where asked): a
+    wp.array's check on its device, raised here, or where `checks` is given when it is
+    resolved; host times here."""
     if isinstance(times, wp.array):
         if times.ndim != 1:
             raise ValueError(f"{name} must be one-dimensional; got shape {times.shape}")
@@ -369,15 +444,43 @@ def _times_on_device(times, name: str, device, *, strictly_increasing: bool) -> 
             t64 = wp.empty(times.shape, dtype=wp.float64, device=device)
             wp.launch(prep_k.to_float64, dim=times.shape, inputs=[times, t64], device=device)
         if t64.shape[0]:
-            first_bad = wp.full(1, np.iinfo(np.int32).max, dtype=wp.int32, device=device)
-            wp.launch(prep_k.check_times, dim=t64.shape, inputs=[t64, int(strictly_increasing), first_bad],
-                      device=device)
-            i = int(first_bad.numpy()[0])
-            if i != np.iinfo(np.int32).max:
+            own = checks is None
+            if own:
+                checks = DeviceChecks(device)
+
+            def raise_for(i: int) -> None:
                 start = max(i - 1, 0)
                 window = t64[start : i + 1].numpy()
                 check_times(window, name, strictly_increasing=strictly_increasing, offset=start)
-                raise ValueError(f"{name}[{i}] is invalid")  # not reached: the slice above raises
+                raise ValueError(f"{name}[{i}] is invalid")  # not reached: the check above raises
+
+            wp.launch(prep_k.check_times, dim=t64.shape, inputs=[t64, int(strictly_increasing), checks.slot(raise_for)],
+                      device=device)
+            if own:
+                checks.resolve()
         return t64
     return wp.array(host_times(times, name, strictly_increasing=strictly_increasing), dtype=wp.float64,
                     device=device)
+
+
+_bezier_k = lazy("bezier")
+
+
+def align_hemispheres(keys: wp.array, aligned: wp.array, *, by_scan: bool) -> None:
+    """Each joint's keys (K, J) into `aligned`, each flipped into the hemisphere of the aligned
+    key before it. By a walk along the keys, every joint's in one thread row by row
+    (_bezier_k.align_hemispheres: the CPU's, whose threads take slices of joints), or
+    `by_scan`, as a scan in chunks of KEYS_PER_ALIGN_CHUNK keys (CUDA's: a thread a joint
+    walks K / KEYS_PER_ALIGN_CHUNK chunks, not K keys, and the chunks' two passes run a
+    thread a chunk and joint); the same bits."""
+    q = keys.dtype
+    if not by_scan:
+        wp.launch(overload(_bezier_k.align_hemispheres, q), dim=1, inputs=[keys, aligned], device=keys.device)
+        return
+    per_chunk = _bezier_k.KEYS_PER_ALIGN_CHUNK
+    dim = (-(-keys.shape[0] // per_chunk), keys.shape[1])
+    signs = wp.empty(dim, dtype=wp.int32, device=keys.device)
+    wp.launch(overload(_bezier_k.align_chunk_signs, q), dim=dim, inputs=[keys, per_chunk, signs], device=keys.device)
+    wp.launch(_bezier_k.align_chunk_prefix, dim=dim[1], inputs=[signs], device=keys.device)
+    wp.launch(overload(_bezier_k.align_from_signs, q), dim=dim, inputs=[keys, per_chunk, signs, aligned],
+              device=keys.device)

@@ -47,6 +47,40 @@ def _fit_schemes():
     return ((FIT_LOW_TERMS, FIT_LOW_PIECES), (FIT_TERMS, FIT_PIECES))
 
 
+def _fit_legs(schemes) -> tuple[float, ...]:
+    """Every scheme's control legs, in order: the fit's layout counts the segments past
+    each of them, all in one launch (bezier_k.leg_statistics)."""
+    return tuple(sorted({leg for _, scheme in schemes for _, leg in scheme}))
+
+
+# the build's constants on a device, made once a process (their copy to a GPU is a
+# synchronous upload of a few hundred bytes each, five a build), by (what, device alias)
+_ON_DEVICE: dict = {}
+
+
+def _on_device(key: tuple, device: wp.Device, make):
+    entry = key + (device.alias,)
+    if entry not in _ON_DEVICE:
+        _ON_DEVICE[entry] = make()
+    return _ON_DEVICE[entry]
+
+
+def _legs_on(legs: tuple[float, ...], device: wp.Device) -> wp.array:
+    return _on_device(("legs", legs), device, lambda: wp.array(legs, dtype=wp.float32, device=device))
+
+
+def _scheme_on(scheme: tuple, device: wp.Device) -> tuple[wp.array, wp.array]:
+    """A scheme's (pieces, legs) as the fit's build takes them."""
+    return _on_device(("scheme", scheme), device, lambda: (
+        wp.array([n for n, _ in scheme], dtype=wp.int32, device=device),
+        wp.array([leg for _, leg in scheme], dtype=wp.float32, device=device)))
+
+
+def _fit_constants_on(terms: int, device: wp.Device) -> tuple[wp.array, ...]:
+    return _on_device(("constants", terms), device,
+                      lambda: tuple(wp.array(a, device=device) for a in _fit_constants(terms)))
+
+
 def fit_ruled_out(frames: int, keys: int) -> bool:
     """Whether the density alone rules "auto"'s fit out for a call of `frames` frames over
     `keys` keys, before anything is built: under FIT_DENSITY frames a piece of the cheapest

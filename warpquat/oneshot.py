@@ -15,6 +15,7 @@ import warp as wp
 
 from ._cores import cpu_threads
 from ._host import (
+    _times_on_device,
     _to_device,
     check_choice,
     check_quat_shape,
@@ -87,7 +88,7 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
                         f"{', '.join(SamplerOptions.__annotations__)}")
     method = options.get("method", "slerp")
     if isinstance(keys, wp.array) or isinstance(key_times, wp.array) or isinstance(sample_times, wp.array):
-        return Sampler(keys, key_times, **options)(sample_times)
+        return _sampled_once(keys, key_times, sample_times, options)
     check_choice(method, "method", METHODS)
     arr = float_array(keys, "keys")
     check_quat_shape(arr, "keys", "(K, J, 4)")
@@ -175,6 +176,20 @@ def _key_check(keys: np.ndarray, frames: int, options: dict) -> str:
                          block=checked_block(options.get("block"), method, cuda=False), keys_as_given=True,
                          single_use=True)
     return plan.key_check
+
+
+def _sampled_once(keys, key_times, sample_times, options: dict):
+    """sample() of device arrays: a Sampler's one call whose checks of the keys, key times
+    and sample times are read back once, after the launches they guard (DeviceChecks), so
+    that on CUDA the host's set-up runs while the device works."""
+    sampler = Sampler._unresolved(keys, key_times, **options)
+    checks = sampler._checks
+    times = _times_on_device(sample_times, "sample_times", sampler.device, strictly_increasing=False, checks=checks)
+    out = sampler.sample_device(times, plan=sampler.plan(times.shape[0], single_use=True))
+    checks.resolve()
+    if sampler._wp_in:
+        return out
+    return out.numpy().view(sampler.dtype).reshape(times.shape[0], sampler.joint_count, 4)
 
 
 def _sampled(sampler: Sampler, snapped: wp.array, plan=None) -> np.ndarray:

@@ -14,6 +14,7 @@ from ._host import (
     _MIN_SAMPLES_PER_THREAD,
     NP_OF_QUAT,
     QUAT_OF,
+    DeviceChecks,
     _in_parallel,
     _in_parts,
     _load_first,
@@ -21,11 +22,14 @@ from ._host import (
     _snapped,
     _times_on_device,
     _to_device,
+    align_hemispheres,
     check_choice,
     check_quat_shape,
     float_array,
+    keys_to_normalize,
     new_array,
     new_array_like,
+    normalize_into,
     normalized_keys,
     raise_if_bad_key,
     resolve_device,
@@ -40,13 +44,17 @@ from .fitting import (
     FIT_MAX_MISSES,
     FIT_TOLERANCE,
     FitSummary,
-    _fit_constants,
+    _fit_constants_on,
+    _fit_legs,
     _fit_schemes,
     _FitLayout,
     _FitTables,
+    _legs_on,
+    _scheme_on,
     fit_ruled_out,
 )
 from .plan import SamplingPlan, check_runnable, checked_block, plan_sampling
+from .streaming import chunks_of
 
 Method = Literal["held", "lerp", "nlerp", "slerp", "bezier"]
 HandleRule = Literal["time", "shoemake"]
@@ -230,8 +238,15 @@ class Sampler:
             raise ValueError(f"keys are on {keys.device} but device={device!r} was asked for")
         self.device = keys.device if self._wp_in else resolve_device(device)
         self.threads = 1 if self.device.is_cuda else (threads or cpu_threads())
+        # the checks of the keys and key times launched on the device, read back together
+        # (one wait) at the end, or by the one-shot call after its launch (_unresolved)
+        self._checks = DeviceChecks(self.device)
+        # a one-shot slerp's keys are made unit by its arc tables' build, in the same pass,
+        # where its plan takes them (their check is then read back after the launch)
+        self._keys_to_normalize = None
+        fuse = (getattr(self, "_checks_deferred", False) and method == "slerp" and slerp_form in ("auto", "arc"))
         if self._wp_in:
-            self._keys = self._normalized_wp_keys(keys)
+            self._keys = self._normalized_wp_keys(keys, fuse=fuse)
         else:
             arr = float_array(keys, "keys")
             check_quat_shape(arr, "keys", "(K, J, 4)")
@@ -241,7 +256,7 @@ class Sampler:
                 raise ValueError("keys must hold at least one key; got shape (0, J, 4)")
             self._keys = _to_device(np.ascontiguousarray(arr), QUAT_OF[arr.dtype], self.device)
             if check_keys:  # checked and normalised on the device (a NumPy pass costs more)
-                self._keys = self._normalized_wp_keys(self._keys)
+                self._keys = self._normalized_wp_keys(self._keys, fuse=fuse)
         self.dtype = NP_OF_QUAT[self._keys.dtype]
         if slerp_form in ("arc", "polynomial") and self.dtype != np.float32:
             raise ValueError(f"slerp_form={slerp_form!r} is a float32 algorithm; got float64 keys")
@@ -256,8 +271,10 @@ class Sampler:
         # the arc Bezier's longest control leg, once its arc tables are built (the plan's
         # inner levels follow from it)
         self._longest_leg = None
+        self._leg_counts = None  # {leg: segments past it} of the fit's schemes, where its layout asked
         self.key_count, self.joint_count = self._keys.shape
-        self._key_times = _times_on_device(key_times, "key_times", self.device, strictly_increasing=True)
+        self._key_times = _times_on_device(key_times, "key_times", self.device, strictly_increasing=True,
+                                           checks=self._checks)
         if self._key_times.shape[0] != self.key_count:
             raise ValueError(
                 f"key_times must have one entry per key ({self.key_count}); got {self._key_times.shape[0]}"
@@ -274,6 +291,18 @@ class Sampler:
         self._fit_plan = None  # _FitLayout, or () where none will do
         self._fit_counts = None  # (pieces whose fit failed, pieces), once it was built
         self._fit_chosen = None  # "auto"'s decision, once made
+        if not getattr(self, "_checks_deferred", False):
+            self._checks.resolve()
+
+    @classmethod
+    def _unresolved(cls, keys, key_times, **options) -> Sampler:
+        """A Sampler whose device checks of keys and key times are launched but not read
+        back (self._checks): a one-shot call launches its sampling first and then resolves
+        them with its own, one wait for all (its output is dropped where one fails)."""
+        self = cls.__new__(cls)
+        self._checks_deferred = True
+        self.__init__(keys, key_times, **options)
+        return self
 
     def _fit_tables(self, per_segment: bool | None = None) -> _FitTables:
         """Per piece of a segment and joint, the fitted Bezier's coefficients and whether
@@ -301,10 +330,8 @@ class Sampler:
             parts = max(1, min(self.threads, self._keys.size * 16 // _MIN_SAMPLES_PER_THREAD, shape[1]))
             slots = 512  # per part: rows of (misses, pieces), summed after
             counts = wp.zeros((parts * slots, 2), dtype=wp.int32, device=d)
-            constants = [wp.array(a, device=d) for a in _fit_constants(terms)] + [
-                wp.float32(FIT_TOLERANCE), wp.array([n for n, _ in scheme], dtype=wp.int32, device=d),
-                wp.array([leg for _, leg in scheme], dtype=wp.float32, device=d), rows,
-                0 if self._fit_per_segment else 1]
+            constants = list(_fit_constants_on(terms, d)) + [wp.float32(FIT_TOLERANCE), *_scheme_on(scheme, d), rows,
+                                                             0 if self._fit_per_segment else 1]
 
             def fit(part: int, first: int, stop: int) -> None:
                 """Joints first..stop-1 (every table is per key, then joint)."""
@@ -333,8 +360,7 @@ class Sampler:
                     _in_parallel([functools.partial(fit, p, lo, hi)
                                   for p, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:]))])
             self._fit = _FitTables(coef, fit_ok, fit_pieces, rows, joint_misses)
-            misses, pieces = counts.numpy().sum(axis=0)  # over segments, not the last key
-            self._fit_counts = (int(misses), int(pieces))
+            self._fit_count_slots = counts  # read where asked (fit_misses): a wait for the device
         return self._fit
 
     def fit_summary(self, *, build: bool = True) -> FitSummary | None:
@@ -345,7 +371,7 @@ class Sampler:
             self.fit_misses()
         if self._fit is None:
             return None
-        return FitSummary(self._fit.terms, self._fit.rows, self._fit.fit_pieces.numpy()[:-1], *self._fit_counts)
+        return FitSummary(self._fit.terms, self._fit.rows, self._fit.fit_pieces.numpy()[:-1], *self.fit_misses())
 
     def fit_misses(self) -> tuple[int, int]:
         """(pieces whose fit failed its check, pieces): both over every segment and joint;
@@ -354,6 +380,8 @@ class Sampler:
             raise ValueError("the fitted curve exists for float32 method='bezier' only")
         if self._fit_counts is None:
             self._fit_tables()
+            misses, pieces = self._fit_count_slots.numpy().sum(axis=0)  # over segments, not the last key
+            self._fit_counts = (int(misses), int(pieces))
         return self._fit_counts
 
     def _fit_candidates(self):
@@ -384,13 +412,10 @@ class Sampler:
         return self._fit_plan or None
 
     def _long_arcs(self, threshold: float) -> int:
-        """Segments with a control leg longer than threshold (4D angle, rad)."""
-        angle = self._arc_tables()[4]
-        count = wp.zeros(1, dtype=wp.int32, device=self.device)
-        if self._keys.size:
-            wp.launch(bezier_k.count_long_arcs, dim=angle.shape, inputs=[angle, wp.float32(threshold), count],
-                      device=self.device)
-        return int(count.numpy()[0])
+        """Segments with a control leg longer than threshold (4D angle, rad), a leg of the
+        fit's schemes (_fit_candidates): all of them counted in one launch (_arc_tables)."""
+        self._arc_tables(leg_counts=True)
+        return self._leg_counts[threshold]
 
     def _use_fit(self, total_frames: int) -> bool:
         if self.bezier_evaluation == "fitted":
@@ -415,11 +440,13 @@ class Sampler:
                 self._fit = None  # the tables are not used: let them go
         return self._fit_chosen
 
-    def _arc_tables(self):
+    def _arc_tables(self, *, leg_counts: bool = False):
         """Per interval and joint, the constants of the arc SLERPs, built on first use (on
         the CPU over slices of joints, as the handles): slerp (keys, q_perp, W); bezier
         (keys, a, b, q_perp x 3, W x 3) for the curve's first de Casteljau level, whose three
-        SLERPs have fixed ends."""
+        SLERPs have fixed ends. The Bezier's longest control leg with them, and where
+        `leg_counts` the segments past each leg of the fit's schemes (_fit_legs) in the same
+        launch: read back at once (a plan's inner levels and the fit's layout need them)."""
         if self._arcs is None:
             shape, d = self._keys.shape, self.device
             if self.method == "bezier":
@@ -432,18 +459,30 @@ class Sampler:
                 angle = new_array(shape, wp.float32, d)
                 tables = (self._keys, perp, angle)
                 kernel = overload(interp_k.slerp_arcs, wp.quatf)
+            # keys still to be made unit: the slerp tables' builder makes them in its pass
+            pending, self._keys_to_normalize = self._keys_to_normalize, None
+            if pending is not None:
+                kernel = overload(interp_k.slerp_arcs_unit, wp.quatf)
 
             def build(first: int, stop: int) -> None:
-                wp.launch(kernel, dim=(shape[0], stop - first), inputs=[_joints(t, first, stop) for t in tables],
-                          device=d)
+                inputs = [_joints(t, first, stop) for t in tables]
+                if pending is not None:
+                    inputs = [_joints(pending.keys, first, stop)] + inputs + [first, shape[1], pending.first_bad]
+                wp.launch(kernel, dim=(shape[0], stop - first), inputs=inputs, device=d)
 
             self._over_joints(build, kernel)
             self._arcs = tables
-            if self.method == "bezier":
-                longest = wp.zeros(1, dtype=wp.float32, device=d)
-                if self._keys.size:
-                    wp.launch(bezier_k.max_arc_angle, dim=shape, inputs=[angle, longest], device=d)
-                self._longest_leg = float(longest.numpy()[0])
+        if self.method == "bezier" and (self._longest_leg is None or (leg_counts and self._leg_counts is None)):
+            d, angle = self.device, self._arcs[4]
+            longest = wp.zeros(1, dtype=wp.float32, device=d)
+            legs = _fit_legs(self._fit_candidates()) if leg_counts else ()
+            counts = wp.zeros(max(len(legs), 1), dtype=wp.int32, device=d)
+            if self._keys.size:
+                wp.launch(bezier_k.leg_statistics, dim=angle.shape, inputs=[angle, _legs_on(legs, d), longest, counts],
+                          device=d)
+            self._longest_leg = float(longest.numpy()[0])
+            if leg_counts:
+                self._leg_counts = dict(zip(legs, (int(n) for n in counts.numpy())))
         return self._arcs
 
     def _over_joints(self, build, kernel) -> None:
@@ -455,14 +494,26 @@ class Sampler:
         _in_parts(build, self.joint_count, min(self.threads, self._keys.size // _MIN_KEYS_PER_THREAD, self.joint_count),
                   load=(kernel, self.device))
 
-    def _normalized_wp_keys(self, keys: wp.array) -> wp.array:
+    def _normalized_wp_keys(self, keys: wp.array, *, fuse: bool = False) -> wp.array:
+        """The keys checked and made unit, launched now, or where `fuse` (float32 keys)
+        left pending (_normalize_pending_keys) for the arc tables' build to make."""
         if keys.dtype not in NP_OF_QUAT:
             raise TypeError(f"keys as a wp.array must have dtype wp.quatf or wp.quatd; got {keys.dtype.__name__}")
         if keys.ndim != 2:
             raise ValueError(f"keys as a wp.array must have shape (K, J) of quaternions; got shape {keys.shape}")
         if keys.shape[0] == 0:
             raise ValueError("keys must hold at least one key; got shape (0, J)")
-        return normalized_keys(keys, threads=self.threads)
+        if not (fuse and keys.dtype is wp.quatf):
+            return normalized_keys(keys, threads=self.threads, checks=self._checks)
+        self._keys_to_normalize = keys_to_normalize(keys, self._checks)
+        return self._keys_to_normalize.out
+
+    def _normalize_pending_keys(self) -> None:
+        """Launch the keys' check and normalisation where they are still pending (a
+        one-shot slerp's whose plan took no arc tables)."""
+        pending, self._keys_to_normalize = self._keys_to_normalize, None
+        if pending is not None:
+            normalize_into(pending, threads=self.threads)
 
     def _bezier_handles(self, rule: str, fraction: float):
         """(aligned keys, a, b): the hemisphere alignment along each joint's keys, then the
@@ -535,6 +586,7 @@ class Sampler:
         if out is None:
             out = new_array((frames, self.joint_count), self._keys.dtype, self.device)
         if frames == 0 or self.joint_count == 0:
+            self._normalize_pending_keys()  # its check is read back all the same
             return out
         if not snapped:
             sample_times = _snapped(self._key_times, sample_times)
@@ -544,6 +596,7 @@ class Sampler:
         handles = self.handles if plan.handles == "tables" else None
         arcs = self._arc_tables() if plan.uses_arc_tables else None
         fit = self._fit_tables(plan.fit_pieces == "per_segment") if plan.bezier == "fitted" else None
+        self._normalize_pending_keys()  # where no table's build made them
         first_bad = None
         if plan.key_check == "where_read":  # the smallest bad key's flat index the kernel read
             first_bad = wp.full((1, 1), np.iinfo(np.int32).max, dtype=wp.int32, device=self.device)
@@ -631,79 +684,19 @@ class Sampler:
         chunk_frames : int, optional
             Frames per chunk; by default as many as fit in `chunk_bytes` of output.
         """
-        times = _times_on_device(sample_times, "sample_times", wp.get_device("cpu"), strictly_increasing=False).numpy()
-        frames = times.size
-        row_bytes = max(1, self.joint_count * 4 * self.dtype.itemsize)
-        chunk = int(chunk_frames or max(1, chunk_bytes // row_bytes))
-        if chunk < 1:
-            raise ValueError(f"chunk_frames must be positive; got {chunk_frames}")
-        qtype = self._keys.dtype
-        bounds = [(a, min(a + chunk, frames)) for a in range(0, frames, chunk)]
-        if not self.device.is_cuda:
-            host = np.empty((min(chunk, frames), self.joint_count, 4), dtype=self.dtype)
-            buf = wp.array(host, dtype=qtype, device="cpu", copy=False)
-            for a, b in bounds:
-                self.sample_device(wp.array(times[a:b], dtype=wp.float64, device="cpu"), buf[: b - a],
-                                   total_frames=frames)
-                yield a, b, host[: b - a]
-            return
-        d = self.device
-        compute, copier = wp.Stream(d), wp.Stream(d)
-        dev = [wp.empty((chunk, self.joint_count), dtype=qtype, device=d) for _ in range(2)]
-        pinned = [wp.empty((chunk, self.joint_count), dtype=qtype, device="cpu", pinned=True) for _ in range(2)]
-        copied = [None, None]
-        pending = None
-        for c, (a, b) in enumerate(bounds):
-            k = c % 2
-            with wp.ScopedStream(compute):
-                if copied[k] is not None:
-                    compute.wait_event(copied[k])  # that buffer's previous copy is done
-                st = wp.array(times[a:b], dtype=wp.float64, device=d)
-                self.sample_device(st, dev[k][: b - a], total_frames=frames)
-                done = compute.record_event()
-            copier.wait_event(done)
-            wp.copy(pinned[k], dev[k], count=(b - a) * self.joint_count, stream=copier)
-            copied[k] = copier.record_event()
-            if pending is not None:
-                yield self._finish(pending, pinned, copied)
-            pending = (c, a, b)
-        if pending is not None:
-            yield self._finish(pending, pinned, copied)
-
-    def _finish(self, pending, pinned, copied):
-        c, a, b = pending
-        wp.synchronize_event(copied[c % 2])
-        return a, b, pinned[c % 2].numpy()[: b - a].view(self.dtype).reshape(b - a, self.joint_count, 4)
+        return chunks_of(self, sample_times, chunk_frames=chunk_frames, chunk_bytes=chunk_bytes)
 
     def __call__(self, sample_times, *, single_use: bool = False):
         """Rotations at `sample_times` (F,), any order: (F, J, 4) NumPy, or (F, J) wp.array
         when the keys were a wp.array. `single_use`: this call is all the sampler serves
         (see :meth:`plan`)."""
-        times = _times_on_device(sample_times, "sample_times", self.device, strictly_increasing=False)
+        checks = DeviceChecks(self.device)  # a wp.array's check, read back after the launch
+        times = _times_on_device(sample_times, "sample_times", self.device, strictly_increasing=False, checks=checks)
         out = self.sample_device(times, plan=self.plan(times.shape[0], single_use=single_use))
+        checks.resolve()
         if self._wp_in:
             return out
         return out.numpy().view(self.dtype).reshape(times.shape[0], self.joint_count, 4)
-
-
-def align_hemispheres(keys: wp.array, aligned: wp.array, *, by_scan: bool) -> None:
-    """Each joint's keys (K, J) into `aligned`, each flipped into the hemisphere of the aligned
-    key before it. By a walk along the keys, every joint's in one thread row by row
-    (bezier_k.align_hemispheres: the CPU's, whose threads take slices of joints), or
-    `by_scan`, as a scan in chunks of KEYS_PER_ALIGN_CHUNK keys (CUDA's: a thread a joint
-    walks K / KEYS_PER_ALIGN_CHUNK chunks, not K keys, and the chunks' two passes run a
-    thread a chunk and joint); the same bits."""
-    q = keys.dtype
-    if not by_scan:
-        wp.launch(overload(bezier_k.align_hemispheres, q), dim=1, inputs=[keys, aligned], device=keys.device)
-        return
-    per_chunk = bezier_k.KEYS_PER_ALIGN_CHUNK
-    dim = (-(-keys.shape[0] // per_chunk), keys.shape[1])
-    signs = wp.empty(dim, dtype=wp.int32, device=keys.device)
-    wp.launch(overload(bezier_k.align_chunk_signs, q), dim=dim, inputs=[keys, per_chunk, signs], device=keys.device)
-    wp.launch(bezier_k.align_chunk_prefix, dim=dim[1], inputs=[signs], device=keys.device)
-    wp.launch(overload(bezier_k.align_from_signs, q), dim=dim, inputs=[keys, per_chunk, signs, aligned],
-              device=keys.device)
 
 
 def bezier_handles(keys, key_times, *, handles: HandleRule = "time", handle_fraction: float = DEFAULT_HANDLE_FRACTION,

@@ -89,21 +89,25 @@ def bezier_arcs(
 
 
 @wp.kernel
-def max_arc_angle(angle: wp.array2d(dtype=wp.vec3f), out: wp.array(dtype=wp.float32)):
-    """The largest of the Bezier's control-leg angles (W01, W12, W23) into out[0]."""
+def leg_statistics(angle: wp.array2d(dtype=wp.vec3f), thresholds: wp.array(dtype=wp.float32),
+                   longest: wp.array(dtype=wp.float32), longer: wp.array(dtype=wp.int32)):
+    """The longest of the Bezier's control-leg angles (W01, W12, W23) into longest[0] (0 or
+    more to start with), and for each thresholds[n] the segments (not the last key's row)
+    with a leg longer than it added into longer[n]. A thread whose longest leg is no longer
+    than what longest[0] holds already skips its atomic (on CUDA, atomics on one address
+    from every thread of a 10-million-key table took 0.23-0.53 ms; a stale read only costs
+    an atomic)."""
     k, j = wp.tid()
     w = angle[k, j]
-    wp.atomic_max(out, 0, wp.max(w[0], wp.max(w[1], w[2])))
-
-
-@wp.kernel
-def count_long_arcs(angle: wp.array2d(dtype=wp.vec3f), threshold: wp.float32, out: wp.array(dtype=wp.int32)):
-    """How many segments (not the last key's row) have a control leg longer than
-    threshold, into out[0]."""
-    k, j = wp.tid()
-    w = angle[k, j]
-    if k < angle.shape[0] - 1 and wp.max(w[0], wp.max(w[1], w[2])) > threshold:
-        wp.atomic_add(out, 0, 1)
+    leg = wp.max(w[0], wp.max(w[1], w[2]))
+    if leg > longest[0]:
+        wp.atomic_max(longest, 0, leg)
+    if k < angle.shape[0] - 1:
+        n = int(0)
+        while n < thresholds.shape[0]:
+            if leg > thresholds[n]:
+                wp.atomic_add(longer, n, 1)
+            n += 1
 
 
 @wp.kernel

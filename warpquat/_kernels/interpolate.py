@@ -12,7 +12,17 @@ from typing import Any
 
 import warp as wp
 
-from .._math import arc_perpendicular, q_lerp, q_nlerp, q_slerp, q_slerp_arc, q_slerp_near, q_slerp_poly
+from .._math import (
+    arc_perpendicular,
+    q_lerp,
+    q_nlerp,
+    q_slerp,
+    q_slerp_arc,
+    q_slerp_near,
+    q_slerp_poly,
+    unit_key,
+    unit_tolerance_of,
+)
 from .lookup import sampling_args, sampling_kernel, sampling_kernels
 from .overloads import declare
 
@@ -69,6 +79,30 @@ def _slerp_arcs(keys: wp.array2d(dtype=Any), perp: wp.array2d(dtype=Any), angle:
     q0 = keys[k, j]
     k1 = wp.min(k + 1, keys.shape[0] - 1)
     p, w = arc_perpendicular(q0, keys[k1, j])
+    perp[k, j] = p
+    angle[k, j] = w
+    if k1 == k:
+        angle[k, j] = w - w
+
+
+@wp.kernel(module=_module("slerp"), enable_backward=False)
+def _slerp_arcs_unit(keys_in: wp.array2d(dtype=Any), keys: wp.array2d(dtype=Any), perp: wp.array2d(dtype=Any),
+                     angle: wp.array2d(dtype=Any), joint_base: int, joint_count: int,
+                     first_bad: wp.array(dtype=wp.int32)):
+    """_slerp_arcs of keys_in made unit as prepare.normalize_keys makes them (_math.unit_key),
+    into `keys` as well: one pass over the keys for both (found as slerp_arcs_unit). Each key
+    is made unit by its interval's thread, and again by the one before's (the same bits);
+    the smallest flat index k * joint_count + joint_base + j of a NaN, inf or (near) zero
+    key goes to first_bad[0] (the arrays hold joints joint_base.. of joint_count; the tables
+    are then garbage: the caller raises)."""
+    k, j = wp.tid()
+    q0, bad = unit_key(keys_in[k, j], unit_tolerance_of(keys_in[k, j]))
+    keys[k, j] = q0
+    if bad:
+        wp.atomic_min(first_bad, 0, k * joint_count + joint_base + j)
+    k1 = wp.min(k + 1, keys_in.shape[0] - 1)
+    q1, bad1 = unit_key(keys_in[k1, j], unit_tolerance_of(keys_in[k1, j]))
+    p, w = arc_perpendicular(q0, q1)
     perp[k, j] = p
     angle[k, j] = w
     if k1 == k:
@@ -139,14 +173,18 @@ def _define(method: str) -> dict:
                     declare(kernel, q, sampling_args(data, q))
         if method == "slerp":
             declare(_slerp_arcs, wp.quatf, sampling_args("slerp_arcs", wp.quatf)[:3])
-            kernels["slerp_arcs"] = _slerp_arcs
+            q2 = wp.array2d(dtype=wp.quatf)
+            declare(_slerp_arcs_unit, wp.quatf, [q2] + sampling_args("slerp_arcs", wp.quatf)[:3]
+                    + [int, int, wp.array(dtype=wp.int32)])
+            kernels |= {"slerp_arcs": _slerp_arcs, "slerp_arcs_unit": _slerp_arcs_unit}
         _DEFINED[method] = kernels
         return kernels
 
 
 #: each kernel's name (a family's frame and segment loops, the arc tables' builder) -> its method
 _METHOD_OF = {name + loop: method for method, families in FAMILIES.items() for name, _, data, _ in families
-              for loop in ("",) + (() if data in FRAME_LOOP_ONLY else ("_by_segment",))} | {"slerp_arcs": "slerp"}
+              for loop in ("",) + (() if data in FRAME_LOOP_ONLY else ("_by_segment",))} | {
+                  "slerp_arcs": "slerp", "slerp_arcs_unit": "slerp"}
 
 
 def __getattr__(name: str):
