@@ -51,6 +51,15 @@ def timed(fn, device, repeats: int) -> float:
     return statistics.median(times)
 
 
+#: the one-shot rows: (method, label, options). slerp "auto": a Sampler takes the arc tables
+#: at 10 frames a key, the one-shot wq.sample on CUDA the polynomial form, its keys checked
+#: where read (plan.CUDA_ONE_SHOT_WHERE_READ); "arc" and "polynomial" ask for one form
+CASES = (("slerp", "auto", {}), ("slerp", "arc", {"slerp_form": "arc"}),
+         ("slerp", "polynomial", {"slerp_form": "polynomial"}),
+         ("bezier", "exact", {"bezier_evaluation": "exact"}), ("bezier", "fitted", {"bezier_evaluation": "fitted"}),
+         ("bezier", "auto", {}))
+
+
 def oneshot_rows(device, joints, keys, repeats, floor, per_key=10):
     frames = keys * per_key
     for data in ("smooth", "wild"):
@@ -59,9 +68,9 @@ def oneshot_rows(device, joints, keys, repeats, floor, per_key=10):
         ktd = wp.array(kt, dtype=wp.float64, device=device)
         std = wp.array(st, dtype=wp.float64, device=device)
         out = wp.empty((frames, joints), dtype=wp.quatf, device=device)
-        for method, evaluation in (("slerp", "auto"), ("bezier", "exact"), ("bezier", "fitted"), ("bezier", "auto")):
-            def fresh(method=method, evaluation=evaluation, kd=kd, ktd=ktd):
-                return wq.Sampler(kd, ktd, method=method, device=device, bezier_evaluation=evaluation)
+        for method, name, option in CASES:
+            def fresh(method=method, option=option, kd=kd, ktd=ktd):
+                return wq.Sampler(kd, ktd, method=method, device=device, **option)
 
             sampler = fresh()
             plan = sampler.plan(frames)
@@ -71,13 +80,13 @@ def oneshot_rows(device, joints, keys, repeats, floor, per_key=10):
             kept = pool_keeping_freed(device, lambda fresh=fresh, std=std, out=out: timed(
                 lambda: fresh().sample_device(std, out), device, 3 * repeats))
 
-            def one_shot(method=method, evaluation=evaluation, kd=kd, ktd=ktd, std=std):
-                return wq.sample(kd, ktd, std, method=method, bezier_evaluation=evaluation)
+            def one_shot(method=method, option=option, kd=kd, ktd=ktd, std=std):
+                return wq.sample(kd, ktd, std, method=method, **option)
 
             once = pool_keeping_freed(device, lambda one_shot=one_shot: timed(one_shot, device, 3 * repeats))
             samples = frames * joints
-            label = f"{method} {evaluation}" + (f" -> {plan.bezier if method == 'bezier' else plan.form}, {plan.loop}"
-                                                if evaluation == "auto" else "")
+            label = f"{method} {name}" + (f" -> {plan.bezier if method == 'bezier' else plan.form}, {plan.loop}"
+                                          if name == "auto" else "")
             print(f"| one-shot, {data} keys | {label} | {joints} x {keys} keys -> {frames} ({per_key} a key) | "
                   f"{samples / one / 1e9:.2f} G/s, {100 * samples / one / floor:.1f}% | "
                   f"{samples / kept / 1e9:.2f} G/s, {100 * samples / kept / floor:.1f}% | "

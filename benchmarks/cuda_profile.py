@@ -75,18 +75,20 @@ def phase_times(device, keys, key_times, sample_times, method: str, repeats: int
     """Medians (ms) of the host's time in each step of wq.sample on device arrays (as
     oneshot._sampled_once runs them), unsynchronised, and of their total."""
     from warpquat._host import _times_on_device
+    from warpquat.oneshot import _checks_where_read
     from warpquat.sampling import Sampler
 
     steps = []
     for _ in range(repeats + 1):
         wp.synchronize_device(device)
         t = [time.perf_counter()]
-        sampler = Sampler._unresolved(keys, key_times, method=method)
+        as_given = _checks_where_read(keys, sample_times, {"method": method})
+        sampler = Sampler._unresolved(keys, key_times, method=method, keys_as_given=as_given)
         t.append(time.perf_counter())
         times = _times_on_device(sample_times, "sample_times", device, strictly_increasing=False,
                                  checks=sampler._checks)
         t.append(time.perf_counter())
-        plan = sampler.plan(times.shape[0], single_use=True)
+        plan = sampler.plan(times.shape[0], single_use=True, keys_as_given=as_given)
         t.append(time.perf_counter())
         sampler.sample_device(times, plan=plan)
         t.append(time.perf_counter())

@@ -66,7 +66,8 @@ def test_a_one_shot_checks_its_keys_where_they_are_read_only_where_its_kernel_re
     assert plan_sampling("slerp", float32=False, **sparse).key_check == "where_read"  # the sine form
     assert "keys checked where read" in str(plan_sampling("slerp", float32=True, **sparse))
     assert plan_sampling("slerp", float32=True, **(sparse | {"frames": ARC_DENSITY * 3000})).key_check == "before"
-    assert plan_sampling("slerp", float32=True, **(sparse | {"cuda": True})).key_check == "before"
+    assert plan_sampling("slerp", float32=False, **(sparse | {"cuda": True})).key_check == "before"
+    assert plan_sampling("held", float32=True, **(sparse | {"cuda": True})).key_check == "before"
     assert plan_sampling("slerp", float32=True, block=(8, 1), **sparse).key_check == "before"  # segment loop
     assert plan_sampling("slerp", float32=True, **(sparse | {"keys_as_given": False})).key_check == "before"
     for method in ("held", "lerp", "nlerp"):
@@ -76,6 +77,28 @@ def test_a_one_shot_checks_its_keys_where_they_are_read_only_where_its_kernel_re
     arc = plan_sampling("slerp", float32=True, cuda=False, frames=10**5, keys=10)
     with pytest.raises(ValueError, match="checked where read by the kernels that read two keys alone"):
         check_runnable(arc._replace(key_check="where_read"), method="slerp", float32=True)
+
+
+@pytest.mark.parametrize("frames", [600, 30_000, 10**6])
+def test_a_cuda_one_shot_slerp_checks_its_keys_where_read_in_the_polynomial_form_at_any_density(frames):
+    """CUDA_ONE_SHOT_WHERE_READ: a float32 slerp over keys as given on CUDA ("auto") takes
+    the polynomial form (eight terms), its keys checked where the segment loop reads them,
+    sparse or dense: no key pass, no arc tables; a sampler's own keys, another form asked
+    for, float64 and a frame loop's block keep the rule of the density."""
+    from warpquat.plan import CUDA_ONE_SHOT_WHERE_READ, check_runnable
+
+    assert CUDA_ONE_SHOT_WHERE_READ
+    one_shot = dict(cuda=True, frames=frames, keys=3000, keys_as_given=True, single_use=True, joints=200)
+    plan = plan_sampling("slerp", float32=True, **one_shot)
+    assert (plan.form, plan.inner, plan.loop, plan.key_check) == ("polynomial", "full", "segments", "where_read")
+    check_runnable(plan, method="slerp", float32=True)
+    dense = frames >= ARC_DENSITY * 3000
+    for other in (dict(keys_as_given=False), dict(slerp_form="arc"), dict(block=(1, 256))):
+        kept = plan_sampling("slerp", float32=True, **(one_shot | other))
+        assert kept.key_check == "before" and kept.form == ("arc" if dense or "slerp_form" in other else "polynomial")
+    assert plan_sampling("slerp", float32=False, **one_shot).key_check == "before"
+    with pytest.raises(ValueError, match="checked where read"):
+        check_runnable(plan._replace(inner="near"), method="slerp", float32=True)
 
 
 def test_a_small_one_shot_checks_its_keys_where_read_at_any_density():
@@ -101,7 +124,8 @@ def test_a_small_one_shot_checks_its_keys_where_read_at_any_density():
     assert (prepared.key_check, prepared.form) == ("before", "polynomial")  # keys checked before: no tables
     sampler = plan_sampling("slerp", float32=True, **(small | {"keys_as_given": False}))
     assert (sampler.key_check, sampler.form) == ("before", "arc")  # a sampler for calls to come
-    assert plan_sampling("slerp", float32=True, **(small | {"cuda": True})).form == "arc"
+    on_cuda = dict(small, cuda=True, keys_as_given=False)
+    assert plan_sampling("slerp", float32=True, **on_cuda).form == "arc"  # a CUDA sampler's own keys
     assert plan_sampling("slerp", float32=True, slerp_form="arc", **small).key_check == "before"
     bezier = plan_sampling("bezier", float32=True, **small)
     assert (bezier.key_check, bezier.form) == ("before", "arc")

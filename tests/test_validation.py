@@ -133,12 +133,13 @@ def test_a_one_shot_call_on_device_arrays_reads_its_checks_back_once_after_its_l
 def test_checks_read_back_together_raise_in_the_order_of_the_arguments(good, device):
     # the first bad argument is named, as where each check raised at once: keys, then key
     # times, then sample times; a call with bad input launched on them and the next call works
+    # (the bad key is one the samples read: a one-shot call checks those alone)
     keys, kt = good
     bad_keys = keys.copy()
-    bad_keys[2, 1] = np.nan
+    bad_keys[1, 1] = np.nan
     bad_key_times = np.array([0.0, 1.0, 1.0, 3.0])
     bad_times = np.array([0.5, np.inf])
-    cases = [((bad_keys, bad_key_times, bad_times), r"keys\[2, 1\] must be a finite quaternion"),
+    cases = [((bad_keys, bad_key_times, bad_times), r"keys\[1, 1\] must be a finite quaternion"),
              ((keys, bad_key_times, bad_times), r"key_times\[2\] = 1.0 after key_times\[1\] = 1.0"),
              ((keys, kt, bad_times), r"sample_times\[1\] must be finite")]
     for method in ("slerp", "bezier"):
@@ -178,6 +179,31 @@ def test_a_one_shot_slerp_makes_its_keys_unit_in_its_arc_tables_pass_with_a_samp
     keys[7, 3] = [0, 0, 0, 0]
     with pytest.raises(ValueError, match=r"keys\[7, 3\] must be a non-zero quaternion"):
         wq.sample(wp.array(keys, dtype=wp.quatf, device=device), *on_device[1:])
+
+
+def test_the_segment_loop_checking_keys_where_read_gives_the_prepared_keys_polynomial_bits(rng):
+    # CUDA's one-shot slerp (plan_sampling's CUDA_ONE_SHOT_WHERE_READ), run here on the CPU:
+    # the segment loop over keys as given, each made unit where it is read, gives the bits of
+    # the same polynomial form over keys made unit first; a bad key read is named
+    from warpquat.sampling import Sampler
+
+    keys = (random_unit_quats(rng, (30, 4)) * rng.uniform(0.5, 2.0, (30, 4, 1))).astype(np.float32)
+    key_times = np.cumsum(rng.uniform(0.5, 1.5, 30))
+    times = wp.array(np.linspace(key_times[0] - 1, key_times[-1] + 1, 700), dtype=wp.float64, device="cpu")
+    as_given = [wp.array(keys, dtype=wp.quatf, device="cpu"), wp.array(key_times, dtype=wp.float64, device="cpu")]
+    one_shot = Sampler._unresolved(*as_given, keys_as_given=True, block=(32, 1))
+    plan = one_shot.plan(700)._replace(form="polynomial", inner="full", key_check="where_read")
+    got = one_shot.sample_device(times, plan=plan, snapped=False).numpy()
+    one_shot._checks.resolve()
+    prepared = Sampler(*as_given, block=(32, 1))
+    expected = prepared.sample_device(times, plan=plan._replace(key_check="before")).numpy()
+    np.testing.assert_array_equal(got, expected)
+    keys[11, 2] = np.nan
+    bad = Sampler._unresolved(wp.array(keys, dtype=wp.quatf, device="cpu"), as_given[1], keys_as_given=True,
+                              block=(32, 1))
+    bad.sample_device(times, plan=plan)
+    with pytest.raises(ValueError, match=r"keys\[11, 2\] must be a finite quaternion"):
+        bad._checks.resolve()
 
 
 def test_wp_array_validation_names_indices(good):

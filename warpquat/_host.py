@@ -313,16 +313,17 @@ class DeviceChecks:
         self._slots = None
         self._raisers = []
 
-    def slot(self, raise_for) -> wp.array:
-        """A one-entry int32 array on the device for a check's smallest bad index;
-        raise_for(index) raises its error when resolve finds one there."""
+    def slot(self, raise_for, *, two_d: bool = False) -> wp.array:
+        """A one-entry int32 array on the device for a check's smallest bad index, (1,) or
+        where two_d (1, 1); raise_for(index) raises its error when resolve finds one there."""
         if len(self._raisers) == self.CAPACITY:
             raise RuntimeError(f"a DeviceChecks holds {self.CAPACITY} checks")
         if self._slots is None:  # one fill for every slot
             self._slots = wp.full(self.CAPACITY, self.NONE, dtype=wp.int32, device=self.device)
         n = len(self._raisers)
         self._raisers.append(raise_for)
-        return self._slots[n : n + 1]
+        view = self._slots[n : n + 1]
+        return view.reshape((1, 1)) if two_d else view
 
     def resolve(self) -> None:
         """Wait for the checks (one readback), raise the first failed check's error; the
@@ -334,15 +335,6 @@ class DeviceChecks:
         for raise_for, index in zip(raisers, found):
             if index != self.NONE:
                 raise_for(int(index))
-
-
-def raise_if_bad_key(keys: wp.array, first_bad: wp.array) -> None:
-    """Raise ValueError naming the key (key, joint) whose flat index a check of `keys` left
-    in first_bad (its one entry: the smallest NaN, inf or (near) zero key's, or int32's
-    largest where every key read was good)."""
-    flat = int(first_bad.numpy().reshape(-1)[0])
-    if flat != np.iinfo(np.int32).max:
-        raise_bad_key(keys, divmod(flat, keys.shape[1]))
 
 
 def raise_bad_key(keys: wp.array, index: tuple[int, int]) -> None:

@@ -182,14 +182,41 @@ def _sampled_once(keys, key_times, sample_times, options: dict):
     """sample() of device arrays: a Sampler's one call whose checks of the keys, key times
     and sample times are read back once, after the launches they guard (DeviceChecks), so
     that on CUDA the host's set-up runs while the device works."""
-    sampler = Sampler._unresolved(keys, key_times, **options)
+    as_given = isinstance(keys, wp.array) and _checks_where_read(keys, sample_times, options)
+    sampler = Sampler._unresolved(keys, key_times, keys_as_given=as_given, **options)
     checks = sampler._checks
     times = _times_on_device(sample_times, "sample_times", sampler.device, strictly_increasing=False, checks=checks)
-    out = sampler.sample_device(times, plan=sampler.plan(times.shape[0], single_use=True))
+    plan = sampler.plan(times.shape[0], single_use=True, keys_as_given=as_given)
+    out = sampler.sample_device(times, plan=plan)
     checks.resolve()
     if sampler._wp_in:
         return out
     return out.numpy().view(sampler.dtype).reshape(times.shape[0], sampler.joint_count, 4)
+
+
+def _checks_where_read(keys: wp.array, sample_times, options: dict) -> bool:
+    """Whether the plan of a one-shot call on the device array `keys` checks them where its
+    kernel reads them (plan_sampling's keys_as_given), decided before any Sampler is built
+    (one over keys as given prepares none)."""
+    if keys.dtype not in (wp.quatf, wp.quatd) or keys.ndim != 2 or keys.shape[0] == 0:
+        return False  # the Sampler's messages
+    method = options.get("method", "slerp")
+    if method not in METHODS or options.get("check_keys") is False:
+        return False
+    device = keys.device
+    try:
+        block = checked_block(options.get("block"), method, cuda=device.is_cuda)
+    except ValueError:
+        return False  # the Sampler's message
+    shape = sample_times.shape if isinstance(sample_times, wp.array) else np.shape(sample_times)
+    if len(shape) != 1:
+        return False  # the Sampler's message
+    frames = shape[0]
+    plan = plan_sampling(method, float32=keys.dtype is wp.quatf, cuda=device.is_cuda, frames=frames,
+                         keys=keys.shape[0], joints=keys.shape[1], slerp_form=options.get("slerp_form", "auto"),
+                         block=block, keys_as_given=True, single_use=True,
+                         threads=1 if device.is_cuda else (options.get("threads") or cpu_threads()))
+    return plan.key_check == "where_read"
 
 
 def _sampled(sampler: Sampler, snapped: wp.array, plan=None) -> np.ndarray:

@@ -20,6 +20,11 @@ SMALL_ONE_SHOT = 8192
 #: it samples (handles "window"): a sample then computes the two of its segment, where the
 #: tables compute two a key, align every key and write three arrays
 WINDOW_DENSITY = 0.7
+#: whether a CUDA one-shot slerp over keys as given (float32, "auto") takes the polynomial
+#: form with its keys checked where read at any density: one launch and no table, where the
+#: arc form's keys pass, tables and their launches come first (the host's set-up of a CUDA
+#: one-shot call outlasts its device work: BENCHMARKS.md)
+CUDA_ONE_SHOT_WHERE_READ = True
 #: frames x joints per kernel thread
 CPU_BLOCK = (1, 256)
 CUDA_BLOCK = (32, 1)
@@ -141,7 +146,9 @@ def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: 
         The keys are as the caller gave them, not yet checked nor made unit (a one-shot
         call's): under ARC_DENSITY frames a key, the kernels that read two keys alone
         (reads_keys_alone) check them where they read them on the CPU's frame loop
-        (key_check "where_read"); any other plan needs them prepared before.
+        (key_check "where_read"); on CUDA float32 slerp ("auto") at any density takes the
+        polynomial form checked where read (CUDA_ONE_SHOT_WHERE_READ); any other plan needs
+        them prepared before.
     single_use, joints : bool, int, optional
         The sampler samples these frames once and serves no other call (a one-shot call's,
         as keys_as_given is), and the joints a frame samples: a single-use call of under
@@ -151,11 +158,13 @@ def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: 
     """
     small = ((single_use or keys_as_given) and not cuda and joints is not None and frames * joints < SMALL_ONE_SHOT
              and method != "bezier")
+    cuda_checked = (CUDA_ONE_SHOT_WHERE_READ and cuda and keys_as_given and method == "slerp" and float32
+                    and slerp_form == "auto" and (block is None or block[1] == 1))
     form: Form = "none"
     if method in ("slerp", "bezier"):
         form = slerp_form
         if slerp_form == "auto":
-            dense = frames >= ARC_DENSITY * keys and not small
+            dense = frames >= ARC_DENSITY * keys and not small and not cuda_checked
             form = ("arc" if dense else "polynomial") if float32 else "trigonometric"
     bezier: BezierPlan = "none"
     inner: Inner = "none"
@@ -178,8 +187,8 @@ def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: 
     # under ARC_DENSITY frames a key, where a key is read about twice: denser, a pass over
     # the keys costs less than checking each key at every sample that reads it, but for a
     # small call, where the pass's launch and arrays cost more
-    checked = (keys_as_given and not cuda and loop == "frames" and (frames < ARC_DENSITY * keys or small)
-               and reads_keys_alone(method, form))
+    checked = cuda_checked or (keys_as_given and not cuda and loop == "frames"
+                               and (frames < ARC_DENSITY * keys or small) and reads_keys_alone(method, form))
     return SamplingPlan(method=method, form=form, bezier=bezier, inner=inner, loop=loop, block=block,
                         threads=1 if cuda else threads, fit_pieces=fit_pieces, handles=handles,
                         key_check="where_read" if checked else "before")
@@ -214,8 +223,11 @@ def check_runnable(plan: SamplingPlan, *, method: str, float32: bool) -> None:
         raise ValueError(f"plan ({plan}): handles {plan.handles!r} does not go with method {plan.method!r}")
     if plan.handles == "window" and not (plan.form == "polynomial" and plan.inner == "near"):
         raise ValueError(f"plan ({plan}): handles 'window' runs the polynomial Bezier with near SLERPs")
-    if plan.key_check == "where_read" and not (plan.loop == "frames" and reads_keys_alone(plan.method, plan.form)):
+    segment_checked = plan.method == "slerp" and plan.form == "polynomial" and plan.inner == "full"
+    if plan.key_check == "where_read" and not (reads_keys_alone(plan.method, plan.form)
+                                               and (plan.loop == "frames" or segment_checked)):
         raise ValueError(f"plan ({plan}): keys are checked where read by the kernels that read two keys alone "
-                         "(held, lerp, nlerp, slerp's polynomial and sine forms), in the frame loop")
+                         "(held, lerp, nlerp, slerp's polynomial and sine forms), in the frame loop, and by the "
+                         "polynomial slerp's eight-term form in the segment loop")
     if plan.bezier == "exact" and plan.form == "polynomial" and plan.inner not in ("near", "full"):
         raise ValueError(f"plan ({plan}): the polynomial Bezier's SLERPs are 'near' or 'full'; got {plan.inner!r}")

@@ -31,10 +31,20 @@ from ._host import (
     new_array_like,
     normalize_into,
     normalized_keys,
-    raise_if_bad_key,
+    raise_bad_key,
     resolve_device,
 )
-from ._kernels import lazy
+from ._kernel_tables import (
+    _ARC_KERNELS,
+    _CHECKED_KERNELS,
+    _POLY_BEZIER_KERNELS,
+    _SAMPLE_KERNELS,
+    _joints,
+    _kernel,
+    bezier_k,
+    fit_k,
+    interp_k,
+)
 from ._kernels.lookup import sampling_inputs
 from ._kernels.overloads import overload
 from ._math import DEFAULT_HANDLE_FRACTION, FIT_TERMS
@@ -79,47 +89,6 @@ HANDLE_RULES: tuple[str, ...] = get_args(HandleRule)
 SLERP_FORMS: tuple[str, ...] = get_args(SlerpForm)
 BEZIER_EVALUATIONS: tuple[str, ...] = get_args(BezierEvaluation)
 
-bezier_k, fit_k, interp_k = lazy("bezier"), lazy("fit"), lazy("interpolate")
-
-# Each family's kernels are a pair, the frame loop `name` and the segment loop
-# `name_by_segment` (threads of one joint, the CUDA default): the tables give the module and
-# `name`, _kernel the loop.
-# (method, the polynomial SLERP's terms: SamplingPlan.inner, "none" for the sine form) ->
-# held, lerp, nlerp, slerp and the sine-form Bezier
-_SAMPLE_KERNELS = {
-    ("held", "none"): (interp_k, "sample_held"),
-    ("lerp", "none"): (interp_k, "sample_lerp"),
-    ("nlerp", "none"): (interp_k, "sample_nlerp"),
-    ("slerp", "none"): (interp_k, "sample_slerp"),
-    ("slerp", "full"): (interp_k, "sample_slerp_poly"),
-    ("slerp", "near"): (interp_k, "sample_slerp_poly_near"),
-    ("bezier", "none"): (bezier_k, "sample_bezier"),
-}
-# the polynomial Bezier's SLERPs (SamplingPlan.inner) -> its kernels
-_POLY_BEZIER_KERNELS = {"near": (bezier_k, "sample_bezier_poly_near"), "full": (bezier_k, "sample_bezier_poly")}
-#: (method, inner) -> the two-key methods' kernels over keys as given, checked and made
-#: unit where read (plan key_check "where_read"): each `name`'s family `name_checked`
-_CHECKED_KERNELS = {key: (module, name + "_checked") for key, (module, name) in _SAMPLE_KERNELS.items()
-                    if module is interp_k}
-# (method, the Bezier's inner levels) -> the arc-table kernels
-_ARC_KERNELS = {
-    ("slerp", None): (interp_k, "sample_slerp_arc"),
-    ("bezier", "near"): (bezier_k, "sample_bezier_arcs"),
-    ("bezier", "full"): (bezier_k, "sample_bezier_arcs_full"),
-    ("bezier", "short"): (bezier_k, "sample_bezier_arcs_short"),
-}
-
-
-def _joints(table: wp.array, first: int, stop: int) -> wp.array:
-    """Joints first..stop-1 of a per-key table (key, joint, ...): the table itself where that
-    is all of them (a slice is a new wp.array, about 7 us on the CPU)."""
-    return table if first == 0 and stop == table.shape[1] else table[:, first:stop]
-
-
-def _kernel(entry, single: bool):
-    """The kernel of a table's entry: its segment loop where `single` (one joint a thread)."""
-    module, name = entry
-    return getattr(module, name + "_by_segment" if single else name)
 
 
 class Sampler:
@@ -244,9 +213,10 @@ class Sampler:
         # a one-shot slerp's keys are made unit by its arc tables' build, in the same pass,
         # where its plan takes them (their check is then read back after the launch)
         self._keys_to_normalize = None
+        self._keys_slot = None  # keys as given: their check where read reports here
         fuse = (getattr(self, "_checks_deferred", False) and method == "slerp" and slerp_form in ("auto", "arc"))
         if self._wp_in:
-            self._keys = self._normalized_wp_keys(keys, fuse=fuse)
+            self._keys = self._normalized_wp_keys(keys, fuse=fuse, as_given=getattr(self, "_keys_as_given", False))
         else:
             arr = float_array(keys, "keys")
             check_quat_shape(arr, "keys", "(K, J, 4)")
@@ -295,12 +265,15 @@ class Sampler:
             self._checks.resolve()
 
     @classmethod
-    def _unresolved(cls, keys, key_times, **options) -> Sampler:
+    def _unresolved(cls, keys, key_times, *, keys_as_given: bool = False, **options) -> Sampler:
         """A Sampler whose device checks of keys and key times are launched but not read
         back (self._checks): a one-shot call launches its sampling first and then resolves
-        them with its own, one wait for all (its output is dropped where one fails)."""
+        them with its own, one wait for all (its output is dropped where one fails).
+        `keys_as_given` (wp.array keys): neither checked nor made unit here, for a plan
+        that checks them where its kernel reads them (plan_sampling's keys_as_given)."""
         self = cls.__new__(cls)
         self._checks_deferred = True
+        self._keys_as_given = keys_as_given
         self.__init__(keys, key_times, **options)
         return self
 
@@ -494,15 +467,20 @@ class Sampler:
         _in_parts(build, self.joint_count, min(self.threads, self._keys.size // _MIN_KEYS_PER_THREAD, self.joint_count),
                   load=(kernel, self.device))
 
-    def _normalized_wp_keys(self, keys: wp.array, *, fuse: bool = False) -> wp.array:
+    def _normalized_wp_keys(self, keys: wp.array, *, fuse: bool = False, as_given: bool = False) -> wp.array:
         """The keys checked and made unit, launched now, or where `fuse` (float32 keys)
-        left pending (_normalize_pending_keys) for the arc tables' build to make."""
+        left pending (_normalize_pending_keys) for the arc tables' build to make, or where
+        `as_given` the keys themselves (a plan that checks them where read)."""
         if keys.dtype not in NP_OF_QUAT:
             raise TypeError(f"keys as a wp.array must have dtype wp.quatf or wp.quatd; got {keys.dtype.__name__}")
         if keys.ndim != 2:
             raise ValueError(f"keys as a wp.array must have shape (K, J) of quaternions; got shape {keys.shape}")
         if keys.shape[0] == 0:
             raise ValueError("keys must hold at least one key; got shape (0, J)")
+        if as_given:  # checked where read: the check's slot taken in the arguments' order
+            self._keys_slot = self._checks.slot(lambda flat: raise_bad_key(keys, divmod(flat, keys.shape[1])),
+                                                two_d=True)
+            return keys
         if not (fuse and keys.dtype is wp.quatf):
             return normalized_keys(keys, threads=self.threads, checks=self._checks)
         self._keys_to_normalize = keys_to_normalize(keys, self._checks)
@@ -598,14 +576,18 @@ class Sampler:
         fit = self._fit_tables(plan.fit_pieces == "per_segment") if plan.bezier == "fitted" else None
         self._normalize_pending_keys()  # where no table's build made them
         first_bad = None
+        deferred = getattr(self, "_checks_deferred", False)  # a one-shot's: read back after the launch
+        if (self._keys_slot is not None) != (plan.key_check == "where_read" and deferred):
+            raise RuntimeError(f"keys as given need a one-shot's plan that checks them where read; got {plan}")
         if plan.key_check == "where_read":  # the smallest bad key's flat index the kernel read
-            first_bad = wp.full((1, 1), np.iinfo(np.int32).max, dtype=wp.int32, device=self.device)
+            first_bad = self._keys_slot if self._keys_slot is not None else self._checks.slot(
+                lambda flat: raise_bad_key(self._keys, divmod(flat, self.joint_count)), two_d=True)
         # one kernel for every frame range: a range's rows keep the whole output's alignment
         kernel, data = self._kernel_and_data(out, plan=plan, handles=handles, arcs=arcs, fit=fit, first_bad=first_bad)
         _over_frame_ranges(functools.partial(self._launch, plan=plan, kernel=kernel, data=data), frames,
                            self.joint_count, plan.threads, sample_times, out, load=(kernel, self.device))
-        if first_bad is not None:
-            raise_if_bad_key(self._keys, first_bad)
+        if first_bad is not None and not deferred:
+            self._checks.resolve()
         return out
 
     def plan(self, frames: int, *, single_use: bool = False, keys_as_given: bool = False) -> SamplingPlan:

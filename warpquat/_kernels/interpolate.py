@@ -144,10 +144,17 @@ FAMILIES = {
               ("sample_slerp_poly_checked", two_keys_keyed(q_slerp_poly), "keys_checked", FLOAT32),
               ("sample_slerp_poly_near_checked", two_keys_keyed(q_slerp_near), "keys_checked", FLOAT32)),
 }
-#: layouts whose families run on the CPU alone and take the frame loop alone (the one-shot's
-#: keys checked where read: plan key_check "where_read"), which halves what they add to the
-#: module's first compile
+#: layouts whose families take the frame loop alone (the CPU one-shot's keys checked where
+#: read: plan key_check "where_read"), which halves what they add to the module's first
+#: compile, but for CHECKED_SEGMENT_LOOPS
 FRAME_LOOP_ONLY = {"keys_checked"}
+#: ... the families checked where read that CUDA's one-shot takes (slerp's polynomial form,
+#: its eight series terms), in the segment loop too
+CHECKED_SEGMENT_LOOPS = {"sample_slerp_poly_checked"}
+
+
+def _frame_loop_only(name: str, data: str) -> bool:
+    return data in FRAME_LOOP_ONLY and name not in CHECKED_SEGMENT_LOOPS
 _DEFINED: dict = {}
 _DEFINING = threading.Lock()  # a call's launches may fetch their kernel from the thread pool
 
@@ -162,7 +169,7 @@ def _define(method: str) -> dict:
             return _DEFINED[method]
         kernels = {}
         for name, evaluate, data, dtypes in FAMILIES[method]:
-            if data in FRAME_LOOP_ONLY:
+            if _frame_loop_only(name, data):
                 loops = {name: sampling_kernel(evaluate, data, by_segment=False, module=_module(method))}
             else:
                 frame_loop, segment_loop = sampling_kernels(evaluate, data, module=_module(method))
@@ -183,7 +190,7 @@ def _define(method: str) -> dict:
 
 #: each kernel's name (a family's frame and segment loops, the arc tables' builder) -> its method
 _METHOD_OF = {name + loop: method for method, families in FAMILIES.items() for name, _, data, _ in families
-              for loop in ("",) + (() if data in FRAME_LOOP_ONLY else ("_by_segment",))} | {
+              for loop in ("",) + (() if _frame_loop_only(name, data) else ("_by_segment",))} | {
                   "slerp_arcs": "slerp", "slerp_arcs_unit": "slerp"}
 
 
