@@ -63,9 +63,13 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
     sample_times : array_like or wp.array, shape (F,)
         Any order; outside the key range the first or last key is held.
     check_keys : bool
-        As for :class:`Sampler`, for the keys the call reads: with NumPy input a key that no
-        sample reads is neither checked nor normalised (it cannot change a sample), where a
-        Sampler, built for any call to come, checks every key.
+        As for :class:`Sampler`, for the keys the call reads: with NumPy input, and with
+        device arrays where the kernel checks the keys as it reads them (float32 slerp on
+        CUDA; on the CPU where NumPy input would), a key that no sample reads is neither
+        checked nor normalised (it cannot change a sample), where a Sampler, built for any
+        call to come, checks every key. With device arrays the checks of the keys, key times
+        and sample times run on the device and are read back once, after the sampling
+        launch (the output is dropped where one fails).
     **options
         Sampler's method, device, handles, handle_fraction, slerp_form, threads and
         bezier_evaluation (SamplerOptions), with its defaults.
