@@ -150,6 +150,8 @@ def test_checks_read_back_together_raise_in_the_order_of_the_arguments(good, dev
                 wq.sample(*arrays, method=method)
             with pytest.raises(ValueError, match=message):
                 wq.Sampler(*arrays[:2], method=method)(arrays[2])
+            with pytest.raises(ValueError, match=message):  # host times, checked on the host, in their turn
+                wq.sample(arrays[0], t, s, method=method)
         good_call = wq.sample(wp.array(keys, dtype=wp.quatd, device=device), wp.array(kt, device=device),
                               wp.array([0.5, 2.5], dtype=wp.float64, device=device), method=method)
         expected = wq.sample(keys, kt, [0.5, 2.5], method=method, device="cpu")
@@ -170,15 +172,31 @@ def test_a_one_shot_slerp_makes_its_keys_unit_in_its_arc_tables_pass_with_a_samp
     launched = []
     launch = wp.launch
     monkeypatch.setattr(wp, "launch", lambda kernel, *a, **k: launched.append(kernel.key) or launch(kernel, *a, **k))
-    got = wq.sample(*on_device).numpy()
+    form = {"slerp_form": "arc"}  # CUDA's "auto" one-shot takes the polynomial form (CUDA_ONE_SHOT_WHERE_READ)
+    got = wq.sample(*on_device, **form).numpy()
     assert "_slerp_arcs_unit" in launched and "normalize_keys" not in launched, launched
     monkeypatch.setattr(wp, "launch", launch)
-    sampler = wq.Sampler(*on_device[:2])
+    sampler = wq.Sampler(*on_device[:2], **form)
     assert sampler.plan(times.size, single_use=True).form == "arc"
     np.testing.assert_array_equal(got, sampler(on_device[2]).numpy())
     keys[7, 3] = [0, 0, 0, 0]
     with pytest.raises(ValueError, match=r"keys\[7, 3\] must be a non-zero quaternion"):
-        wq.sample(wp.array(keys, dtype=wp.quatf, device=device), *on_device[1:])
+        wq.sample(wp.array(keys, dtype=wp.quatf, device=device), *on_device[1:], **form)
+
+
+@pytest.mark.skipif(not wp.is_cuda_available(), reason="no CUDA device")
+def test_a_cuda_one_shot_slerp_checks_its_keys_where_read_with_the_polynomial_samplers_bits(rng):
+    keys = (random_unit_quats(rng, (40, 5)) * rng.uniform(0.5, 2.0, (40, 5, 1))).astype(np.float32)
+    key_times = np.cumsum(rng.uniform(0.5, 1.5, 40))
+    times = np.linspace(key_times[0] - 1, key_times[-1] + 1, 2000)
+    on_device = [wp.array(keys, dtype=wp.quatf, device="cuda"), wp.array(key_times, dtype=wp.float64, device="cuda"),
+                 wp.array(times, dtype=wp.float64, device="cuda")]
+    got = wq.sample(*on_device).numpy()
+    expected = wq.Sampler(*on_device[:2], slerp_form="polynomial")(on_device[2]).numpy()
+    np.testing.assert_array_equal(got, expected)
+    keys[7, 3] = np.inf
+    with pytest.raises(ValueError, match=r"keys\[7, 3\] must be a finite quaternion"):
+        wq.sample(wp.array(keys, dtype=wp.quatf, device="cuda"), *on_device[1:])
 
 
 def test_the_segment_loop_checking_keys_where_read_gives_the_prepared_keys_polynomial_bits(rng):

@@ -311,30 +311,39 @@ class DeviceChecks:
     def __init__(self, device: wp.Device):
         self.device = device
         self._slots = None
-        self._raisers = []
+        self._checks = []  # (raise_for, its slot's index, or None for an error found on the host)
+        self._taken = 0
 
     def slot(self, raise_for, *, two_d: bool = False) -> wp.array:
         """A one-entry int32 array on the device for a check's smallest bad index, (1,) or
         where two_d (1, 1); raise_for(index) raises its error when resolve finds one there."""
-        if len(self._raisers) == self.CAPACITY:
+        if self._taken == self.CAPACITY:
             raise RuntimeError(f"a DeviceChecks holds {self.CAPACITY} checks")
         if self._slots is None:  # one fill for every slot
             self._slots = wp.full(self.CAPACITY, self.NONE, dtype=wp.int32, device=self.device)
-        n = len(self._raisers)
-        self._raisers.append(raise_for)
+        n = self._taken
+        self._taken += 1
+        self._checks.append((raise_for, n))
         view = self._slots[n : n + 1]
         return view.reshape((1, 1)) if two_d else view
+
+    def failed(self, error: Exception) -> None:
+        """A check made on the host that found `error`: raised by resolve in its turn, so
+        that the first bad argument is named whichever check found it."""
+        def raise_for(_index: int) -> None:
+            raise error
+
+        self._checks.append((raise_for, None))
 
     def resolve(self) -> None:
         """Wait for the checks (one readback), raise the first failed check's error; the
         set is then empty."""
-        raisers, self._raisers = self._raisers, []
-        if not raisers:
-            return
-        found, self._slots = self._slots.numpy(), None
-        for raise_for, index in zip(raisers, found):
-            if index != self.NONE:
-                raise_for(int(index))
+        checks, slots = self._checks, self._slots
+        self._checks, self._slots, self._taken = [], None, 0
+        found = slots.numpy() if slots is not None else ()
+        for raise_for, n in checks:
+            if n is None or found[n] != self.NONE:
+                raise_for(-1 if n is None else int(found[n]))
 
 
 def raise_bad_key(keys: wp.array, index: tuple[int, int]) -> None:
@@ -419,11 +428,12 @@ def host_times(times, name: str, *, strictly_increasing: bool) -> np.ndarray:
     return arr
 
 
-def _times_on_device(times, name: str, device, *, strictly_increasing: bool,
-                     checks: DeviceChecks | None = None) -> wp.array:
+def _times_on_device(times, name: str, device, *, strictly_increasing: bool, checks: DeviceChecks | None = None,
+                     check: bool = True) -> wp.array:
     """float64 times on `device`, validated (finite; strictly increasing where asked): a
-    wp.array's check on its device, raised here, or where `checks` is given when it is
-    resolved; host times here."""
+    wp.array's check on its device, host times' on the host; raised here, or where `checks`
+    is given when it is resolved. `check` False: their shape and type alone (a wp.array's
+    values checked by a launch of the caller's, snapped_and_checked)."""
     if isinstance(times, wp.array):
         if times.ndim != 1:
             raise ValueError(f"{name} must be one-dimensional; got shape {times.shape}")
@@ -435,24 +445,55 @@ def _times_on_device(times, name: str, device, *, strictly_increasing: bool,
         if times.dtype != wp.float64:
             t64 = wp.empty(times.shape, dtype=wp.float64, device=device)
             wp.launch(prep_k.to_float64, dim=times.shape, inputs=[times, t64], device=device)
-        if t64.shape[0]:
+        if t64.shape[0] and check:
             own = checks is None
             if own:
                 checks = DeviceChecks(device)
-
-            def raise_for(i: int) -> None:
-                start = max(i - 1, 0)
-                window = t64[start : i + 1].numpy()
-                check_times(window, name, strictly_increasing=strictly_increasing, offset=start)
-                raise ValueError(f"{name}[{i}] is invalid")  # not reached: the check above raises
-
-            wp.launch(prep_k.check_times, dim=t64.shape, inputs=[t64, int(strictly_increasing), checks.slot(raise_for)],
-                      device=device)
+            slot = checks.slot(_times_raiser(t64, name, strictly_increasing))
+            wp.launch(prep_k.check_times, dim=t64.shape, inputs=[t64, int(strictly_increasing), slot], device=device)
             if own:
                 checks.resolve()
         return t64
-    return wp.array(host_times(times, name, strictly_increasing=strictly_increasing), dtype=wp.float64,
-                    device=device)
+    arr = float_array(times, name).astype(np.float64)
+    if arr.ndim != 1:
+        raise ValueError(f"{name} must be one-dimensional; got shape {arr.shape}")
+    try:
+        check_times(arr, name, strictly_increasing=strictly_increasing)
+    except ValueError as error:
+        if checks is None:
+            raise
+        checks.failed(error)  # raised in its turn, after a bad argument before it
+    return wp.array(arr, dtype=wp.float64, device=device)
+
+
+def _times_raiser(t64: wp.array, name: str, strictly_increasing: bool):
+    """The raise_for of a device check of float64 times `t64` (prep_k.check_times'): the
+    message check_times gives for the bad entry found and the one before it."""
+    def raise_for(i: int) -> None:
+        start = max(i - 1, 0)
+        window = t64[start : i + 1].numpy()
+        check_times(window, name, strictly_increasing=strictly_increasing, offset=start)
+        raise ValueError(f"{name}[{i}] is invalid")  # not reached: the check above raises
+
+    return raise_for
+
+
+def snapped_and_checked(key_times: wp.array, sample_times: wp.array, checks: DeviceChecks, *,
+                        check_key_times: bool) -> wp.array:
+    """A one-shot call's float64 times in one launch (prep_k.check_and_snap): the sample
+    times snapped to the key times as _snapped snaps them, and checked (finite), and where
+    `check_key_times` the key times checked too (strictly increasing), their checks'
+    slots taken in `checks`, the key times' first."""
+    d = sample_times.device
+    key_slot = checks.slot(_times_raiser(key_times, "key_times", True)) if check_key_times else None
+    time_slot = checks.slot(_times_raiser(sample_times, "sample_times", False))
+    out = wp.empty_like(sample_times)
+    threads = max(key_times.shape[0] if check_key_times else 0, sample_times.shape[0])
+    if threads:
+        wp.launch(prep_k.check_and_snap, dim=threads, device=d,
+                  inputs=[key_times, sample_times, int(check_key_times), out,
+                          time_slot if key_slot is None else key_slot, time_slot])
+    return out
 
 
 _bezier_k = lazy("bezier")

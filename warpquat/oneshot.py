@@ -24,6 +24,7 @@ from ._host import (
     host_times,
     normalized_rows,
     resolve_device,
+    snapped_and_checked,
     snapped_on_host,
 )
 from .fitting import fit_ruled_out
@@ -187,11 +188,14 @@ def _sampled_once(keys, key_times, sample_times, options: dict):
     and sample times are read back once, after the launches they guard (DeviceChecks), so
     that on CUDA the host's set-up runs while the device works."""
     as_given = isinstance(keys, wp.array) and _checks_where_read(keys, sample_times, options)
-    sampler = Sampler._unresolved(keys, key_times, keys_as_given=as_given, **options)
+    sampler = Sampler._unresolved(keys, key_times, keys_as_given=as_given, key_times_later=True, **options)
     checks = sampler._checks
-    times = _times_on_device(sample_times, "sample_times", sampler.device, strictly_increasing=False, checks=checks)
+    times = _times_on_device(sample_times, "sample_times", sampler.device, strictly_increasing=False, checks=checks,
+                             check=False)
+    # the key times' and sample times' checks and the snap: one launch
+    snapped = snapped_and_checked(sampler._key_times, times, checks, check_key_times=True)
     plan = sampler.plan(times.shape[0], single_use=True, keys_as_given=as_given)
-    out = sampler.sample_device(times, plan=plan)
+    out = sampler.sample_device(snapped, plan=plan, snapped=True)
     checks.resolve()
     if sampler._wp_in:
         return out

@@ -244,7 +244,7 @@ class Sampler:
         self._leg_counts = None  # {leg: segments past it} of the fit's schemes, where its layout asked
         self.key_count, self.joint_count = self._keys.shape
         self._key_times = _times_on_device(key_times, "key_times", self.device, strictly_increasing=True,
-                                           checks=self._checks)
+                                           checks=self._checks, check=not getattr(self, "_key_times_later", False))
         if self._key_times.shape[0] != self.key_count:
             raise ValueError(
                 f"key_times must have one entry per key ({self.key_count}); got {self._key_times.shape[0]}"
@@ -265,15 +265,19 @@ class Sampler:
             self._checks.resolve()
 
     @classmethod
-    def _unresolved(cls, keys, key_times, *, keys_as_given: bool = False, **options) -> Sampler:
+    def _unresolved(cls, keys, key_times, *, keys_as_given: bool = False, key_times_later: bool = False,
+                    **options) -> Sampler:
         """A Sampler whose device checks of keys and key times are launched but not read
         back (self._checks): a one-shot call launches its sampling first and then resolves
         them with its own, one wait for all (its output is dropped where one fails).
         `keys_as_given` (wp.array keys): neither checked nor made unit here, for a plan
-        that checks them where its kernel reads them (plan_sampling's keys_as_given)."""
+        that checks them where its kernel reads them (plan_sampling's keys_as_given);
+        `key_times_later`: a wp.array's values not checked here, for the caller's launch
+        that checks them with its sample times' (snapped_and_checked)."""
         self = cls.__new__(cls)
         self._checks_deferred = True
         self._keys_as_given = keys_as_given
+        self._key_times_later = key_times_later
         self.__init__(keys, key_times, **options)
         return self
 

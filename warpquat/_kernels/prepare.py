@@ -32,6 +32,39 @@ def snap_to_keys(key_times: wp.array(dtype=wp.float64), times: wp.array(dtype=wp
 
 
 @wp.kernel
+def check_and_snap(key_times: wp.array(dtype=wp.float64), times: wp.array(dtype=wp.float64), check_key_times: int,
+                   out: wp.array(dtype=wp.float64), key_times_bad: wp.array(dtype=wp.int32),
+                   times_bad: wp.array(dtype=wp.int32)):
+    """A one-shot call's times in one launch, thread i: where check_key_times, key time i
+    checked (finite, strictly after the one before: its index to key_times_bad[0]); sample
+    time i checked (finite: its index to times_bad[0]) and snapped as snap_to_keys snaps it
+    (a launch over key times not yet checked reads no memory outside them)."""
+    i = wp.tid()
+    last = key_times.shape[0] - 1
+    if check_key_times != 0 and i <= last:
+        k = key_times[i]
+        bad = not wp.isfinite(k)
+        if i > 0:
+            if not (k > key_times[i - 1]):
+                bad = True
+        if bad:
+            wp.atomic_min(key_times_bad, 0, i)
+    if i < times.shape[0]:
+        t = times[i]
+        out[i] = t
+        if not wp.isfinite(t):
+            wp.atomic_min(times_bad, 0, i)
+        elif last >= 1 and t >= key_times[0] and t < key_times[last]:
+            g = interval_of(key_times, t, even_keys_hint(key_times, t))
+            lo = key_times[g]
+            hi = key_times[g + 1]
+            if t - lo <= snap_tolerance(lo, hi - lo):
+                out[i] = lo
+            elif hi - t <= snap_tolerance(hi, hi - lo):
+                out[i] = hi
+
+
+@wp.kernel
 def normalize_keys(
     keys_in: wp.array2d(dtype=Any),
     rows: wp.array(dtype=wp.int32),
