@@ -454,8 +454,12 @@ class Sampler:
             longest = wp.zeros(1, dtype=wp.float32, device=d)
             legs = _fit_legs(self._fit_candidates()) if leg_counts else ()
             counts = wp.zeros(max(len(legs), 1), dtype=wp.int32, device=d)
+            if len(legs) > bezier_k.MAX_LEG_THRESHOLDS:
+                raise ValueError(f"the fit's schemes have {len(legs)} legs; a launch counts "
+                                 f"{bezier_k.MAX_LEG_THRESHOLDS}")
             if self._keys.size:
-                wp.launch(bezier_k.leg_statistics, dim=angle.shape, inputs=[angle, _legs_on(legs, d), longest, counts],
+                dim = (-(-angle.shape[0] // bezier_k.KEYS_PER_STATS_THREAD), angle.shape[1])
+                wp.launch(bezier_k.leg_statistics, dim=dim, inputs=[angle, _legs_on(legs, d), longest, counts],
                           device=d)
             self._longest_leg = float(longest.numpy()[0])
             if leg_counts:

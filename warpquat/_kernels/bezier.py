@@ -88,26 +88,55 @@ def bezier_arcs(
     angle[k, j] = wp.vector(w01, w12, w23)
 
 
+#: keys a thread of leg_statistics walks: its counts and longest leg are added once, not
+#: once a segment (a GPU's atomics on a few addresses from every segment of a wild
+#: 10-million-key table serialise)
+KEYS_PER_STATS_THREAD = 32
+#: the most thresholds leg_statistics counts in one launch
+MAX_LEG_THRESHOLDS = 4
+
+
 @wp.kernel
 def leg_statistics(angle: wp.array2d(dtype=wp.vec3f), thresholds: wp.array(dtype=wp.float32),
                    longest: wp.array(dtype=wp.float32), longer: wp.array(dtype=wp.int32)):
     """The longest of the Bezier's control-leg angles (W01, W12, W23) into longest[0] (0 or
-    more to start with), and for each thresholds[n] the segments (not the last key's row)
-    with a leg longer than it added into longer[n]. A thread whose longest leg is no longer
-    than what longest[0] holds already skips its atomic (on CUDA, atomics on one address
-    from every thread of a 10-million-key table took 0.23-0.53 ms; a stale read only costs
-    an atomic)."""
-    k, j = wp.tid()
-    w = angle[k, j]
-    leg = wp.max(w[0], wp.max(w[1], w[2]))
-    if leg > longest[0]:
-        wp.atomic_max(longest, 0, leg)
-    if k < angle.shape[0] - 1:
-        n = int(0)
-        while n < thresholds.shape[0]:
-            if leg > thresholds[n]:
-                wp.atomic_add(longer, n, 1)
-            n += 1
+    more to start with), and for each of the (at most MAX_LEG_THRESHOLDS) thresholds[n] the
+    segments (not the last key's row) with a leg longer than it added into longer[n];
+    thread (c, j) takes joint j's keys c * KEYS_PER_STATS_THREAD up to the next thread's,
+    and skips its atomic max where longest[0] holds as long a leg already (a stale read
+    only costs an atomic)."""
+    c, j = wp.tid()
+    rows = angle.shape[0]
+    k = c * KEYS_PER_STATS_THREAD
+    k_end = wp.min(k + KEYS_PER_STATS_THREAD, rows)
+    n_thresholds = thresholds.shape[0]
+    t0, t1, t2, t3 = wp.float32(3.0e38), wp.float32(3.0e38), wp.float32(3.0e38), wp.float32(3.0e38)
+    if n_thresholds > 0:
+        t0 = thresholds[0]
+    if n_thresholds > 1:
+        t1 = thresholds[1]
+    if n_thresholds > 2:
+        t2 = thresholds[2]
+    if n_thresholds > 3:
+        t3 = thresholds[3]
+    most = wp.float32(0.0)
+    n0, n1, n2, n3 = int(0), int(0), int(0), int(0)
+    while k < k_end:  # a while loop: Warp's range loop costs a few instructions an iteration
+        w = angle[k, j]
+        leg = wp.max(w[0], wp.max(w[1], w[2]))
+        most = wp.max(most, leg)
+        if k < rows - 1:
+            n0 += wp.where(leg > t0, 1, 0)
+            n1 += wp.where(leg > t1, 1, 0)
+            n2 += wp.where(leg > t2, 1, 0)
+            n3 += wp.where(leg > t3, 1, 0)
+        k += 1
+    if most > longest[0]:
+        wp.atomic_max(longest, 0, most)
+    counts = wp.vec4i(n0, n1, n2, n3)
+    for n in range(n_thresholds):
+        if counts[n] > 0:
+            wp.atomic_add(longer, n, counts[n])
 
 
 @wp.kernel
