@@ -18,9 +18,11 @@ FIT_DENSITY = 32
 #: ... and the most pieces (fraction) whose fit may fail for "auto" to use it: those are
 #: evaluated exactly, and on CUDA a warp with one of them pays for both
 FIT_MAX_MISSES = 0.01
-#: whether "auto" fits on CUDA too. Off: on an H100 (BENCHMARKS.md, run 12) the fitted
-#: curve samples 1.6-2.3x as fast as the exact one, but its build costs as much as 100-200
-#: exact samples a segment, so one call pays for it only from about 200-400 frames a key
+#: whether "auto" fits on CUDA too. Off: on an H100 the fitted curve samples 2.0-2.5x as fast
+#: as the exact one, but a one-shot call with its build gave at 100 frames a key 16.5% / 9.5%
+#: of the write floor (smooth / wild keys) against the exact curve's 18.6% / 18.7%, and at
+#: 1,000 frames a key 21.7% / 19.7% against 20.3% / 19.1% (BENCHMARKS.md, 2026-12-25): within
+#: one call it pays nowhere by more than 7%; ask for "fitted" for a sampler called again
 FIT_AUTO_ON_CUDA = False
 #: the pieces a segment's fit may be cut into, fewest first, each with the control leg
 #: (4D angle, rad) past which a segment's fit in that many pieces may fail: each segment
