@@ -33,6 +33,7 @@ from ._host import (
     normalized_keys,
     raise_bad_key,
     resolve_device,
+    snapped_and_checked,
 )
 from ._kernel_tables import (
     _ARC_KERNELS,
@@ -681,8 +682,12 @@ class Sampler:
         when the keys were a wp.array. `single_use`: this call is all the sampler serves
         (see :meth:`plan`)."""
         checks = DeviceChecks(self.device)  # a wp.array's check, read back after the launch
-        times = _times_on_device(sample_times, "sample_times", self.device, strictly_increasing=False, checks=checks)
-        out = self.sample_device(times, plan=self.plan(times.shape[0], single_use=single_use))
+        on_device = isinstance(sample_times, wp.array)
+        times = _times_on_device(sample_times, "sample_times", self.device, strictly_increasing=False, checks=checks,
+                                 check=not on_device)
+        if on_device:  # checked in the launch that snaps them
+            times = snapped_and_checked(self._key_times, times, checks, check_key_times=False)
+        out = self.sample_device(times, plan=self.plan(times.shape[0], single_use=single_use), snapped=on_device)
         checks.resolve()
         if self._wp_in:
             return out
