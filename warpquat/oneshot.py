@@ -209,8 +209,8 @@ def _checks_where_read(keys: wp.array, sample_times, options: dict) -> bool:
     if keys.dtype not in (wp.quatf, wp.quatd) or keys.ndim != 2 or keys.shape[0] == 0:
         return False  # the Sampler's messages
     method = options.get("method", "slerp")
-    if method not in METHODS or options.get("check_keys") is False:
-        return False
+    if method not in METHODS:
+        return False  # the Sampler's message
     device = keys.device
     try:
         block = checked_block(options.get("block"), method, cuda=device.is_cuda)

@@ -101,7 +101,7 @@ def _slerp_arcs_unit(keys_in: wp.array2d(dtype=Any), keys: wp.array2d(dtype=Any)
     if bad:
         wp.atomic_min(first_bad, 0, k * joint_count + joint_base + j)
     k1 = wp.min(k + 1, keys_in.shape[0] - 1)
-    q1, bad1 = unit_key(keys_in[k1, j], unit_tolerance_of(keys_in[k1, j]))
+    q1, _ = unit_key(keys_in[k1, j], unit_tolerance_of(keys_in[k1, j]))  # its own thread reports it
     p, w = arc_perpendicular(q0, q1)
     perp[k, j] = p
     angle[k, j] = w
@@ -155,6 +155,8 @@ CHECKED_SEGMENT_LOOPS = {"sample_slerp_poly_checked"}
 
 def _frame_loop_only(name: str, data: str) -> bool:
     return data in FRAME_LOOP_ONLY and name not in CHECKED_SEGMENT_LOOPS
+
+
 _DEFINED: dict = {}
 _DEFINING = threading.Lock()  # a call's launches may fetch their kernel from the thread pool
 
