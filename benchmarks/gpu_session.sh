@@ -34,9 +34,13 @@ date -u | tee -a "$out/gpu.txt"
 python3 -c "import torch; print('torch', torch.__version__)" 2>&1 | tee -a "$out/gpu.txt"
 check() { timeout 90 python3 benchmarks/cuda_check.py 2>&1 | tee "$out/cuda_check.txt"; }
 if [ $check_first = 1 ]; then check; fi
-# the open targets' rows first: one-shot set-up + call (both memory pool settings) at 10, 100
+# the open targets' rows first: one-shot set-up + call (both memory pool settings, and slerp's arc and
+# polynomial forms: ARC_DENSITY on CUDA) at 10, 100
 # and 1,000 frames a key, where "auto" on CUDA would have to choose the fitted curve; FK; reduce
 timeout 240 python3 benchmarks/bench_cuda.py --per-key 10,100,1000 2>&1 | tee "$out/bench_cuda.txt"
+# where a one-shot call's time goes: the host's steps before its launch, and the device's
+timeout 60 python3 benchmarks/cuda_profile.py --parts oneshot,phases --keys 10000 --pool keep 2>&1 \
+    | tee "$out/cuda_profile_oneshot.txt"
 timeout 480 python3 benchmarks/bench_kernels.py --device cuda "${bench[@]}" --json "$out/gpu.json" \
     2>&1 | tee "$out/bench_gpu.txt"
 if [ $check_first = 0 ]; then check; fi

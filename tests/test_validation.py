@@ -122,9 +122,21 @@ def test_a_one_shot_call_on_device_arrays_reads_its_checks_back_once_after_its_l
     for dtype, qtype in ((np.float32, wp.quatf), (np.float64, wp.quatd)):
         on_device = [wp.array(keys.astype(dtype), dtype=qtype, device=device),
                      wp.array(kt, dtype=wp.float64, device=device), wp.array(times, dtype=wp.float64, device=device)]
+        launched = []
+        launch = wp.launch
+        monkeypatch.setattr(wp, "launch", lambda kernel, *a, **k: launched.append(kernel.key) or launch(kernel, *a, **k))
         reads.clear()
         out = wq.sample(*on_device, method=method)
         assert len(reads) == (2 if method == "bezier" and dtype == np.float32 else 1), reads
+        # the key times' and sample times' checks in the launch that snaps them
+        assert [k for k in launched if "times" in k or "snap" in k] == ["check_and_snap"], launched
+        sampler = wq.Sampler(*on_device[:2], method=method)
+        reads.clear()
+        launched.clear()
+        sampler(on_device[2])  # a built sampler's call on device times: checked in the launch that snaps them
+        assert len(reads) == (2 if method == "bezier" and dtype == np.float32 else 1), reads
+        assert [k for k in launched if "times" in k or "snap" in k] == ["check_and_snap"], launched
+        monkeypatch.setattr(wp, "launch", launch)
         expected = wq.sample(keys.astype(dtype), kt, times, method=method, device="cpu")
         assert R.rotation_angle(numpy_of(out), expected).max() < (2e-6 if dtype == np.float32 else 1e-12)
 
