@@ -116,15 +116,14 @@ def test_a_one_shot_call_on_device_arrays_reads_its_checks_back_once_after_its_l
     # float32 Bezier reads its longest control leg before (its plan's inner levels)
     keys, kt = good
     times = rng.uniform(-1, 4, 50)
-    reads = []
-    numpy_of = wp.array.numpy
+    reads, launched = [], []
+    numpy_of, launch = wp.array.numpy, wp.launch
     monkeypatch.setattr(wp.array, "numpy", lambda self: reads.append(self.shape) or numpy_of(self))
+    monkeypatch.setattr(wp, "launch", lambda kernel, *a, **k: launched.append(kernel.key) or launch(kernel, *a, **k))
     for dtype, qtype in ((np.float32, wp.quatf), (np.float64, wp.quatd)):
         on_device = [wp.array(keys.astype(dtype), dtype=qtype, device=device),
                      wp.array(kt, dtype=wp.float64, device=device), wp.array(times, dtype=wp.float64, device=device)]
-        launched = []
-        launch = wp.launch
-        monkeypatch.setattr(wp, "launch", lambda kernel, *a, **k: launched.append(kernel.key) or launch(kernel, *a, **k))
+        launched.clear()
         reads.clear()
         out = wq.sample(*on_device, method=method)
         assert len(reads) == (2 if method == "bezier" and dtype == np.float32 else 1), reads
@@ -136,7 +135,6 @@ def test_a_one_shot_call_on_device_arrays_reads_its_checks_back_once_after_its_l
         sampler(on_device[2])  # a built sampler's call on device times: checked in the launch that snaps them
         assert len(reads) == (2 if method == "bezier" and dtype == np.float32 else 1), reads
         assert [k for k in launched if "times" in k or "snap" in k] == ["check_and_snap"], launched
-        monkeypatch.setattr(wp, "launch", launch)
         expected = wq.sample(keys.astype(dtype), kt, times, method=method, device="cpu")
         assert R.rotation_angle(numpy_of(out), expected).max() < (2e-6 if dtype == np.float32 else 1e-12)
 
