@@ -73,8 +73,9 @@ def profiled(fn, device, label: str) -> None:
 
 def phase_times(device, keys, key_times, sample_times, method: str, repeats: int = 21) -> list[float]:
     """Medians (ms) of the host's time in each step of wq.sample on device arrays (as
-    oneshot._sampled_once runs them), unsynchronised, and of their total."""
-    from warpquat._host import _times_on_device
+    oneshot._sampled_once runs them: "times" is the times' checks and snap, one launch),
+    unsynchronised, and of their total."""
+    from warpquat._host import _times_on_device, snapped_and_checked
     from warpquat.oneshot import _checks_where_read
     from warpquat.sampling import Sampler
 
@@ -83,14 +84,15 @@ def phase_times(device, keys, key_times, sample_times, method: str, repeats: int
         wp.synchronize_device(device)
         t = [time.perf_counter()]
         as_given = _checks_where_read(keys, sample_times, {"method": method})
-        sampler = Sampler._unresolved(keys, key_times, method=method, keys_as_given=as_given)
+        sampler = Sampler._unresolved(keys, key_times, method=method, keys_as_given=as_given, key_times_later=True)
         t.append(time.perf_counter())
         times = _times_on_device(sample_times, "sample_times", device, strictly_increasing=False,
-                                 checks=sampler._checks)
+                                 checks=sampler._checks, check=False)
+        times = snapped_and_checked(sampler._key_times, times, sampler._checks, check_key_times=True)
         t.append(time.perf_counter())
         plan = sampler.plan(times.shape[0], single_use=True, keys_as_given=as_given)
         t.append(time.perf_counter())
-        sampler.sample_device(times, plan=plan)
+        sampler.sample_device(times, plan=plan, snapped=True)
         t.append(time.perf_counter())
         sampler._checks.resolve()
         t.append(time.perf_counter())
