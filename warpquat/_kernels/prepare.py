@@ -13,22 +13,39 @@ from .overloads import declare
 wp.set_module_options({"enable_backward": False})
 
 
-@wp.kernel
-def snap_to_keys(key_times: wp.array(dtype=wp.float64), times: wp.array(dtype=wp.float64),
-                 out: wp.array(dtype=wp.float64)):
-    """Each time, or the key time of its interval that it lies within snap_tolerance of."""
-    f = wp.tid()
-    t = times[f]
-    out[f] = t
+@wp.func
+def time_is_bad(times: wp.array(dtype=wp.float64), i: int, strictly_increasing: int):
+    """Whether times[i] is not finite, or where strictly_increasing not after the one before."""
+    t = times[i]
+    bad = not wp.isfinite(t)
+    if strictly_increasing != 0 and i > 0:
+        if not (t > times[i - 1]):
+            bad = True
+    return bad
+
+
+@wp.func
+def snapped_time(key_times: wp.array(dtype=wp.float64), t: wp.float64):
+    """t, or the key time of its interval that it lies within snap_tolerance of (t itself
+    outside the key range, and where it is NaN)."""
     last = key_times.shape[0] - 1
     if last >= 1 and t >= key_times[0] and t < key_times[last]:
         i = interval_of(key_times, t, even_keys_hint(key_times, t))
         lo = key_times[i]
         hi = key_times[i + 1]
         if t - lo <= snap_tolerance(lo, hi - lo):
-            out[f] = lo
-        elif hi - t <= snap_tolerance(hi, hi - lo):
-            out[f] = hi
+            return lo
+        if hi - t <= snap_tolerance(hi, hi - lo):
+            return hi
+    return t
+
+
+@wp.kernel
+def snap_to_keys(key_times: wp.array(dtype=wp.float64), times: wp.array(dtype=wp.float64),
+                 out: wp.array(dtype=wp.float64)):
+    """Each time, or the key time of its interval that it lies within snap_tolerance of."""
+    f = wp.tid()
+    out[f] = snapped_time(key_times, times[f])
 
 
 @wp.kernel
@@ -40,28 +57,14 @@ def check_and_snap(key_times: wp.array(dtype=wp.float64), times: wp.array(dtype=
     time i checked (finite: its index to times_bad[0]) and snapped as snap_to_keys snaps it
     (a launch over key times not yet checked reads no memory outside them)."""
     i = wp.tid()
-    last = key_times.shape[0] - 1
-    if check_key_times != 0 and i <= last:
-        k = key_times[i]
-        bad = not wp.isfinite(k)
-        if i > 0:
-            if not (k > key_times[i - 1]):
-                bad = True
-        if bad:
+    if check_key_times != 0 and i < key_times.shape[0]:
+        if time_is_bad(key_times, i, 1):
             wp.atomic_min(key_times_bad, 0, i)
     if i < times.shape[0]:
         t = times[i]
-        out[i] = t
         if not wp.isfinite(t):
             wp.atomic_min(times_bad, 0, i)
-        elif last >= 1 and t >= key_times[0] and t < key_times[last]:
-            g = interval_of(key_times, t, even_keys_hint(key_times, t))
-            lo = key_times[g]
-            hi = key_times[g + 1]
-            if t - lo <= snap_tolerance(lo, hi - lo):
-                out[i] = lo
-            elif hi - t <= snap_tolerance(hi, hi - lo):
-                out[i] = hi
+        out[i] = snapped_time(key_times, t)
 
 
 @wp.kernel
@@ -106,12 +109,7 @@ def normalize_keys(
 @wp.kernel
 def check_times(times: wp.array(dtype=wp.float64), strictly_increasing: int, first_bad: wp.array(dtype=wp.int32)):
     i = wp.tid()
-    t = times[i]
-    bad = not wp.isfinite(t)
-    if strictly_increasing != 0 and i > 0:
-        if not (t > times[i - 1]):
-            bad = True
-    if bad:
+    if time_is_bad(times, i, strictly_increasing):
         wp.atomic_min(first_bad, 0, i)
 
 
