@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import functools
-from typing import Literal, TypedDict, get_args
+from typing import Literal, NamedTuple, TypedDict, get_args
 
 import numpy as np
 import warp as wp
@@ -90,6 +90,17 @@ HANDLE_RULES: tuple[str, ...] = get_args(HandleRule)
 SLERP_FORMS: tuple[str, ...] = get_args(SlerpForm)
 BEZIER_EVALUATIONS: tuple[str, ...] = get_args(BezierEvaluation)
 
+
+
+class _OneShotChecks(NamedTuple):
+    """How a one-shot call's sampler (Sampler._unresolved) leaves its checks: all of them
+    launched, read back by the call after its own launch; keys_as_given: the keys neither
+    checked nor made unit (the call's kernel checks them where it reads them);
+    key_times_later: the key times' values checked by the call's launch that snaps its
+    sample times."""
+
+    keys_as_given: bool
+    key_times_later: bool
 
 
 class Sampler:
@@ -215,9 +226,12 @@ class Sampler:
         # where its plan takes them (their check is then read back after the launch)
         self._keys_to_normalize = None
         self._keys_slot = None  # keys as given: their check where read reports here
-        fuse = (getattr(self, "_checks_deferred", False) and method == "slerp" and slerp_form in ("auto", "arc"))
+        # a one-shot call's sampler (_unresolved): how its checks are made, else None
+        self._one_shot = one_shot = getattr(self, "_one_shot", None)
+        fuse = one_shot is not None and method == "slerp" and slerp_form in ("auto", "arc")
+        as_given = one_shot is not None and one_shot.keys_as_given
         if self._wp_in:
-            self._keys = self._normalized_wp_keys(keys, fuse=fuse, as_given=getattr(self, "_keys_as_given", False))
+            self._keys = self._normalized_wp_keys(keys, fuse=fuse, as_given=as_given)
         else:
             arr = float_array(keys, "keys")
             check_quat_shape(arr, "keys", "(K, J, 4)")
@@ -245,7 +259,7 @@ class Sampler:
         self._leg_counts = None  # {leg: segments past it} of the fit's schemes, where its layout asked
         self.key_count, self.joint_count = self._keys.shape
         self._key_times = _times_on_device(key_times, "key_times", self.device, strictly_increasing=True,
-                                           checks=self._checks, check=not getattr(self, "_key_times_later", False))
+                                           checks=self._checks, check=one_shot is None or not one_shot.key_times_later)
         if self._key_times.shape[0] != self.key_count:
             raise ValueError(
                 f"key_times must have one entry per key ({self.key_count}); got {self._key_times.shape[0]}"
@@ -262,7 +276,7 @@ class Sampler:
         self._fit_plan = None  # _FitLayout, or () where none will do
         self._fit_counts = None  # (pieces whose fit failed, pieces), once it was built
         self._fit_chosen = None  # "auto"'s decision, once made
-        if not getattr(self, "_checks_deferred", False):
+        if one_shot is None:
             self._checks.resolve()
 
     @classmethod
@@ -276,9 +290,7 @@ class Sampler:
         `key_times_later`: a wp.array's values not checked here, for the caller's launch
         that checks them with its sample times' (snapped_and_checked)."""
         self = cls.__new__(cls)
-        self._checks_deferred = True
-        self._keys_as_given = keys_as_given
-        self._key_times_later = key_times_later
+        self._one_shot = _OneShotChecks(keys_as_given, key_times_later)
         self.__init__(keys, key_times, **options)
         return self
 
@@ -585,7 +597,7 @@ class Sampler:
         fit = self._fit_tables(plan.fit_pieces == "per_segment") if plan.bezier == "fitted" else None
         self._normalize_pending_keys()  # where no table's build made them
         first_bad = None
-        deferred = getattr(self, "_checks_deferred", False)  # a one-shot's: read back after the launch
+        deferred = self._one_shot is not None  # a one-shot's checks: read back after the launch
         if (self._keys_slot is not None) != (plan.key_check == "where_read" and deferred):
             raise RuntimeError(f"keys as given need a one-shot's plan that checks them where read; got {plan}")
         if plan.key_check == "where_read":  # the smallest bad key's flat index the kernel read
