@@ -418,13 +418,19 @@ def check_choice(value, name: str, choices: tuple[str, ...]) -> None:
         raise ValueError(f"{name} must be one of {', '.join(choices)}; got {value!r}")
 
 
-def host_times(times, name: str, *, strictly_increasing: bool) -> np.ndarray:
+def host_times(times, name: str, *, strictly_increasing: bool, checks: DeviceChecks | None = None) -> np.ndarray:
     """float64 times as a one-dimensional NumPy array, validated (finite; strictly
-    increasing where asked)."""
+    increasing where asked): a bad value raised here, or where `checks` is given when it is
+    resolved, in its turn (DeviceChecks.failed)."""
     arr = float_array(times, name).astype(np.float64)
     if arr.ndim != 1:
         raise ValueError(f"{name} must be one-dimensional; got shape {arr.shape}")
-    check_times(arr, name, strictly_increasing=strictly_increasing)
+    try:
+        check_times(arr, name, strictly_increasing=strictly_increasing)
+    except ValueError as error:
+        if checks is None:
+            raise
+        checks.failed(error)  # raised in its turn, after a bad argument before it
     return arr
 
 
@@ -454,16 +460,8 @@ def _times_on_device(times, name: str, device, *, strictly_increasing: bool, che
             if own:
                 checks.resolve()
         return t64
-    arr = float_array(times, name).astype(np.float64)
-    if arr.ndim != 1:
-        raise ValueError(f"{name} must be one-dimensional; got shape {arr.shape}")
-    try:
-        check_times(arr, name, strictly_increasing=strictly_increasing)
-    except ValueError as error:
-        if checks is None:
-            raise
-        checks.failed(error)  # raised in its turn, after a bad argument before it
-    return wp.array(arr, dtype=wp.float64, device=device)
+    return wp.array(host_times(times, name, strictly_increasing=strictly_increasing, checks=checks),
+                    dtype=wp.float64, device=device)
 
 
 def _times_raiser(t64: wp.array, name: str, strictly_increasing: bool):

@@ -125,7 +125,8 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
     if copied_frames == times.size:
         return prepared(at)
     if check_keys and method != "bezier" and resolve_device(options.get("device")).is_cpu \
-            and _key_check(arr, times.size, options) == "where_read":
+            and _key_check(arr.shape, float32=arr.dtype == np.float32, cuda=False, frames=times.size,
+                           options=options) == "where_read":
         # the kernels that read two keys alone check and make unit each key where they read
         # it (plan key_check "where_read"): no pass over the keys, no copy of them, and no
         # split into copies and samples
@@ -172,13 +173,14 @@ def _may_fit(frames: int, keys: int, options: dict) -> bool:
     return evaluation == "fitted" or (evaluation == "auto" and not fit_ruled_out(frames, keys))
 
 
-def _key_check(keys: np.ndarray, frames: int, options: dict) -> str:
-    """The key_check of the plan of a one-shot CPU call of `frames` frames over `keys` as
-    given (plan_sampling), decided before any Sampler is built (one costs a few arrays)."""
+def _key_check(shape: tuple, *, float32: bool, cuda: bool, frames: int, options: dict) -> str:
+    """The key_check of the plan of a one-shot call of `frames` frames over keys as given of
+    `shape` (K, J, ...) (plan_sampling), decided before any Sampler is built (one costs a
+    few arrays, and one over keys as given prepares none)."""
     method = options.get("method", "slerp")
-    plan = plan_sampling(method, float32=keys.dtype == np.float32, cuda=False, frames=frames, keys=keys.shape[0],
-                         joints=keys.shape[1], slerp_form=options.get("slerp_form", "auto"),
-                         block=checked_block(options.get("block"), method, cuda=False), keys_as_given=True,
+    plan = plan_sampling(method, float32=float32, cuda=cuda, frames=frames, keys=shape[0], joints=shape[1],
+                         slerp_form=options.get("slerp_form", "auto"),
+                         block=checked_block(options.get("block"), method, cuda=cuda), keys_as_given=True,
                          single_use=True)
     return plan.key_check
 
@@ -204,27 +206,16 @@ def _sampled_once(keys, key_times, sample_times, options: dict):
 
 def _checks_where_read(keys: wp.array, sample_times, options: dict) -> bool:
     """Whether the plan of a one-shot call on the device array `keys` checks them where its
-    kernel reads them (plan_sampling's keys_as_given), decided before any Sampler is built
-    (one over keys as given prepares none)."""
+    kernel reads them (_key_check)."""
     if keys.dtype not in (wp.quatf, wp.quatd) or keys.ndim != 2 or keys.shape[0] == 0:
         return False  # the Sampler's messages
-    method = options.get("method", "slerp")
-    if method not in METHODS:
-        return False  # the Sampler's message
-    device = keys.device
-    try:
-        block = checked_block(options.get("block"), method, cuda=device.is_cuda)
-    except ValueError:
+    if options.get("method", "slerp") not in METHODS:
         return False  # the Sampler's message
     shape = sample_times.shape if isinstance(sample_times, wp.array) else np.shape(sample_times)
     if len(shape) != 1:
         return False  # the Sampler's message
-    frames = shape[0]
-    plan = plan_sampling(method, float32=keys.dtype is wp.quatf, cuda=device.is_cuda, frames=frames,
-                         keys=keys.shape[0], joints=keys.shape[1], slerp_form=options.get("slerp_form", "auto"),
-                         block=block, keys_as_given=True, single_use=True,
-                         threads=1 if device.is_cuda else (options.get("threads") or cpu_threads()))
-    return plan.key_check == "where_read"
+    return _key_check(keys.shape, float32=keys.dtype is wp.quatf, cuda=keys.device.is_cuda, frames=shape[0],
+                      options=options) == "where_read"
 
 
 def _sampled(sampler: Sampler, snapped: wp.array, plan=None) -> np.ndarray:
