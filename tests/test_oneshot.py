@@ -152,6 +152,54 @@ def test_keys_normalised_over_threads_equal_one_thread_and_name_the_first_bad_ke
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_keys_flagged_then_normalised_are_the_one_pass_kernels_bits(rng, dtype):
+    """On the CPU contiguous keys are checked in two passes (_host._normalize_flagged: a
+    vectorised flag of the keys not unit as stored, then those normalised): the bits of the
+    one-pass kernel (prep_k.normalize_keys) over keys unit, off unit and within a few
+    rounding steps of the unit test's tolerance either side, and the same first bad key."""
+    import warp as wp
+
+    from warpquat._host import QUAT_OF, DeviceChecks, normalized_keys
+    from warpquat._kernels import prepare as prep_k
+    from warpquat._kernels.overloads import overload
+    from warpquat._math import UNIT_TOLERANCE_FLOAT32, UNIT_TOLERANCE_FLOAT64
+
+    tolerance = UNIT_TOLERANCE_FLOAT32 if dtype == np.float32 else UNIT_TOLERANCE_FLOAT64
+    count, joints = 300, 70
+    unit = R.normalize(rng.normal(size=(count, joints, 4)))
+    # squared norms 1 + s: s spread over twice the tolerance either side, some far off, some exact
+    s = rng.uniform(-2 * tolerance, 2 * tolerance, size=(count, joints, 1))
+    s[::7] = rng.uniform(-0.5, 3.0, size=s[::7].shape)
+    s[::11] = 0.0
+    keys = (unit * np.sqrt(1.0 + s)).astype(dtype)
+    n2 = np.einsum("...i,...i->...", keys, keys, dtype=dtype)  # in the keys' precision
+    near = np.abs(np.abs(n2 - 1) - tolerance) < 8 * np.finfo(dtype).eps
+    assert near.sum() > 20 and (np.abs(n2 - 1) > tolerance).sum() > 1000  # both sides of the test are met
+
+    def one_pass(arr):
+        d = wp.get_device("cpu")
+        src = wp.array(arr, dtype=QUAT_OF[arr.dtype], device=d)
+        out = wp.empty(src.shape, dtype=src.dtype, device=d)
+        checks = DeviceChecks(d)
+        first_bad = checks.slot(lambda flat: (_ for _ in ()).throw(ValueError(f"bad {divmod(flat, joints)}")))
+        wp.launch(overload(prep_k.normalize_keys, src.dtype), dim=(count, 1), device=d,
+                  inputs=[src, None, 0, joints, 0, out, first_bad])
+        checks.resolve()
+        return out.numpy()
+
+    flagged = normalized_keys(wp.array(keys, dtype=QUAT_OF[keys.dtype], device="cpu")).numpy()
+    assert np.array_equal(flagged.view(np.uint8), one_pass(keys).view(np.uint8))
+    inside = np.abs(n2 - 1) <= tolerance - 8 * np.finfo(dtype).eps  # unit as stored, whatever the sum's order
+    assert np.array_equal(flagged[inside], keys[inside]) and not np.array_equal(flagged[~inside], keys[~inside])
+    keys[200, 3] = np.inf
+    keys[150, 9] = 0.0
+    with pytest.raises(ValueError, match=r"bad \(150, 9\)"):
+        one_pass(keys)
+    with pytest.raises(ValueError, match=r"keys\[150, 9\] must be a non-zero quaternion"):
+        normalized_keys(wp.array(keys, dtype=QUAT_OF[keys.dtype], device="cpu"))
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
 def test_samples_on_key_times_are_the_stored_unit_keys_as_usd_gets_them(rng, dtype):
     """USD's Get at a key time hands back the stored key. A key unit to its precision (here
     normalised in float64, then rounded to its dtype) comes out as stored, bit for bit, from

@@ -252,20 +252,24 @@ def normalized_rows(keys: np.ndarray, rows: np.ndarray, *, threads: int = 1) -> 
     """normalized_keys of the host keys (K, J, 4) at rows `rows` (a row may repeat), on the
     CPU: a new (R, J, 4) array, NumPy's copy of the rows normalised in place, where a key
     unit as stored (nearly all) is read and not written again (a kernel's copy costs about
-    twice NumPy's).
+    twice NumPy's). `threads` is unused (the check is one vectorised pass: _normalize_flagged).
 
     Raises ValueError naming the first NaN, inf or (near) zero key read in (key, joint)
     order, by its index in `keys`.
     """
     out = np.take(keys, rows, axis=0)
-    if out.size:
-        cpu = wp.get_device("cpu")
-        picked = _to_device(out, QUAT_OF[out.dtype], cpu)
-        checks = DeviceChecks(cpu)
-        first_bad = checks.slot(lambda flat: raise_bad_key(_to_device(np.ascontiguousarray(keys), QUAT_OF[keys.dtype],
-                                                                      cpu), divmod(flat, keys.shape[1])))
-        _normalize(picked, picked, rows=rows, threads=threads, first_bad=first_bad)
-        checks.resolve()
+    if not out.size:
+        return out
+    cpu = wp.get_device("cpu")
+    checks = DeviceChecks(cpu)
+
+    def first_bad() -> wp.array:  # a check's slot, taken where a key is not unit as stored
+        return checks.slot(lambda flat: raise_bad_key(_to_device(np.ascontiguousarray(keys), QUAT_OF[keys.dtype], cpu),
+                                                      divmod(flat, keys.shape[1])))
+
+    _normalize_flagged(out.ctypes.data, QUAT_OF[out.dtype], out.shape[0], out.shape[1], rows=rows,
+                       first_bad=first_bad)
+    checks.resolve()
     return out
 
 
@@ -279,6 +283,11 @@ def _normalize(keys: wp.array, out: wp.array, *, rows: np.ndarray | None = None,
     if row_count == 0 or joints == 0:
         return
     d = keys.device
+    if d.is_cpu and keys.is_contiguous and out.is_contiguous:
+        if out.ptr != keys.ptr:
+            wp.copy(out, keys)
+        _normalize_flagged(out.ptr, out.dtype, row_count, joints, rows=rows, first_bad=lambda: first_bad)
+        return
     kernel = overload(prep_k.normalize_keys, keys.dtype)
     per_thread = 1 if d.is_cuda else joints
     in_place = int(out.ptr == keys.ptr)
@@ -290,6 +299,40 @@ def _normalize(keys: wp.array, out: wp.array, *, rows: np.ndarray | None = None,
 
     parts = 1 if d.is_cuda else min(threads, row_count * joints // _MIN_NORMALIZED_KEYS_PER_THREAD, row_count)
     _in_parts(launch, row_count, parts, load=(kernel, d))
+
+
+#: keys a CPU launch of prep_k.flag_not_unit takes at most: its flags' buffer, and its
+#: flat index (4 components a key) within int32
+_FLAGGED_KEYS_PER_LAUNCH = 1 << 24
+
+
+def _normalize_flagged(ptr: int, dtype, row_count: int, joints: int, *, rows: np.ndarray | None,
+                       first_bad) -> None:
+    """_normalize in place of contiguous CPU keys (R, J) of quaternion type `dtype` at address
+    `ptr`, in two passes: prep_k.flag_not_unit marks the keys not unit as stored (one
+    vectorised pass: nearly all keys are unit as stored), then prep_k.normalize_listed makes
+    those unit and records the first bad one, as normalize_keys does: the same bits, 4-6x
+    faster over unit keys. `first_bad()` gives the check's slot, asked for where a key is
+    listed."""
+    d = wp.get_device("cpu")
+    count = row_count * joints
+    flat = wp.array(ptr=ptr, dtype=dtype._wp_scalar_type_, shape=(4 * count,), device=d)
+    flags = np.empty(min(count, _FLAGGED_KEYS_PER_LAUNCH), dtype=np.uint8)
+    flags_wp = wp.array(flags, dtype=wp.uint8, device=d, copy=False)
+    flat_keys = picked = slot = None  # made where a key is listed (picked None: an empty array)
+    for lo in range(0, count, flags.size):
+        hi = min(count, lo + flags.size)
+        part = flat if hi - lo == count else flat[4 * lo:4 * hi]
+        wp.launch(overload(prep_k.flag_not_unit, dtype), dim=hi - lo, inputs=[part, flags_wp], device=d)
+        if not flags[:hi - lo].any():
+            continue
+        listed = np.flatnonzero(flags[:hi - lo]).astype(np.int32) + np.int32(lo)
+        if flat_keys is None:
+            flat_keys = wp.array(ptr=ptr, dtype=dtype, shape=(count,), device=d)
+            picked = None if rows is None else wp.array(rows, dtype=wp.int32, device=d)
+            slot = first_bad()
+        wp.launch(overload(prep_k.normalize_listed, dtype), dim=listed.size, device=d,
+                  inputs=[flat_keys, wp.array(listed, dtype=wp.int32, device=d), picked, joints, slot])
 
 
 class DeviceChecks:

@@ -107,7 +107,6 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
     if st.shape[0] == 0:
         return Sampler(arr, kt, **options)(st)
     times = snapped_on_host(kt, st)
-    snapped = _to_device(times, wp.float64, wp.get_device("cpu"))
     # a sample on a key time (or outside the key range, where the first or last is held) is a
     # copy of that key made unit (as stored where it is unit to float precision), as USD's
     # own Get returns the stored sample; lerp keeps the keys
@@ -124,6 +123,7 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
 
     if copied_frames == times.size:
         return prepared(at)
+    snapped = _to_device(times, wp.float64, wp.get_device("cpu"))
     if check_keys and method != "bezier" and resolve_device(options.get("device")).is_cpu \
             and _key_check(arr.shape, float32=arr.dtype == np.float32, cuda=False, frames=times.size,
                            options=options) == "where_read":

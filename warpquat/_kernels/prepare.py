@@ -107,6 +107,43 @@ def normalize_keys(
 
 
 @wp.kernel
+def flag_not_unit(components: wp.array(dtype=Any), flags: wp.array(dtype=wp.uint8)):
+    """flags[i] 1 where key i (components 4i to 4i + 3, x y z w) is not unit as stored
+    (_math.is_unit: unit_key would rewrite it, or it is bad), else 0. A thread a key over
+    flat arrays with no store under a branch: on the CPU LLVM vectorises the launch's loop
+    (about 0.25 ns a key on the development machine, against 1-1.6 ns for normalize_keys,
+    whose 2-D quaternion arrays and conditional stores it leaves scalar)."""
+    i = wp.tid()
+    q = wp.quaternion(components[4 * i], components[4 * i + 1], components[4 * i + 2], components[4 * i + 3])
+    flags[i] = wp.where(is_unit(q, unit_tolerance_of(q)), wp.uint8(0), wp.uint8(1))
+
+
+@wp.kernel
+def normalize_listed(
+    keys: wp.array(dtype=Any),
+    listed: wp.array(dtype=wp.int32),
+    rows: wp.array(dtype=wp.int32),
+    joints: int,
+    first_bad: wp.array(dtype=wp.int32),
+):
+    """normalize_keys in place of the keys listed (flat indices r * joints + j into keys, a
+    (R, joints) array's flat view) by flag_not_unit: each made unit (_math.unit_key); the
+    smallest flat index k * joints + j of a bad one goes to first_bad, k being rows[r] (r
+    where rows is empty)."""
+    n = wp.tid()
+    f = listed[n]
+    r = f // joints
+    j = f - r * joints
+    k = r
+    if rows.shape[0] > 0:
+        k = rows[r]
+    q, bad = unit_key(keys[f], unit_tolerance_of(keys[f]))
+    keys[f] = q  # garbage where bad: the caller raises
+    if bad:
+        wp.atomic_min(first_bad, 0, k * joints + j)
+
+
+@wp.kernel
 def check_times(times: wp.array(dtype=wp.float64), strictly_increasing: int, first_bad: wp.array(dtype=wp.int32)):
     i = wp.tid()
     if time_is_bad(times, i, strictly_increasing):
@@ -125,6 +162,9 @@ def _declare_overloads():
         declare(normalize_keys, q, [wp.array2d(dtype=q), wp.array(dtype=wp.int32), int, int, int, wp.array2d(dtype=q),
                                      wp.array(dtype=wp.int32)])
         declare(to_float64, s, [wp.array(dtype=s), f64])
+        declare(flag_not_unit, q, [wp.array(dtype=s), wp.array(dtype=wp.uint8)])
+        declare(normalize_listed, q, [wp.array(dtype=q), wp.array(dtype=wp.int32), wp.array(dtype=wp.int32), int,
+                                      wp.array(dtype=wp.int32)])
 
 
 _declare_overloads()
