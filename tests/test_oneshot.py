@@ -152,18 +152,23 @@ def test_keys_normalised_over_threads_equal_one_thread_and_name_the_first_bad_ke
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
-def test_keys_flagged_then_normalised_are_the_one_pass_kernels_bits(rng, dtype):
+@pytest.mark.parametrize("per_launch", [None, 997])
+def test_keys_flagged_then_normalised_are_the_one_pass_kernels_bits(rng, dtype, per_launch, monkeypatch):
     """On the CPU contiguous keys are checked in two passes (_host._normalize_flagged: a
     vectorised flag of the keys not unit as stored, then those normalised): the bits of the
     one-pass kernel (prep_k.normalize_keys) over keys unit, off unit and within a few
-    rounding steps of the unit test's tolerance either side, and the same first bad key."""
+    rounding steps of the unit test's tolerance either side, and the same first bad key;
+    also where the flags take several launches (per_launch keys each)."""
     import warp as wp
 
+    import warpquat._host as host
     from warpquat._host import QUAT_OF, DeviceChecks, normalized_keys
     from warpquat._kernels import prepare as prep_k
     from warpquat._kernels.overloads import overload
     from warpquat._math import UNIT_TOLERANCE_FLOAT32, UNIT_TOLERANCE_FLOAT64
 
+    if per_launch:
+        monkeypatch.setattr(host, "_FLAGGED_KEYS_PER_LAUNCH", per_launch)
     tolerance = UNIT_TOLERANCE_FLOAT32 if dtype == np.float32 else UNIT_TOLERANCE_FLOAT64
     count, joints = 300, 70
     unit = R.normalize(rng.normal(size=(count, joints, 4)))
@@ -191,12 +196,16 @@ def test_keys_flagged_then_normalised_are_the_one_pass_kernels_bits(rng, dtype):
     assert np.array_equal(flagged.view(np.uint8), one_pass(keys).view(np.uint8))
     inside = np.abs(n2 - 1) <= tolerance - 8 * np.finfo(dtype).eps  # unit as stored, whatever the sum's order
     assert np.array_equal(flagged[inside], keys[inside]) and not np.array_equal(flagged[~inside], keys[~inside])
+    rows = np.arange(count)[::-1].copy()
+    assert np.array_equal(host.normalized_rows(keys, rows), flagged[rows])
     keys[200, 3] = np.inf
     keys[150, 9] = 0.0
     with pytest.raises(ValueError, match=r"bad \(150, 9\)"):
         one_pass(keys)
     with pytest.raises(ValueError, match=r"keys\[150, 9\] must be a non-zero quaternion"):
         normalized_keys(wp.array(keys, dtype=QUAT_OF[keys.dtype], device="cpu"))
+    with pytest.raises(ValueError, match=r"keys\[150, 9\] must be a non-zero quaternion"):  # read after [200, 3]
+        host.normalized_rows(keys, rows)
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
