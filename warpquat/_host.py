@@ -18,7 +18,9 @@ from ._kernels.overloads import overload
 #: below this many samples a CPU launch is not split over threads
 _MIN_SAMPLES_PER_THREAD = 65_536
 #: the same for the set-up kernels a key at a time: the Bezier handles and the arc tables
-#: (60-120 ns a key), and the keys' check and normalisation (7 ns a key). A thread pays for
+#: (60-120 ns a key), and the keys' check and normalisation in one pass (normalize_keys,
+#: 7 ns a key then; on the CPU now only for keys that are not contiguous, or too many for
+#: the vectorised two passes' int32 indices, _normalize_flagged). A thread pays for
 #: its dispatch (0.1-0.2 ms on the 2-core development VM, where two threads give 1.6x) from
 #: about 1 ms of work: measured, the split lost below 10,000 keys for the first and below
 #: 240,000 for the second
@@ -283,7 +285,7 @@ def _normalize(keys: wp.array, out: wp.array, *, rows: np.ndarray | None = None,
     if row_count == 0 or joints == 0:
         return
     d = keys.device
-    if d.is_cpu and keys.is_contiguous and out.is_contiguous:
+    if d.is_cpu and keys.is_contiguous and out.is_contiguous and row_count * joints < 2**31:
         if out.ptr != keys.ptr:
             wp.copy(out, keys)
         _normalize_flagged(out.ptr, out.dtype, row_count, joints, rows=rows, first_bad=lambda: first_bad)
