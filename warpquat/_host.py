@@ -364,13 +364,19 @@ class DeviceChecks:
         where two_d (1, 1); raise_for(index) raises its error when resolve finds one there."""
         if self._taken == self.CAPACITY:
             raise RuntimeError(f"a DeviceChecks holds {self.CAPACITY} checks")
-        if self._slots is None:  # one fill for every slot
-            self._slots = wp.full(self.CAPACITY, self.NONE, dtype=wp.int32, device=self.device)
+        if self._slots is None:  # one fill for every slot (on the CPU NumPy's, a launch less)
+            if self.device.is_cpu:
+                self._slots = _to_device(np.full(self.CAPACITY, self.NONE, dtype=np.int32), wp.int32, self.device)
+            else:
+                self._slots = wp.full(self.CAPACITY, self.NONE, dtype=wp.int32, device=self.device)
         n = self._taken
         self._taken += 1
         self._checks.append((raise_for, n))
-        view = self._slots[n : n + 1]
-        return view.reshape((1, 1)) if two_d else view
+        # a view from the slot's address: a third of the cost of slicing (and of a reshape)
+        view = wp.array(ptr=self._slots.ptr + 4 * n, shape=(1, 1) if two_d else (1,), dtype=wp.int32,
+                        device=self.device)
+        view._ref = self._slots  # the slots live as long as a view of them
+        return view
 
     def failed(self, error: Exception) -> None:
         """A check made on the host that found `error`: raised by resolve in its turn, so
