@@ -22,8 +22,10 @@ wp.init()
 sys.path.insert(0, "benchmarks")
 import bench_cuda
 import bench_kernels
+import cuda_forms
 import cuda_profile
 bench_cuda.main(["--joints", "8", "--keys", "50", "--fk-frames", "200", "--repeats", "1"])
+cuda_forms.main(["--joints", "4", "--frames", "2000", "--per-key", "10,20", "--repeats", "1"])
 cuda_profile.main(["--joints", "4", "--keys", "50000", "--parts", "oneshot"])
 bench_kernels.main(["--device", "cpu", "--repeats", "1", "--sizes", "8x200", "--lean", "--no-peers"])
 import warp._src.context as context
