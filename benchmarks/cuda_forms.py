@@ -28,6 +28,40 @@ from options import parse_options
 
 import warpquat as wq
 from usd_io.warp_setup import KEEP_FREED_SHARE, keep_freed_device_memory
+from warpquat import plan as wq_plan
+
+
+def rows(device, arrays, frames: int, method: str, options: dict, inner, repeats: int) -> tuple[float, float, str]:
+    """(a fresh Sampler's set-up + one call, the call alone on a built one, the plan's inner
+    levels) in seconds, the plan's inner levels replaced by `inner` where given."""
+    keys, key_times, sample_times, out = arrays
+
+    def planned(sampler):
+        plan = sampler.plan(frames)
+        return plan if inner is None else plan._replace(inner=inner)
+
+    def once():
+        sampler = wq.Sampler(keys, key_times, method=method, device=device, **options)
+        sampler.sample_device(sample_times, out, plan=planned(sampler))
+
+    built = wq.Sampler(keys, key_times, method=method, device=device, **options)
+    plan = planned(built)
+    alone = timed(lambda: built.sample_device(sample_times, out, plan=plan), device, repeats)
+    first = pool_keeping_freed(device, lambda: timed(once, device, repeats))
+    return first, alone, plan.inner
+
+
+def one_shot_bezier(device, arrays, repeats: int, *, reads_leg: bool) -> float:
+    """wq.sample's exact Bezier (its output allocated) with plan.CUDA_ONE_SHOT_READS_LONGEST_LEG
+    set to `reads_leg` for the run."""
+    keys, key_times, sample_times, _ = arrays
+    saved, wq_plan.CUDA_ONE_SHOT_READS_LONGEST_LEG = wq_plan.CUDA_ONE_SHOT_READS_LONGEST_LEG, reads_leg
+    try:
+        return pool_keeping_freed(device, lambda: timed(
+            lambda: wq.sample(keys, key_times, sample_times, method="bezier", bezier_evaluation="exact"), device,
+            repeats))
+    finally:
+        wq_plan.CUDA_ONE_SHOT_READS_LONGEST_LEG = saved
 
 
 def main(argv=None) -> int:
@@ -49,33 +83,23 @@ def main(argv=None) -> int:
         keys = args.frames // per_key
         for data in ("smooth", "wild"):
             q, kt, st = make_data(np.random.default_rng(3), args.joints, args.frames, keys, smooth=data == "smooth")
-            kd, ktd, std = (wp.array(q, dtype=wp.quatf, device=device), wp.array(kt, dtype=wp.float64, device=device),
-                            wp.array(st, dtype=wp.float64, device=device))
-            out = wp.empty((args.frames, args.joints), dtype=wp.quatf, device=device)
+            arrays = (wp.array(q, dtype=wp.quatf, device=device), wp.array(kt, dtype=wp.float64, device=device),
+                      wp.array(st, dtype=wp.float64, device=device),
+                      wp.empty((args.frames, args.joints), dtype=wp.quatf, device=device))
             cases = [("slerp arc", "slerp", {"slerp_form": "arc"}, None),
                      ("slerp polynomial", "slerp", {"slerp_form": "polynomial"}, None)]
-            if per_key == 10:
+            if per_key == min(int(n) for n in args.per_key.split(",")):
                 cases += [("bezier exact, inner as planned", "bezier", {"bezier_evaluation": "exact"}, None),
                           ("bezier exact, inner full", "bezier", {"bezier_evaluation": "exact"}, "full")]
             for label, method, options, inner in cases:
-                def fresh(method=method, options=options):
-                    return wq.Sampler(kd, ktd, method=method, device=device, **options)
-
-                sampler = fresh()
-                plan = sampler.plan(args.frames)
-                if inner is not None:
-                    plan = plan._replace(inner=inner)
-
-                def once(fresh=fresh, inner=inner):
-                    s = fresh()
-                    p = s.plan(args.frames)
-                    s.sample_device(std, out, plan=p if inner is None else p._replace(inner=inner))
-
-                alone = timed(lambda sampler=sampler, plan=plan: sampler.sample_device(std, out, plan=plan), device,
-                              args.repeats)
-                first = pool_keeping_freed(device, lambda once=once: timed(once, device, args.repeats))
-                print(f"| {data} {keys} | {per_key} | {label} (inner {plan.inner}) | {share(first)} | {share(alone)} |",
+                first, alone, planned = rows(device, arrays, args.frames, method, options, inner, args.repeats)
+                print(f"| {data} {keys} | {per_key} | {label} (inner {planned}) | {share(first)} | {share(alone)} |",
                       flush=True)
+            if per_key == min(int(n) for n in args.per_key.split(",")):
+                for reads_leg in (True, False):
+                    seconds = one_shot_bezier(device, arrays, args.repeats, reads_leg=reads_leg)
+                    print(f"| {data} {keys} | {per_key} | wq.sample bezier exact, CUDA_ONE_SHOT_READS_LONGEST_LEG "
+                          f"{reads_leg} | {share(seconds)} | |", flush=True)
     return 0
 
 

@@ -77,3 +77,34 @@ print(wp.get_mempool_release_threshold(d), d.total_memory)
     kept, total = threshold("cli")
     assert kept == int(KEEP_FREED_SHARE * total)
     assert threshold("library")[0] == 0  # CUDA's default: the library changes no global setting
+
+
+@pytest.mark.parametrize("reads_leg", [True, False])
+def test_a_cuda_one_shot_bezier_without_its_longest_leg_takes_full_inner_levels_with_one_readback(
+        rng, reads_leg, monkeypatch):
+    # plan.CUDA_ONE_SHOT_READS_LONGEST_LEG False: the exact Bezier's one-shot on device arrays
+    # waits on the device once (its checks, after its launch), not first for its longest leg;
+    # its inner levels are then "full", the samples those of a Sampler asked for that plan
+    from warpquat import plan as wq_plan
+
+    monkeypatch.setattr(wq_plan, "CUDA_ONE_SHOT_READS_LONGEST_LEG", reads_leg)
+    keys = walk(rng, 400, 16).astype(np.float32)
+    key_times = np.cumsum(rng.uniform(0.5, 1.5, 400))
+    times = np.linspace(key_times[0], key_times[-1], 4000)
+    on_device = [wp.array(keys, dtype=wp.quatf, device="cuda"), wp.array(key_times, dtype=wp.float64, device="cuda"),
+                 wp.array(times, dtype=wp.float64, device="cuda")]
+    reads = []
+    numpy_of = wp.array.numpy
+    monkeypatch.setattr(wp.array, "numpy", lambda self: reads.append(self.shape) or numpy_of(self))
+    got = wq.sample(*on_device, method="bezier", bezier_evaluation="exact", slerp_form="arc")
+    assert len(reads) == (2 if reads_leg else 1), reads
+    monkeypatch.setattr(wp.array, "numpy", numpy_of)
+    sampler = wq.Sampler(*on_device[:2], method="bezier", bezier_evaluation="exact", slerp_form="arc")
+    plan = sampler.plan(times.size)
+    if not reads_leg:
+        plan = plan._replace(inner="full")
+    snapped = wp.array(wq.snap_times(times, key_times), dtype=wp.float64, device="cuda")
+    want = sampler.sample_device(snapped, plan=plan, snapped=True).numpy()
+    assert np.array_equal(got.numpy(), want)
+    ref = R.sample(keys.astype(np.float64), key_times, wq.snap_times(times, key_times), method="bezier")
+    assert R.rotation_angle(got.numpy(), ref).max() < 2e-6

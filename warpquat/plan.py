@@ -25,6 +25,11 @@ WINDOW_DENSITY = 0.7
 #: arc form's keys pass, tables and their launches come first (the host's set-up of a CUDA
 #: one-shot call outlasts its device work: BENCHMARKS.md)
 CUDA_ONE_SHOT_WHERE_READ = True
+#: whether a CUDA one-shot exact Bezier in the arc form reads its longest control leg back
+#: before its launch, to take the "short" inner levels where every leg is short (four
+#: series terms); False: it takes "full" without that wait (Sampler.plan; the inner levels
+#: are bit for bit the same curve's within float rounding either way)
+CUDA_ONE_SHOT_READS_LONGEST_LEG = True
 #: frames x joints per kernel thread
 CPU_BLOCK = (1, 256)
 CUDA_BLOCK = (32, 1)

@@ -8,6 +8,7 @@ from typing import Literal, NamedTuple, TypedDict, get_args
 import numpy as np
 import warp as wp
 
+from . import plan as _plan
 from ._cores import cpu_threads
 from ._host import (
     _MIN_KEYS_PER_THREAD,
@@ -430,13 +431,14 @@ class Sampler:
                 self._fit = None  # the tables are not used: let them go
         return self._fit_chosen
 
-    def _arc_tables(self, *, leg_counts: bool = False):
+    def _arc_tables(self, *, leg_counts: bool = False, longest_leg: bool = True):
         """Per interval and joint, the constants of the arc SLERPs, built on first use (on
         the CPU over slices of joints, as the handles): slerp (keys, q_perp, W); bezier
         (keys, a, b, q_perp x 3, W x 3) for the curve's first de Casteljau level, whose three
         SLERPs have fixed ends. The Bezier's longest control leg with them, and where
         `leg_counts` the segments past each leg of the fit's schemes (_fit_legs) in the same
-        launch: read back at once (a plan's inner levels and the fit's layout need them)."""
+        launch: read back at once (a plan's inner levels and the fit's layout need them;
+        `longest_leg` False: the tables alone, where neither is asked for)."""
         if self._arcs is None:
             shape, d = self._keys.shape, self.device
             if self.method == "bezier":
@@ -462,7 +464,8 @@ class Sampler:
 
             self._over_joints(build, kernel)
             self._arcs = tables
-        if self.method == "bezier" and (self._longest_leg is None or (leg_counts and self._leg_counts is None)):
+        if self.method == "bezier" and ((longest_leg and self._longest_leg is None)
+                                        or (leg_counts and self._leg_counts is None)):
             d, angle = self.device, self._arcs[4]
             longest = wp.zeros(1, dtype=wp.float32, device=d)
             legs = _fit_legs(self._fit_candidates()) if leg_counts else ()
@@ -593,7 +596,7 @@ class Sampler:
         # every table the launch reads, built here: a part of the launch runs in the thread
         # pool, where a build split over the same pool would wait on itself
         handles = self.handles if plan.handles == "tables" else None
-        arcs = self._arc_tables() if plan.uses_arc_tables else None
+        arcs = self._arc_tables(longest_leg=False) if plan.uses_arc_tables else None  # the plan read what it needs
         fit = self._fit_tables(plan.fit_pieces == "per_segment") if plan.bezier == "fitted" else None
         self._normalize_pending_keys()  # where no table's build made them
         first_bad = None
@@ -631,6 +634,8 @@ class Sampler:
                        single_use=single_use, joints=self.joint_count)
         plan = plan_sampling(self.method, **options)
         if plan.inner != "none" and plan.form == "arc":  # the arc Bezier's inner levels
+            if single_use and self.device.is_cuda and not _plan.CUDA_ONE_SHOT_READS_LONGEST_LEG:
+                return plan  # "full", without waiting on the device for the longest leg
             self._arc_tables()
             plan = plan_sampling(self.method, longest_leg=self._longest_leg, **options)
         return plan
