@@ -61,9 +61,9 @@ from .fitting import (
     _fit_schemes,
     _FitLayout,
     _FitTables,
-    _legs_on,
     _scheme_on,
     fit_ruled_out,
+    leg_statistics,
 )
 from .plan import SamplingPlan, check_runnable, checked_block, plan_sampling
 from .streaming import chunks_of
@@ -466,20 +466,10 @@ class Sampler:
             self._arcs = tables
         if self.method == "bezier" and ((longest_leg and self._longest_leg is None)
                                         or (leg_counts and self._leg_counts is None)):
-            d, angle = self.device, self._arcs[4]
-            longest = wp.zeros(1, dtype=wp.float32, device=d)
             legs = _fit_legs(self._fit_candidates()) if leg_counts else ()
-            counts = wp.zeros(max(len(legs), 1), dtype=wp.int32, device=d)
-            if len(legs) > bezier_k.MAX_LEG_THRESHOLDS:
-                raise ValueError(f"the fit's schemes have {len(legs)} legs; a launch counts "
-                                 f"{bezier_k.MAX_LEG_THRESHOLDS}")
-            if self._keys.size:
-                dim = (-(-angle.shape[0] // bezier_k.KEYS_PER_STATS_THREAD), angle.shape[1])
-                wp.launch(bezier_k.leg_statistics, dim=dim, inputs=[angle, _legs_on(legs, d), longest, counts],
-                          device=d)
-            self._longest_leg = float(longest.numpy()[0])
+            self._longest_leg, counts = leg_statistics(self._arcs[4], legs, bezier_k)
             if leg_counts:
-                self._leg_counts = dict(zip(legs, (int(n) for n in counts.numpy())))
+                self._leg_counts = counts
         return self._arcs
 
     def _over_joints(self, build, kernel) -> None:
