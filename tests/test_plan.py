@@ -5,15 +5,19 @@ import numpy as np
 import pytest
 
 import warpquat as wq
-from warpquat.plan import ARC_DENSITY, CPU_BLOCK, CUDA_BEZIER_BLOCK, CUDA_BLOCK, plan_sampling
+from warpquat.plan import ARC_DENSITY, CPU_BLOCK, CUDA_BEZIER_BLOCK, CUDA_BLOCK, CUDA_SLERP_ARC_DENSITY, plan_sampling
 
 from .conftest import random_unit_quats
 
 
 @pytest.mark.parametrize("cuda", [False, True])
 def test_slerp_form_follows_density_and_precision(cuda):
+    # the arc tables from ARC_DENSITY frames a key, on CUDA from CUDA_SLERP_ARC_DENSITY (its
+    # polynomial kernel is as fast up to there, with no tables to build)
     keys = 3000
-    for frames, form in ((600, "polynomial"), (ARC_DENSITY * keys - 1, "polynomial"), (ARC_DENSITY * keys, "arc")):
+    density = CUDA_SLERP_ARC_DENSITY if cuda else ARC_DENSITY
+    assert density > 10 if cuda else density < 10
+    for frames, form in ((600, "polynomial"), (density * keys - 1, "polynomial"), (density * keys, "arc")):
         assert plan_sampling("slerp", float32=True, cuda=cuda, frames=frames, keys=keys).form == form
     assert plan_sampling("slerp", float32=False, cuda=cuda, frames=10**6, keys=keys).form == "trigonometric"
     assert plan_sampling("slerp", float32=True, cuda=cuda, frames=10, keys=keys, slerp_form="arc").form == "arc"
@@ -92,7 +96,7 @@ def test_a_cuda_one_shot_slerp_checks_its_keys_where_read_in_the_polynomial_form
     plan = plan_sampling("slerp", float32=True, **one_shot)
     assert (plan.form, plan.inner, plan.loop, plan.key_check) == ("polynomial", "full", "segments", "where_read")
     check_runnable(plan, method="slerp", float32=True)
-    dense = frames >= ARC_DENSITY * 3000
+    dense = frames >= CUDA_SLERP_ARC_DENSITY * 3000
     for other in (dict(keys_as_given=False), dict(slerp_form="arc"), dict(block=(1, 256))):
         kept = plan_sampling("slerp", float32=True, **(one_shot | other))
         assert kept.key_check == "before" and kept.form == ("arc" if dense or "slerp_form" in other else "polynomial")
@@ -125,7 +129,8 @@ def test_a_small_one_shot_checks_its_keys_where_read_at_any_density():
     sampler = plan_sampling("slerp", float32=True, **(small | {"keys_as_given": False}))
     assert (sampler.key_check, sampler.form) == ("before", "arc")  # a sampler for calls to come
     on_cuda = dict(small, cuda=True, keys_as_given=False)
-    assert plan_sampling("slerp", float32=True, **on_cuda).form == "arc"  # a CUDA sampler's own keys
+    assert plan_sampling("slerp", float32=True, **on_cuda).form == "polynomial"  # CUDA's density rule
+    assert plan_sampling("slerp", float32=True, **(on_cuda | {"frames": CUDA_SLERP_ARC_DENSITY * keys})).form == "arc"
     assert plan_sampling("slerp", float32=True, slerp_form="arc", **small).key_check == "before"
     bezier = plan_sampling("bezier", float32=True, **small)
     assert (bezier.key_check, bezier.form) == ("before", "arc")

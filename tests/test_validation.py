@@ -114,6 +114,8 @@ def test_a_one_shot_call_on_device_arrays_reads_its_checks_back_once_after_its_l
     # keys, key times and sample times checked on the device and read back together, after the
     # sampling launch (one wait: on CUDA the host's set-up runs while the device works); the
     # float32 Bezier reads its longest control leg before (its plan's inner levels)
+    from warpquat.plan import CUDA_ONE_SHOT_READS_LONGEST_LEG
+
     keys, kt = good
     times = rng.uniform(-1, 4, 50)
     reads, launched = [], []
@@ -126,14 +128,17 @@ def test_a_one_shot_call_on_device_arrays_reads_its_checks_back_once_after_its_l
         launched.clear()
         reads.clear()
         out = wq.sample(*on_device, method=method)
-        assert len(reads) == (2 if method == "bezier" and dtype == np.float32 else 1), reads
+        # the float32 Bezier's longest leg: read where its plan asks for it (on CUDA a one-shot
+        # takes the full inner levels without it, plan.CUDA_ONE_SHOT_READS_LONGEST_LEG)
+        leg_read = method == "bezier" and dtype == np.float32 and (device == "cpu" or CUDA_ONE_SHOT_READS_LONGEST_LEG)
+        assert len(reads) == (2 if leg_read else 1), reads
         # the key times' and sample times' checks in the launch that snaps them
         assert [k for k in launched if "times" in k or "snap" in k] == ["check_and_snap"], launched
         sampler = wq.Sampler(*on_device[:2], method=method)
         reads.clear()
         launched.clear()
         sampler(on_device[2])  # a built sampler's call on device times: checked in the launch that snaps them
-        assert len(reads) == (2 if method == "bezier" and dtype == np.float32 else 1), reads
+        assert len(reads) == (2 if method == "bezier" and dtype == np.float32 else 1), reads  # and its longest leg
         assert [k for k in launched if "times" in k or "snap" in k] == ["check_and_snap"], launched
         expected = wq.sample(keys.astype(dtype), kt, times, method=method, device="cpu")
         assert R.rotation_angle(numpy_of(out), expected).max() < (2e-6 if dtype == np.float32 else 1e-12)

@@ -10,6 +10,12 @@ from ._math import SHORT_ARC  # the arc Bezier's inner levels take four series t
 #: frames per key from which "auto" float32 slerp (and the exact Bezier) switches to the
 #: arc tables (their set-up costs about one sample per key)
 ARC_DENSITY = 4
+#: the same for slerp on CUDA, where the polynomial form's kernel is as fast as the arc
+#: tables' from 10 to 100 frames a key and has no tables to build (an H100's set-up + one
+#: call 47.7-56.0% of the write floor against 39.5-49.5%, the call alone 65-75% against
+#: 60-74%: benchmarks/cuda_forms.py, BENCHMARKS.md); an H200's call alone at 100 frames a key
+#: favoured the tables (62-64% against 42-50%)
+CUDA_SLERP_ARC_DENSITY = 100
 #: samples (frames x joints) under which a single-use call on the CPU (a one-shot call's)
 #: takes slerp's polynomial form (float32's "auto") at any density and, over keys as
 #: given, checks them where its kernel reads them: the key pass and the arc tables cost a
@@ -27,9 +33,11 @@ WINDOW_DENSITY = 0.7
 CUDA_ONE_SHOT_WHERE_READ = True
 #: whether a CUDA one-shot exact Bezier in the arc form reads its longest control leg back
 #: before its launch, to take the "short" inner levels where every leg is short (four
-#: series terms); False: it takes "full" without that wait (Sampler.plan; the inner levels
-#: are bit for bit the same curve's within float rounding either way)
-CUDA_ONE_SHOT_READS_LONGEST_LEG = True
+#: series terms); False: it takes "full" without that wait (Sampler.plan; the same curve
+#: within float rounding either way). On an H100 the wait cost more than it gave: the
+#: one-shot 15.2-15.8% of the floor with it, 17.0% without (benchmarks/cuda_forms.py, keys
+#: whose legs are not all short; short legs' kernel is about 1.2x, not measured one-shot)
+CUDA_ONE_SHOT_READS_LONGEST_LEG = False
 #: frames x joints per kernel thread
 CPU_BLOCK = (1, 256)
 CUDA_BLOCK = (32, 1)
@@ -131,8 +139,8 @@ def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: 
     float32, cuda : bool
         The keys' precision and the device.
     slerp_form : {"auto", "arc", "polynomial", "trigonometric"}
-        "auto": on float32, the arc tables from ARC_DENSITY frames per key, the polynomial
-        below; on float64, the sine form.
+        "auto": on float32, the arc tables from ARC_DENSITY frames per key (slerp on CUDA
+        from CUDA_SLERP_ARC_DENSITY), the polynomial below; on float64, the sine form.
     fitted : bool
         Bezier only: the fitted curve (whether it pays is the sampler's decision, from its
         keys' control legs and the fit's checks).
@@ -169,7 +177,8 @@ def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: 
     if method in ("slerp", "bezier"):
         form = slerp_form
         if slerp_form == "auto":
-            dense = frames >= ARC_DENSITY * keys and not small and not cuda_checked
+            density = CUDA_SLERP_ARC_DENSITY if cuda and method == "slerp" else ARC_DENSITY
+            dense = frames >= density * keys and not small and not cuda_checked
             form = ("arc" if dense else "polynomial") if float32 else "trigonometric"
     bezier: BezierPlan = "none"
     inner: Inner = "none"
