@@ -9,7 +9,10 @@ from typing import NamedTuple
 import numpy as np
 import warp as wp
 
+from ._kernels import lazy
 from ._math import FIT_TERMS
+
+_bezier_k = lazy("bezier")
 
 #: frames per key and piece from which "auto" bezier fits its segments (a ten-term fit
 #: costs fifteen exact samples a piece and joint, once per sampler, a six-term one seven,
@@ -71,18 +74,18 @@ def _legs_on(legs: tuple[float, ...], device: wp.Device) -> wp.array:
     return _on_device(("legs", legs), device, lambda: wp.array(legs, dtype=wp.float32, device=device))
 
 
-def leg_statistics(angle: wp.array, legs: tuple[float, ...], bezier_k) -> tuple[float, dict]:
+def leg_statistics(angle: wp.array, legs: tuple[float, ...]) -> tuple[float, dict]:
     """(the longest control leg, {leg: segments past it} for each of `legs`) of the Bezier
-    arc tables' angles `angle` (K, J) vec3f, from one launch of bezier_k.leg_statistics
-    (the kernel module, passed by the caller that loaded it) and one readback."""
+    arc tables' angles `angle` (K, J) vec3f, from one launch of _bezier_k.leg_statistics and
+    one readback."""
     d = angle.device
-    if len(legs) > bezier_k.MAX_LEG_THRESHOLDS:
-        raise ValueError(f"the fit's schemes have {len(legs)} legs; a launch counts {bezier_k.MAX_LEG_THRESHOLDS}")
+    if len(legs) > _bezier_k.MAX_LEG_THRESHOLDS:
+        raise ValueError(f"the fit's schemes have {len(legs)} legs; a launch counts {_bezier_k.MAX_LEG_THRESHOLDS}")
     longest = wp.zeros(1, dtype=wp.float32, device=d)
     counts = wp.zeros(max(len(legs), 1), dtype=wp.int32, device=d)
     if angle.size:
-        dim = (-(-angle.shape[0] // bezier_k.KEYS_PER_STATS_THREAD), angle.shape[1])
-        wp.launch(bezier_k.leg_statistics, dim=dim, inputs=[angle, _legs_on(legs, d), longest, counts], device=d)
+        dim = (-(-angle.shape[0] // _bezier_k.KEYS_PER_STATS_THREAD), angle.shape[1])
+        wp.launch(_bezier_k.leg_statistics, dim=dim, inputs=[angle, _legs_on(legs, d), longest, counts], device=d)
     found = float(longest.numpy()[0])
     return found, dict(zip(legs, (int(n) for n in counts.numpy()))) if legs else {}
 

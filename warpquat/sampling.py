@@ -467,7 +467,7 @@ class Sampler:
         if self.method == "bezier" and ((longest_leg and self._longest_leg is None)
                                         or (leg_counts and self._leg_counts is None)):
             legs = _fit_legs(self._fit_candidates()) if leg_counts else ()
-            self._longest_leg, counts = leg_statistics(self._arcs[4], legs, bezier_k)
+            self._longest_leg, counts = leg_statistics(self._arcs[4], legs)
             if leg_counts:
                 self._leg_counts = counts
         return self._arcs
