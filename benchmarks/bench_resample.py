@@ -7,8 +7,8 @@ Builds a .usdc with one SkelAnimation (rotations and translations, --keys unifor
 resamples it to --factor times the density with slerp both ways, in the same process,
 checks that the two outputs agree, and prints the times (read, kernels, write) and ratio.
 With --files: the same two ways on real files (default: the bundled example and the shared
-USD files) at each --fps, a row a file and rate (warpquat also resamples scales, which the
-script leaves alone).
+USD files) at each --fps, a row a file and rate (both resample rotations, translations and
+scales).
 """
 
 from __future__ import annotations
@@ -79,7 +79,8 @@ def run_command(src: Path, dst: Path, fps: float, device: str, method: str = "sl
 
 
 def run_usd_loop(src: Path, dst: Path, fps: float) -> dict:
-    """What a pipeline script does with USD alone: Get(t) at each output time, Set it."""
+    """What a pipeline script does with USD alone: Get(t) at each output time, Set it, for
+    every SkelAnimation attribute warpquat resamples (rotations, translations, scales)."""
     t0 = time.perf_counter()
     stage = Usd.Stage.Open(str(src))
     out_layer = Sdf.Layer.CreateNew(str(dst))
@@ -89,7 +90,7 @@ def run_usd_loop(src: Path, dst: Path, fps: float) -> dict:
     jobs = []
     for prim in stage.Traverse():
         if prim.IsA(UsdSkel.Animation):
-            for name in ("rotations", "translations"):
+            for name in ("rotations", "translations", "scales"):
                 attr = prim.GetAttribute(name)
                 samples = attr.GetTimeSamples()
                 if len(samples) > 1:
