@@ -359,34 +359,37 @@ def bench_fk(path: Path, device, frames_wanted: int = 20000) -> list[str]:
 
 
 @wp.kernel
-def _write_constants(world_c: wp.array2d(dtype=wp.mat33d), world_t: wp.array2d(dtype=wp.vec3d)):
-    """FK's stores alone, in its CPU layout (a thread a frame, its joints in order)."""
-    f = wp.tid()
-    for j in range(world_c.shape[1]):
-        x = wp.float64(f + j)
-        world_c[f, j] = wp.mat33d(x, x, x, x, x, x, x, x, x)
-        world_t[f, j] = wp.vec3d(x, x, x)
+def _write_constants(out: wp.array(dtype=wp.float64)):
+    """A constant into every float64 of an output's memory, a thread an element: a flat 1-D
+    launch, which Warp's CPU back end vectorises (FK's own layout, a thread a frame storing
+    its joints' 3x3s and 3-vectors, writes the same bytes at half this rate or less)."""
+    i = wp.tid()
+    out[i] = wp.float64(1.0)
 
 
 def _write_floor(out, threads: int) -> float:
     """Joint transforms a second that writing FK's output (float64 3x3 and 3-vector a joint)
     takes at best, into memory already written once: FK cannot beat it."""
-    world_c, world_t = out
-    frames, joints = world_c.shape
-    device = world_c.device
+    device = out[0].device
+    frames, joints = out[0].shape
+    flats = [wp.array(ptr=a.ptr, dtype=wp.float64, shape=(a.size * n,), device=device)
+             for a, n in zip(out, (9, 3))]
 
     def launch() -> None:
-        parts = 1 if device.is_cuda else max(1, min(threads, frames))
-        bounds = np.linspace(0, frames, parts + 1).astype(int)
+        parts = 1 if device.is_cuda else max(1, threads)
+        calls = []
+        for flat in flats:
+            bounds = np.linspace(0, flat.shape[0], parts + 1).astype(int)
+            calls += [(flat, int(lo), int(hi)) for lo, hi in zip(bounds[:-1], bounds[1:])]
         if parts == 1:
-            wp.launch(_write_constants, dim=frames, inputs=[world_c, world_t], device=device)
+            for flat, _, _ in calls:
+                wp.launch(_write_constants, dim=flat.shape[0], inputs=[flat], device=device)
             return
         from concurrent.futures import ThreadPoolExecutor
 
         with ThreadPoolExecutor(parts) as pool:
-            list(pool.map(lambda lo_hi: wp.launch(_write_constants, dim=int(lo_hi[1] - lo_hi[0]), device=device,
-                                                  inputs=[world_c[lo_hi[0]:lo_hi[1]], world_t[lo_hi[0]:lo_hi[1]]]),
-                          zip(bounds[:-1], bounds[1:])))
+            list(pool.map(lambda c: wp.launch(_write_constants, dim=c[2] - c[1], inputs=[c[0][c[1]:c[2]]],
+                                              device=device), calls))
 
     launch()
     best = math.inf
