@@ -124,31 +124,36 @@ def test_arc_tables_built_over_threads_equal_one_thread(rng, method):
 
 
 def test_keys_normalised_over_threads_equal_one_thread_and_name_the_first_bad_key(rng):
-    """normalized_rows (the one-shot's keys read) and normalized_keys (a Sampler's) split rows
-    over threads from _MIN_NORMALIZED_KEYS_PER_THREAD keys a thread: the same bits as one
-    thread and as each other, and the bad key named is the first in (key, joint) order
-    whichever part met it first."""
+    """Keys the one-pass kernel normalises on the CPU (not contiguous: a view of every other
+    joint) split rows over threads from _MIN_NORMALIZED_KEYS_PER_THREAD keys a thread: the
+    same bits as one thread, and as the two vectorised passes over the same keys contiguous
+    (normalized_keys of a copy, normalized_rows of the host keys), and the bad key named is
+    the first in (key, joint) order whichever part met it first."""
     import warp as wp
 
     from warpquat._host import _MIN_NORMALIZED_KEYS_PER_THREAD, normalized_keys, normalized_rows
 
     joints = 100
     count = 2 * _MIN_NORMALIZED_KEYS_PER_THREAD // joints + 8  # two parts
-    keys = rng.normal(size=(count, joints, 4)).astype(np.float32)
-    keys[::3] /= np.linalg.norm(keys[::3], axis=-1, keepdims=True)  # some unit as stored
-    rows = np.arange(count)[::-1].copy()  # the rows read, in another order
-    one, two = (normalized_rows(keys, rows, threads=n) for n in (1, 2))
+    wide = rng.normal(size=(count, 2 * joints, 4)).astype(np.float32)
+    wide[::3] /= np.linalg.norm(wide[::3], axis=-1, keepdims=True)  # some unit as stored
+    keys = np.ascontiguousarray(wide[:, ::2])
+    strided = wp.array(wide, dtype=wp.quatf, device="cpu")[:, ::2]
+    assert not strided.is_contiguous
+    one, two = (normalized_keys(strided, threads=n).numpy() for n in (1, 2))
     assert np.array_equal(one, two)
-    np.testing.assert_allclose(one, R.normalize(keys[rows].astype(np.float64)), atol=5e-7)
-    flat = wp.array(keys, dtype=wp.quatf, device="cpu")
-    every = [normalized_keys(flat, threads=n).numpy() for n in (1, 2)]
-    assert np.array_equal(every[0], every[1]) and np.array_equal(every[0][rows], one)
-    keys[count - 3, 7] = np.nan  # read first (second part's rows come last in `rows`)...
-    keys[2, 5] = 0.0  # ...but this one comes first in (key, joint) order
+    np.testing.assert_allclose(one, R.normalize(keys.astype(np.float64)), atol=5e-7)
+    assert np.array_equal(normalized_keys(wp.array(keys, dtype=wp.quatf, device="cpu")).numpy(), one)
+    rows = np.arange(count)[::-1].copy()  # the rows read, in another order
+    assert np.array_equal(normalized_rows(keys, rows), one[rows])
+    wide[count - 3, 14] = np.nan  # key (count - 3, 7) of the view: read first by the second part...
+    wide[2, 10] = 0.0  # ...but key (2, 5) comes first in (key, joint) order
+    strided = wp.array(wide, dtype=wp.quatf, device="cpu")[:, ::2]
+    for n in (1, 2):
+        with pytest.raises(ValueError, match=r"keys\[2, 5\] must be a non-zero quaternion"):
+            normalized_keys(strided, threads=n)
     with pytest.raises(ValueError, match=r"keys\[2, 5\] must be a non-zero quaternion"):
-        normalized_rows(keys, rows, threads=2)
-    with pytest.raises(ValueError, match=r"keys\[2, 5\] must be a non-zero quaternion"):
-        normalized_keys(wp.array(keys, dtype=wp.quatf, device="cpu"), threads=2)
+        normalized_rows(np.ascontiguousarray(wide[:, ::2]), rows)
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])

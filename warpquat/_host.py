@@ -250,11 +250,11 @@ def normalized_keys(keys: wp.array, *, threads: int = 1, checks: DeviceChecks | 
     return out
 
 
-def normalized_rows(keys: np.ndarray, rows: np.ndarray, *, threads: int = 1) -> np.ndarray:
+def normalized_rows(keys: np.ndarray, rows: np.ndarray) -> np.ndarray:
     """normalized_keys of the host keys (K, J, 4) at rows `rows` (a row may repeat), on the
     CPU: a new (R, J, 4) array, NumPy's copy of the rows normalised in place, where a key
     unit as stored (nearly all) is read and not written again (a kernel's copy costs about
-    twice NumPy's). `threads` is unused (the check is one vectorised pass: _normalize_flagged).
+    twice NumPy's); the check is the two vectorised passes of _normalize_flagged.
 
     Raises ValueError naming the first NaN, inf or (near) zero key read in (key, joint)
     order, by its index in `keys`.

@@ -13,7 +13,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 import warp as wp
 
-from ._cores import cpu_threads
 from ._host import (
     _times_on_device,
     _to_device,
@@ -119,7 +118,7 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
     def prepared(rows: np.ndarray) -> np.ndarray:  # called once a call
         if not check_keys:
             return arr[rows]
-        return normalized_rows(arr, rows, threads=options.get("threads") or cpu_threads())
+        return normalized_rows(arr, rows)
 
     if copied_frames == times.size:
         return prepared(at)
