@@ -8,7 +8,7 @@ control leg is short, against "full") with what the one-shot pays to know its lo
 Rows: share of the write floor (the copy bandwidth over the output's bytes), medians of
 --repeats, the memory pool keeping freed memory (as the command line sets it). Where the
 polynomial form's set-up + one call beats the arc tables', "auto" should not take the
-tables there (plan.ARC_DENSITY); where "full" inner levels cost little more than "short",
+tables there (plan.CUDA_SLERP_ARC_DENSITY); where "full" inner levels cost little more than "short",
 the one-shot need not read its longest leg back before its launch.
 """
 
@@ -79,8 +79,10 @@ def main(argv=None) -> int:
     def share(seconds: float) -> str:
         return f"{100 * samples / seconds / floor:.1f}%"
 
-    for per_key in (int(n) for n in args.per_key.split(",")):
+    densities = [int(n) for n in args.per_key.split(",")]
+    for per_key in densities:
         keys = args.frames // per_key
+        sparsest = per_key == min(densities)  # the Bezier's rows: at the lowest density alone
         for data in ("smooth", "wild"):
             q, kt, st = make_data(np.random.default_rng(3), args.joints, args.frames, keys, smooth=data == "smooth")
             arrays = (wp.array(q, dtype=wp.quatf, device=device), wp.array(kt, dtype=wp.float64, device=device),
@@ -88,14 +90,14 @@ def main(argv=None) -> int:
                       wp.empty((args.frames, args.joints), dtype=wp.quatf, device=device))
             cases = [("slerp arc", "slerp", {"slerp_form": "arc"}, None),
                      ("slerp polynomial", "slerp", {"slerp_form": "polynomial"}, None)]
-            if per_key == min(int(n) for n in args.per_key.split(",")):
+            if sparsest:
                 cases += [("bezier exact, inner as planned", "bezier", {"bezier_evaluation": "exact"}, None),
                           ("bezier exact, inner full", "bezier", {"bezier_evaluation": "exact"}, "full")]
             for label, method, options, inner in cases:
                 first, alone, planned = rows(device, arrays, args.frames, method, options, inner, args.repeats)
                 print(f"| {data} {keys} | {per_key} | {label} (inner {planned}) | {share(first)} | {share(alone)} |",
                       flush=True)
-            if per_key == min(int(n) for n in args.per_key.split(",")):
+            if sparsest:
                 for reads_leg in (True, False):
                     seconds = one_shot_bezier(device, arrays, args.repeats, reads_leg=reads_leg)
                     print(f"| {data} {keys} | {per_key} | wq.sample bezier exact, CUDA_ONE_SHOT_READS_LONGEST_LEG "
