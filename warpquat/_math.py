@@ -200,7 +200,18 @@ def q_pow(q: Any, t: Any):
 def q_hemisphere(q0: Any, q1: Any):
     """q1 or -q1, whichever lies in q0's hemisphere (q0.q1 >= 0; exactly 0 keeps q1)."""
     d = q_dot(q0, q1)
-    return wp.where(d < type(d)(0.0), -q1, q1)  # a select, not a branch: signs flip unpredictably
+    # q1 times a sign, not a branch (signs flip unpredictably) nor a select of quaternions,
+    # which LLVM leaves scalar in the CPU's vectorised kernels: the same bits
+    return q1 * wp.where(d < type(d)(0.0), type(d)(-1.0), type(d)(1.0))
+
+
+@wp.func
+def q_select(condition: bool, a: Any, b: Any):
+    """a where condition, else b, a component at a time: selects of scalars, which LLVM
+    vectorises in the CPU's flat kernels (an if that assigns a quaternion, or wp.where of
+    two, it leaves scalar there)."""
+    return wp.quaternion(wp.where(condition, a[0], b[0]), wp.where(condition, a[1], b[1]),
+                         wp.where(condition, a[2], b[2]), wp.where(condition, a[3], b[3]))
 
 
 @wp.func
@@ -446,14 +457,37 @@ TAN_EIGHTH_PI_SQUARED = 0.17157287525381
 
 
 @wp.func
+def exp_vector_by_polynomial(q: Any):
+    """(q_exp_vector_poly's polynomial value, whether it holds: |v| <= pi/4), computed
+    whatever |v| is: no branch, for the CPU's vectorised kernels."""
+    z = q[0] * q[0] + q[1] * q[1] + q[2] * q[2]
+    f = type(z)(1.0) + z * cephes_sin_terms(z)  # sin |v| / |v|
+    r = wp.quaternion(q[0] * f, q[1] * f, q[2] * f, type(z)(1.0) - type(z)(0.5) * z + z * z * cephes_cos_terms(z))
+    return r, not (z > type(z)(QUARTER_PI_SQUARED))
+
+
+@wp.func
 def q_exp_vector_poly(q: Any):
     """q_exp_vector by polynomial in |v|^2 where |v| <= pi/4 (Cephes' sinf and cosf: no
     square root, no trigonometry; float32 precision), q_exp_vector elsewhere."""
-    z = q[0] * q[0] + q[1] * q[1] + q[2] * q[2]
-    if z > type(z)(QUARTER_PI_SQUARED):
+    r, holds = exp_vector_by_polynomial(q)
+    if not holds:
         return q_exp_vector(q)
-    f = type(z)(1.0) + z * cephes_sin_terms(z)  # sin |v| / |v|
-    return wp.quaternion(q[0] * f, q[1] * f, q[2] * f, type(z)(1.0) - type(z)(0.5) * z + z * z * cephes_cos_terms(z))
+    return r
+
+
+@wp.func
+def log_vector_by_polynomial(q: Any):
+    """(q_log_vector_poly's polynomial value, whether it holds: q.w >= 0 and the angle
+    within 90 degrees), computed whatever q is: no branch, for the CPU's vectorised kernels."""
+    w = q[3]
+    d = type(w)(1.0) + w
+    v2 = q[0] * q[0] + q[1] * q[1] + q[2] * q[2]
+    z = v2 / (d * d)
+    atan_over_x = type(w)(1.0) + z * (((type(w)(8.05374449538e-2) * z - type(w)(1.38776856032e-1)) * z
+                                       + type(w)(1.99777106478e-1)) * z - type(w)(3.33329491539e-1))
+    f = type(w)(2.0) * atan_over_x / d
+    return wp.quaternion(q[0] * f, q[1] * f, q[2] * f, w - w), w >= type(w)(0.0) and z <= type(w)(TAN_EIGHTH_PI_SQUARED)
 
 
 @wp.func
@@ -462,16 +496,10 @@ def q_log_vector_poly(q: Any):
     its angle atan2(|v|, w) is 2 atan(x) with x = |v| / (1 + w) = tan(angle / 2) <= tan(pi/8),
     and atan(x) / x is Cephes' atanf polynomial in x^2 (no square root, no atan2; float32
     precision); q_log_vector elsewhere."""
-    w = q[3]
-    d = type(w)(1.0) + w
-    v2 = q[0] * q[0] + q[1] * q[1] + q[2] * q[2]
-    z = v2 / (d * d)
-    if not (w >= type(w)(0.0) and z <= type(w)(TAN_EIGHTH_PI_SQUARED)):
+    r, holds = log_vector_by_polynomial(q)
+    if not holds:
         return q_log_vector(q)
-    atan_over_x = type(w)(1.0) + z * (((type(w)(8.05374449538e-2) * z - type(w)(1.38776856032e-1)) * z
-                                       + type(w)(1.99777106478e-1)) * z - type(w)(3.33329491539e-1))
-    f = type(w)(2.0) * atan_over_x / d
-    return wp.quaternion(q[0] * f, q[1] * f, q[2] * f, w - w)
+    return r
 
 
 @wp.func
@@ -567,6 +595,30 @@ def q_slerp_half(q0: Any, q1: Any):
     its hemisphere (Shoemake's Bisect), at any angle."""
     m = q0 + q_hemisphere(q0, q1)
     return m * rsqrt(q_dot(m, m))
+
+
+@wp.func
+def slerp_short_where_it_holds(q0: Any, q1: Any, t: Any):
+    """(q_slerp_short, whether q_slerp_near takes it: the ends within 14 degrees)."""
+    return q_slerp_short(q0, q1, t), wp.abs(q_dot(q0, q1)) - type(t)(1.0) > type(t)(-0.03)
+
+
+@wp.func
+def bezier_poly_near_by_polynomial(p0: Any, p1: Any, p2: Any, p3: Any, t: Any):
+    """(q_bezier_poly_near's value where its six SLERPs take four series terms, whether
+    they all do), with no branch: both of its forms computed and one selected, for the
+    CPU's vectorised kernels. Where it holds (always at t = 1/2) the bits are
+    q_bezier_poly_near's."""
+    p01, h01 = slerp_short_where_it_holds(p0, p1, t)
+    p11, h11 = slerp_short_where_it_holds(p1, p2, t)
+    p21, h21 = slerp_short_where_it_holds(p2, p3, t)
+    p02, h02 = slerp_short_where_it_holds(p01, p11, t)
+    p12, h12 = slerp_short_where_it_holds(p11, p21, t)
+    near, h03 = slerp_short_where_it_holds(p02, p12, t)
+    b11 = q_slerp_half(p1, p2)
+    half = q_slerp_half(q_slerp_half(q_slerp_half(p0, p1), b11), q_slerp_half(b11, q_slerp_half(p2, p3)))
+    at_half = t == type(t)(0.5)
+    return q_select(at_half, half, near), at_half or (h01 and h11 and h21 and h02 and h12 and h03)
 
 
 @wp.func

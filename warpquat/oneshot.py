@@ -50,9 +50,10 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
     Bezier's sample at fraction 0 is the key itself, as prepared (a fitted Bezier's call of
     over MIN_COPIES_TO_SPLIT samples on keys copies them, its curve there being its fit's).
     The samples are those of a Sampler over every key in the same SLERP form, bit for bit
-    (a small call's polynomial form is within 1e-6 rad of the arc form a Sampler's dense
-    call takes), but for the Bezier's hemisphere sign, which its alignment along the keys
-    read may choose otherwise (the same rotation).
+    (a small call's polynomial form, and a Bezier's on the CPU under GATHERED_WINDOW_DENSITY
+    frames a key, are within 1e-6 rad of the arc form a Sampler's dense call takes), but
+    for the Bezier's hemisphere sign, which its alignment along the keys read may choose
+    otherwise (the same rotation).
 
     Parameters
     ----------

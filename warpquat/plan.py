@@ -26,6 +26,15 @@ SMALL_ONE_SHOT = 8192
 #: it samples (handles "window"): a sample then computes the two of its segment, where the
 #: tables compute two a key, align every key and write three arrays
 WINDOW_DENSITY = 0.7
+#: a one-call Bezier on the CPU (the one-shot's, a file's resampling) of GATHERED_MIN_SAMPLES
+#: samples or more, under GATHERED_WINDOW_DENSITY frames a key, makes its handles where it
+#: samples in the vectorised loop "gathered" (warpquat._window: each frame's window rows
+#: gathered, then a launch whose samples LLVM runs 8-16 at once, about 26 ns a sample against
+#: the frame loop's 110), in place of the frame loop's window, the arc tables or the fitted
+#: curve: measured 1.1-2.5x those from 0.4 to 30 frames a key, even at 40-45, the fit ahead
+#: from 60 (0.73-0.90x there; 200 joints, 2 cores)
+GATHERED_MIN_SAMPLES = 16_384
+GATHERED_WINDOW_DENSITY = 40
 #: whether a CUDA one-shot slerp over keys as given (float32, "auto") takes the polynomial
 #: form with its keys checked where read at any density: one launch and no table, where the
 #: arc form's keys pass, tables and their launches come first (the host's set-up of a CUDA
@@ -46,7 +55,7 @@ CUDA_BEZIER_BLOCK = (64, 1)  # the Bezier, bound by arithmetic, gains from fewer
 Form = Literal["none", "trigonometric", "polynomial", "arc"]
 BezierPlan = Literal["none", "exact", "fitted"]
 Inner = Literal["none", "near", "full", "short"]
-Loop = Literal["frames", "segments"]
+Loop = Literal["frames", "segments", "gathered"]
 FitPieces = Literal["none", "uniform", "per_segment"]
 Handles = Literal["none", "tables", "window"]
 KeyCheck = Literal["before", "where_read"]
@@ -62,9 +71,11 @@ class SamplingPlan(NamedTuple):
     where they suffice, the CPU's; "full": eight everywhere, CUDA's, where a warp taking
     both branches pays for both), in the polynomial form all six ("near" or "full"), and
     the polynomial slerp's one ("near" or "full", the same rule);
-    loop: "frames" (a thread writes a run of joints frame by frame, the CPU's) or
-    "segments" (a thread walks the frames of one joint segment by segment, any block of one
-    joint); block: frames x joints a thread;
+    loop: "frames" (a thread writes a run of joints frame by frame, the CPU's), "segments"
+    (a thread walks the frames of one joint segment by segment, any block of one joint) or
+    "gathered" (the CPU's one-call Bezier, takes_gathered_window: each frame's window rows
+    gathered, then a thread a sample, vectorised; warpquat._window);
+    block: frames x joints a thread (of the frame and segment loops);
     threads: CPU threads the launch is split over; fit_pieces: how the fitted curve's tables
     cut the segments ("uniform": all in as many pieces, the frame loop's, whose inner loop
     over joints then reads no joint's own count; "per_segment": each in as few as its legs
@@ -153,8 +164,9 @@ def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: 
         CPU threads (1 on CUDA).
     window_handles : bool
         Bezier only: the call may make its handles where it samples (the sampler's one call,
-        its tables not built, the time rule at the default fraction, float32 keys): taken
-        on the CPU's polynomial form under WINDOW_DENSITY frames a key.
+        its tables not built, the time rule at the default fraction, float32 keys, the fit
+        not asked for): taken on the CPU's polynomial form under WINDOW_DENSITY frames a
+        key, and in the vectorised loop where takes_gathered_window.
     keys_as_given : bool
         The keys are as the caller gave them, not yet checked nor made unit (a one-shot
         call's): under ARC_DENSITY frames a key, the kernels that read two keys alone
@@ -167,8 +179,11 @@ def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: 
         as keys_as_given is), and the joints a frame samples: a single-use call of under
         SMALL_ONE_SHOT samples (frames x joints) on the CPU builds no arc tables (float32
         slerp's "auto" takes the polynomial form there, at any density), and with
-        keys_as_given checks its keys where read.
+        keys_as_given checks its keys where read; a window Bezier on the CPU may take the
+        loop "gathered" (takes_gathered_window).
     """
+    gathered = takes_gathered_window(method, float32=float32, cuda=cuda, frames=frames, keys=keys, joints=joints,
+                                     slerp_form=slerp_form, fitted=fitted, block=block, window_handles=window_handles)
     small = ((single_use or keys_as_given) and not cuda and joints is not None and frames * joints < SMALL_ONE_SHOT
              and method != "bezier")
     cuda_checked = (CUDA_ONE_SHOT_WHERE_READ and cuda and keys_as_given and method == "slerp" and float32
@@ -179,7 +194,7 @@ def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: 
         if slerp_form == "auto":
             density = CUDA_SLERP_ARC_DENSITY if cuda and method == "slerp" else ARC_DENSITY
             dense = frames >= density * keys and not small and not cuda_checked
-            form = ("arc" if dense else "polynomial") if float32 else "trigonometric"
+            form = ("arc" if dense and not gathered else "polynomial") if float32 else "trigonometric"
     bezier: BezierPlan = "none"
     inner: Inner = "none"
     if method == "bezier":
@@ -194,9 +209,9 @@ def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: 
     handles: Handles = "none"
     if method == "bezier":
         window = window_handles and inner == "near" and form == "polynomial" and frames < WINDOW_DENSITY * keys
-        handles = "window" if window else "tables"
+        handles = "window" if window or gathered else "tables"
     block = tuple(block) if block is not None else default_block(method, cuda=cuda)
-    loop = "segments" if block[1] == 1 else "frames"
+    loop: Loop = "gathered" if gathered else "segments" if block[1] == 1 else "frames"
     fit_pieces = ("per_segment" if loop == "segments" else "uniform") if bezier == "fitted" else "none"
     # under ARC_DENSITY frames a key, where a key is read about twice: denser, a pass over
     # the keys costs less than checking each key at every sample that reads it, but for a
@@ -206,6 +221,20 @@ def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: 
     return SamplingPlan(method=method, form=form, bezier=bezier, inner=inner, loop=loop, block=block,
                         threads=1 if cuda else threads, fit_pieces=fit_pieces, handles=handles,
                         key_check="where_read" if checked else "before")
+
+
+def takes_gathered_window(method: str, *, float32: bool, cuda: bool, frames: int, keys: int,
+                          joints: int | None = None, slerp_form: str = "auto", fitted: bool = False,
+                          block: tuple[int, int] | None = None, window_handles: bool = False, **unrelated) -> bool:
+    """Whether plan_sampling's call (its arguments; those not named here do not bear on
+    this) takes the CPU's vectorised window Bezier (loop "gathered"): a one-call exact
+    float32 Bezier that may make its handles where it samples (window_handles), in the
+    polynomial form, on the CPU's frame loop, of at least GATHERED_MIN_SAMPLES samples and
+    under GATHERED_WINDOW_DENSITY frames a key. A sampler asks before it decides on the fit
+    (whose checks build it)."""
+    return (method == "bezier" and window_handles and float32 and not cuda and not fitted
+            and slerp_form in ("auto", "polynomial") and (block is None or block[1] > 1) and joints is not None
+            and frames * joints >= GATHERED_MIN_SAMPLES and frames < GATHERED_WINDOW_DENSITY * keys)
 
 
 def reads_keys_alone(method: str, form: str) -> bool:
@@ -237,6 +266,8 @@ def check_runnable(plan: SamplingPlan, *, method: str, float32: bool) -> None:
         raise ValueError(f"plan ({plan}): handles {plan.handles!r} does not go with method {plan.method!r}")
     if plan.handles == "window" and not (plan.form == "polynomial" and plan.inner == "near"):
         raise ValueError(f"plan ({plan}): handles 'window' runs the polynomial Bezier with near SLERPs")
+    if plan.loop == "gathered" and plan.handles != "window":
+        raise ValueError(f"plan ({plan}): the gathered loop runs the Bezier with handles 'window' alone")
     segment_checked = plan.method == "slerp" and plan.form == "polynomial" and plan.inner == "full"
     if plan.key_check == "where_read" and not (reads_keys_alone(plan.method, plan.form)
                                                and (plan.loop == "frames" or segment_checked)):

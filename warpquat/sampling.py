@@ -50,6 +50,7 @@ from ._kernel_tables import (
 from ._kernels.lookup import sampling_inputs
 from ._kernels.overloads import overload
 from ._math import DEFAULT_HANDLE_FRACTION, FIT_TERMS
+from ._window import sample_window_gathered, window_kernel
 from .fitting import (
     FIT_AUTO_ON_CUDA,
     FIT_DENSITY,
@@ -65,7 +66,7 @@ from .fitting import (
     fit_ruled_out,
     leg_statistics,
 )
-from .plan import SamplingPlan, check_runnable, checked_block, plan_sampling
+from .plan import SamplingPlan, check_runnable, checked_block, plan_sampling, takes_gathered_window
 from .streaming import chunks_of
 
 Method = Literal["held", "lerp", "nlerp", "slerp", "bezier"]
@@ -596,6 +597,10 @@ class Sampler:
         if plan.key_check == "where_read":  # the smallest bad key's flat index the kernel read
             first_bad = self._keys_slot if self._keys_slot is not None else self._checks.slot(
                 lambda flat: raise_bad_key(self._keys, divmod(flat, self.joint_count)), two_d=True)
+        if plan.loop == "gathered":  # the CPU's window Bezier, vectorised: warpquat._window
+            _over_frame_ranges(functools.partial(sample_window_gathered, self._keys, self._key_times), frames,
+                               self.joint_count, plan.threads, sample_times, out, load=(window_kernel(), self.device))
+            return out
         # one kernel for every frame range: a range's rows keep the whole output's alignment
         kernel, data = self._kernel_and_data(out, plan=plan, handles=handles, arcs=arcs, fit=fit, first_bad=first_bad)
         _over_frame_ranges(functools.partial(self._launch, plan=plan, kernel=kernel, data=data), frames,
@@ -615,19 +620,21 @@ class Sampler:
         `keys_as_given`: this sampler's keys were not checked (check_keys False) because its
         caller asks the kernel to check them where it reads them, where it can (a one-shot
         call; plan_sampling's key_check)."""
-        fitted = self.method == "bezier" and self._use_fit(frames)
         window = (single_use and self._handles is None and self._handle_rule == ("time", DEFAULT_HANDLE_FRACTION)
-                  and self.dtype == np.float32)
+                  and self.dtype == np.float32 and self.bezier_evaluation != "fitted")
         options = dict(float32=self.dtype == np.float32, cuda=self.device.is_cuda, frames=frames,
-                       keys=self.key_count, slerp_form=self.slerp_form, fitted=fitted, block=self.block,
-                       threads=self.threads, window_handles=window, keys_as_given=keys_as_given,
-                       single_use=single_use, joints=self.joint_count)
-        plan = plan_sampling(self.method, **options)
+                       keys=self.key_count, slerp_form=self.slerp_form, block=self.block, threads=self.threads,
+                       window_handles=window, keys_as_given=keys_as_given, single_use=single_use,
+                       joints=self.joint_count)
+        # the vectorised window's plan is decided before the fit's checks, which build it
+        fitted = self.method == "bezier" and not takes_gathered_window(self.method, **options) \
+            and self._use_fit(frames)
+        plan = plan_sampling(self.method, fitted=fitted, **options)
         if plan.inner != "none" and plan.form == "arc":  # the arc Bezier's inner levels
             if single_use and self.device.is_cuda and not _plan.CUDA_ONE_SHOT_READS_LONGEST_LEG:
                 return plan  # "full", without waiting on the device for the longest leg
             self._arc_tables()
-            plan = plan_sampling(self.method, longest_leg=self._longest_leg, **options)
+            plan = plan_sampling(self.method, fitted=fitted, longest_leg=self._longest_leg, **options)
         return plan
 
     def _launch(self, sample_times: wp.array, out: wp.array, *, plan: SamplingPlan, kernel, data: list) -> None:

@@ -25,6 +25,7 @@ from .._math import (
     q_log_vector,
     q_log_vector_poly,
     q_mul,
+    q_select,
     q_slerp,
 )
 from .lookup import sampling_args, sampling_kernels
@@ -241,17 +242,14 @@ def blended_velocity(q: Any, lm: Any, lp: Any, hm: wp.float64, hp: wp.float64):
     vm = lm / hm and vp = lp / hp, or vp or vm alone where hm or hp is 0 (an end: that
     segment's log is not read)."""
     s0 = q[3] - q[3]
-    vp = q * s0
-    vm = q * s0
+    none = q * s0
     zero = wp.float64(0.0)
-    if hp > zero:
-        vp = lp * (type(s0)(1.0) / type(s0)(hp))
-    if hm > zero:
-        vm = lm * (type(s0)(1.0) / type(s0)(hm))
-    w = vp + vm
-    if hm > zero and hp > zero:
-        w = (vm * type(s0)(hp) + vp * type(s0)(hm)) * (type(s0)(1.0) / type(s0)(hp + hm))
-    return w
+    # selects, not branches: the CPU's vectorised window kernel runs this too (an interval
+    # 0 divides into an inf that is not selected)
+    vp = q_select(hp > zero, lp * (type(s0)(1.0) / type(s0)(hp)), none)
+    vm = q_select(hm > zero, lm * (type(s0)(1.0) / type(s0)(hm)), none)
+    both = (vm * type(s0)(hp) + vp * type(s0)(hm)) * (type(s0)(1.0) / type(s0)(hp + hm))
+    return q_select(hm > zero and hp > zero, both, vp + vm)
 
 
 class TimeRule(NamedTuple):
@@ -422,8 +420,11 @@ sample_bezier_poly, sample_bezier_poly_by_segment = sampling_kernels(control_poi
                                                                      module=__name__)
 sample_bezier_poly_near, sample_bezier_poly_near_by_segment = sampling_kernels(
     control_points(q_bezier_poly_near), "handles", module=__name__)
-sample_bezier_window, sample_bezier_window_by_segment = sampling_kernels(
-    window_evaluation(q_bezier_poly_near, TIME_RULE_POLY), "key_window", module=__name__)
+#: the window's evaluation of the CPU's one-shot Bezier (plan handles "window"); .window
+#: runs it branch-free, vectorised, where its polynomials hold, and this where they do not
+evaluate_window = window_evaluation(q_bezier_poly_near, TIME_RULE_POLY)
+sample_bezier_window, sample_bezier_window_by_segment = sampling_kernels(evaluate_window, "key_window",
+                                                                         module=__name__)
 sample_bezier_arcs, sample_bezier_arcs_by_segment = sampling_kernels(arc_tables(q_bezier_arcs), "bezier_arcs",
                                                                      module=__name__)
 sample_bezier_arcs_full, sample_bezier_arcs_full_by_segment = sampling_kernels(

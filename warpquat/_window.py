@@ -1,0 +1,83 @@
+"""The host side of the CPU's one-shot Bezier in the vectorised shape (plan loop
+"gathered", _kernels.window): each frame's four window rows of keys gathered by NumPy into
+buffers a core's cache holds, a launch over their samples, and the samples it flags
+evaluated again by the frame loop's evaluation. The same bits as the frame loop."""
+
+from __future__ import annotations
+
+import ctypes
+
+import numpy as np
+import warp as wp
+
+from ._kernels import lazy
+
+window_k = lazy("window")
+
+#: bytes of window rows (four keys of 16 bytes a sample) gathered for one launch: within a
+#: core's cache, and enough samples that the launch's own cost (about 20 us) is small
+GATHER_BYTES = 2 << 20
+
+
+def window_kernel():
+    """The vectorised kernel (its module loaded before a launch split over threads)."""
+    return window_k.sample_window_gathered
+
+
+def _host_view(array: wp.array) -> np.ndarray:
+    """The (..., 4) float32 NumPy view of a contiguous CPU quatf array's memory (a slice's
+    own .numpy() may refuse its address)."""
+    count = 4 * array.size
+    memory = (ctypes.c_float * count).from_address(int(array.ptr))
+    return np.frombuffer(memory, dtype=np.float32, count=count).reshape(tuple(array.shape) + (4,))
+
+
+def _flat(array: wp.array, offset: int, count: int, dtype) -> wp.array:
+    """A flat view of `count` elements of `dtype` from byte `offset` of a contiguous array."""
+    view = wp.array(ptr=int(array.ptr) + offset, dtype=dtype, shape=(count,), device=array.device)
+    view._ref = array  # keep the memory alive with the view
+    return view
+
+
+def sample_window_gathered(keys: wp.array, key_times: wp.array, sample_times: wp.array, out: wp.array) -> int:
+    """Sample the Bezier with handles made where it samples (bezier.evaluate_window) at the
+    snapped `sample_times` (F,) into `out` (F, J) quatf, contiguous, all on the CPU, from
+    the prepared float32 `keys` (K, J); returns how many samples were evaluated again
+    (a polynomial out of its range: wide arcs between keys)."""
+    if not out.is_contiguous:  # a view with gaps (a caller's): sampled beside it, then copied in
+        whole = wp.empty(out.shape, dtype=out.dtype, device=out.device)
+        evaluated_again = sample_window_gathered(keys, key_times, sample_times, whole)
+        wp.copy(out, whole)
+        return evaluated_again
+    frames, joints = out.shape
+    device = out.device
+    first = np.empty(frames, dtype=np.int32)
+    frame_data = np.empty((frames, 4), dtype=np.float64)
+    first_wp, frame_data_wp = (wp.array(a, device=device, copy=False) for a in (first, frame_data))
+    wp.launch(window_k.window_frames, dim=frames, device=device,
+              inputs=[key_times, sample_times, first_wp, frame_data_wp])
+    flat_frame_data = wp.array(frame_data.reshape(-1), device=device, copy=False)
+    last = keys.shape[0] - 1
+    following = np.minimum(first + 1, last)
+    rows = (np.maximum(first - 1, 0), first, following, np.minimum(following + 1, last))
+    key_rows = _host_view(keys) if keys.is_contiguous else keys.numpy()
+    step = max(1, min(frames, GATHER_BYTES // (64 * max(joints, 1))))
+    buffers = [np.empty((step, joints, 4), dtype=np.float32) for _ in rows]
+    views = [wp.array(b.reshape(-1), device=device, copy=False) for b in buffers]
+    out_rows = _host_view(out)
+    evaluated_again = 0
+    for lo in range(0, frames, step):
+        hi = min(frames, lo + step)
+        for buffer, row in zip(buffers, rows):
+            np.take(key_rows, row[lo:hi], axis=0, out=buffer[:hi - lo], mode="clip")  # clip: unbuffered
+        count = (hi - lo) * joints
+        wp.launch(window_k.sample_window_gathered, dim=count, device=device,
+                  inputs=views + [flat_frame_data, lo, joints, _flat(out, 16 * lo * joints, 4 * count, wp.float32)])
+        again = np.isnan(out_rows[lo:hi, :, 3])  # the samples a polynomial left its range for
+        if not again.any():
+            continue
+        listed = np.flatnonzero(again).astype(np.int32) + np.int32(lo * joints)
+        evaluated_again += listed.size
+        wp.launch(window_k.sample_window_listed, dim=listed.size, device=device,
+                  inputs=[keys, first_wp, frame_data_wp, wp.array(listed, device=device, copy=False), out])
+    return evaluated_again
