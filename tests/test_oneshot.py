@@ -423,19 +423,23 @@ def test_a_beziers_first_call_split_over_threads_builds_its_handles_before_the_l
     np.testing.assert_array_equal(done[0], wq.Sampler(keys, key_times, method="bezier", device="cpu", threads=1)(times))
 
 
+@pytest.mark.parametrize("frames", ["mixed", "between keys"])
 @pytest.mark.parametrize("kind", ["walk", "wild"])
-def test_the_vectorised_window_bezier_has_the_frame_loops_bits(rng, kind, monkeypatch):
+def test_the_vectorised_window_bezier_has_the_frame_loops_bits(rng, kind, frames, monkeypatch):
     """A one-call CPU Bezier of GATHERED_MIN_SAMPLES samples or more (plan loop "gathered",
     warpquat._window) gives the frame loop's window evaluation bit for bit: where its
     polynomials hold (every sample of a walk) and where it evaluates a sample again (wild
-    keys: arcs past their ranges); uneven times, both ends held, on keys, fractions 1/2,
-    in many launches with a short last one and over threads; and the float64 curve."""
+    keys: arcs past their ranges); frames between keys alone, or mixed with frames on keys
+    and outside them (copies of the keys); uneven times, fractions 1/2, in many launches
+    with a short last one and over threads; and the float64 curve."""
     from warpquat import _window
 
     keys = walk(rng, 300, 64, step=0.01) if kind == "walk" else random_unit_quats(rng, (300, 64), np.float32)
     key_times = np.cumsum(rng.uniform(0.5, 1.5, 300) if kind == "walk" else rng.uniform(0.2, 3.0, 300))
-    times = np.concatenate([[key_times[0] - 1, key_times[-1] + 1], key_times[::5],
-                            (key_times[:-1] + key_times[1:])[::3] / 2, rng.uniform(key_times[0], key_times[-1], 600)])
+    times = rng.uniform(key_times[0], key_times[-1], 600)
+    if frames == "mixed":
+        times = np.concatenate([[key_times[0] - 1, key_times[-1] + 1], key_times[::5],
+                                (key_times[:-1] + key_times[1:])[::3] / 2, times])
     sampler = wq.Sampler(keys, key_times, method="bezier", device="cpu", threads=2)
     plan = sampler.plan(times.size, single_use=True)
     assert plan.loop == "gathered" and plan.handles == "window" and "gathered loop" in str(plan)

@@ -53,18 +53,40 @@ def sample_window_gathered(keys: wp.array, key_times: wp.array, sample_times: wp
     device = out.device
     first = np.empty(frames, dtype=np.int32)
     frame_data = np.empty((frames, 4), dtype=np.float64)
-    first_wp, frame_data_wp = (wp.array(a, device=device, copy=False) for a in (first, frame_data))
     wp.launch(window_k.window_frames, dim=frames, device=device,
-              inputs=[key_times, sample_times, first_wp, frame_data_wp])
+              inputs=[key_times, sample_times] + [wp.array(a, device=device, copy=False) for a in (first, frame_data)])
+    key_rows = _host_view(keys) if keys.is_contiguous else keys.numpy()
+    out_rows = _host_view(out)
+    on_key = frame_data[:, 0] == 0.0  # on a key, or outside the keys (held): the key, as the frame loop returns it
+    if not on_key.any():
+        return _sample_between(keys, key_rows, first, frame_data, out, out_rows)
+    out_rows[on_key] = key_rows[first[on_key]]
+    between = np.flatnonzero(~on_key)
+    if not between.size:
+        return 0
+    scratch = wp.empty((between.size, joints), dtype=wp.quatf, device=device)
+    scratch_rows = _host_view(scratch)
+    evaluated_again = _sample_between(keys, key_rows, first[between], frame_data[between], scratch, scratch_rows)
+    out_rows[between] = scratch_rows
+    return evaluated_again
+
+
+def _sample_between(keys: wp.array, key_rows: np.ndarray, first: np.ndarray, frame_data: np.ndarray, out: wp.array,
+                    out_rows: np.ndarray) -> int:
+    """The frames whose segments start at keys `first` (F,), with `frame_data` (F, 4) of
+    window_frames (fractions not 0), into the contiguous `out` (F, J) (out_rows, its NumPy
+    view): the vectorised launch over their gathered rows, a chunk of frames at a time,
+    and the frame loop's evaluation where it marked a sample."""
+    frames, joints = out.shape
+    device = out.device
+    first_wp, frame_data_wp = (wp.array(a, device=device, copy=False) for a in (first, frame_data))
     flat_frame_data = wp.array(frame_data.reshape(-1), device=device, copy=False)
     last = keys.shape[0] - 1
     following = np.minimum(first + 1, last)
     rows = (np.maximum(first - 1, 0), first, following, np.minimum(following + 1, last))
-    key_rows = _host_view(keys) if keys.is_contiguous else keys.numpy()
     step = max(1, min(frames, GATHER_BYTES // (64 * max(joints, 1))))
     buffers = [np.empty((step, joints, 4), dtype=np.float32) for _ in rows]
     views = [wp.array(b.reshape(-1), device=device, copy=False) for b in buffers]
-    out_rows = _host_view(out)
     evaluated_again = 0
     for lo in range(0, frames, step):
         hi = min(frames, lo + step)
