@@ -1,7 +1,8 @@
 """The plan's choices on a GPU, measured side by side: slerp's arc tables against its
 polynomial form by density (a Sampler's set-up + one call, and the call alone), and the
 exact Bezier's inner levels ("short", four series terms, which the plan takes where every
-control leg is short, against "full") with what the one-shot pays to know its longest leg.
+control leg is short, against "full") with what the one-shot pays to know its longest leg,
+and against the handles made where it samples (the CPU's one-call plan, "window").
 
     python benchmarks/cuda_forms.py [--joints 1024] [--frames 100000] [--per-key 10,20,40,100] [--repeats 7]
 
@@ -31,14 +32,14 @@ from usd_io.warp_setup import KEEP_FREED_SHARE, keep_freed_device_memory
 from warpquat import plan as wq_plan
 
 
-def rows(device, arrays, frames: int, method: str, options: dict, inner, repeats: int) -> tuple[float, float, str]:
+def rows(device, arrays, frames: int, method: str, options: dict, changes: dict,
+         repeats: int) -> tuple[float, float, str]:
     """(a fresh Sampler's set-up + one call, the call alone on a built one, the plan's inner
-    levels) in seconds, the plan's inner levels replaced by `inner` where given."""
+    levels) in seconds, the plan's fields replaced by `changes` (SamplingPlan._replace)."""
     keys, key_times, sample_times, out = arrays
 
     def planned(sampler):
-        plan = sampler.plan(frames)
-        return plan if inner is None else plan._replace(inner=inner)
+        return sampler.plan(frames)._replace(**changes)
 
     def once():
         sampler = wq.Sampler(keys, key_times, method=method, device=device, **options)
@@ -88,13 +89,17 @@ def main(argv=None) -> int:
             arrays = (wp.array(q, dtype=wp.quatf, device=device), wp.array(kt, dtype=wp.float64, device=device),
                       wp.array(st, dtype=wp.float64, device=device),
                       wp.empty((args.frames, args.joints), dtype=wp.quatf, device=device))
-            cases = [("slerp arc", "slerp", {"slerp_form": "arc"}, None),
-                     ("slerp polynomial", "slerp", {"slerp_form": "polynomial"}, None)]
+            cases = [("slerp arc", "slerp", {"slerp_form": "arc"}, {}),
+                     ("slerp polynomial", "slerp", {"slerp_form": "polynomial"}, {})]
             if sparsest:
-                cases += [("bezier exact, inner as planned", "bezier", {"bezier_evaluation": "exact"}, None),
-                          ("bezier exact, inner full", "bezier", {"bezier_evaluation": "exact"}, "full")]
-            for label, method, options, inner in cases:
-                first, alone, planned = rows(device, arrays, args.frames, method, options, inner, args.repeats)
+                exact = {"bezier_evaluation": "exact"}
+                cases += [("bezier exact, inner as planned", "bezier", exact, {}),
+                          ("bezier exact, inner full", "bezier", exact, {"inner": "full"}),
+                          # the CPU's one-call plan: handles made where it samples, no tables
+                          ("bezier window, polynomial", "bezier", {**exact, "slerp_form": "polynomial"},
+                           {"handles": "window", "inner": "near"})]
+            for label, method, options, changes in cases:
+                first, alone, planned = rows(device, arrays, args.frames, method, options, changes, args.repeats)
                 print(f"| {data} {keys} | {per_key} | {label} (inner {planned}) | {share(first)} | {share(alone)} |",
                       flush=True)
             if sparsest:
