@@ -56,28 +56,23 @@ def sample_window_gathered(keys: wp.array, key_times: wp.array, sample_times: wp
     wp.launch(window_k.window_frames, dim=frames, device=device,
               inputs=[key_times, sample_times] + [wp.array(a, device=device, copy=False) for a in (first, frame_data)])
     key_rows = _host_view(keys) if keys.is_contiguous else keys.numpy()
-    out_rows = _host_view(out)
     on_key = frame_data[:, 0] == 0.0  # on a key, or outside the keys (held): the key, as the frame loop returns it
     if not on_key.any():
-        return _sample_between(keys, key_rows, first, frame_data, out, out_rows)
+        return _sample_between(keys, key_rows, first, frame_data, out)
+    out_rows = _host_view(out)
     out_rows[on_key] = key_rows[first[on_key]]
     between = np.flatnonzero(~on_key)
-    if not between.size:
-        return 0
-    scratch = wp.empty((between.size, joints), dtype=wp.quatf, device=device)
-    scratch_rows = _host_view(scratch)
-    evaluated_again = _sample_between(keys, key_rows, first[between], frame_data[between], scratch, scratch_rows)
-    out_rows[between] = scratch_rows
-    return evaluated_again
+    return _sample_between(keys, key_rows, first[between], frame_data[between], out, between) if between.size else 0
 
 
 def _sample_between(keys: wp.array, key_rows: np.ndarray, first: np.ndarray, frame_data: np.ndarray, out: wp.array,
-                    out_rows: np.ndarray) -> int:
-    """The frames whose segments start at keys `first` (F,), with `frame_data` (F, 4) of
-    window_frames (fractions not 0), into the contiguous `out` (F, J) (out_rows, its NumPy
-    view): the vectorised launch over their gathered rows, a chunk of frames at a time,
+                    frame_index: np.ndarray | None = None) -> int:
+    """The frames whose segments start at keys `first` (N,), with `frame_data` (N, 4) of
+    window_frames (fractions not 0), into rows `frame_index` (N,) of the contiguous `out`
+    (F, J) (None: all its rows, in order): the vectorised launch over their gathered rows a
+    chunk of frames at a time (into `out` itself, or into a chunk's buffer then its rows),
     and the frame loop's evaluation where it marked a sample."""
-    frames, joints = out.shape
+    frames, joints = first.size, out.shape[1]
     device = out.device
     first_wp, frame_data_wp = (wp.array(a, device=device, copy=False) for a in (first, frame_data))
     flat_frame_data = wp.array(frame_data.reshape(-1), device=device, copy=False)
@@ -87,19 +82,25 @@ def _sample_between(keys: wp.array, key_rows: np.ndarray, first: np.ndarray, fra
     step = max(1, min(frames, GATHER_BYTES // (64 * max(joints, 1))))
     buffers = [np.empty((step, joints, 4), dtype=np.float32) for _ in rows]
     views = [wp.array(b.reshape(-1), device=device, copy=False) for b in buffers]
+    out_rows = _host_view(out)
+    chunk = None if frame_index is None else wp.empty((step, joints), dtype=wp.quatf, device=device)
+    chunk_rows = None if chunk is None else _host_view(chunk)
     evaluated_again = 0
     for lo in range(0, frames, step):
         hi = min(frames, lo + step)
         for buffer, row in zip(buffers, rows):
             np.take(key_rows, row[lo:hi], axis=0, out=buffer[:hi - lo], mode="clip")  # clip: unbuffered
         count = (hi - lo) * joints
+        into, into_rows = (out[lo:hi], out_rows[lo:hi]) if chunk is None else (chunk[:hi - lo], chunk_rows[:hi - lo])
         wp.launch(window_k.sample_window_gathered, dim=count, device=device,
-                  inputs=views + [flat_frame_data, lo, joints, _flat(out, 16 * lo * joints, 4 * count, wp.float32)])
-        again = np.isnan(out_rows[lo:hi, :, 3])  # the samples a polynomial left its range for
-        if not again.any():
-            continue
-        listed = np.flatnonzero(again).astype(np.int32) + np.int32(lo * joints)
-        evaluated_again += listed.size
-        wp.launch(window_k.sample_window_listed, dim=listed.size, device=device,
-                  inputs=[keys, first_wp, frame_data_wp, wp.array(listed, device=device, copy=False), out])
+                  inputs=views + [flat_frame_data, lo, joints, _flat(into, 0, 4 * count, wp.float32)])
+        again = np.isnan(into_rows[:, :, 3])  # the samples a polynomial left its range for
+        if again.any():
+            listed = np.flatnonzero(again).astype(np.int32)
+            evaluated_again += listed.size
+            wp.launch(window_k.sample_window_listed, dim=listed.size, device=device,
+                      inputs=[keys, first_wp[lo:hi], frame_data_wp[lo:hi], wp.array(listed, device=device, copy=False),
+                              into])
+        if chunk is not None:
+            out_rows[frame_index[lo:hi]] = into_rows
     return evaluated_again
