@@ -43,6 +43,17 @@ def test_array_length_differs_from_joint_count(clip, capsys, tmp_path, rng):
     fails(capsys, tmp_path, clip, match=f"{clip}: /Root/Skel/Anim.rotations at time code 20: has 2 entries; expected 3")
 
 
+def test_a_blocked_time_sample(clip, capsys, tmp_path):
+    """A time sample authored as a block (None): USD's Get gives no array there."""
+    from pxr import Sdf
+
+    layer = Sdf.Layer.FindOrOpen(str(clip))
+    layer.SetTimeSample(Sdf.Path("/Root/Skel/Anim.rotations"), 20.0, Sdf.ValueBlock())
+    layer.Save()
+    fails(capsys, tmp_path, clip,
+          match=f"{clip}: /Root/Skel/Anim.rotations at time code 20: the time sample is blocked or empty")
+
+
 @pytest.mark.parametrize("bad", [np.nan, np.inf])
 def test_nan_or_inf(clip, capsys, tmp_path, rng, bad):
     q = random_unit_quats(rng, (3,))
