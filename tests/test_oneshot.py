@@ -38,8 +38,8 @@ def test_a_one_shot_call_samples_what_a_sampler_over_every_key_samples(rng, meth
                                                            key_times[::9]])),
         "dense": np.linspace(key_times[0], key_times[-1], 3000),
     }
-    # a one-shot Bezier on the CPU is the polynomial form's at every density it samples here
-    # (its vectorised window: plan.takes_gathered_window), where a sampler for calls to come
+    # a one-shot Bezier on the CPU is the polynomial form's at every density (its vectorised
+    # loop: plan.gathered_handles), where a sampler of fewer samples than GATHERED_MIN_SAMPLES
     # takes the arc tables from ARC_DENSITY frames a key (within 1e-6 rad of each other)
     form = {"slerp_form": "polynomial"} if method == "bezier" else {}
     full = wq.Sampler(keys, key_times, method=method, device="cpu", check_keys=check_keys, **form)
@@ -120,8 +120,8 @@ def test_arc_tables_built_over_threads_equal_one_thread(rng, method):
     keys = walk(rng, 64, 320)  # two slices
     key_times = np.cumsum(rng.uniform(0.5, 1.5, 64))
     times = np.linspace(key_times[0], key_times[-1], 640)  # 10 frames a key: the arc tables
-    one, two = (wq.Sampler(keys, key_times, method=method, device="cpu", threads=n, bezier_evaluation="exact")
-                for n in (1, 2))
+    one, two = (wq.Sampler(keys, key_times, method=method, device="cpu", threads=n, bezier_evaluation="exact",
+                           slerp_form="arc") for n in (1, 2))  # asked for: the Bezier's "auto" is its gathered loop
     assert one.plan(times.size).form == "arc"
     assert np.array_equal(one(times), two(times))
 
@@ -423,16 +423,18 @@ def test_a_beziers_first_call_split_over_threads_builds_its_handles_before_the_l
     np.testing.assert_array_equal(done[0], wq.Sampler(keys, key_times, method="bezier", device="cpu", threads=1)(times))
 
 
+@pytest.mark.parametrize("handles", ["window", "tables"])
 @pytest.mark.parametrize("frames", ["mixed", "between keys"])
 @pytest.mark.parametrize("kind", ["walk", "wild"])
-def test_the_vectorised_window_bezier_has_the_frame_loops_bits(rng, kind, frames, monkeypatch):
-    """A one-call CPU Bezier of GATHERED_MIN_SAMPLES samples or more (plan loop "gathered",
-    warpquat._window) gives the frame loop's window evaluation bit for bit: where its
+def test_the_vectorised_bezier_has_the_frame_loops_bits(rng, kind, frames, handles, monkeypatch):
+    """A CPU Bezier of GATHERED_MIN_SAMPLES samples or more (plan loop "gathered",
+    warpquat._gathered), its handles made where it samples (a one-call Bezier's) or read
+    from its tables (a sampler's for calls to come), gives the frame loop's bits: where its
     polynomials hold (every sample of a walk) and where it evaluates a sample again (wild
     keys: arcs past their ranges); frames between keys alone, or mixed with frames on keys
     and outside them (copies of the keys); uneven times, fractions 1/2, in many launches
     with a short last one and over threads; and the float64 curve."""
-    from warpquat import _window
+    from warpquat import _gathered
 
     keys = walk(rng, 300, 64, step=0.01) if kind == "walk" else random_unit_quats(rng, (300, 64), np.float32)
     key_times = np.cumsum(rng.uniform(0.5, 1.5, 300) if kind == "walk" else rng.uniform(0.2, 3.0, 300))
@@ -441,19 +443,20 @@ def test_the_vectorised_window_bezier_has_the_frame_loops_bits(rng, kind, frames
         times = np.concatenate([[key_times[0] - 1, key_times[-1] + 1], key_times[::5],
                                 (key_times[:-1] + key_times[1:])[::3] / 2, times])
     sampler = wq.Sampler(keys, key_times, method="bezier", device="cpu", threads=2)
-    plan = sampler.plan(times.size, single_use=True)
-    assert plan.loop == "gathered" and plan.handles == "window" and "gathered loop" in str(plan)
+    plan = sampler.plan(times.size, single_use=handles == "window")
+    assert plan.loop == "gathered" and plan.handles == handles and "gathered loop" in str(plan)
     st = wp.array(wq.snap_times(times, key_times), dtype=wp.float64, device="cpu")
     want = sampler.sample_device(st, plan=plan._replace(loop="frames")).numpy()
-    monkeypatch.setattr(_window, "GATHER_BYTES", 64 * 64 * 7)  # 7 frames a launch
+    monkeypatch.setattr(_gathered, "GATHER_BYTES", 64 * 64 * 7)  # 7 frames a launch
     out = wp.empty((times.size, 64), dtype=wp.quatf, device="cpu")
-    again = _window.sample_window_gathered(sampler._keys, sampler._key_times, st, out)
+    tables = sampler.handles if handles == "tables" else None
+    again = _gathered.sample_gathered(sampler._keys, tables, sampler._key_times, st, out)
     assert (again > 0) == (kind == "wild"), again
     assert np.array_equal(out.numpy().view(np.uint32), want.view(np.uint32))
     threaded = sampler.sample_device(st, plan=plan).numpy()  # two frame ranges on two threads
     assert np.array_equal(threaded.view(np.uint32), want.view(np.uint32))
     strided = wp.empty((times.size, 128), dtype=wp.quatf, device="cpu")[:, ::2]  # not contiguous: sampled beside
-    _window.sample_window_gathered(sampler._keys, sampler._key_times, st, strided)
+    _gathered.sample_gathered(sampler._keys, tables, sampler._key_times, st, strided)
     assert np.array_equal(strided.numpy().view(np.uint32), want.view(np.uint32))
     reference = R.sample(keys.astype(np.float64), key_times, times, method="bezier")
     assert R.rotation_angle(threaded, reference).max() < (2e-6 if kind == "walk" else 2e-5)

@@ -199,36 +199,40 @@ def test_a_single_use_bezier_makes_its_handles_where_it_samples_only_when_sparse
         check_runnable(dense._replace(handles="none"), method="bezier", float32=True)
 
 
-def test_a_one_call_cpu_bezier_takes_the_vectorised_window_where_it_pays():
-    """The gathered loop (warpquat._window): a one-call exact float32 Bezier on the CPU of
-    GATHERED_MIN_SAMPLES samples or more under GATHERED_WINDOW_DENSITY frames a key, in the
-    polynomial form with handles where it samples, over the arc tables ("auto") it would
-    take from ARC_DENSITY; never on CUDA, for a sampler serving calls to come, for the fit,
-    for the sine form, for one joint a thread, below its size or from its density."""
+def test_the_cpu_bezier_takes_the_vectorised_loop_and_a_one_call_one_its_window():
+    """The gathered loop (warpquat._gathered): an exact float32 Bezier on the CPU of
+    GATHERED_MIN_SAMPLES samples or more, in the polynomial form with near SLERPs at any
+    density (over the arc tables "auto" would take from ARC_DENSITY), its handles made where
+    it samples for a one-call Bezier under GATHERED_WINDOW_DENSITY frames a key, from its
+    tables otherwise; never on CUDA, for the fit, for the sine or arc form asked, for one
+    joint a thread, below its size."""
     from warpquat.plan import (
         ARC_DENSITY,
         GATHERED_MIN_SAMPLES,
         GATHERED_WINDOW_DENSITY,
         check_runnable,
-        takes_gathered_window,
+        gathered_handles,
     )
 
     joints = 200
     frames = GATHERED_MIN_SAMPLES // joints + 1
     for keys in (frames * 3, frames // (ARC_DENSITY + 1)):  # under a frame a key, and where "auto" takes arcs
-        call = dict(float32=True, frames=frames, keys=keys, joints=joints, window_handles=True)
-        plan = plan_sampling("bezier", cuda=False, **call)
-        assert (plan.loop, plan.handles, plan.form, plan.inner) == ("gathered", "window", "polynomial", "near"), plan
-        assert takes_gathered_window("bezier", cuda=False, **call)
-        assert plan_sampling("bezier", cuda=True, **call).loop == "segments"
-        assert plan_sampling("bezier", cuda=False, **{**call, "window_handles": False}).loop == "frames"
+        call = dict(float32=True, frames=frames, keys=keys, joints=joints)
+        for window_handles, handles in ((True, "window"), (False, "tables")):
+            plan = plan_sampling("bezier", cuda=False, window_handles=window_handles, **call)
+            assert (plan.loop, plan.handles, plan.form, plan.inner) == ("gathered", handles, "polynomial", "near"), plan
+            assert gathered_handles("bezier", cuda=False, window_handles=window_handles, **call) == handles
+            assert "gathered loop" in str(plan)
+        assert plan_sampling("bezier", cuda=True, window_handles=True, **call).loop == "segments"
         assert plan_sampling("bezier", cuda=False, fitted=True, **call).loop == "frames"
-        assert plan_sampling("bezier", cuda=False, slerp_form="trigonometric", **call).loop == "frames"
+        for form in ("trigonometric", "arc"):
+            assert plan_sampling("bezier", cuda=False, slerp_form=form, **call).loop == "frames"
         assert plan_sampling("bezier", cuda=False, block=(8, 1), **call).loop == "segments"
         assert plan_sampling("bezier", cuda=False, **{**call, "joints": joints // 2}).loop == "frames"
+        assert plan_sampling("slerp", cuda=False, **call).loop == "frames"
     dense = dict(float32=True, keys=100, frames=GATHERED_WINDOW_DENSITY * 100, joints=joints, window_handles=True)
-    assert plan_sampling("bezier", cuda=False, **dense).loop == "frames"
-    assert plan_sampling("bezier", cuda=False, **{**dense, "frames": dense["frames"] - 1}).loop == "gathered"
-    with pytest.raises(ValueError, match="gathered loop runs the Bezier with handles 'window' alone"):
-        check_runnable(plan_sampling("bezier", cuda=False, **dense)._replace(loop="gathered"), method="bezier",
-                       float32=True)
+    assert plan_sampling("bezier", cuda=False, **dense).handles == "tables"
+    assert plan_sampling("bezier", cuda=False, **{**dense, "frames": dense["frames"] - 1}).handles == "window"
+    arcs = plan_sampling("bezier", cuda=False, slerp_form="arc", **dense)
+    with pytest.raises(ValueError, match="gathered loop runs the exact polynomial Bezier with near SLERPs"):
+        check_runnable(arcs._replace(loop="gathered"), method="bezier", float32=True)

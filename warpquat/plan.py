@@ -26,13 +26,15 @@ SMALL_ONE_SHOT = 8192
 #: it samples (handles "window"): a sample then computes the two of its segment, where the
 #: tables compute two a key, align every key and write three arrays
 WINDOW_DENSITY = 0.7
-#: a one-call Bezier on the CPU (the one-shot's, a file's resampling) of GATHERED_MIN_SAMPLES
-#: samples or more, under GATHERED_WINDOW_DENSITY frames a key, makes its handles where it
-#: samples in the vectorised loop "gathered" (warpquat._window: each frame's window rows
-#: gathered, then a launch whose samples LLVM runs 8-16 at once, about 26 ns a sample against
-#: the frame loop's 110), in place of the frame loop's window, the arc tables or the fitted
-#: curve: measured 1.1-2.5x those from 0.4 to 30 frames a key, even at 40-45, the fit ahead
-#: from 60 (0.73-0.90x there; 200 joints, 2 cores)
+#: the exact float32 Bezier on the CPU of GATHERED_MIN_SAMPLES samples or more runs in the
+#: vectorised loop "gathered" (warpquat._gathered: each frame's four rows of control data
+#: gathered, then a launch whose samples LLVM runs 8-16 at once), in the polynomial form at
+#: any density (the arc tables' frame loop is 2.2x slower at 10 frames a key on one core);
+#: a one-call Bezier (the one-shot's, a file's resampling) under GATHERED_WINDOW_DENSITY
+#: frames a key makes its handles where it samples there (about 26 ns a sample against the
+#: frame loop's 110), in place of the tables or the fitted curve: measured 1.1-2.5x those
+#: from 0.4 to 30 frames a key, even at 40-45, the fit ahead from 60 (0.73-0.90x there; 200
+#: joints, 2 cores)
 GATHERED_MIN_SAMPLES = 16_384
 GATHERED_WINDOW_DENSITY = 40
 #: whether a CUDA one-shot slerp over keys as given (float32, "auto") takes the polynomial
@@ -73,8 +75,8 @@ class SamplingPlan(NamedTuple):
     the polynomial slerp's one ("near" or "full", the same rule);
     loop: "frames" (a thread writes a run of joints frame by frame, the CPU's), "segments"
     (a thread walks the frames of one joint segment by segment, any block of one joint) or
-    "gathered" (the CPU's one-call Bezier, takes_gathered_window: each frame's window rows
-    gathered, then a thread a sample, vectorised; warpquat._window);
+    "gathered" (the CPU's exact Bezier, gathered_handles: each frame's rows of control
+    data gathered, then a thread a sample, vectorised; warpquat._gathered);
     block: frames x joints a thread (of the frame and segment loops);
     threads: CPU threads the launch is split over; fit_pieces: how the fitted curve's tables
     cut the segments ("uniform": all in as many pieces, the frame loop's, whose inner loop
@@ -166,7 +168,7 @@ def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: 
         Bezier only: the call may make its handles where it samples (the sampler's one call,
         its tables not built, the time rule at the default fraction, float32 keys, the fit
         not asked for): taken on the CPU's polynomial form under WINDOW_DENSITY frames a
-        key, and in the vectorised loop where takes_gathered_window.
+        key, and in the vectorised loop where gathered_handles says "window".
     keys_as_given : bool
         The keys are as the caller gave them, not yet checked nor made unit (a one-shot
         call's): under ARC_DENSITY frames a key, the kernels that read two keys alone
@@ -180,10 +182,10 @@ def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: 
         SMALL_ONE_SHOT samples (frames x joints) on the CPU builds no arc tables (float32
         slerp's "auto" takes the polynomial form there, at any density), and with
         keys_as_given checks its keys where read; a window Bezier on the CPU may take the
-        loop "gathered" (takes_gathered_window).
+        loop "gathered" (gathered_handles).
     """
-    gathered = takes_gathered_window(method, float32=float32, cuda=cuda, frames=frames, keys=keys, joints=joints,
-                                     slerp_form=slerp_form, fitted=fitted, block=block, window_handles=window_handles)
+    gathered = gathered_handles(method, float32=float32, cuda=cuda, frames=frames, keys=keys, joints=joints,
+                                slerp_form=slerp_form, fitted=fitted, block=block, window_handles=window_handles)
     small = ((single_use or keys_as_given) and not cuda and joints is not None and frames * joints < SMALL_ONE_SHOT
              and method != "bezier")
     cuda_checked = (CUDA_ONE_SHOT_WHERE_READ and cuda and keys_as_given and method == "slerp" and float32
@@ -209,9 +211,9 @@ def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: 
     handles: Handles = "none"
     if method == "bezier":
         window = window_handles and inner == "near" and form == "polynomial" and frames < WINDOW_DENSITY * keys
-        handles = "window" if window or gathered else "tables"
+        handles = gathered or ("window" if window else "tables")
     block = tuple(block) if block is not None else default_block(method, cuda=cuda)
-    loop: Loop = "gathered" if gathered else "segments" if block[1] == 1 else "frames"
+    loop: Loop = "gathered" if gathered is not None else "segments" if block[1] == 1 else "frames"
     fit_pieces = ("per_segment" if loop == "segments" else "uniform") if bezier == "fitted" else "none"
     # under ARC_DENSITY frames a key, where a key is read about twice: denser, a pass over
     # the keys costs less than checking each key at every sample that reads it, but for a
@@ -223,18 +225,20 @@ def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: 
                         key_check="where_read" if checked else "before")
 
 
-def takes_gathered_window(method: str, *, float32: bool, cuda: bool, frames: int, keys: int,
-                          joints: int | None = None, slerp_form: str = "auto", fitted: bool = False,
-                          block: tuple[int, int] | None = None, window_handles: bool = False, **unrelated) -> bool:
+def gathered_handles(method: str, *, float32: bool, cuda: bool, frames: int, keys: int, joints: int | None = None,
+                     slerp_form: str = "auto", fitted: bool = False, block: tuple[int, int] | None = None,
+                     window_handles: bool = False, **unrelated) -> Handles | None:
     """Whether plan_sampling's call (its arguments; those not named here do not bear on
-    this) takes the CPU's vectorised window Bezier (loop "gathered"): a one-call exact
-    float32 Bezier that may make its handles where it samples (window_handles), in the
-    polynomial form, on the CPU's frame loop, of at least GATHERED_MIN_SAMPLES samples and
-    under GATHERED_WINDOW_DENSITY frames a key. A sampler asks before it decides on the fit
-    (whose checks build it)."""
-    return (method == "bezier" and window_handles and float32 and not cuda and not fitted
-            and slerp_form in ("auto", "polynomial") and (block is None or block[1] > 1) and joints is not None
-            and frames * joints >= GATHERED_MIN_SAMPLES and frames < GATHERED_WINDOW_DENSITY * keys)
+    this) takes the CPU's vectorised Bezier (loop "gathered"), and with which handles: an
+    exact float32 Bezier in the polynomial form on the CPU's frame loop, of at least
+    GATHERED_MIN_SAMPLES samples, makes them where it samples ("window") where it may
+    (window_handles) under GATHERED_WINDOW_DENSITY frames a key, else reads its tables
+    ("tables"); None where it does not take the loop. A sampler asks before it decides on
+    the fit (whose checks build it)."""
+    if not (method == "bezier" and float32 and not cuda and not fitted and slerp_form in ("auto", "polynomial")
+            and (block is None or block[1] > 1) and joints is not None and frames * joints >= GATHERED_MIN_SAMPLES):
+        return None
+    return "window" if window_handles and frames < GATHERED_WINDOW_DENSITY * keys else "tables"
 
 
 def reads_keys_alone(method: str, form: str) -> bool:
@@ -266,8 +270,9 @@ def check_runnable(plan: SamplingPlan, *, method: str, float32: bool) -> None:
         raise ValueError(f"plan ({plan}): handles {plan.handles!r} does not go with method {plan.method!r}")
     if plan.handles == "window" and not (plan.form == "polynomial" and plan.inner == "near"):
         raise ValueError(f"plan ({plan}): handles 'window' runs the polynomial Bezier with near SLERPs")
-    if plan.loop == "gathered" and plan.handles != "window":
-        raise ValueError(f"plan ({plan}): the gathered loop runs the Bezier with handles 'window' alone")
+    if plan.loop == "gathered" and not (plan.handles in ("window", "tables") and plan.form == "polynomial"
+                                        and plan.inner == "near"):
+        raise ValueError(f"plan ({plan}): the gathered loop runs the exact polynomial Bezier with near SLERPs")
     segment_checked = plan.method == "slerp" and plan.form == "polynomial" and plan.inner == "full"
     if plan.key_check == "where_read" and not (reads_keys_alone(plan.method, plan.form)
                                                and (plan.loop == "frames" or segment_checked)):

@@ -10,6 +10,7 @@ import warp as wp
 
 from . import plan as _plan
 from ._cores import cpu_threads
+from ._gathered import gathered_kernel, sample_gathered
 from ._host import (
     _MIN_KEYS_PER_THREAD,
     _MIN_SAMPLES_PER_THREAD,
@@ -50,7 +51,6 @@ from ._kernel_tables import (
 from ._kernels.lookup import sampling_inputs
 from ._kernels.overloads import overload
 from ._math import DEFAULT_HANDLE_FRACTION, FIT_TERMS
-from ._window import sample_window_gathered, window_kernel
 from .fitting import (
     FIT_AUTO_ON_CUDA,
     FIT_DENSITY,
@@ -66,7 +66,7 @@ from .fitting import (
     fit_ruled_out,
     leg_statistics,
 )
-from .plan import SamplingPlan, check_runnable, checked_block, plan_sampling, takes_gathered_window
+from .plan import SamplingPlan, check_runnable, checked_block, gathered_handles, plan_sampling
 from .streaming import chunks_of
 
 Method = Literal["held", "lerp", "nlerp", "slerp", "bezier"]
@@ -597,9 +597,9 @@ class Sampler:
         if plan.key_check == "where_read":  # the smallest bad key's flat index the kernel read
             first_bad = self._keys_slot if self._keys_slot is not None else self._checks.slot(
                 lambda flat: raise_bad_key(self._keys, divmod(flat, self.joint_count)), two_d=True)
-        if plan.loop == "gathered":  # the CPU's window Bezier, vectorised: warpquat._window
-            _over_frame_ranges(functools.partial(sample_window_gathered, self._keys, self._key_times), frames,
-                               self.joint_count, plan.threads, sample_times, out, load=(window_kernel(), self.device))
+        if plan.loop == "gathered":  # the CPU's exact Bezier, vectorised: warpquat._gathered
+            _over_frame_ranges(functools.partial(sample_gathered, self._keys, handles, self._key_times), frames,
+                               self.joint_count, plan.threads, sample_times, out, load=(gathered_kernel(), self.device))
             return out
         # one kernel for every frame range: a range's rows keep the whole output's alignment
         kernel, data = self._kernel_and_data(out, plan=plan, handles=handles, arcs=arcs, fit=fit, first_bad=first_bad)
@@ -627,7 +627,7 @@ class Sampler:
                        window_handles=window, keys_as_given=keys_as_given, single_use=single_use,
                        joints=self.joint_count)
         # the vectorised window's plan is decided before the fit's checks, which build it
-        fitted = self.method == "bezier" and not takes_gathered_window(self.method, **options) \
+        fitted = self.method == "bezier" and gathered_handles(self.method, **options) != "window" \
             and self._use_fit(frames)
         plan = plan_sampling(self.method, fitted=fitted, **options)
         if plan.inner != "none" and plan.form == "arc":  # the arc Bezier's inner levels

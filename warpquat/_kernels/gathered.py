@@ -1,14 +1,17 @@
-"""The CPU's one-shot Bezier with its handles made where it samples (plan handles "window",
-loop "gathered"), in the one shape of kernel that Warp's CPU back end vectorises: a thread a
-sample reading and writing flat arrays at its own index, no loop, no branch, no store under
-a condition (LLVM then runs 8-16 samples at once, about 10x the frame loop's scalar code).
+"""The CPU's exact Bezier in the one shape of kernel that Warp's CPU back end vectorises
+(plan loop "gathered", warpquat._gathered): a thread a sample reading and writing flat
+arrays at its own index, no loop, no branch, no store under a condition (LLVM then runs
+8-16 samples at once, 2-4x the frame loop's scalar code).
 
-The host gathers each frame's four window rows of keys (q_{i-1}, q_i, q_{i+1}, q_{i+2}, all
-joints) into flat buffers; window_by_polynomial evaluates every sample with the polynomial
-logs, exps and four-term SLERPs of the frame loop's evaluation (bezier.evaluate_window),
-both sides of each of its branches computed and one selected, and flags a sample where one
-of those polynomials leaves its range; the flagged samples are evaluated again by
-bezier.evaluate_window itself. Every sample has the frame loop's bits.
+The host gathers each frame's four rows of control data (all joints) into flat buffers:
+the window of keys around its segment (q_{i-1}, q_i, q_{i+1}, q_{i+2}: handles made where
+it samples, plan handles "window") or the segment's key, handles and next key from the
+tables (q_i, a_i, b_{i+1}, q_{i+1}: "tables"). The kernels evaluate every sample with the
+polynomial logs, exps and four-term SLERPs of the frame loop's evaluation
+(bezier.evaluate_window; bezier.control_points(q_bezier_poly_near)), both sides of each
+of its branches computed and one selected, and mark a sample (w NaN) where one of those
+polynomials leaves its range; the marked samples are evaluated again by the frame loop's
+evaluation itself. Every sample has the frame loop's bits.
 """
 
 import warp as wp
@@ -17,16 +20,20 @@ from .._math import (
     bezier_poly_near_by_polynomial,
     exp_vector_by_polynomial,
     log_vector_by_polynomial,
+    q_bezier_poly_near,
     q_conj,
     q_hemisphere,
     q_mul,
     q_select,
 )
-from .bezier import WINDOW_FRACTION, blended_velocity, evaluate_window
+from .bezier import WINDOW_FRACTION, blended_velocity, control_points, evaluate_window
 from .lookup import even_keys_hint, segment_at
 
 # forward-only kernels: no adjoints to generate, so the module compiles in about half the time
 wp.set_module_options({"enable_backward": False})
+
+#: the frame loop's evaluation of the tables' polynomial Bezier (layout "handles")
+evaluate_handles = control_points(q_bezier_poly_near)
 
 
 @wp.func
@@ -114,3 +121,41 @@ def sample_window_listed(keys: wp.array2d(dtype=wp.quatf), segment: wp.array(dty
     i0, i2 = wp.max(i - 1, 0), wp.min(i1 + 1, last)
     window = (keys[i0, j], keys[i, j], keys[i1, j], keys[i2, j], frame_data[f, 1], frame_data[f, 2], frame_data[f, 3])
     out[f, j] = evaluate_window(window, frame_data[f, 0])
+
+
+@wp.kernel
+def sample_handles_gathered(keys: wp.array(dtype=wp.float32), out_handles: wp.array(dtype=wp.float32),
+                            in_handles: wp.array(dtype=wp.float32), next_keys: wp.array(dtype=wp.float32),
+                            frame_data: wp.array(dtype=wp.float64), first_frame: int, joints: int,
+                            out: wp.array(dtype=wp.float32)):
+    """The Bezier from its tables (layout "handles": q_i, a_i, b_{i+1}, q_{i+1} gathered a row
+    of every joint a frame, as sample_window_gathered gathers its window) where every one of
+    q_bezier_poly_near's SLERPs takes four series terms (the frame loop's evaluation,
+    bezier.control_points(q_bezier_poly_near)); w NaN where one does not."""
+    n = wp.tid()
+    u = frame_data[4 * (first_frame + n // joints)]
+    q0 = row_key(keys, n)
+    sample, holds = bezier_poly_near_by_polynomial(q0, row_key(out_handles, n), row_key(in_handles, n),
+                                                   row_key(next_keys, n), wp.float32(u))
+    on_key = u == wp.float64(0.0)
+    q = q_select(on_key, q0, sample)
+    out[4 * n] = q[0]
+    out[4 * n + 1] = q[1]
+    out[4 * n + 2] = q[2]
+    out[4 * n + 3] = wp.where(on_key or holds, q[3], wp.float32(wp.nan))
+
+
+@wp.kernel
+def sample_handles_listed(keys: wp.array2d(dtype=wp.quatf), out_handles: wp.array2d(dtype=wp.quatf),
+                          in_handles: wp.array2d(dtype=wp.quatf), segment: wp.array(dtype=wp.int32),
+                          frame_data: wp.array2d(dtype=wp.float64), listed: wp.array(dtype=wp.int32),
+                          out: wp.array2d(dtype=wp.quatf)):
+    """The listed samples (flat f * J + j over the range's frames) by the frame loop's
+    evaluation of the tables, bezier.control_points(q_bezier_poly_near)."""
+    n = listed[wp.tid()]
+    joints = keys.shape[1]
+    f = n // joints
+    j = n - f * joints
+    i = int(segment[f])
+    i1 = wp.min(i + 1, keys.shape[0] - 1)
+    out[f, j] = evaluate_handles((keys[i, j], out_handles[i, j], in_handles[i1, j], keys[i1, j]), frame_data[f, 0])
