@@ -38,11 +38,7 @@ def test_a_one_shot_call_samples_what_a_sampler_over_every_key_samples(rng, meth
                                                            key_times[::9]])),
         "dense": np.linspace(key_times[0], key_times[-1], 3000),
     }
-    # a one-shot Bezier on the CPU is the polynomial form's at every density (its vectorised
-    # loop: plan.gathered_handles), where a sampler of fewer samples than GATHERED_MIN_SAMPLES
-    # takes the arc tables from ARC_DENSITY frames a key (within 1e-6 rad of each other)
-    form = {"slerp_form": "polynomial"} if method == "bezier" else {}
-    full = wq.Sampler(keys, key_times, method=method, device="cpu", check_keys=check_keys, **form)
+    full = wq.Sampler(keys, key_times, method=method, device="cpu", check_keys=check_keys)
     for name, times in cases.items():
         got = wq.sample(keys, key_times, times, method=method, device="cpu", check_keys=check_keys)
         want = full(times)
@@ -444,6 +440,9 @@ def test_the_vectorised_bezier_has_the_frame_loops_bits(rng, kind, frames, handl
                                 (key_times[:-1] + key_times[1:])[::3] / 2, times])
     sampler = wq.Sampler(keys, key_times, method="bezier", device="cpu", threads=2)
     plan = sampler.plan(times.size, single_use=handles == "window")
+    if kind == "wild":  # most steps too wide for it: the frame loop's plan; asked for, the gathered loop's bits
+        assert plan.loop == "frames" and sampler._wide_steps > 0.5
+        plan = plan._replace(loop="gathered", handles=handles)
     assert plan.loop == "gathered" and plan.handles == handles and "gathered loop" in str(plan)
     st = wp.array(wq.snap_times(times, key_times), dtype=wp.float64, device="cpu")
     want = sampler.sample_device(st, plan=plan._replace(loop="frames")).numpy()

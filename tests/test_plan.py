@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 import warpquat as wq
+from warpquat import reference as R
 from warpquat.plan import ARC_DENSITY, CPU_BLOCK, CUDA_BEZIER_BLOCK, CUDA_BLOCK, CUDA_SLERP_ARC_DENSITY, plan_sampling
 
 from .conftest import random_unit_quats
@@ -205,9 +206,10 @@ def test_the_cpu_bezier_takes_the_vectorised_loop_and_a_one_call_one_its_window(
     density (over the arc tables "auto" would take from ARC_DENSITY), its handles made where
     it samples for a one-call Bezier under GATHERED_WINDOW_DENSITY frames a key, from its
     tables otherwise; never on CUDA, for the fit, for the sine or arc form asked, for one
-    joint a thread, below its size."""
+    joint a thread, below its size, or over keys whose wide steps are not known or too many."""
     from warpquat.plan import (
         ARC_DENSITY,
+        GATHERED_MAX_WIDE_STEPS,
         GATHERED_MIN_SAMPLES,
         GATHERED_WINDOW_DENSITY,
         check_runnable,
@@ -217,7 +219,7 @@ def test_the_cpu_bezier_takes_the_vectorised_loop_and_a_one_call_one_its_window(
     joints = 200
     frames = GATHERED_MIN_SAMPLES // joints + 1
     for keys in (frames * 3, frames // (ARC_DENSITY + 1)):  # under a frame a key, and where "auto" takes arcs
-        call = dict(float32=True, frames=frames, keys=keys, joints=joints)
+        call = dict(float32=True, frames=frames, keys=keys, joints=joints, wide_steps=GATHERED_MAX_WIDE_STEPS)
         for window_handles, handles in ((True, "window"), (False, "tables")):
             plan = plan_sampling("bezier", cuda=False, window_handles=window_handles, **call)
             assert (plan.loop, plan.handles, plan.form, plan.inner) == ("gathered", handles, "polynomial", "near"), plan
@@ -230,9 +232,35 @@ def test_the_cpu_bezier_takes_the_vectorised_loop_and_a_one_call_one_its_window(
         assert plan_sampling("bezier", cuda=False, block=(8, 1), **call).loop == "segments"
         assert plan_sampling("bezier", cuda=False, **{**call, "joints": joints // 2}).loop == "frames"
         assert plan_sampling("slerp", cuda=False, **call).loop == "frames"
-    dense = dict(float32=True, keys=100, frames=GATHERED_WINDOW_DENSITY * 100, joints=joints, window_handles=True)
+        for wide_steps in (None, 2 * GATHERED_MAX_WIDE_STEPS):  # not known, or too many wide steps
+            assert plan_sampling("bezier", cuda=False, window_handles=True, **{**call, "wide_steps": wide_steps}
+                                 ).loop == "frames"
+    dense = dict(float32=True, keys=100, frames=GATHERED_WINDOW_DENSITY * 100, joints=joints, window_handles=True,
+                 wide_steps=0.0)
     assert plan_sampling("bezier", cuda=False, **dense).handles == "tables"
     assert plan_sampling("bezier", cuda=False, **{**dense, "frames": dense["frames"] - 1}).handles == "window"
     arcs = plan_sampling("bezier", cuda=False, slerp_form="arc", **dense)
     with pytest.raises(ValueError, match="gathered loop runs the exact polynomial Bezier with near SLERPs"):
         check_runnable(arcs._replace(loop="gathered"), method="bezier", float32=True)
+
+
+def test_a_sampler_measures_its_keys_steps_for_the_vectorised_loop(rng):
+    """Keys of which many consecutive pairs lie farther apart than a four-term SLERP reaches
+    (the vectorised Bezier would evaluate those samples again in scalar code) keep the
+    frame loop; smooth keys take the gathered loop; the share is measured once a sampler
+    and agrees with NumPy's."""
+    from warpquat import _gathered
+    from warpquat.plan import GATHERED_MAX_WIDE_STEPS
+
+    key_times = np.arange(400.0)
+    times = np.linspace(0, 399, 4000)
+    smooth = R.normalize(np.cumsum(rng.normal(size=(400, 50, 4)) * 0.01, axis=0) + [0.1, 0.2, 0.3, 1.0])
+    wild = R.normalize(rng.normal(size=(400, 50, 4)))
+    for keys, loop in ((smooth, "gathered"), (wild, "frames")):
+        sampler = wq.Sampler(keys.astype(np.float32), key_times, method="bezier", device="cpu",
+                             bezier_evaluation="exact")
+        assert sampler.plan(times.size).loop == loop
+        dots = np.abs(np.sum(keys[1:] * keys[:-1], axis=-1))
+        assert sampler._wide_steps == pytest.approx(np.mean(dots - 1 <= -0.03), abs=1e-3)
+        assert (sampler._wide_steps <= GATHERED_MAX_WIDE_STEPS) == (loop == "gathered")
+        assert _gathered.wide_step_share(sampler._keys[:1]) == 0.0

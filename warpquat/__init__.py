@@ -20,10 +20,10 @@ _DEFINED_IN = {
                      "lerp", "log", "multiply", "nlerp", "norm", "normalize", "power", "rotate_vectors", "slerp",
                      "to_axis_angle"), "algebra"),
     **dict.fromkeys(("Rig", "forward_kinematics", "make_rig"), "kinematics"),
-    "sample": "oneshot",
+    **dict.fromkeys(("sample", "bezier_handles"), "oneshot"),
     **dict.fromkeys(("SamplingPlan", "plan_sampling"), "plan"),
     **dict.fromkeys(("ReducedKeys", "measure_error", "reduce_keys"), "reduce"),
-    **dict.fromkeys(("BEZIER_EVALUATIONS", "HANDLE_RULES", "METHODS", "SLERP_FORMS", "Sampler", "bezier_handles"),
+    **dict.fromkeys(("BEZIER_EVALUATIONS", "HANDLE_RULES", "METHODS", "SLERP_FORMS", "Sampler"),
                     "sampling"),
     **dict.fromkeys(("VALUE_METHOD_FOR", "VALUE_METHODS", "sample_values"), "values"),
 }
@@ -69,10 +69,10 @@ if TYPE_CHECKING:  # the same names, for type checkers and editors
         to_axis_angle,
     )
     from .kinematics import Rig, forward_kinematics, make_rig
-    from .oneshot import sample
+    from .oneshot import bezier_handles, sample
     from .plan import SamplingPlan, plan_sampling
     from .reduce import ReducedKeys, measure_error, reduce_keys
-    from .sampling import BEZIER_EVALUATIONS, HANDLE_RULES, METHODS, SLERP_FORMS, Sampler, bezier_handles
+    from .sampling import BEZIER_EVALUATIONS, HANDLE_RULES, METHODS, SLERP_FORMS, Sampler
     from .values import VALUE_METHOD_FOR, VALUE_METHODS, sample_values
 
 __version__ = "0.1.0"

@@ -46,6 +46,22 @@ def _rows_of(array: wp.array) -> np.ndarray:
     return _host_view(array) if array.is_contiguous else array.numpy()
 
 
+def wide_step_share(keys: wp.array) -> float:
+    """The share of each joint's consecutive keys (K, J) quatf on the CPU that lie farther
+    apart than a four-term SLERP reaches (14 degrees in 4D), in one vectorised pass: about
+    the share of samples the vectorised Bezier would evaluate again (0 under two keys)."""
+    if keys.shape[0] < 2 or keys.shape[1] == 0:
+        return 0.0
+    if not keys.is_contiguous:
+        keys = wp.clone(keys)
+    count = (keys.shape[0] - 1) * keys.shape[1]
+    flags = np.empty(count, dtype=np.uint8)
+    wp.launch(gathered_k.flag_wide_steps, dim=count, device=keys.device,
+              inputs=[_flat(keys, 0, 4 * count, wp.float32), _flat(keys, 16 * keys.shape[1], 4 * count, wp.float32),
+                      wp.array(flags, device=keys.device, copy=False)])
+    return np.count_nonzero(flags) / count
+
+
 def sample_gathered(keys: wp.array, handles: tuple | None, key_times: wp.array, sample_times: wp.array,
                     out: wp.array) -> int:
     """Sample the exact polynomial Bezier at the snapped `sample_times` (F,) into `out` (F, J)

@@ -387,11 +387,16 @@ def q_slerp_short(q0: Any, q1: Any, t: Any):
     return q0 * eberly_weight_short(one - t, xm1) + q1s * eberly_weight_short(t, xm1)
 
 
+#: |q0.q1| - 1 above which q_slerp_near takes four series terms (the ends within 14
+#: degrees in 4D: cos W - 1 > -0.03)
+SHORT_SLERP_DOT = -0.03
+
+
 @wp.func
 def q_slerp_near(q0: Any, q1: Any, t: Any):
     """q_slerp_poly for the moving ends of the Bezier's inner levels, which lie close
     together: four series terms when the 4D angle is under 14 degrees, else the full one."""
-    if wp.abs(q_dot(q0, q1)) - type(t)(1.0) > type(t)(-0.03):
+    if wp.abs(q_dot(q0, q1)) - type(t)(1.0) > type(t)(SHORT_SLERP_DOT):
         return q_slerp_short(q0, q1, t)
     return q_slerp_poly(q0, q1, t)
 
@@ -600,7 +605,7 @@ def q_slerp_half(q0: Any, q1: Any):
 @wp.func
 def slerp_short_where_it_holds(q0: Any, q1: Any, t: Any):
     """(q_slerp_short, whether q_slerp_near takes it: the ends within 14 degrees)."""
-    return q_slerp_short(q0, q1, t), wp.abs(q_dot(q0, q1)) - type(t)(1.0) > type(t)(-0.03)
+    return q_slerp_short(q0, q1, t), wp.abs(q_dot(q0, q1)) - type(t)(1.0) > type(t)(SHORT_SLERP_DOT)
 
 
 @wp.func

@@ -26,9 +26,10 @@ from ._host import (
     snapped_and_checked,
     snapped_on_host,
 )
+from ._math import DEFAULT_HANDLE_FRACTION
 from .fitting import fit_ruled_out
 from .plan import checked_block, plan_sampling
-from .sampling import METHODS, Sampler, SamplerOptions
+from .sampling import METHODS, HandleRule, Sampler, SamplerOptions
 
 if TYPE_CHECKING:
     from typing_extensions import Unpack  # typing.Unpack from Python 3.11
@@ -256,3 +257,15 @@ def _keys_read(key_times: np.ndarray, i: np.ndarray, on_key: np.ndarray, method:
         read[np.maximum(between - 1, 0)] = True
         read[np.minimum(between + 2, last)] = True
     return np.flatnonzero(read)
+
+
+def bezier_handles(keys, key_times, *, handles: HandleRule = "time", handle_fraction: float = DEFAULT_HANDLE_FRACTION,
+                   device=None):
+    """The Bezier's control points: (aligned keys, a, b), each (K, J, 4) for NumPy keys.
+
+    Segment n has control points keys[n], a[n], b[n+1], keys[n+1]; see :class:`Sampler`.
+    """
+    sampler = Sampler(
+        keys, key_times, method="bezier", device=device, handles=handles, handle_fraction=handle_fraction
+    )
+    return sampler.bezier_control_points()

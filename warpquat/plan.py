@@ -37,6 +37,11 @@ WINDOW_DENSITY = 0.7
 #: joints, 2 cores)
 GATHERED_MIN_SAMPLES = 16_384
 GATHERED_WINDOW_DENSITY = 40
+#: ... over keys of which at most this share of consecutive pairs lie farther apart than a
+#: four-term SLERP reaches (_gathered.wide_step_share): about the share of samples it would
+#: evaluate again in the frame loop's scalar code (with 42% of them, keys of 25 degrees a key
+#: and some near 180, it ran at half the frame loop's rate; with 1.1%, 2-3x it)
+GATHERED_MAX_WIDE_STEPS = 0.05
 #: whether a CUDA one-shot slerp over keys as given (float32, "auto") takes the polynomial
 #: form with its keys checked where read at any density: one launch and no table, where the
 #: arc form's keys pass, tables and their launches come first (the host's set-up of a CUDA
@@ -143,7 +148,8 @@ def checked_block(block, method: str, *, cuda: bool) -> tuple[int, int]:
 def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: int, slerp_form: str = "auto",
                   fitted: bool = False, longest_leg: float | None = None, block: tuple[int, int] | None = None,
                   threads: int = 1, window_handles: bool = False, keys_as_given: bool = False,
-                  single_use: bool = False, joints: int | None = None) -> SamplingPlan:
+                  single_use: bool = False, joints: int | None = None,
+                  wide_steps: float | None = None) -> SamplingPlan:
     """The plan of a call that samples `frames` frames (the whole job's) from `keys` keys.
 
     Parameters
@@ -183,9 +189,14 @@ def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: 
         slerp's "auto" takes the polynomial form there, at any density), and with
         keys_as_given checks its keys where read; a window Bezier on the CPU may take the
         loop "gathered" (gathered_handles).
+    wide_steps : float, optional
+        Bezier only: the share of the keys' consecutive pairs farther apart than a four-term
+        SLERP reaches (_gathered.wide_step_share), which the loop "gathered" needs known and
+        small (gathered_handles).
     """
     gathered = gathered_handles(method, float32=float32, cuda=cuda, frames=frames, keys=keys, joints=joints,
-                                slerp_form=slerp_form, fitted=fitted, block=block, window_handles=window_handles)
+                                slerp_form=slerp_form, fitted=fitted, block=block, window_handles=window_handles,
+                                wide_steps=wide_steps)
     small = ((single_use or keys_as_given) and not cuda and joints is not None and frames * joints < SMALL_ONE_SHOT
              and method != "bezier")
     cuda_checked = (CUDA_ONE_SHOT_WHERE_READ and cuda and keys_as_given and method == "slerp" and float32
@@ -227,16 +238,19 @@ def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: 
 
 def gathered_handles(method: str, *, float32: bool, cuda: bool, frames: int, keys: int, joints: int | None = None,
                      slerp_form: str = "auto", fitted: bool = False, block: tuple[int, int] | None = None,
-                     window_handles: bool = False, **unrelated) -> Handles | None:
+                     window_handles: bool = False, wide_steps: float | None = None, **unrelated) -> Handles | None:
     """Whether plan_sampling's call (its arguments; those not named here do not bear on
     this) takes the CPU's vectorised Bezier (loop "gathered"), and with which handles: an
     exact float32 Bezier in the polynomial form on the CPU's frame loop, of at least
-    GATHERED_MIN_SAMPLES samples, makes them where it samples ("window") where it may
-    (window_handles) under GATHERED_WINDOW_DENSITY frames a key, else reads its tables
-    ("tables"); None where it does not take the loop. A sampler asks before it decides on
-    the fit (whose checks build it)."""
+    GATHERED_MIN_SAMPLES samples, over keys whose share of wide steps (`wide_steps`,
+    _gathered.wide_step_share; None: not known) is at most GATHERED_MAX_WIDE_STEPS, makes
+    them where it samples ("window") where it may (window_handles) under
+    GATHERED_WINDOW_DENSITY frames a key, else reads its tables ("tables"); None where it
+    does not take the loop. A sampler asks (with wide_steps 0) before it measures its keys'
+    steps, and before it decides on the fit (whose checks build it)."""
     if not (method == "bezier" and float32 and not cuda and not fitted and slerp_form in ("auto", "polynomial")
-            and (block is None or block[1] > 1) and joints is not None and frames * joints >= GATHERED_MIN_SAMPLES):
+            and (block is None or block[1] > 1) and joints is not None and frames * joints >= GATHERED_MIN_SAMPLES
+            and wide_steps is not None and wide_steps <= GATHERED_MAX_WIDE_STEPS):
         return None
     return "window" if window_handles and frames < GATHERED_WINDOW_DENSITY * keys else "tables"
 

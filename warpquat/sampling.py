@@ -10,7 +10,7 @@ import warp as wp
 
 from . import plan as _plan
 from ._cores import cpu_threads
-from ._gathered import gathered_kernel, sample_gathered
+from ._gathered import gathered_kernel, sample_gathered, wide_step_share
 from ._host import (
     _MIN_KEYS_PER_THREAD,
     _MIN_SAMPLES_PER_THREAD,
@@ -258,6 +258,7 @@ class Sampler:
         # the arc Bezier's longest control leg, once its arc tables are built (the plan's
         # inner levels follow from it)
         self._longest_leg = None
+        self._wide_steps = None  # the share of wide key steps (_gathered.wide_step_share), measured on first use
         self._leg_counts = None  # {leg: segments past it} of the fit's schemes, where its layout asked
         self.key_count, self.joint_count = self._keys.shape
         self._key_times = _times_on_device(key_times, "key_times", self.device, strictly_increasing=True,
@@ -626,6 +627,11 @@ class Sampler:
                        keys=self.key_count, slerp_form=self.slerp_form, block=self.block, threads=self.threads,
                        window_handles=window, keys_as_given=keys_as_given, single_use=single_use,
                        joints=self.joint_count)
+        if gathered_handles(self.method, wide_steps=0.0, **options):  # the keys' steps decide: measured once
+            if self._wide_steps is None:
+                self._normalize_pending_keys()
+                self._wide_steps = wide_step_share(self._keys)
+            options["wide_steps"] = self._wide_steps
         # the vectorised window's plan is decided before the fit's checks, which build it
         fitted = self.method == "bezier" and gathered_handles(self.method, **options) != "window" \
             and self._use_fit(frames)
@@ -707,14 +713,3 @@ class Sampler:
             return out
         return out.numpy().view(self.dtype).reshape(times.shape[0], self.joint_count, 4)
 
-
-def bezier_handles(keys, key_times, *, handles: HandleRule = "time", handle_fraction: float = DEFAULT_HANDLE_FRACTION,
-                   device=None):
-    """The Bezier's control points: (aligned keys, a, b), each (K, J, 4) for NumPy keys.
-
-    Segment n has control points keys[n], a[n], b[n+1], keys[n+1]; see :class:`Sampler`.
-    """
-    sampler = Sampler(
-        keys, key_times, method="bezier", device=device, handles=handles, handle_fraction=handle_fraction
-    )
-    return sampler.bezier_control_points()

@@ -17,11 +17,13 @@ evaluation itself. Every sample has the frame loop's bits.
 import warp as wp
 
 from .._math import (
+    SHORT_SLERP_DOT,
     bezier_poly_near_by_polynomial,
     exp_vector_by_polynomial,
     log_vector_by_polynomial,
     q_bezier_poly_near,
     q_conj,
+    q_dot,
     q_hemisphere,
     q_mul,
     q_select,
@@ -80,6 +82,18 @@ def window_frames(key_times: wp.array(dtype=wp.float64), sample_times: wp.array(
 @wp.func
 def row_key(rows: wp.array(dtype=wp.float32), n: int):
     return wp.quatf(rows[4 * n], rows[4 * n + 1], rows[4 * n + 2], rows[4 * n + 3])
+
+
+@wp.kernel
+def flag_wide_steps(before: wp.array(dtype=wp.float32), after: wp.array(dtype=wp.float32),
+                    flags: wp.array(dtype=wp.uint8)):
+    """flags[n] 1 where the keys before[4n..4n+3] and after[4n..4n+3] (a key and the next,
+    flat views of the keys from row 0 and from row 1) lie farther apart than a four-term
+    SLERP reaches (14 degrees in 4D): where the vectorised Bezier evaluates its samples
+    again."""
+    n = wp.tid()
+    d = q_dot(row_key(before, n), row_key(after, n))
+    flags[n] = wp.where(wp.abs(d) - wp.float32(1.0) > wp.float32(SHORT_SLERP_DOT), wp.uint8(0), wp.uint8(1))
 
 
 @wp.kernel
