@@ -627,7 +627,8 @@ class Sampler:
                        keys=self.key_count, slerp_form=self.slerp_form, block=self.block, threads=self.threads,
                        window_handles=window, keys_as_given=keys_as_given, single_use=single_use,
                        joints=self.joint_count)
-        if gathered_handles(self.method, wide_steps=0.0, **options):  # the keys' steps decide: measured once
+        asked_fit = self.bezier_evaluation == "fitted"  # the vectorised loop is for the exact curve
+        if gathered_handles(self.method, wide_steps=0.0, fitted=asked_fit, **options):  # the keys' steps decide
             if self._wide_steps is None:
                 self._normalize_pending_keys()
                 self._wide_steps = wide_step_share(self._keys)
