@@ -95,6 +95,8 @@ def main(argv=None) -> int:
                 exact = {"bezier_evaluation": "exact"}
                 cases += [("bezier exact, inner as planned", "bezier", exact, {}),
                           ("bezier exact, inner full", "bezier", exact, {"inner": "full"}),
+                          # the CPU's inner levels: four terms where a SLERP's ends lie within 14 degrees
+                          ("bezier exact, inner near", "bezier", exact, {"inner": "near"}),
                           # the CPU's one-call plan: handles made where it samples, no tables
                           ("bezier window, polynomial", "bezier", {**exact, "slerp_form": "polynomial"},
                            {"handles": "window", "inner": "near"})]
