@@ -39,7 +39,10 @@ def rows(device, arrays, frames: int, method: str, options: dict, changes: dict,
     keys, key_times, sample_times, out = arrays
 
     def planned(sampler):
-        return sampler.plan(frames)._replace(**changes)
+        plan = sampler.plan(frames)
+        if changes and plan.loop == "gathered":  # the CPU's vectorised loop runs one form: compare the frame loop's
+            plan = plan._replace(loop="frames")
+        return plan._replace(**changes)
 
     def once():
         sampler = wq.Sampler(keys, key_times, method=method, device=device, **options)
