@@ -264,3 +264,5 @@ def test_a_sampler_measures_its_keys_steps_for_the_vectorised_loop(rng):
         assert sampler._wide_steps == pytest.approx(np.mean(dots - 1 <= -0.03), abs=1e-3)
         assert (sampler._wide_steps <= GATHERED_MAX_WIDE_STEPS) == (loop == "gathered")
         assert _gathered.wide_step_share(sampler._keys[:1]) == 0.0
+        half = sampler._keys[:, ::2]  # a view with gaps: measured on a copy
+        assert _gathered.wide_step_share(half) == pytest.approx(np.mean(dots[:, ::2] - 1 <= -0.03), abs=1e-3)
