@@ -242,6 +242,10 @@ def test_the_cpu_bezier_takes_the_vectorised_loop_and_a_one_call_one_its_window(
     arcs = plan_sampling("bezier", cuda=False, slerp_form="arc", **dense)
     with pytest.raises(ValueError, match="gathered loop runs the exact polynomial Bezier with near SLERPs"):
         check_runnable(arcs._replace(loop="gathered"), method="bezier", float32=True)
+    gathered = plan_sampling("bezier", cuda=False, **dense)
+    check_runnable(gathered, method="bezier", float32=True)
+    with pytest.raises(ValueError, match="gathered loop runs on the CPU"):  # a CUDA sampler given the CPU's plan
+        check_runnable(gathered, method="bezier", float32=True, cuda=True)
 
 
 def test_a_sampler_measures_its_keys_steps_for_the_vectorised_loop(rng):

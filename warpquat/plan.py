@@ -262,9 +262,10 @@ def reads_keys_alone(method: str, form: str) -> bool:
     return method in ("held", "lerp", "nlerp") or (method == "slerp" and form in ("polynomial", "trigonometric"))
 
 
-def check_runnable(plan: SamplingPlan, *, method: str, float32: bool) -> None:
-    """Raise where `plan` is not one a sampler of `method` and dtype (float32 or float64)
-    can run: a caller's plan (Sampler.sample_device(plan=...)) is checked against it."""
+def check_runnable(plan: SamplingPlan, *, method: str, float32: bool, cuda: bool = False) -> None:
+    """Raise where `plan` is not one a sampler of `method`, dtype (float32 or float64) and
+    device (`cuda` or the CPU) can run: a caller's plan (Sampler.sample_device(plan=...)) is
+    checked against it."""
     if not isinstance(plan, SamplingPlan):
         raise TypeError(f"plan must be a SamplingPlan; got {type(plan).__name__}")
     if plan.method != method:
@@ -287,6 +288,8 @@ def check_runnable(plan: SamplingPlan, *, method: str, float32: bool) -> None:
     if plan.loop == "gathered" and not (plan.handles in ("window", "tables") and plan.form == "polynomial"
                                         and plan.inner == "near"):
         raise ValueError(f"plan ({plan}): the gathered loop runs the exact polynomial Bezier with near SLERPs")
+    if plan.loop == "gathered" and cuda:
+        raise ValueError(f"plan ({plan}): the gathered loop runs on the CPU (it gathers rows in host memory)")
     segment_checked = plan.method == "slerp" and plan.form == "polynomial" and plan.inner == "full"
     if plan.key_check == "where_read" and not (reads_keys_alone(plan.method, plan.form)
                                                and (plan.loop == "frames" or segment_checked)):

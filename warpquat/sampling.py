@@ -570,7 +570,7 @@ class Sampler:
         changes nothing, so this saves its launch alone).
         """
         if plan is not None:
-            check_runnable(plan, method=self.method, float32=self.dtype == np.float32)
+            check_runnable(plan, method=self.method, float32=self.dtype == np.float32, cuda=self.device.is_cuda)
         # a kernel launched on arrays of another device reads wild memory (on CUDA an illegal
         # access that ends the process's CUDA context): the one check this path keeps
         for name, array in (("sample_times", sample_times), ("out", out)):
