@@ -80,11 +80,12 @@ print(wp.get_mempool_release_threshold(d), d.total_memory)
 
 
 @pytest.mark.parametrize("reads_leg", [True, False])
-def test_a_cuda_one_shot_bezier_without_its_longest_leg_takes_full_inner_levels_with_one_readback(
+def test_a_cuda_one_shot_bezier_without_its_longest_leg_takes_cudas_inner_levels_with_one_readback(
         rng, reads_leg, monkeypatch):
     # plan.CUDA_ONE_SHOT_READS_LONGEST_LEG False: the exact Bezier's one-shot on device arrays
     # waits on the device once (its checks, after its launch), not first for its longest leg;
-    # its inner levels are then "full", the samples those of a Sampler asked for that plan
+    # its inner levels are then CUDA_ARC_BEZIER_INNER, the samples those of a Sampler asked
+    # for that plan
     from warpquat import plan as wq_plan
 
     monkeypatch.setattr(wq_plan, "CUDA_ONE_SHOT_READS_LONGEST_LEG", reads_leg)
@@ -102,7 +103,7 @@ def test_a_cuda_one_shot_bezier_without_its_longest_leg_takes_full_inner_levels_
     sampler = wq.Sampler(*on_device[:2], method="bezier", bezier_evaluation="exact", slerp_form="arc")
     plan = sampler.plan(times.size)
     if not reads_leg:
-        plan = plan._replace(inner="full")
+        plan = plan._replace(inner=wq_plan.CUDA_ARC_BEZIER_INNER)
     snapped = wp.array(wq.snap_times(times, key_times), dtype=wp.float64, device="cuda")
     want = sampler.sample_device(snapped, plan=plan, snapped=True).numpy()
     assert np.array_equal(got.numpy(), want)

@@ -150,7 +150,7 @@ def test_bezier_inner_levels_and_the_fitted_curve():
     dense = dict(float32=True, frames=1000, keys=10)
     assert plan_sampling("bezier", cuda=False, longest_leg=0.1, **dense).inner == "short"
     assert plan_sampling("bezier", cuda=False, longest_leg=0.5, **dense).inner == "near"
-    assert plan_sampling("bezier", cuda=True, longest_leg=0.5, **dense).inner == "full"
+    assert plan_sampling("bezier", cuda=True, longest_leg=0.5, **dense).inner == "near"  # CUDA_ARC_BEZIER_INNER
     # the de Casteljau kernel, no arc tables: its SLERPs four series terms where they suffice
     # on the CPU, eight everywhere on CUDA
     sparse = plan_sampling("bezier", cuda=False, float32=True, frames=10, keys=10, longest_leg=0.1)

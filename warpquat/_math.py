@@ -548,8 +548,8 @@ def bezier_arcs_with(inner):
 
 
 #: inner levels by q_slerp_near (four series terms while the ends lie within 14 degrees:
-#: the CPU's choice) or by q_slerp_poly (eight terms everywhere: on a GPU, where a warp
-#: whose threads take both of q_slerp_near's branches pays for both);
+#: the CPU's choice, and CUDA's, plan.CUDA_ARC_BEZIER_INNER) or by q_slerp_poly (eight
+#: terms everywhere);
 q_bezier_arcs = bezier_arcs_with(q_slerp_near)
 q_bezier_arcs_full = bezier_arcs_with(q_slerp_poly)
 #: and by q_slerp_short alone, for curves whose control legs all lie within SHORT_ARC

@@ -47,10 +47,16 @@ GATHERED_MAX_WIDE_STEPS = 0.05
 #: arc form's keys pass, tables and their launches come first (the host's set-up of a CUDA
 #: one-shot call outlasts its device work: BENCHMARKS.md)
 CUDA_ONE_SHOT_WHERE_READ = True
+#: the exact arc Bezier's inner levels on CUDA where its legs are not all short: "near"
+#: (four series terms where a SLERP's ends lie within 14 degrees, eight elsewhere, as the
+#: CPU's) over "full" (eight everywhere): its call alone 25.0% / 22.1% of an H200's floor
+#: against 18.4% / 18.3% on smooth / wild keys (benchmarks/cuda_forms.py), though a warp
+#: whose threads take both branches pays for both
+CUDA_ARC_BEZIER_INNER = "near"
 #: whether a CUDA one-shot exact Bezier in the arc form reads its longest control leg back
 #: before its launch, to take the "short" inner levels where every leg is short (four
-#: series terms); False: it takes "full" without that wait (Sampler.plan; the same curve
-#: within float rounding either way). On an H100 the wait cost more than it gave: the
+#: series terms); False: it takes CUDA_ARC_BEZIER_INNER without that wait (Sampler.plan;
+#: the same curve within float rounding either way). On an H100 the wait cost more than it gave: the
 #: one-shot 15.2-15.8% of the floor with it, 17.0% without (benchmarks/cuda_forms.py, keys
 #: whose legs are not all short; short legs' kernel is about 1.2x, not measured one-shot)
 CUDA_ONE_SHOT_READS_LONGEST_LEG = False
@@ -75,9 +81,10 @@ class SamplingPlan(NamedTuple):
     on the arc tables); bezier: the exact curve or the fitted one ("none" for the other
     methods); inner: how the exact Bezier's moving SLERPs are evaluated, in the arc form
     its two inner levels ("short": four series terms, every leg is short; "near": four
-    where they suffice, the CPU's; "full": eight everywhere, CUDA's, where a warp taking
-    both branches pays for both), in the polynomial form all six ("near" or "full"), and
-    the polynomial slerp's one ("near" or "full", the same rule);
+    where they suffice, the CPU's and CUDA's, CUDA_ARC_BEZIER_INNER; "full": eight
+    everywhere), in the polynomial form all six ("near" or "full": CUDA's, where a warp
+    taking both branches pays for both), and the polynomial slerp's one ("near" or "full",
+    the same rule);
     loop: "frames" (a thread writes a run of joints frame by frame, the CPU's), "segments"
     (a thread walks the frames of one joint segment by segment, any block of one joint) or
     "gathered" (the CPU's exact Bezier, gathered_handles: each frame's rows of control
@@ -214,7 +221,7 @@ def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: 
         bezier = "fitted" if fitted else "exact"
         if bezier == "exact" and form == "arc":
             short = longest_leg is not None and longest_leg < SHORT_ARC
-            inner = "short" if short else "full" if cuda else "near"
+            inner = "short" if short else CUDA_ARC_BEZIER_INNER if cuda else "near"
         elif bezier == "exact" and form == "polynomial":
             inner = "full" if cuda else "near"
     elif method == "slerp" and form == "polynomial":
