@@ -13,6 +13,7 @@ import ctypes
 import numpy as np
 import warp as wp
 
+from ._host import view_at
 from ._kernels import lazy
 
 gathered_k = lazy("gathered")
@@ -35,13 +36,6 @@ def _host_view(array: wp.array) -> np.ndarray:
     return np.frombuffer(memory, dtype=np.float32, count=count).reshape(tuple(array.shape) + (4,))
 
 
-def _flat(array: wp.array, offset: int, count: int, dtype) -> wp.array:
-    """A flat view of `count` elements of `dtype` from byte `offset` of a contiguous array."""
-    view = wp.array(ptr=int(array.ptr) + offset, dtype=dtype, shape=(count,), device=array.device)
-    view._ref = array  # keep the memory alive with the view
-    return view
-
-
 def _rows_of(array: wp.array) -> np.ndarray:
     return _host_view(array) if array.is_contiguous else array.numpy()
 
@@ -57,7 +51,8 @@ def wide_step_share(keys: wp.array) -> float:
     count = (keys.shape[0] - 1) * keys.shape[1]
     flags = np.empty(count, dtype=np.uint8)
     wp.launch(gathered_k.flag_wide_steps, dim=count, device=keys.device,
-              inputs=[_flat(keys, 0, 4 * count, wp.float32), _flat(keys, 16 * keys.shape[1], 4 * count, wp.float32),
+              inputs=[view_at(keys, 0, (4 * count,), wp.float32),
+                      view_at(keys, 16 * keys.shape[1], (4 * count,), wp.float32),
                       wp.array(flags, device=keys.device, copy=False)])
     return np.count_nonzero(flags) / count
 
@@ -135,7 +130,7 @@ def _sample_between(keys: wp.array, tables: tuple | None, key_rows: np.ndarray, 
         count = (hi - lo) * joints
         into, into_rows = (out[lo:hi], out_rows[lo:hi]) if chunk is None else (chunk[:hi - lo], chunk_rows[:hi - lo])
         wp.launch(kernel, dim=count, device=device,
-                  inputs=views + [flat_frame_data, lo, joints, _flat(into, 0, 4 * count, wp.float32)])
+                  inputs=views + [flat_frame_data, lo, joints, view_at(into, 0, (4 * count,), wp.float32)])
         again = np.isnan(into_rows[:, :, 3])  # the samples a polynomial left its range for
         if again.any():
             listed = np.flatnonzero(again).astype(np.int32)

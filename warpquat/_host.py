@@ -337,6 +337,14 @@ def _normalize_flagged(ptr: int, dtype, row_count: int, joints: int, *, rows: np
                   inputs=[flat_keys, wp.array(listed, dtype=wp.int32, device=d), picked, joints, slot])
 
 
+def view_at(owner: wp.array, offset: int, shape: tuple, dtype) -> wp.array:
+    """An array of `shape` and `dtype` over the memory of the contiguous `owner` from byte
+    `offset`, which keeps `owner` alive (a third of a slice's cost, and any shape)."""
+    view = wp.array(ptr=int(owner.ptr) + offset, dtype=dtype, shape=shape, device=owner.device)
+    view._ref = owner
+    return view
+
+
 class DeviceChecks:
     """Checks of a call's inputs launched on one device, read back together: one
     synchronisation for all of them, after whatever the caller launches meanwhile (a
@@ -373,10 +381,7 @@ class DeviceChecks:
         self._taken += 1
         self._checks.append((raise_for, n))
         # a view from the slot's address: a third of the cost of slicing (and of a reshape)
-        view = wp.array(ptr=self._slots.ptr + 4 * n, shape=(1, 1) if two_d else (1,), dtype=wp.int32,
-                        device=self.device)
-        view._ref = self._slots  # the slots live as long as a view of them
-        return view
+        return view_at(self._slots, 4 * n, (1, 1) if two_d else (1,), wp.int32)
 
     def failed(self, error: Exception) -> None:
         """A check made on the host that found `error`: raised by resolve in its turn, so
