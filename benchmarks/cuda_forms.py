@@ -2,7 +2,9 @@
 polynomial form by density (a Sampler's set-up + one call, and the call alone), and the
 exact Bezier's inner levels ("short", four series terms, which the plan takes where every
 control leg is short, against "full") with what the one-shot pays to know its longest leg,
-and against the handles made where it samples (the CPU's one-call plan, "window").
+against the handles made where it samples (the CPU's one-call plan, "window"), and the
+one call's exact arc Bezier made once a segment from its window (CUDA_ONE_SHOT_WINDOW)
+against the same over its tables.
 
     python benchmarks/cuda_forms.py [--joints 1024] [--frames 100000] [--per-key 10,20,40,100] [--repeats 7]
 
@@ -33,13 +35,14 @@ from warpquat import plan as wq_plan
 
 
 def rows(device, arrays, frames: int, method: str, options: dict, changes: dict,
-         repeats: int) -> tuple[float, float, str]:
+         repeats: int, *, single_use: bool = False) -> tuple[float, float, str]:
     """(a fresh Sampler's set-up + one call, the call alone on a built one, the plan's inner
-    levels) in seconds, the plan's fields replaced by `changes` (SamplingPlan._replace)."""
+    levels) in seconds, the plan's fields replaced by `changes` (SamplingPlan._replace);
+    `single_use`: the plan of the sampler's one call (a one-shot's)."""
     keys, key_times, sample_times, out = arrays
 
     def planned(sampler):
-        plan = sampler.plan(frames)
+        plan = sampler.plan(frames, single_use=single_use)
         if changes and plan.loop == "gathered":  # the CPU's vectorised loop runs one form: compare the frame loop's
             plan = plan._replace(loop="frames")
         return plan._replace(**changes)
@@ -55,17 +58,20 @@ def rows(device, arrays, frames: int, method: str, options: dict, changes: dict,
     return first, alone, plan.inner
 
 
-def one_shot_bezier(device, arrays, repeats: int, *, reads_leg: bool) -> float:
-    """wq.sample's exact Bezier (its output allocated) with plan.CUDA_ONE_SHOT_READS_LONGEST_LEG
-    set to `reads_leg` for the run."""
+def one_shot_bezier(device, arrays, repeats: int, **constants) -> float:
+    """wq.sample's exact Bezier (its output allocated) with the plan's `constants`
+    (CUDA_ONE_SHOT_READS_LONGEST_LEG, CUDA_ONE_SHOT_WINDOW) set for the run."""
     keys, key_times, sample_times, _ = arrays
-    saved, wq_plan.CUDA_ONE_SHOT_READS_LONGEST_LEG = wq_plan.CUDA_ONE_SHOT_READS_LONGEST_LEG, reads_leg
+    saved = {name: getattr(wq_plan, name) for name in constants}
+    for name, value in constants.items():
+        setattr(wq_plan, name, value)
     try:
         return pool_keeping_freed(device, lambda: timed(
             lambda: wq.sample(keys, key_times, sample_times, method="bezier", bezier_evaluation="exact"), device,
             repeats))
     finally:
-        wq_plan.CUDA_ONE_SHOT_READS_LONGEST_LEG = saved
+        for name, value in saved.items():
+            setattr(wq_plan, name, value)
 
 
 def main(argv=None) -> int:
@@ -108,10 +114,20 @@ def main(argv=None) -> int:
                 print(f"| {data} {keys} | {per_key} | {label} (inner {planned}) | {share(first)} | {share(alone)} |",
                       flush=True)
             if sparsest:
-                for reads_leg in (True, False):
-                    seconds = one_shot_bezier(device, arrays, args.repeats, reads_leg=reads_leg)
-                    print(f"| {data} {keys} | {per_key} | wq.sample bezier exact, CUDA_ONE_SHOT_READS_LONGEST_LEG "
-                          f"{reads_leg} | {share(seconds)} | |", flush=True)
+                # the one call's plan: the arc curve made once a segment from its window
+                # (CUDA_ONE_SHOT_WINDOW), against the same plan over the arc tables
+                for label, changes in (("one call's plan", {}), ("one call's plan over the tables",
+                                                                 {"handles": "tables"})):
+                    first, alone, planned = rows(device, arrays, args.frames, "bezier", exact, changes, args.repeats,
+                                                 single_use=True)
+                    print(f"| {data} {keys} | {per_key} | bezier exact, {label} (inner {planned}) | {share(first)} "
+                          f"| {share(alone)} |", flush=True)
+                for constants in ({"CUDA_ONE_SHOT_READS_LONGEST_LEG": True, "CUDA_ONE_SHOT_WINDOW": False},
+                                  {"CUDA_ONE_SHOT_WINDOW": False}, {"CUDA_ONE_SHOT_WINDOW": True}):
+                    seconds = one_shot_bezier(device, arrays, args.repeats, **constants)
+                    told = ", ".join(f"{name} {value}" for name, value in constants.items())
+                    print(f"| {data} {keys} | {per_key} | wq.sample bezier exact, {told} | {share(seconds)} | |",
+                          flush=True)
     return 0
 
 

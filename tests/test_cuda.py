@@ -83,12 +83,13 @@ print(wp.get_mempool_release_threshold(d), d.total_memory)
 def test_a_cuda_one_shot_bezier_without_its_longest_leg_takes_cudas_inner_levels_with_one_readback(
         rng, reads_leg, monkeypatch):
     # plan.CUDA_ONE_SHOT_READS_LONGEST_LEG False: the exact Bezier's one-shot on device arrays
-    # waits on the device once (its checks, after its launch), not first for its longest leg;
-    # its inner levels are then CUDA_ARC_BEZIER_INNER, the samples those of a Sampler asked
-    # for that plan
+    # over its tables waits on the device once (its checks, after its launch), not first for
+    # its longest leg; its inner levels are then CUDA_ARC_BEZIER_INNER, the samples those of
+    # a Sampler asked for that plan
     from warpquat import plan as wq_plan
 
     monkeypatch.setattr(wq_plan, "CUDA_ONE_SHOT_READS_LONGEST_LEG", reads_leg)
+    monkeypatch.setattr(wq_plan, "CUDA_ONE_SHOT_WINDOW", False)  # the tables' one-shot (the window reads no leg)
     keys = walk(rng, 400, 16).astype(np.float32)
     key_times = np.cumsum(rng.uniform(0.5, 1.5, 400))
     times = np.linspace(key_times[0], key_times[-1], 4000)
@@ -109,3 +110,42 @@ def test_a_cuda_one_shot_bezier_without_its_longest_leg_takes_cudas_inner_levels
     assert np.array_equal(got.numpy(), want)
     ref = R.sample(keys.astype(np.float64), key_times, wq.snap_times(times, key_times), method="bezier")
     assert R.rotation_angle(got.numpy(), ref).max() < 2e-6
+
+
+@pytest.mark.parametrize("kind", ["walk", "off unit length"])
+def test_a_cuda_one_shot_bezier_makes_its_curve_once_a_segment_with_one_readback_and_checks_keys_where_read(
+        rng, kind, monkeypatch):
+    # plan.CUDA_ONE_SHOT_WINDOW: the exact arc Bezier's one-shot on device arrays builds no
+    # table, checks its keys where its kernel reads them and reads back once; its samples are
+    # those of a Sampler over its tables (the same curve, up to the sign of their alignment
+    # and float rounding), within the float64 reference's bound; a NaN key read is named
+    from warpquat import plan as wq_plan
+
+    monkeypatch.setattr(wq_plan, "CUDA_ONE_SHOT_READS_LONGEST_LEG", False)
+    keys = walk(rng, 400, 16).astype(np.float32)
+    if kind == "off unit length":
+        keys *= rng.choice([1.0, 0.25, 3.0], size=(400, 16, 1)).astype(np.float32)
+    key_times = np.cumsum(rng.uniform(0.5, 1.5, 400))
+    times = np.linspace(key_times[0] - 1, key_times[-1] + 1, 4000)
+    device_arrays = [wp.array(keys, dtype=wp.quatf, device="cuda"),
+                     wp.array(key_times, dtype=wp.float64, device="cuda"),
+                     wp.array(times, dtype=wp.float64, device="cuda")]
+    reads = []
+    numpy_of = wp.array.numpy
+    monkeypatch.setattr(wp.array, "numpy", lambda self: reads.append(self.shape) or numpy_of(self))
+    got = wq.sample(*device_arrays, method="bezier", bezier_evaluation="exact", slerp_form="arc")
+    assert len(reads) == 1, reads  # the checks'
+    monkeypatch.setattr(wp.array, "numpy", numpy_of)
+    got = got.numpy()
+    tables = wq.Sampler(*device_arrays[:2], method="bezier", bezier_evaluation="exact", slerp_form="arc")
+    plan = tables.plan(times.size)
+    assert plan.handles == "tables"
+    snapped = wq.snap_times(times, key_times)
+    want = tables.sample_device(wp.array(snapped, dtype=wp.float64, device="cuda"),
+                                plan=plan._replace(inner=wq_plan.CUDA_ARC_BEZIER_INNER), snapped=True).numpy()
+    assert R.rotation_angle(got, want).max() < 1e-6
+    assert R.rotation_angle(got, R.sample(keys.astype(np.float64), key_times, snapped, method="bezier")).max() < 2e-6
+    keys[123, 5] = np.nan
+    with pytest.raises(ValueError, match=r"keys\[123, 5\] must be a finite quaternion"):
+        wq.sample(wp.array(keys, dtype=wp.quatf, device="cuda"), *device_arrays[1:], method="bezier",
+                  bezier_evaluation="exact", slerp_form="arc")

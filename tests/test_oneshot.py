@@ -400,6 +400,66 @@ def test_handles_made_where_a_sparse_one_shot_bezier_samples_are_the_tables_curv
     assert R.rotation_angle(wq.sample(keys, key_times, times, method="bezier", device="cpu"), want).max() < 1e-7
 
 
+@pytest.mark.parametrize("block", [(1, 1), (6, 1)])
+@pytest.mark.parametrize("kind", ["walk", "wild"])
+def test_cudas_one_call_arc_bezier_made_from_each_segments_window_is_the_tables_curve(rng, kind, block):
+    """The exact arc Bezier whose control points and first-level arcs are made once a
+    segment from its window of keys in the segment loop (plan handles "window" in the arc
+    form, CUDA's one-shot call, run here on the CPU) gives the arc tables' curve bit for bit,
+    up to the sign their alignment along every key gives: uneven times, both ends held,
+    samples on keys, several in a segment and in the first and last segments; no table is
+    built."""
+    keys = walk(rng, 120, 9) if kind == "walk" else random_unit_quats(rng, (120, 9), np.float32)
+    key_times = np.cumsum(rng.uniform(0.2, 3.0, 120))
+    times = np.sort(np.concatenate([[key_times[0] - 1, key_times[0], key_times[-1], key_times[-1] + 1],
+                                    rng.uniform(key_times[0], key_times[1], 5),
+                                    rng.uniform(key_times[-2], key_times[-1], 5),
+                                    rng.uniform(key_times[0], key_times[-1], 900), key_times[::7]]))
+    options = dict(method="bezier", bezier_evaluation="exact", slerp_form="arc", device="cpu", block=block)
+    with_tables = wq.Sampler(keys, key_times, **options)
+    tables = with_tables.plan(times.size)._replace(inner="near")  # its plan reads its longest leg: builds them
+    assert (tables.form, tables.handles, tables.loop) == ("arc", "tables", "segments")
+    sampler = wq.Sampler(keys, key_times, **options)
+    st = wp.array(wq.snap_times(times, key_times), dtype=wp.float64, device="cpu")
+    got = sampler.sample_device(st, plan=tables._replace(handles="window")).numpy().view(np.float32).reshape(-1, 9, 4)
+    assert sampler._handles is None and sampler._arcs is None  # no tables were built
+    want = with_tables.sample_device(st, plan=tables).numpy().view(np.float32).reshape(-1, 9, 4)
+    sign = np.where(np.sum(got.astype(np.float64) * want, axis=-1, keepdims=True) < 0, -1.0, 1.0).astype(np.float32)
+    assert np.array_equal(got * sign, want)
+    reference = R.sample(keys.astype(np.float64), key_times, wq.snap_times(times, key_times), method="bezier")
+    assert R.rotation_angle(got, reference).max() < 2e-6
+
+
+def test_the_window_arc_bezier_over_keys_as_given_checks_and_makes_unit_each_key_where_read(rng):
+    """CUDA's one-shot exact arc Bezier on device arrays (its window made once a segment)
+    checks and makes unit each key its segments read (plan key_check "where_read"), as a
+    Sampler prepares its keys: over keys as given, half of them off unit length, the samples
+    are those of the same plan over the prepared keys, bit for bit; a NaN key read is named
+    by key and joint, where a NaN key no segment reads changes nothing. Run here on the CPU."""
+    from warpquat.plan import check_runnable
+
+    keys = walk(rng, 80, 6) * rng.choice([1.0, 0.25, 3.0], size=(80, 6, 1)).astype(np.float32)
+    key_times = np.cumsum(rng.uniform(0.5, 1.5, 80))
+    times = np.linspace(key_times[0] - 1, key_times[-1] + 1, 700)
+    st = wp.array(wq.snap_times(times, key_times), dtype=wp.float64, device="cpu")
+    options = dict(method="bezier", bezier_evaluation="exact", slerp_form="arc", device="cpu", block=(1, 1))
+    prepared = wq.Sampler(keys, key_times, **options)
+    plan = prepared.plan(times.size)._replace(inner="near", handles="window")  # CUDA's one call's, keys prepared
+    want = prepared.sample_device(st, plan=plan).numpy()
+    checked = plan._replace(key_check="where_read")
+    check_runnable(checked, method="bezier", float32=True)
+    as_given = wq.Sampler(keys, key_times, check_keys=False, **options)
+    assert np.array_equal(as_given.sample_device(st, plan=checked).numpy().view(np.uint32), want.view(np.uint32))
+    bad = keys.copy()
+    bad[37, 4] = np.nan
+    with pytest.raises(ValueError, match=r"keys\[37, 4\] must be a finite quaternion"):
+        wq.Sampler(bad, key_times, check_keys=False, **options).sample_device(st, plan=checked)
+    inside = wp.array(wq.snap_times(np.linspace(key_times[50], key_times[60], 90), key_times), dtype=wp.float64,
+                      device="cpu")  # segments 50 to 59 read keys 49 to 61
+    unread = wq.Sampler(bad, key_times, check_keys=False, **options).sample_device(inside, plan=checked).numpy()
+    assert np.array_equal(unread.view(np.uint32), prepared.sample_device(inside, plan=plan).numpy().view(np.uint32))
+
+
 def test_a_beziers_first_call_split_over_threads_builds_its_handles_before_the_launch(rng):
     """The handle tables are built on a sampler's first call that needs them: before its
     launch is split over the thread pool, not inside a part (whose own split over the same

@@ -200,6 +200,40 @@ def test_a_single_use_bezier_makes_its_handles_where_it_samples_only_when_sparse
         check_runnable(dense._replace(handles="none"), method="bezier", float32=True)
 
 
+def test_a_one_call_exact_arc_bezier_on_cuda_makes_its_control_points_once_a_segment(monkeypatch):
+    """CUDA's one-call exact Bezier in the arc form (from ARC_DENSITY frames a key) makes
+    its control points and first-level arcs from each segment's window in the segment loop
+    (CUDA_ONE_SHOT_WINDOW): no table, and over keys as given each key checked where read; a
+    sampler for calls to come, the fit, the polynomial form (under ARC_DENSITY, its SLERPs
+    "full"), a block of several joints and a plan that read the longest leg (which built
+    the tables) keep the tables, as does the CPU (its one-call curve the vectorised window)."""
+    from warpquat import plan as wq_plan
+    from warpquat.plan import ARC_DENSITY, check_runnable
+
+    call = dict(float32=True, cuda=True, keys=1000, frames=10 * 1000, joints=1024)
+    plan = plan_sampling("bezier", window_handles=True, **call)
+    assert (plan.form, plan.inner, plan.loop, plan.handles) == ("arc", "near", "segments", "window"), plan
+    assert not plan.uses_arc_tables and "handles where it samples" in str(plan) and plan.key_check == "before"
+    check_runnable(plan, method="bezier", float32=True, cuda=True)
+    as_given = plan_sampling("bezier", window_handles=True, keys_as_given=True, single_use=True, **call)
+    assert as_given == plan._replace(key_check="where_read"), as_given  # it reads four keys and no table
+    check_runnable(as_given, method="bezier", float32=True, cuda=True)
+    assert plan_sampling("bezier", **call).handles == "tables"  # a sampler for calls to come
+    assert plan_sampling("bezier", window_handles=True, fitted=True, **call).handles == "tables"
+    assert plan_sampling("bezier", window_handles=True, **{**call, "frames": ARC_DENSITY * 1000 - 1}
+                         ).handles == "tables"
+    assert plan_sampling("bezier", window_handles=True, block=(1, 4), **call).handles == "tables"
+    assert plan_sampling("bezier", window_handles=True, longest_leg=1.0, **call).handles == "tables"  # tables built
+    assert plan_sampling("bezier", window_handles=True, **{**call, "cuda": False, "wide_steps": 1.0}
+                         ).handles == "tables"
+    with pytest.raises(ValueError, match="arc Bezier with near inner levels in the segment loop"):
+        check_runnable(plan._replace(inner="full"), method="bezier", float32=True, cuda=True)
+    with pytest.raises(ValueError, match="arc Bezier with near inner levels in the segment loop"):
+        check_runnable(plan._replace(loop="frames", block=(1, 256)), method="bezier", float32=True)
+    monkeypatch.setattr(wq_plan, "CUDA_ONE_SHOT_WINDOW", False)
+    assert plan_sampling("bezier", window_handles=True, **call).handles == "tables"
+
+
 def test_the_cpu_bezier_takes_the_vectorised_loop_and_a_one_call_one_its_window():
     """The gathered loop (warpquat._gathered): an exact float32 Bezier on the CPU of
     GATHERED_MIN_SAMPLES samples or more, in the polynomial form with near SLERPs at any

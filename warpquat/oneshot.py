@@ -28,7 +28,7 @@ from ._host import (
 )
 from ._math import DEFAULT_HANDLE_FRACTION
 from .fitting import fit_ruled_out
-from .plan import checked_block, plan_sampling
+from .plan import checked_block, plan_sampling, window_allowed
 from .sampling import METHODS, HandleRule, Sampler, SamplerOptions
 
 if TYPE_CHECKING:
@@ -179,10 +179,13 @@ def _key_check(shape: tuple, *, float32: bool, cuda: bool, frames: int, options:
     `shape` (K, J, ...) (plan_sampling), decided before any Sampler is built (one costs a
     few arrays, and one over keys as given prepares none)."""
     method = options.get("method", "slerp")
+    window = window_allowed(float32=float32, handles=options.get("handles", "time"),
+                            handle_fraction=float(options.get("handle_fraction", DEFAULT_HANDLE_FRACTION)),
+                            bezier_evaluation=options.get("bezier_evaluation", "auto"))
     plan = plan_sampling(method, float32=float32, cuda=cuda, frames=frames, keys=shape[0], joints=shape[1],
                          slerp_form=options.get("slerp_form", "auto"),
                          block=checked_block(options.get("block"), method, cuda=cuda), keys_as_given=True,
-                         single_use=True)
+                         single_use=True, window_handles=window)
     return plan.key_check
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from typing import Literal, NamedTuple
 
-from ._math import SHORT_ARC  # the arc Bezier's inner levels take four series terms alone under it
+from ._math import DEFAULT_HANDLE_FRACTION, SHORT_ARC  # SHORT_ARC: the arc Bezier's inner levels take four terms
 
 #: frames per key from which "auto" float32 slerp (and the exact Bezier) switches to the
 #: arc tables (their set-up costs about one sample per key)
@@ -60,6 +60,11 @@ CUDA_ARC_BEZIER_INNER = "near"
 #: one-shot 15.2-15.8% of the floor with it, 17.0% without (benchmarks/cuda_forms.py, keys
 #: whose legs are not all short; short legs' kernel is about 1.2x, not measured one-shot)
 CUDA_ONE_SHOT_READS_LONGEST_LEG = False
+#: whether a one-call exact arc Bezier on CUDA (the one-shot's, a file's resampling) makes
+#: its control points and first-level arcs where it samples, once a segment in the segment
+#: loop (handles "window", bezier.window_arc_constants): no alignment, handle or arc tables,
+#: whose passes and launches were about 40% of the call (BENCHMARKS.md)
+CUDA_ONE_SHOT_WINDOW = True
 #: frames x joints per kernel thread
 CPU_BLOCK = (1, 256)
 CUDA_BLOCK = (32, 1)
@@ -96,7 +101,8 @@ class SamplingPlan(NamedTuple):
     allow, the segment loop's; "none" where nothing is fitted); handles: the Bezier's
     ("tables": built once a sampler over every key, aligned along them; "window": made
     where each sample is, from its segment's four keys, for a call of under WINDOW_DENSITY
-    frames a key that the sampler makes once, as a one-shot call; "none" for the other
+    frames a key that the sampler makes once, as a one-shot call, and in CUDA's arc form
+    once a segment with its first level's arcs, CUDA_ONE_SHOT_WINDOW; "none" for the other
     methods); key_check: where the keys are made unit ("before": the sampler's keys are,
     checked and normalised over every key before any launch, or vouched for by its caller;
     "where_read": the kernel checks and makes unit each key it reads, as the sampler would,
@@ -118,7 +124,7 @@ class SamplingPlan(NamedTuple):
 
     @property
     def uses_arc_tables(self) -> bool:
-        return self.form == "arc" or self.bezier == "fitted"
+        return (self.form == "arc" and self.handles != "window") or self.bezier == "fitted"
 
     def __str__(self) -> str:
         parts = [self.method]
@@ -181,7 +187,9 @@ def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: 
         Bezier only: the call may make its handles where it samples (the sampler's one call,
         its tables not built, the time rule at the default fraction, float32 keys, the fit
         not asked for): taken on the CPU's polynomial form under WINDOW_DENSITY frames a
-        key, and in the vectorised loop where gathered_handles says "window".
+        key, in the vectorised loop where gathered_handles says "window", and by CUDA's
+        exact arc Bezier in the segment loop at any density (CUDA_ONE_SHOT_WINDOW: once a
+        segment, the first level's arcs with them) where its longest leg is not given.
     keys_as_given : bool
         The keys are as the caller gave them, not yet checked nor made unit (a one-shot
         call's): under ARC_DENSITY frames a key, the kernels that read two keys alone
@@ -226,18 +234,23 @@ def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: 
             inner = "full" if cuda else "near"
     elif method == "slerp" and form == "polynomial":
         inner = "full" if cuda else "near"
+    block = tuple(block) if block is not None else default_block(method, cuda=cuda)
     handles: Handles = "none"
     if method == "bezier":
         window = window_handles and inner == "near" and form == "polynomial" and frames < WINDOW_DENSITY * keys
-        handles = gathered or ("window" if window else "tables")
-    block = tuple(block) if block is not None else default_block(method, cuda=cuda)
+        # where the longest leg was read, its arc tables were built for it: they serve
+        window_arcs = (CUDA_ONE_SHOT_WINDOW and window_handles and cuda and bezier == "exact" and form == "arc"
+                       and inner == "near" and block[1] == 1 and longest_leg is None)
+        handles = gathered or ("window" if window or window_arcs else "tables")
     loop: Loop = "gathered" if gathered is not None else "segments" if block[1] == 1 else "frames"
     fit_pieces = ("per_segment" if loop == "segments" else "uniform") if bezier == "fitted" else "none"
     # under ARC_DENSITY frames a key, where a key is read about twice: denser, a pass over
     # the keys costs less than checking each key at every sample that reads it, but for a
     # small call, where the pass's launch and arrays cost more
-    checked = cuda_checked or (keys_as_given and not cuda and loop == "frames"
-                               and (frames < ARC_DENSITY * keys or small) and reads_keys_alone(method, form))
+    # the arc Bezier made once a segment from its window reads four keys and no table
+    checked = cuda_checked or (keys_as_given and handles == "window" and form == "arc") or (
+        keys_as_given and not cuda and loop == "frames" and (frames < ARC_DENSITY * keys or small)
+        and reads_keys_alone(method, form))
     return SamplingPlan(method=method, form=form, bezier=bezier, inner=inner, loop=loop, block=block,
                         threads=1 if cuda else threads, fit_pieces=fit_pieces, handles=handles,
                         key_check="where_read" if checked else "before")
@@ -260,6 +273,14 @@ def gathered_handles(method: str, *, float32: bool, cuda: bool, frames: int, key
             and wide_steps is not None and wide_steps <= GATHERED_MAX_WIDE_STEPS):
         return None
     return "window" if window_handles and frames < GATHERED_WINDOW_DENSITY * keys else "tables"
+
+
+def window_allowed(*, float32: bool, handles: str, handle_fraction: float, bezier_evaluation: str) -> bool:
+    """Whether a single-use Bezier's handles may be made where it samples (plan_sampling's
+    window_handles): the "time" rule at the default fraction, float32 keys, the fit not
+    asked for."""
+    return (float32 and handles == "time" and handle_fraction == DEFAULT_HANDLE_FRACTION
+            and bezier_evaluation != "fitted")
 
 
 def reads_keys_alone(method: str, form: str) -> bool:
@@ -290,18 +311,22 @@ def check_runnable(plan: SamplingPlan, *, method: str, float32: bool, cuda: bool
         raise ValueError(f"plan ({plan}): the polynomial slerp's SLERP is 'near' or 'full'; got {plan.inner!r}")
     if (plan.method == "bezier") == (plan.handles == "none"):
         raise ValueError(f"plan ({plan}): handles {plan.handles!r} does not go with method {plan.method!r}")
-    if plan.handles == "window" and not (plan.form == "polynomial" and plan.inner == "near"):
-        raise ValueError(f"plan ({plan}): handles 'window' runs the polynomial Bezier with near SLERPs")
+    if plan.handles == "window" and not (plan.inner == "near" and (plan.form == "polynomial" or (
+            plan.form == "arc" and plan.loop == "segments"))):
+        raise ValueError(f"plan ({plan}): handles 'window' runs the polynomial Bezier with near SLERPs, or the arc "
+                         "Bezier with near inner levels in the segment loop (once a segment)")
     if plan.loop == "gathered" and not (plan.handles in ("window", "tables") and plan.form == "polynomial"
                                         and plan.inner == "near"):
         raise ValueError(f"plan ({plan}): the gathered loop runs the exact polynomial Bezier with near SLERPs")
     if plan.loop == "gathered" and cuda:
         raise ValueError(f"plan ({plan}): the gathered loop runs on the CPU (it gathers rows in host memory)")
     segment_checked = plan.method == "slerp" and plan.form == "polynomial" and plan.inner == "full"
-    if plan.key_check == "where_read" and not (reads_keys_alone(plan.method, plan.form)
-                                               and (plan.loop == "frames" or segment_checked)):
+    window_arcs = plan.handles == "window" and plan.form == "arc"
+    if plan.key_check == "where_read" and not window_arcs and not (
+            reads_keys_alone(plan.method, plan.form) and (plan.loop == "frames" or segment_checked)):
         raise ValueError(f"plan ({plan}): keys are checked where read by the kernels that read two keys alone "
-                         "(held, lerp, nlerp, slerp's polynomial and sine forms), in the frame loop, and by the "
-                         "polynomial slerp's eight-term form in the segment loop")
+                         "(held, lerp, nlerp, slerp's polynomial and sine forms), in the frame loop, by the "
+                         "polynomial slerp's eight-term form in the segment loop, and by the arc Bezier made "
+                         "from its windows")
     if plan.bezier == "exact" and plan.form == "polynomial" and plan.inner not in ("near", "full"):
         raise ValueError(f"plan ({plan}): the polynomial Bezier's SLERPs are 'near' or 'full'; got {plan.inner!r}")

@@ -66,7 +66,7 @@ from .fitting import (
     fit_ruled_out,
     leg_statistics,
 )
-from .plan import SamplingPlan, check_runnable, checked_block, gathered_handles, plan_sampling
+from .plan import SamplingPlan, check_runnable, checked_block, gathered_handles, plan_sampling, window_allowed
 from .streaming import chunks_of
 
 Method = Literal["held", "lerp", "nlerp", "slerp", "bezier"]
@@ -621,8 +621,9 @@ class Sampler:
         `keys_as_given`: this sampler's keys were not checked (check_keys False) because its
         caller asks the kernel to check them where it reads them, where it can (a one-shot
         call; plan_sampling's key_check)."""
-        window = (single_use and self._handles is None and self._handle_rule == ("time", DEFAULT_HANDLE_FRACTION)
-                  and self.dtype == np.float32 and self.bezier_evaluation != "fitted")
+        window = single_use and self._handles is None and window_allowed(
+            float32=self.dtype == np.float32, handles=self._handle_rule[0], handle_fraction=self._handle_rule[1],
+            bezier_evaluation=self.bezier_evaluation)
         options = dict(float32=self.dtype == np.float32, cuda=self.device.is_cuda, frames=frames,
                        keys=self.key_count, slerp_form=self.slerp_form, block=self.block, threads=self.threads,
                        window_handles=window, keys_as_given=keys_as_given, single_use=single_use,
@@ -637,9 +638,9 @@ class Sampler:
         fitted = self.method == "bezier" and gathered_handles(self.method, **options) != "window" \
             and self._use_fit(frames)
         plan = plan_sampling(self.method, fitted=fitted, **options)
-        if plan.inner != "none" and plan.form == "arc":  # the arc Bezier's inner levels
+        if plan.inner != "none" and plan.form == "arc" and plan.handles != "window":  # the arc Bezier's inner levels
             if single_use and self.device.is_cuda and not _plan.CUDA_ONE_SHOT_READS_LONGEST_LEG:
-                return plan  # "full", without waiting on the device for the longest leg
+                return plan  # CUDA_ARC_BEZIER_INNER, not waiting for the longest leg (a window's)
             self._arc_tables()
             plan = plan_sampling(self.method, fitted=fitted, longest_leg=self._longest_leg, **options)
         return plan
@@ -657,8 +658,10 @@ class Sampler:
         """The plan's kernel (the overload of the keys' dtype) and its data inputs, for a
         launch into `out`."""
         single = plan.loop == "segments"
-        if plan.key_check == "where_read":
-            kernel, data = _kernel(_CHECKED_KERNELS[(self.method, plan.inner)], single), [self._keys, first_bad]
+        if plan.key_check == "where_read":  # the Bezier's: its window's arc curve (check_runnable)
+            entry = (bezier_k, "sample_bezier_window_arcs_checked") if self.method == "bezier" else \
+                _CHECKED_KERNELS[(self.method, plan.inner)]
+            kernel, data = _kernel(entry, single), [self._keys, first_bad]
         elif self.method == "held":
             kernel, data = _kernel(_SAMPLE_KERNELS[("held", "none")], single), [self._keys]
         elif fit is not None:
@@ -668,11 +671,12 @@ class Sampler:
                 aligned = out.ptr % 16 == 0 and all(stride % 16 == 0 for stride in out.strides)
                 kernel = lean if aligned else plain
             data = list(arcs) + list(fit)
+        elif plan.handles == "window":  # arc: its first level's arcs made once a segment too
+            name = "sample_bezier_window_arcs" if plan.form == "arc" else "sample_bezier_window"
+            kernel, data = _kernel((bezier_k, name), single), [self._keys]
         elif plan.form == "arc":
             inner = plan.inner if self.method == "bezier" else None
             kernel, data = _kernel(_ARC_KERNELS[(self.method, inner)], single), list(arcs)
-        elif plan.handles == "window":
-            kernel, data = _kernel((bezier_k, "sample_bezier_window"), single), [self._keys]
         elif self.method == "bezier" and plan.form == "polynomial":
             kernel, data = _kernel(_POLY_BEZIER_KERNELS[plan.inner], single), list(handles)
         else:

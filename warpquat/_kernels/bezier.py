@@ -28,7 +28,7 @@ from .._math import (
     q_select,
     q_slerp,
 )
-from .lookup import sampling_args, sampling_kernels
+from .lookup import sampling_args, sampling_kernel, sampling_kernels
 from .overloads import declare
 
 # forward-only kernels: no adjoints to generate, so the module compiles in about half the time
@@ -344,21 +344,17 @@ bezier_handles_time_poly = handles_time_kernel(TIME_RULE_POLY)
 WINDOW_FRACTION = wp.constant(wp.float64(DEFAULT_HANDLE_FRACTION))
 
 
-def window_evaluation(bezier, rule: TimeRule):
-    """The evaluation of a segment from its window of keys (layout "key_window"), the time
-    rule's handles made where the sample is, at the default fraction: the segment's a_i and
-    b_{i+1} from q_{i-1}..q_{i+2}, hemisphere-aligned to q_i, then bezier(q_i, a_i, b_{i+1},
-    q_{i+1}); the segment's own log serves both handles (three logs, not four). The same
-    bits as the handle tables' curve but for the sign (the tables align along every key),
-    for calls that sample under a frame a key once (plan handles "window"): no alignment
-    pass, no handles of keys no sample needs, no tables."""
+def window_control_points(rule: TimeRule):
+    """The control points (q_i, a_i, b_{i+1}, q_{i+1}) of a segment from its window of keys
+    (layout "key_window"), the time rule's handles at the default fraction: a_i and b_{i+1}
+    from q_{i-1}..q_{i+2}, hemisphere-aligned to q_i; the segment's own log serves both
+    handles (three logs, not four). The tables' control points to the bit but for the sign
+    (the tables align along every key): q_i's hemisphere is the key's as stored."""
     segment_log, handle_at = rule.segment_log, rule.handle_at
 
     @wp.func
-    def evaluate_window(segment: Any, u: wp.float64):
+    def window_handles(segment: Any):
         q0 = segment[1]
-        if u == wp.float64(0.0):  # on a key, or held: the key (the curve's value there, but a zero's sign)
-            return q0
         qm = q_hemisphere(q0, segment[0])
         q1 = q_hemisphere(q0, segment[2])
         q2 = q_hemisphere(q1, segment[3])
@@ -375,9 +371,47 @@ def window_evaluation(bezier, rule: TimeRule):
             lp = segment_log(q1, q2)
         a = handle_at(q0, blended_velocity(q0, lm, l0, hm, h0), WINDOW_FRACTION * h0)
         b = handle_at(q1, blended_velocity(q1, l0, lp, h0, hp), -WINDOW_FRACTION * h0)
-        return bezier(q0, a, b, q1, type(q0[3])(u))
+        return q0, a, b, q1
+
+    return window_handles
+
+
+def window_evaluation(bezier, rule: TimeRule):
+    """The evaluation of a segment from its window of keys (layout "key_window"), its
+    control points made where the sample is (window_control_points), then bezier(q_i, a_i,
+    b_{i+1}, q_{i+1}): for calls that sample under a frame a key once (plan handles
+    "window"): no alignment pass, no handles of keys no sample needs, no tables."""
+    window_handles = window_control_points(rule)
+
+    @wp.func
+    def evaluate_window(segment: Any, u: wp.float64):
+        q0 = segment[1]
+        if u == wp.float64(0.0):  # on a key, or held: the key (the curve's value there, but a zero's sign)
+            return q0
+        p0, a, b, q1 = window_handles(segment)
+        return bezier(p0, a, b, q1, type(q0[3])(u))
 
     return evaluate_window
+
+
+def window_arc_constants(rule: TimeRule):
+    """prepare(window) of the arc Bezier made from a segment's window of keys once a
+    segment (plan handles "window" in the arc form, the segment loop's one-shot call on
+    CUDA): its control points (window_control_points) and the arc constants of its first
+    de Casteljau level, as bezier_arcs builds them, in the layout "bezier_arcs"'s order
+    (q_i, a_i, b_{i+1}, the three q_perp, W). The tables' curve to the bit but for the
+    sign, with no handle, alignment or arc tables built."""
+    window_handles = window_control_points(rule)
+
+    @wp.func
+    def window_arcs(segment: Any):
+        q0, a, b, q1 = window_handles(segment)
+        p01, w01 = arc_perpendicular(q0, a)
+        p12, w12 = arc_perpendicular(a, b)
+        p23, w23 = arc_perpendicular(b, q1)
+        return q0, a, b, p01, p12, p23, wp.vector(w01, w12, w23)
+
+    return window_arcs
 
 
 @wp.kernel
@@ -425,6 +459,13 @@ sample_bezier_poly_near, sample_bezier_poly_near_by_segment = sampling_kernels(
 evaluate_window = window_evaluation(q_bezier_poly_near, TIME_RULE_POLY)
 sample_bezier_window, sample_bezier_window_by_segment = sampling_kernels(evaluate_window, "key_window",
                                                                          module=__name__)
+#: the arc Bezier with its near inner levels made once a segment from its window (plan
+#: handles "window" in the arc form: CUDA's one-shot exact Bezier), in the segment loop alone,
+#: over prepared keys and over keys as given, each checked and made unit where read (plan
+#: key_check "where_read")
+sample_bezier_window_arcs_by_segment, sample_bezier_window_arcs_checked_by_segment = (
+    sampling_kernel(arc_tables(q_bezier_arcs), data, by_segment=True, module=__name__,
+                    prepare=window_arc_constants(TIME_RULE_POLY)) for data in ("key_window", "key_window_checked"))
 sample_bezier_arcs, sample_bezier_arcs_by_segment = sampling_kernels(arc_tables(q_bezier_arcs), "bezier_arcs",
                                                                      module=__name__)
 sample_bezier_arcs_full, sample_bezier_arcs_full_by_segment = sampling_kernels(
@@ -454,8 +495,9 @@ def _declare_overloads():
     for k in (sample_bezier_poly, sample_bezier_poly_by_segment, sample_bezier_poly_near,
               sample_bezier_poly_near_by_segment):
         declare(k, wp.quatf, sampling_args("handles", wp.quatf))
-    for k in (sample_bezier_window, sample_bezier_window_by_segment):
+    for k in (sample_bezier_window, sample_bezier_window_by_segment, sample_bezier_window_arcs_by_segment):
         declare(k, wp.quatf, sampling_args("key_window", wp.quatf))
+    declare(sample_bezier_window_arcs_checked_by_segment, wp.quatf, sampling_args("key_window_checked", wp.quatf))
 
 
 _declare_overloads()
