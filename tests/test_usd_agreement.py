@@ -192,3 +192,53 @@ def test_the_reader_holds_what_usd_returns_at_every_key(name):
                 assert np.array_equal(got[unit], want[unit]), track_name
             else:
                 assert np.array_equal(got, want), track_name
+
+
+def test_the_reader_reads_a_root_layers_own_samples_from_it_and_composed_ones_through_usd(rng, tmp_path,
+                                                                                        monkeypatch):
+    """Where an attribute's one opinion is time samples in the stage's root layer, the reader
+    takes them from the layer (usd_io.reader.read_own_samples); where layers compose it (a
+    sublayer with an offset and scale, a stronger layer's samples over a weaker one's) it
+    asks USD, as where the root layer's samples at another path reach it through a reference
+    with an offset. Either way each value is USD's own Get at the time USD lists, bit for bit."""
+    import usd_io
+    from usd_io import reader
+
+    from .usd_helpers import write_animation
+
+    keys = random_unit_quats(rng, (6, 3), np.float32)
+    anim_file = write_animation(tmp_path / "anim.usda", keys, [0, 1, 2, 4, 8, 9], extra=False)
+    shot = Sdf.Layer.CreateNew(str(tmp_path / "shot.usda"))
+    shot.subLayerPaths.append("./anim.usda")
+    shot.subLayerOffsets[0] = Sdf.LayerOffset(offset=10, scale=2)
+    shot.Save()
+    over = Sdf.Layer.CreateNew(str(tmp_path / "over.usda"))
+    over.subLayerPaths.append("./anim.usda")
+    over.Save()
+    stage = Usd.Stage.Open(over)
+    stage.GetPrimAtPath("/Root/Skel/Anim").GetAttribute("rotations").Set(
+        Vt.QuatfArray.FromNumpy(keys[5]), 3.0)  # the stronger layer's one sample masks the weaker's
+    over.Save()
+    # the root layer's samples at another path, referenced with an offset (one spec, in the root layer)
+    inner = Usd.Stage.CreateNew(str(tmp_path / "inner.usda"))
+    inner.GetRootLayer().TransferContent(Sdf.Layer.FindOrOpen(str(anim_file)))
+    Sdf.CopySpec(inner.GetRootLayer(), "/Root/Skel/Anim", inner.GetRootLayer(), "/Source")
+    anim_spec = inner.GetRootLayer().GetPrimAtPath("/Root/Skel/Anim")
+    anim_spec.RemoveProperty(anim_spec.attributes["rotations"])
+    inner.GetPrimAtPath("/Root/Skel/Anim").GetReferences().AddInternalReference("/Source", Sdf.LayerOffset(offset=5))
+    inner.GetRootLayer().Save()
+    asked = []
+    read_values = reader.read_values
+    monkeypatch.setattr(reader, "read_values", lambda *args: asked.append(args[0].GetName()) or read_values(*args))
+    for path, through_usd in ((anim_file, False), (tmp_path / "shot.usda", True), (tmp_path / "over.usda", True),
+                              (tmp_path / "inner.usda", True)):
+        asked.clear()
+        track = usd_io.read_animations(path).animations[0].tracks["rotations"]
+        assert bool(asked) == through_usd, (path.name, asked)
+        composed = Usd.Stage.Open(str(path))
+        attr = composed.GetPrimAtPath("/Root/Skel/Anim").GetAttribute("rotations")
+        assert track.times.tolist() == attr.GetTimeSamples(), path.name
+        want = np.stack([np.asarray(attr.Get(Usd.TimeCode(t)), dtype=np.float32) for t in track.times])
+        assert np.array_equal(track.values, want), path.name
+    for name, times in (("shot.usda", [10, 12, 14, 18, 26, 28]), ("inner.usda", [5, 6, 7, 9, 13, 14])):
+        assert usd_io.read_animations(tmp_path / name).animations[0].tracks["rotations"].times.tolist() == times

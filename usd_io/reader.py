@@ -204,6 +204,27 @@ def read_values(attr: Usd.Attribute, times, file) -> list:
     return values
 
 
+def read_own_samples(attr: Usd.Attribute, times, file) -> list:
+    """What USD shows for `attr` at its own time samples `times` (attr.GetTimeSamples()):
+    where its one opinion is time samples in the stage's root layer at its own path (no
+    other layer, reference, clip or offset composes it), those samples as stored, read
+    from the layer (2.3x a query's Get; USD's value at a sample's time is that sample);
+    else, or where a sample is not an array (blocked, or of another type), read_values."""
+    stack = attr.GetPropertyStack()
+    layer = attr.GetStage().GetRootLayer()
+    if not (len(stack) == 1 and stack[0].layer == layer and stack[0].path == attr.GetPath()
+            and attr.GetResolveInfo().GetSource() == Usd.ResolveInfoSourceTimeSamples):
+        return read_values(attr, times, file)
+    query, path = layer.QueryTimeSample, attr.GetPath()
+    try:
+        values = [query(path, t) for t in times]
+    except Tf.ErrorException:
+        return read_values(attr, times, file)  # its message names the sample USD cannot read
+    if not all(hasattr(v, "__len__") for v in values):
+        return read_values(attr, times, file)  # USD's own value of each: None where blocked
+    return values
+
+
 def _stack_samples(raw: list, shape: tuple) -> np.ndarray:
     """The Vt arrays `raw` (one a time sample, each of shape[1] elements) as one writable
     float32 array of `shape`: float32 buffers joined in one pass (half the time of a row
@@ -229,7 +250,7 @@ def _read_track(attr: Usd.Attribute, name: str, elements: int, element_names: li
     if times.size == 0:
         return None
     channels = TRACKS[name]
-    raw = read_values(attr, times.tolist(), file)
+    raw = read_own_samples(attr, times.tolist(), file)
     try:  # every sample's length at C speed; a blocked sample (None) has none: the loop names it
         lengths_ok = bool((np.fromiter(map(len, raw), dtype=np.int64, count=len(raw)) == elements).all())
     except TypeError:
