@@ -74,6 +74,27 @@ def one_shot_bezier(device, arrays, repeats: int, **constants) -> float:
             setattr(wq_plan, name, value)
 
 
+def window_kernels(device, arrays, repeats: int) -> list[tuple[str, float]]:
+    """(label, seconds) of the one-call exact Bezier's window kernel alone (keys prepared):
+    the library's at several frames a thread, and with a segment's log and velocity carried
+    to the next (variants.window_arcs_carried)."""
+    import variants
+
+    from warpquat._kernels import bezier as bezier_k
+    from warpquat._kernels.lookup import sampling_args
+
+    keys, key_times, sample_times, out = arrays
+    sampler = wq.Sampler(keys, key_times, method="bezier", bezier_evaluation="exact", device=device)
+    library = wp.overload(bezier_k.sample_bezier_window_arcs_by_segment, sampling_args("key_window", wp.quatf))
+    rows = []
+    for label, kernel in (("library", library), ("carried", variants.window_arcs_carried())):
+        for fper in (32, 64, 128, 256):
+            seconds = timed(lambda k=kernel, b=(fper, 1): variants.sample_window_with(sampler, k, sample_times, out,
+                                                                                   block=b), device, repeats)
+            rows.append((f"{label}, {fper} frames a thread", seconds))
+    return rows
+
+
 def main(argv=None) -> int:
     args = parse_options(__doc__, argv, joints=1024, frames=100000, per_key="10,20,40,100", repeats=7)
     wp.config.quiet = True
@@ -113,6 +134,10 @@ def main(argv=None) -> int:
                 first, alone, planned = rows(device, arrays, args.frames, method, options, changes, args.repeats)
                 print(f"| {data} {keys} | {per_key} | {label} (inner {planned}) | {share(first)} | {share(alone)} |",
                       flush=True)
+            if sparsest:
+                for label, seconds in window_kernels(device, arrays, args.repeats):
+                    print(f"| {data} {keys} | {per_key} | bezier window arcs kernel alone, {label} | | "
+                          f"{share(seconds)} |", flush=True)
             if sparsest:
                 # the one call's plan: the arc curve made once a segment from its window
                 # (CUDA_ONE_SHOT_WINDOW), against the same plan over the arc tables

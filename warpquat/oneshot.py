@@ -52,8 +52,10 @@ def sample(keys, key_times, sample_times, *, check_keys: bool = True, **options:
     over MIN_COPIES_TO_SPLIT samples on keys copies them, its curve there being its fit's).
     The samples are those of a Sampler over every key in the same SLERP form, bit for bit
     (a small call's polynomial form, and a Bezier's on the CPU under GATHERED_WINDOW_DENSITY
-    frames a key, are within 1e-6 rad of the arc form a Sampler's dense call takes), but
-    for the Bezier's hemisphere sign, which its alignment along the keys read may choose
+    frames a key, are within 1e-6 rad of the arc form a Sampler's dense call takes; a
+    Bezier's on CUDA in the arc form, whose control points are made once a segment in its
+    own loop, plan.CUDA_ONE_SHOT_WINDOW, is its tables' curve to float rounding), but for
+    the Bezier's hemisphere sign, which its alignment along the keys read may choose
     otherwise (the same rotation).
 
     Parameters

@@ -640,7 +640,7 @@ class Sampler:
         plan = plan_sampling(self.method, fitted=fitted, **options)
         if plan.inner != "none" and plan.form == "arc" and plan.handles != "window":  # the arc Bezier's inner levels
             if single_use and self.device.is_cuda and not _plan.CUDA_ONE_SHOT_READS_LONGEST_LEG:
-                return plan  # CUDA_ARC_BEZIER_INNER, not waiting for the longest leg (a window's)
+                return plan  # CUDA_ARC_BEZIER_INNER over its tables, not waiting for the longest leg
             self._arc_tables()
             plan = plan_sampling(self.method, fitted=fitted, longest_leg=self._longest_leg, **options)
         return plan
