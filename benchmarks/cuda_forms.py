@@ -75,23 +75,16 @@ def one_shot_bezier(device, arrays, repeats: int, **constants) -> float:
 
 
 def window_kernels(device, arrays, repeats: int) -> list[tuple[str, float]]:
-    """(label, seconds) of the one-call exact Bezier's window kernel alone (keys prepared):
-    the library's at several frames a thread, and with a segment's log and velocity carried
-    to the next (variants.window_arcs_carried)."""
-    import variants
-
-    from warpquat._kernels import bezier as bezier_k
-    from warpquat._kernels.lookup import sampling_args
-
+    """(label, seconds) of the one-call exact Bezier's window kernel alone (keys prepared,
+    the one call's plan) at several frames a thread."""
     keys, key_times, sample_times, out = arrays
     sampler = wq.Sampler(keys, key_times, method="bezier", bezier_evaluation="exact", device=device)
-    library = wp.overload(bezier_k.sample_bezier_window_arcs_by_segment, sampling_args("key_window", wp.quatf))
+    plan = sampler.plan(sample_times.shape[0], single_use=True)
     rows = []
-    for label, kernel in (("library", library), ("carried", variants.window_arcs_carried())):
-        for fper in (32, 64, 128, 256):
-            seconds = timed(lambda k=kernel, b=(fper, 1): variants.sample_window_with(sampler, k, sample_times, out,
-                                                                                   block=b), device, repeats)
-            rows.append((f"{label}, {fper} frames a thread", seconds))
+    for fper in (64, 128, 256, 512):
+        run = plan._replace(block=(fper, 1), loop="segments")
+        seconds = timed(lambda r=run: sampler.sample_device(sample_times, out, plan=r), device, repeats)
+        rows.append((f"{plan.handles} handles, {fper} frames a thread", seconds))
     return rows
 
 
@@ -136,7 +129,7 @@ def main(argv=None) -> int:
                       flush=True)
             if sparsest:
                 for label, seconds in window_kernels(device, arrays, args.repeats):
-                    print(f"| {data} {keys} | {per_key} | bezier window arcs kernel alone, {label} | | "
+                    print(f"| {data} {keys} | {per_key} | bezier one call's kernel alone, {label} | | "
                           f"{share(seconds)} |", flush=True)
             if sparsest:
                 # the one call's plan: the arc curve made once a segment from its window

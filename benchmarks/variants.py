@@ -38,7 +38,6 @@ from warpquat._kernels.fit import (
     next_piece_frame_at,
 )
 from warpquat._kernels.lookup import (
-    next_frame,
     sampling_args,
     sampling_inputs,
     sampling_kernel,
@@ -195,85 +194,6 @@ HALVES = ("bezier_fit_fitted", "bezier_fit_exact", "bezier_fit_fitted_lean")
 
 
 @functools.cache
-def window_arcs_carried():
-    """The one-call exact arc Bezier made from each segment's window (the library's
-    bezier.sample_bezier_window_arcs_by_segment, keys prepared) where a thread's next
-    segment follows its last one: that segment's log (the new segment's own) and its next
-    key's velocity (the new first key's) are carried over, one log, one velocity, instead of
-    three and two, then the handles and first-level arcs as the library makes them (the same
-    bits; bezier.window_control_points). Segment loop, float32, layout "key_window"."""
-    rule = bezier_k.TIME_RULE_POLY
-    segment_log, handle_at = rule.segment_log, rule.handle_at
-    evaluate = bezier_k.arc_tables(q_bezier_arcs)
-
-    @wp.kernel(module="unique", enable_backward=False)
-    def sample(keys: wp.array2d(dtype=wp.quatf), a: wp.array2d(dtype=wp.quatf), b: wp.array2d(dtype=wp.quatf),
-               c: wp.array3d(dtype=wp.quatf), d: wp.array2d(dtype=wp.quatf), key_times: wp.array(dtype=wp.float64),
-               sample_times: wp.array(dtype=wp.float64), fper: int, jper: int, out: wp.array2d(dtype=wp.quatf)):
-        g, j = wp.tid()
-        last = keys.shape[0] - 1
-        f = g * fper
-        f_end = wp.min(f + fper, out.shape[0])
-        i = int(0)
-        previous = int(-2)
-        zero = wp.float64(0.0)
-        carried_log = wp.quatf()
-        carried_velocity = wp.quatf()
-        while f < f_end:
-            t = sample_times[f]
-            i, lo, hi, inv = segment_at(key_times, t, i)
-            i1 = wp.min(i + 1, last)
-            i0, i2 = wp.max(i - 1, 0), wp.min(i1 + 1, last)
-            hm = key_times[i] - key_times[i0]
-            h0 = key_times[i1] - key_times[i]
-            hp = key_times[i2] - key_times[i1]
-            q0 = keys[i, j]
-            q1 = bezier_k.q_hemisphere(q0, keys[i1, j])
-            q2 = bezier_k.q_hemisphere(q1, keys[i2, j])
-            l0 = carried_log
-            w0 = carried_velocity
-            if not (i == previous + 1 and h0 > zero):
-                qm = bezier_k.q_hemisphere(q0, keys[i0, j])
-                l0 = segment_log(q0, q1)
-                lm = l0
-                if hm > zero:
-                    lm = segment_log(qm, q0)
-                w0 = bezier_k.blended_velocity(q0, lm, l0, hm, h0)
-            lp = l0
-            if hp > zero:
-                lp = segment_log(q1, q2)
-            w1 = bezier_k.blended_velocity(q1, l0, lp, h0, hp)
-            ha = handle_at(q0, w0, bezier_k.WINDOW_FRACTION * h0)
-            hb = handle_at(q1, w1, -bezier_k.WINDOW_FRACTION * h0)
-            p01, w01 = bezier_k.arc_perpendicular(q0, ha)
-            p12, w12 = bezier_k.arc_perpendicular(ha, hb)
-            p23, w23 = bezier_k.arc_perpendicular(hb, q1)
-            segment = (q0, ha, hb, p01, p12, p23, wp.vector(w01, w12, w23))
-            previous = i
-            carried_log = lp
-            carried_velocity = w1
-            more = bool(True)
-            while more:
-                store_plain(out, f, j, evaluate(segment, (t - lo) * inv))
-                f, t, more = next_frame(sample_times, f, f_end, lo, hi)
-
-    return sample
-
-
-def sample_window_with(sampler: wq.Sampler, kernel, sample_times: wp.array, out: wp.array, *,
-                       block: tuple[int, int]) -> wp.array:
-    """A window arc Bezier kernel (layout "key_window", window_arcs_carried or the library's)
-    over the sampler's prepared keys, `block` frames x joints a thread (segment loop)."""
-    times = wq._host._snapped(sampler._key_times, sample_times)
-    sampler._normalize_pending_keys()
-    fper, jper = block
-    dim = ((sample_times.shape[0] + fper - 1) // fper, (sampler.joint_count + jper - 1) // jper)
-    wp.launch(kernel, dim=dim, inputs=sampling_inputs([sampler._keys]) + [sampler._key_times, times, fper, jper, out],
-              device=sampler.device)
-    return out
-
-
-@functools.cache
 def sampling_variant(family: str, *, by_segment: bool = True, store: str = "plain", registers: int | None = None,
                      terms: int = FIT_TERMS):
     """The sampling kernel of `family` (a key of FAMILIES or FIT_EXPERIMENTS) built with other
@@ -389,24 +309,6 @@ def check() -> int:
     whole = short.sample_device(times).numpy()
     for family in ("bezier_fit", "bezier_fit_lean", "bezier_fit_pairs"):
         compare(f"{family}, 6 terms", short, sampling_variant(family, terms=6), times, whole)
-    # the window arc Bezier with its log and velocity carried over, against the library's
-    window_keys = unit((40, 6))
-    window_keys[:, :3] = smooth(40, 3, 0.2)
-    window_times = np.cumsum(rng.uniform(0.2, 2, 40))
-    ramp = np.linspace(window_times[0] - 1, window_times[-1] + 1, 700)
-    times = wp.array(np.concatenate([ramp, ramp[::-1], np.sort(rng.uniform(window_times[0], window_times[-1], 90))]),
-                     dtype=wp.float64, device="cpu")
-    sampler = wq.Sampler(window_keys, window_times, method="bezier", device="cpu")
-    library = wp.overload(bezier_k.sample_bezier_window_arcs_by_segment, sampling_args("key_window", wp.quatf))
-    for block in ((1, 1), (16, 1), (64, 1)):
-        want = sample_window_with(sampler, library, times, wp.empty((times.shape[0], 6), dtype=wp.quatf,
-                                                                     device="cpu"), block=block).numpy()
-        got = sample_window_with(sampler, window_arcs_carried(), times, wp.array(
-            np.full(want.shape, np.nan, dtype=np.float32), dtype=wp.quatf, device="cpu"), block=block).numpy()
-        label = f"bezier window arcs carried, {block[0]} frames a thread"
-        if not np.array_equal(got, want):
-            failures.append(label)
-        print(f"  {label:50s} {'same bits' if label not in failures else 'DIFFERENT'}")
     print(f"{len(failures)} variants differ" if failures else "every variant writes the library kernel's bits")
     return 1 if failures else 0
 

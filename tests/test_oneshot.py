@@ -400,15 +400,16 @@ def test_handles_made_where_a_sparse_one_shot_bezier_samples_are_the_tables_curv
     assert R.rotation_angle(wq.sample(keys, key_times, times, method="bezier", device="cpu"), want).max() < 1e-7
 
 
-@pytest.mark.parametrize("block", [(1, 1), (6, 1)])
+@pytest.mark.parametrize("block", [(1, 1), (6, 1), (256, 1)])
 @pytest.mark.parametrize("kind", ["walk", "wild"])
 def test_cudas_one_call_arc_bezier_made_from_each_segments_window_is_the_tables_curve(rng, kind, block):
     """The exact arc Bezier whose control points and first-level arcs are made once a
     segment from its window of keys in the segment loop (plan handles "window" in the arc
     form, CUDA's one-shot call, run here on the CPU) gives the arc tables' curve bit for bit,
     up to the sign their alignment along every key gives: uneven times, both ends held,
-    samples on keys, several in a segment and in the first and last segments; no table is
-    built."""
+    samples on keys, several in a segment and in the first and last segments, a thread's
+    segments made anew (one frame a thread) or carried on from the last (a thread's log
+    and velocity); no table is built."""
     keys = walk(rng, 120, 9) if kind == "walk" else random_unit_quats(rng, (120, 9), np.float32)
     key_times = np.cumsum(rng.uniform(0.2, 3.0, 120))
     times = np.sort(np.concatenate([[key_times[0] - 1, key_times[0], key_times[-1], key_times[-1] + 1],
@@ -442,7 +443,7 @@ def test_the_window_arc_bezier_over_keys_as_given_checks_and_makes_unit_each_key
     key_times = np.cumsum(rng.uniform(0.5, 1.5, 80))
     times = np.linspace(key_times[0] - 1, key_times[-1] + 1, 700)
     st = wp.array(wq.snap_times(times, key_times), dtype=wp.float64, device="cpu")
-    options = dict(method="bezier", bezier_evaluation="exact", slerp_form="arc", device="cpu", block=(1, 1))
+    options = dict(method="bezier", bezier_evaluation="exact", slerp_form="arc", device="cpu", block=(64, 1))
     prepared = wq.Sampler(keys, key_times, **options)
     plan = prepared.plan(times.size)._replace(inner="near", handles="window")  # CUDA's one call's, keys prepared
     want = prepared.sample_device(st, plan=plan).numpy()

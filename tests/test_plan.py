@@ -213,6 +213,8 @@ def test_a_one_call_exact_arc_bezier_on_cuda_makes_its_control_points_once_a_seg
     call = dict(float32=True, cuda=True, keys=1000, frames=10 * 1000, joints=1024)
     plan = plan_sampling("bezier", window_handles=True, **call)
     assert (plan.form, plan.inner, plan.loop, plan.handles) == ("arc", "near", "segments", "window"), plan
+    assert plan.block == wq_plan.CUDA_BEZIER_WINDOW_BLOCK
+    assert plan_sampling("bezier", window_handles=True, block=(8, 1), **call).block == (8, 1)  # as asked
     assert not plan.uses_arc_tables and "handles where it samples" in str(plan) and plan.key_check == "before"
     check_runnable(plan, method="bezier", float32=True, cuda=True)
     as_given = plan_sampling("bezier", window_handles=True, keys_as_given=True, single_use=True, **call)

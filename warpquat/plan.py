@@ -62,7 +62,7 @@ CUDA_ARC_BEZIER_INNER = "near"
 CUDA_ONE_SHOT_READS_LONGEST_LEG = False
 #: whether a one-call exact arc Bezier on CUDA (the one-shot's, a file's resampling) makes
 #: its control points and first-level arcs where it samples, once a segment in the segment
-#: loop (handles "window", bezier.window_arc_constants): no alignment, handle or arc tables,
+#: loop (handles "window", bezier.window_arcs_kernel): no alignment, handle or arc tables,
 #: whose passes and launches cost more than the per-segment work in the loop (the call
 #: alone 17% slower): an H100's one-shot at 10 frames a key 20.4% / 19.1% of the floor to
 #: 25.6% / 23.1% (smooth / wild keys; benchmarks/cuda_forms.py, BENCHMARKS.md)
@@ -71,6 +71,11 @@ CUDA_ONE_SHOT_WINDOW = True
 CPU_BLOCK = (1, 256)
 CUDA_BLOCK = (32, 1)
 CUDA_BEZIER_BLOCK = (64, 1)  # the Bezier, bound by arithmetic, gains from fewer segment loads
+#: ... and its one call's window (CUDA_ONE_SHOT_WINDOW), whose segments cost more: a thread's
+#: first segment makes its control points anew, the next carry its log and velocity over
+#: (an H100's kernel alone 29.6% / 27.3% of the floor at 64 frames a thread, 30.7% / 27.9%
+#: at 256 before the carry; 32.1% / 29.3% with it at 256, smooth / wild keys)
+CUDA_BEZIER_WINDOW_BLOCK = (256, 1)
 
 Form = Literal["none", "trigonometric", "polynomial", "arc"]
 BezierPlan = Literal["none", "exact", "fitted"]
@@ -236,7 +241,8 @@ def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: 
             inner = "full" if cuda else "near"
     elif method == "slerp" and form == "polynomial":
         inner = "full" if cuda else "near"
-    block = tuple(block) if block is not None else default_block(method, cuda=cuda)
+    block_given = block is not None
+    block = tuple(block) if block_given else default_block(method, cuda=cuda)
     handles: Handles = "none"
     if method == "bezier":
         window = window_handles and inner == "near" and form == "polynomial" and frames < WINDOW_DENSITY * keys
@@ -244,6 +250,8 @@ def plan_sampling(method: str, *, float32: bool, cuda: bool, frames: int, keys: 
         window_arcs = (CUDA_ONE_SHOT_WINDOW and window_handles and cuda and bezier == "exact" and form == "arc"
                        and inner == "near" and block[1] == 1 and longest_leg is None)
         handles = gathered or ("window" if window or window_arcs else "tables")
+        if window_arcs and not block_given:
+            block = CUDA_BEZIER_WINDOW_BLOCK
     loop: Loop = "gathered" if gathered is not None else "segments" if block[1] == 1 else "frames"
     fit_pieces = ("per_segment" if loop == "segments" else "uniform") if bezier == "fitted" else "none"
     # under ARC_DENSITY frames a key, where a key is read about twice: denser, a pass over

@@ -141,14 +141,14 @@ def checked_key(keys: wp.array2d(dtype=Any), k: int, j: int, first_bad: wp.array
 
 # ---------------------------------------------------------------- the loop skeleton
 #: the data layouts of the sampling kernels: the arrays each family reads (sampling_args)
-DATA_LAYOUTS = ("keys", "keys_checked", "handles", "slerp_arcs", "bezier_arcs", "key_window", "key_window_checked")
+DATA_LAYOUTS = ("keys", "keys_checked", "handles", "slerp_arcs", "bezier_arcs", "key_window")
 #: how many data arrays every sampling kernel but the fitted Bezier's takes; a layout of
 #: fewer passes None for the rest
 DATA_ARRAYS = 5
 
 
 def sampling_kernel(evaluate, data: str, *, by_segment: bool, module: str, store=store_plain,
-                    registers: int | None = None, prepare=None):
+                    registers: int | None = None):
     """The sampling kernel of a family: evaluate(segment, u) gives the sample at the fraction
     u (float64) of the way through a segment, from the segment's constants of one joint as
     the layout `data` loads them (a tuple; i the segment's key, i1 the next, clamped):
@@ -162,10 +162,7 @@ def sampling_kernel(evaluate, data: str, *, by_segment: bool, module: str, store
       perp[i, ., 0..2], angle[i])
     - "key_window" (keys): (keys[i - 1], keys[i], keys[i1], keys[i1 + 1], and the intervals
       t_i - t_{i-1}, t_i1 - t_i, t_{i1+1} - t_i1 in float64), clamped at the ends, where
-      an interval is then 0; prepare(window), where given, makes the segment's constants
-      from it once a segment (the segment loop's: once a sample in the frame loop)
-    - "key_window_checked" (keys as given, first_bad): prepare(window) of the window's keys
-      each checked and made unit where it is read (checked_key)
+      an interval is then 0
 
     The kernel takes DATA_ARRAYS data arrays (the layout's, then None), key_times,
     sample_times, fper, jper, out; it is built in the Warp module named `module`.
@@ -181,8 +178,6 @@ def sampling_kernel(evaluate, data: str, *, by_segment: bool, module: str, store
     """
     if data not in DATA_LAYOUTS:
         raise ValueError(f"data must be one of {DATA_LAYOUTS}, got {data!r}")
-    if data == "key_window_checked" and prepare is None:
-        raise ValueError("data 'key_window_checked' needs prepare")
 
     @wp.kernel(module=module, enable_backward=False, cuda_max_registers=registers)
     def sample(keys: wp.array2d(dtype=Any), a: wp.array2d(dtype=Any), b: wp.array2d(dtype=Any),
@@ -207,19 +202,8 @@ def sampling_kernel(evaluate, data: str, *, by_segment: bool, module: str, store
                     segment = (keys[i, j], a[i, j], b[i, j])
                 elif wp.static(data == "key_window"):
                     i0, i2 = wp.max(i - 1, 0), wp.min(i1 + 1, last)
-                    if wp.static(prepare is None):
-                        segment = (keys[i0, j], keys[i, j], keys[i1, j], keys[i2, j], key_times[i] - key_times[i0],
-                                   key_times[i1] - key_times[i], key_times[i2] - key_times[i1])
-                    else:
-                        segment = prepare((keys[i0, j], keys[i, j], keys[i1, j], keys[i2, j],
-                                           key_times[i] - key_times[i0], key_times[i1] - key_times[i],
-                                           key_times[i2] - key_times[i1]))
-                elif wp.static(data == "key_window_checked"):
-                    i0, i2 = wp.max(i - 1, 0), wp.min(i1 + 1, last)
-                    segment = prepare((checked_key(keys, i0, j, a), checked_key(keys, i, j, a),
-                                       checked_key(keys, i1, j, a), checked_key(keys, i2, j, a),
-                                       key_times[i] - key_times[i0], key_times[i1] - key_times[i],
-                                       key_times[i2] - key_times[i1]))
+                    segment = (keys[i0, j], keys[i, j], keys[i1, j], keys[i2, j], key_times[i] - key_times[i0],
+                               key_times[i1] - key_times[i], key_times[i2] - key_times[i1])
                 elif wp.static(data == "keys_checked"):
                     segment = (checked_key(keys, i, j, a), checked_key(keys, i1, j, a))
                 else:
@@ -246,20 +230,8 @@ def sampling_kernel(evaluate, data: str, *, by_segment: bool, module: str, store
                         segment = (keys[i, j], a[i, j], b[i, j])
                     elif wp.static(data == "key_window"):
                         i0, i2 = wp.max(i - 1, 0), wp.min(i1 + 1, last)
-                        if wp.static(prepare is None):
-                            segment = (keys[i0, j], keys[i, j], keys[i1, j], keys[i2, j],
-                                       key_times[i] - key_times[i0], key_times[i1] - key_times[i],
-                                       key_times[i2] - key_times[i1])
-                        else:
-                            segment = prepare((keys[i0, j], keys[i, j], keys[i1, j], keys[i2, j],
-                                               key_times[i] - key_times[i0], key_times[i1] - key_times[i],
-                                               key_times[i2] - key_times[i1]))
-                    elif wp.static(data == "key_window_checked"):
-                        i0, i2 = wp.max(i - 1, 0), wp.min(i1 + 1, last)
-                        segment = prepare((checked_key(keys, i0, j, a), checked_key(keys, i, j, a),
-                                           checked_key(keys, i1, j, a), checked_key(keys, i2, j, a),
-                                           key_times[i] - key_times[i0], key_times[i1] - key_times[i],
-                                           key_times[i2] - key_times[i1]))
+                        segment = (keys[i0, j], keys[i, j], keys[i1, j], keys[i2, j], key_times[i] - key_times[i0],
+                                   key_times[i1] - key_times[i], key_times[i2] - key_times[i1])
                     elif wp.static(data == "keys_checked"):
                         segment = (checked_key(keys, i, j, a), checked_key(keys, i1, j, a))
                     else:
@@ -271,9 +243,9 @@ def sampling_kernel(evaluate, data: str, *, by_segment: bool, module: str, store
     return sample
 
 
-def sampling_kernels(evaluate, data: str = "keys", *, module: str, prepare=None) -> tuple:
+def sampling_kernels(evaluate, data: str = "keys", *, module: str) -> tuple:
     """A family's (frame loop, segment loop) kernels (sampling_kernel), in one module."""
-    return tuple(sampling_kernel(evaluate, data, by_segment=s, module=module, prepare=prepare) for s in (False, True))
+    return tuple(sampling_kernel(evaluate, data, by_segment=s, module=module) for s in (False, True))
 
 
 # The fitted Bezier's lean loop (its variant "bezier_fit_lean"): Warp's a[i] wraps a
@@ -364,7 +336,6 @@ def sampling_args(data: str, q) -> list:
         "keys": [Q2],
         "keys_checked": [Q2, wp.array2d(dtype=wp.int32)],
         "key_window": [Q2],
-        "key_window_checked": [Q2, wp.array2d(dtype=wp.int32)],
         "handles": [Q2, Q2, Q2],
         "slerp_arcs": [Q2, Q2, wp.array2d(dtype=scalar)],
         "bezier_arcs": [Q2, Q2, Q2, wp.array3d(dtype=q), wp.array2d(dtype=vec3)],
