@@ -344,17 +344,21 @@ bezier_handles_time_poly = handles_time_kernel(TIME_RULE_POLY)
 WINDOW_FRACTION = wp.constant(wp.float64(DEFAULT_HANDLE_FRACTION))
 
 
-def window_control_points(rule: TimeRule):
-    """The control points (q_i, a_i, b_{i+1}, q_{i+1}) of a segment from its window of keys
-    (layout "key_window"), the time rule's handles at the default fraction: a_i and b_{i+1}
-    from q_{i-1}..q_{i+2}, hemisphere-aligned to q_i; the segment's own log serves both
-    handles (three logs, not four). The tables' control points to the bit but for the sign
-    (the tables align along every key): q_i's hemisphere is the key's as stored."""
+def window_evaluation(bezier, rule: TimeRule):
+    """The evaluation of a segment from its window of keys (layout "key_window"), the time
+    rule's handles made where the sample is, at the default fraction: the segment's a_i and
+    b_{i+1} from q_{i-1}..q_{i+2}, hemisphere-aligned to q_i, then bezier(q_i, a_i, b_{i+1},
+    q_{i+1}); the segment's own log serves both handles (three logs, not four). The same
+    bits as the handle tables' curve but for the sign (the tables align along every key),
+    for calls that sample under a frame a key once (plan handles "window"): no alignment
+    pass, no handles of keys no sample needs, no tables."""
     segment_log, handle_at = rule.segment_log, rule.handle_at
 
     @wp.func
-    def window_handles(segment: Any):
+    def evaluate_window(segment: Any, u: wp.float64):
         q0 = segment[1]
+        if u == wp.float64(0.0):  # on a key, or held: the key (the curve's value there, but a zero's sign)
+            return q0
         qm = q_hemisphere(q0, segment[0])
         q1 = q_hemisphere(q0, segment[2])
         q2 = q_hemisphere(q1, segment[3])
@@ -371,34 +375,17 @@ def window_control_points(rule: TimeRule):
             lp = segment_log(q1, q2)
         a = handle_at(q0, blended_velocity(q0, lm, l0, hm, h0), WINDOW_FRACTION * h0)
         b = handle_at(q1, blended_velocity(q1, l0, lp, h0, hp), -WINDOW_FRACTION * h0)
-        return q0, a, b, q1
-
-    return window_handles
-
-
-def window_evaluation(bezier, rule: TimeRule):
-    """The evaluation of a segment from its window of keys (layout "key_window"), its
-    control points made where the sample is (window_control_points), then bezier(q_i, a_i,
-    b_{i+1}, q_{i+1}): for calls that sample under a frame a key once (plan handles
-    "window"): no alignment pass, no handles of keys no sample needs, no tables."""
-    window_handles = window_control_points(rule)
-
-    @wp.func
-    def evaluate_window(segment: Any, u: wp.float64):
-        q0 = segment[1]
-        if u == wp.float64(0.0):  # on a key, or held: the key (the curve's value there, but a zero's sign)
-            return q0
-        p0, a, b, q1 = window_handles(segment)
-        return bezier(p0, a, b, q1, type(q0[3])(u))
+        return bezier(q0, a, b, q1, type(q0[3])(u))
 
     return evaluate_window
 
 
 def window_arcs_kernel(rule: TimeRule, *, checked: bool):
     """The one-call exact arc Bezier's segment loop (plan handles "window" in the arc form,
-    CUDA's one-shot; one joint a thread, fper frames): each segment's control points
-    (window_control_points' handles) and the arc constants of its first de Casteljau level
-    (as bezier_arcs builds them) made from its window of keys once a segment, then its
+    CUDA's one-shot; one joint a thread, fper frames): each segment's control points (the
+    time rule's handles as window_evaluation makes them) and the arc constants of its first
+    de Casteljau level (as bezier_arcs builds them) made from its window of keys once a
+    segment, then its
     frames evaluated as the arc tables' kernel evaluates them (near inner levels). Where a
     thread's next segment follows its last one, that segment's log (the new segment's own)
     and its next key's velocity (the new first key's) carry over: one log and one velocity
