@@ -404,7 +404,8 @@ def window_arcs_kernel(rule: TimeRule, *, checked: bool):
             return checked_key(keys, k, j, first_bad)
         return keys[k, j]
 
-    @wp.kernel(module=__name__, enable_backward=False)
+    # a Warp module of their own: a CPU call, which never runs them, neither hashes nor loads them
+    @wp.kernel(module=f"{__name__}.window_arcs", enable_backward=False)
     def sample(keys: wp.array2d(dtype=Any), first_bad: wp.array2d(dtype=wp.int32), b: wp.array2d(dtype=Any),
                c: wp.array3d(dtype=Any), d: wp.array2d(dtype=Any), key_times: wp.array(dtype=wp.float64),
                sample_times: wp.array(dtype=wp.float64), fper: int, jper: int, out: wp.array2d(dtype=Any)):
