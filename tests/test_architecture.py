@@ -28,7 +28,8 @@ def test_kernel_modules_are_built_where_a_call_first_uses_them_and_help_loads_no
     """Defining kernels costs start-up time (the Bezier's and the fit's modules about 0.2 s
     together, the three two-key methods a slerp call does not use 0.11 s): importing
     warpquat builds none, a slerp call builds interpolate's slerp kernels alone (Warp's
-    module of them), and `warpquat --help` imports neither Warp nor USD."""
+    module of them), a one-call Bezier on the CPU's vectorised window none of the Bezier
+    module's, and `warpquat --help` imports neither Warp nor USD."""
     probe = """
 import json, sys
 import numpy as np
@@ -50,7 +51,24 @@ print(json.dumps({"import": at_import, "slerp": after_slerp, "slerp methods": sl
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
     assert json.loads(out.strip().splitlines()[-1]) == {
         "import": [], "slerp": ["interpolate", "prepare"], "slerp methods": ["slerp"],
-        "bezier": ["bezier", "interpolate", "prepare"], "then held": ["held", "slerp"]}
+        "bezier": ["bezier", "bezier_curve", "interpolate", "prepare"], "then held": ["held", "slerp"]}
+    # a one-call Bezier on the CPU's vectorised window (plan loop "gathered") defines none of
+    # the Bezier's kernels (.bezier, about 0.25 s): its device functions are in .bezier_curve
+    probe = """
+import json, sys
+import numpy as np
+import warpquat as wq
+rng = np.random.default_rng(0)
+keys = np.cumsum(rng.normal(size=(2000, 32, 4)) * 0.01, axis=0) + rng.normal(size=(1, 32, 4))
+keys = (keys / np.linalg.norm(keys, axis=-1, keepdims=True)).astype(np.float32)
+times = np.arange(0, 1999, 3.0) + 0.37
+plan = wq.Sampler(keys, np.arange(2000.0), method="bezier", device="cpu").plan(times.size, single_use=True)
+wq.sample(keys, np.arange(2000.0), times, method="bezier", device="cpu")
+print(json.dumps({"plan": [plan.loop, plan.handles], "kernels": sorted(
+    m.rsplit(".", 1)[1] for m in sys.modules if m.startswith("warpquat._kernels.bezier"))}))
+"""
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
+    assert json.loads(out.strip().splitlines()[-1]) == {"plan": ["gathered", "window"], "kernels": ["bezier_curve"]}
     probe = """
 import json, sys
 from usd_io.cli import main

@@ -61,8 +61,8 @@ def sample_gathered(keys: wp.array, handles: tuple | None, key_times: wp.array, 
                     out: wp.array) -> int:
     """Sample the exact polynomial Bezier at the snapped `sample_times` (F,) into `out` (F, J)
     quatf, all on the CPU: with `handles` None from the prepared float32 `keys` (K, J), its
-    handles made where it samples (bezier.evaluate_window); else from its tables `handles`
-    (aligned keys, a, b; each (K, J) quatf: bezier.control_points(q_bezier_poly_near)).
+    handles made where it samples (bezier_curve.evaluate_window); else from its tables `handles`
+    (aligned keys, a, b; each (K, J) quatf: bezier_curve.control_points(q_bezier_poly_near)).
     Returns how many samples were evaluated again (a polynomial out of its range: wide arcs
     between keys)."""
     if handles is None:

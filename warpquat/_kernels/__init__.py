@@ -8,8 +8,10 @@ one per method), compiled on its first launch, so that a call compiles only what
 - prepare: key normalisation, time checks, the float64 copy of times, the snap
 - interpolate: held, lerp, nlerp, slerp (sine, polynomial and arc forms) as evaluations
   of a segment, and their kernels from the skeleton, frame by frame and segment by segment
-- bezier: hemisphere alignment, the handles, the Bezier's arc tables, its exact
-  evaluations and their kernels
+- bezier_curve: the Bezier's device functions (its evaluations, the handle rule's pieces,
+  the window's evaluation); defines no kernel
+- bezier: hemisphere alignment, the handles, the Bezier's arc tables and its exact
+  sampling kernels
 - fit: the fitted Bezier (the fit's build and its sampling kernels)
 - values: translations, scales and weights (held, linear, the C1 cubic)
 - elementwise: the quaternion algebra over arrays

@@ -8,7 +8,7 @@ the window of keys around its segment (q_{i-1}, q_i, q_{i+1}, q_{i+2}: handles m
 it samples, plan handles "window") or the segment's key, handles and next key from the
 tables (q_i, a_i, b_{i+1}, q_{i+1}: "tables"). The kernels evaluate every sample with the
 polynomial logs, exps and four-term SLERPs of the frame loop's evaluation
-(bezier.evaluate_window; bezier.control_points(q_bezier_poly_near)), both sides of each
+(bezier_curve.evaluate_window; bezier_curve.control_points(q_bezier_poly_near)), both sides of each
 of its branches computed and one selected, and mark a sample (w NaN) where one of those
 polynomials leaves its range; the marked samples are evaluated again by the frame loop's
 evaluation itself. Every sample has the frame loop's bits.
@@ -28,7 +28,7 @@ from .._math import (
     q_mul,
     q_select,
 )
-from .bezier import WINDOW_FRACTION, blended_velocity, control_points, evaluate_window
+from .bezier_curve import WINDOW_FRACTION, blended_velocity, control_points, evaluate_window
 from .lookup import even_keys_hint, segment_at
 
 # forward-only kernels: no adjoints to generate, so the module compiles in about half the time
@@ -41,7 +41,7 @@ evaluate_handles = control_points(q_bezier_poly_near)
 @wp.func
 def window_by_polynomial(before: wp.quatf, q0: wp.quatf, next_key: wp.quatf, after: wp.quatf, hm: wp.float64,
                          h0: wp.float64, hp: wp.float64, u: wp.float64):
-    """(bezier.evaluate_window's sample from the window's keys and intervals, whether its
+    """(bezier_curve.evaluate_window's sample from the window's keys and intervals, whether its
     bits are that evaluation's): every polynomial in its range, or u = 0 (the key)."""
     zero = wp.float64(0.0)
     qm = q_hemisphere(q0, before)
@@ -105,7 +105,7 @@ def sample_window_gathered(before: wp.array(dtype=wp.float32), keys: wp.array(dt
     joints, joint n mod joints) from their window rows (the keys before, at, after and two
     after the segment's start, flat x, y, z, w of every joint a frame) and
     frame_data[4f..4f+3] (window_frames): its quaternion to out[4n..4n+3] (the flat rows of
-    those frames), with w NaN where bezier.evaluate_window must evaluate it. Four row
+    those frames), with w NaN where bezier_curve.evaluate_window must evaluate it. Four row
     arrays and one of frame data read, one written: with a second output (flags), or the
     rows in one array, LLVM's runtime checks that the arrays do not overlap pass its limit
     and it leaves the loop scalar (about 110 ns a sample against 26 here)."""
@@ -123,7 +123,7 @@ def sample_window_gathered(before: wp.array(dtype=wp.float32), keys: wp.array(dt
 def sample_window_listed(keys: wp.array2d(dtype=wp.quatf), segment: wp.array(dtype=wp.int32),
                          frame_data: wp.array2d(dtype=wp.float64), listed: wp.array(dtype=wp.int32),
                          out: wp.array2d(dtype=wp.quatf)):
-    """The listed samples (flat f * J + j over the range's frames) by bezier.evaluate_window,
+    """The listed samples (flat f * J + j over the range's frames) by bezier_curve.evaluate_window,
     from the keys themselves."""
     n = listed[wp.tid()]
     joints = keys.shape[1]
@@ -145,7 +145,7 @@ def sample_handles_gathered(keys: wp.array(dtype=wp.float32), out_handles: wp.ar
     """The Bezier from its tables (layout "handles": q_i, a_i, b_{i+1}, q_{i+1} gathered a row
     of every joint a frame, as sample_window_gathered gathers its window) where every one of
     q_bezier_poly_near's SLERPs takes four series terms (the frame loop's evaluation,
-    bezier.control_points(q_bezier_poly_near)); w NaN where one does not."""
+    bezier_curve.control_points(q_bezier_poly_near)); w NaN where one does not."""
     n = wp.tid()
     u = frame_data[4 * (first_frame + n // joints)]
     q0 = row_key(keys, n)
@@ -165,7 +165,7 @@ def sample_handles_listed(keys: wp.array2d(dtype=wp.quatf), out_handles: wp.arra
                           frame_data: wp.array2d(dtype=wp.float64), listed: wp.array(dtype=wp.int32),
                           out: wp.array2d(dtype=wp.quatf)):
     """The listed samples (flat f * J + j over the range's frames) by the frame loop's
-    evaluation of the tables, bezier.control_points(q_bezier_poly_near)."""
+    evaluation of the tables, bezier_curve.control_points(q_bezier_poly_near)."""
     n = listed[wp.tid()]
     joints = keys.shape[1]
     f = n // joints
