@@ -28,8 +28,9 @@ def test_kernel_modules_are_built_where_a_call_first_uses_them_and_help_loads_no
     """Defining kernels costs start-up time (the Bezier's and the fit's modules about 0.2 s
     together, the three two-key methods a slerp call does not use 0.11 s): importing
     warpquat builds none, a slerp call builds interpolate's slerp kernels alone (Warp's
-    module of them), a one-call Bezier on the CPU's vectorised window none of the Bezier
-    module's, and `warpquat --help` imports neither Warp nor USD."""
+    module of them), a one-call Bezier the window's kernels alone (none on the CPU's
+    vectorised window), not the tables' module, and `warpquat --help` imports neither Warp
+    nor USD."""
     probe = """
 import json, sys
 import numpy as np
@@ -51,9 +52,10 @@ print(json.dumps({"import": at_import, "slerp": after_slerp, "slerp methods": sl
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
     assert json.loads(out.strip().splitlines()[-1]) == {
         "import": [], "slerp": ["interpolate", "prepare"], "slerp methods": ["slerp"],
-        "bezier": ["bezier", "bezier_curve", "interpolate", "prepare"], "then held": ["held", "slerp"]}
+        "bezier": ["bezier_curve", "bezier_window", "interpolate", "prepare"], "then held": ["held", "slerp"]}
     # a one-call Bezier on the CPU's vectorised window (plan loop "gathered") defines none of
-    # the Bezier's kernels (.bezier, about 0.25 s): its device functions are in .bezier_curve
+    # the Bezier's kernels (.bezier's tables, about 0.25 s, nor .bezier_window's): its device
+    # functions are in .bezier_curve
     probe = """
 import json, sys
 import numpy as np

@@ -8,6 +8,7 @@ import warp as wp
 from ._kernels import lazy
 
 bezier_k, fit_k, interp_k = lazy("bezier"), lazy("fit"), lazy("interpolate")
+window_k = lazy("bezier_window")  # the one-call Bezier's kernels, apart from the tables' module
 
 # Each family's kernels are a pair, the frame loop `name` and the segment loop
 # `name_by_segment` (threads of one joint, the CUDA default): the tables give the module and
@@ -28,7 +29,11 @@ _POLY_BEZIER_KERNELS = {"near": (bezier_k, "sample_bezier_poly_near"), "full": (
 #: (method, inner) -> the two-key methods' kernels over keys as given, checked and made
 #: unit where read (plan key_check "where_read"): each `name`'s family `name_checked`
 _CHECKED_KERNELS = {key: (module, name + "_checked") for key, (module, name) in _SAMPLE_KERNELS.items()
-                    if module is interp_k}
+                    if module is interp_k} | {
+    ("bezier", "near"): (window_k, "sample_bezier_window_arcs_checked"),  # CUDA's one-call arc Bezier's
+}
+#: the one-call Bezier's kernels made from each segment's window (plan handles "window"), by form
+_WINDOW_KERNELS = {"polynomial": (window_k, "sample_bezier_window"), "arc": (window_k, "sample_bezier_window_arcs")}
 # (method, the Bezier's inner levels) -> the arc-table kernels
 _ARC_KERNELS = {
     ("slerp", None): (interp_k, "sample_slerp_arc"),

@@ -62,7 +62,7 @@ CUDA_ARC_BEZIER_INNER = "near"
 CUDA_ONE_SHOT_READS_LONGEST_LEG = False
 #: whether a one-call exact arc Bezier on CUDA (the one-shot's, a file's resampling) makes
 #: its control points and first-level arcs where it samples, once a segment in the segment
-#: loop (handles "window", bezier.window_arcs_kernel): no alignment, handle or arc tables,
+#: loop (handles "window", bezier_window.window_arcs_kernel): no alignment, handle or arc tables,
 #: whose passes and launches cost more than the per-segment work in the loop (the call
 #: alone 17% slower): an H100's one-shot at 10 frames a key 20.4% / 19.1% of the floor to
 #: 25.6% / 23.1% (smooth / wild keys; benchmarks/cuda_forms.py, BENCHMARKS.md)

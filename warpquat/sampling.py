@@ -42,6 +42,7 @@ from ._kernel_tables import (
     _CHECKED_KERNELS,
     _POLY_BEZIER_KERNELS,
     _SAMPLE_KERNELS,
+    _WINDOW_KERNELS,
     _joints,
     _kernel,
     bezier_k,
@@ -659,9 +660,7 @@ class Sampler:
         launch into `out`."""
         single = plan.loop == "segments"
         if plan.key_check == "where_read":  # the Bezier's: its window's arc curve (check_runnable)
-            entry = (bezier_k, "sample_bezier_window_arcs_checked") if self.method == "bezier" else \
-                _CHECKED_KERNELS[(self.method, plan.inner)]
-            kernel, data = _kernel(entry, single), [self._keys, first_bad]
+            kernel, data = _kernel(_CHECKED_KERNELS[(self.method, plan.inner)], single), [self._keys, first_bad]
         elif self.method == "held":
             kernel, data = _kernel(_SAMPLE_KERNELS[("held", "none")], single), [self._keys]
         elif fit is not None:
@@ -672,8 +671,7 @@ class Sampler:
                 kernel = lean if aligned else plain
             data = list(arcs) + list(fit)
         elif plan.handles == "window":  # arc: its first level's arcs made once a segment too
-            name = "sample_bezier_window_arcs" if plan.form == "arc" else "sample_bezier_window"
-            kernel, data = _kernel((bezier_k, name), single), [self._keys]
+            kernel, data = _kernel(_WINDOW_KERNELS[plan.form], single), [self._keys]
         elif plan.form == "arc":
             inner = plan.inner if self.method == "bezier" else None
             kernel, data = _kernel(_ARC_KERNELS[(self.method, inner)], single), list(arcs)

@@ -10,8 +10,9 @@ one per method), compiled on its first launch, so that a call compiles only what
   of a segment, and their kernels from the skeleton, frame by frame and segment by segment
 - bezier_curve: the Bezier's device functions (its evaluations, the handle rule's pieces,
   the window's evaluation); defines no kernel
+- bezier_window: the one-call Bezier's kernels made from each segment's window of keys
 - bezier: hemisphere alignment, the handles, the Bezier's arc tables and its exact
-  sampling kernels
+  sampling kernels over them
 - fit: the fitted Bezier (the fit's build and its sampling kernels)
 - values: translations, scales and weights (held, linear, the C1 cubic)
 - elementwise: the quaternion algebra over arrays
