@@ -28,8 +28,8 @@ import numpy as np
 import warp as wp
 
 import warpquat as wq
-from warpquat._kernels import bezier as bezier_k
 from warpquat._kernels import interpolate as interp_k
+from warpquat._kernels.bezier_curve import arc_tables
 from warpquat._kernels.fit import (
     FIT_TERMS,
     _fit_funcs,
@@ -102,7 +102,7 @@ def _fit_by_segment_experiment(*, terms=FIT_TERMS, store=store_plain, module=Non
     library's piece switch; the same bits too."""
     fitted_path, exact_path = writes != "exact", writes != "fitted"
     _, fit_coefficients, fitted = _fit_funcs(terms)
-    exact = bezier_k.arc_tables(q_bezier_arcs_full)
+    exact = arc_tables(q_bezier_arcs_full)
 
     @wp.kernel(module=module, enable_backward=False, cuda_max_registers=registers)
     def sample_bezier_fit_by_segment(
@@ -176,8 +176,8 @@ FAMILIES = {
     "nlerp": (interp_k.two_keys(q_nlerp), "keys"),
     "nlerp_sqrt": (interp_k.two_keys(q_nlerp_sqrt), "keys"),
     "slerp_arc": (interp_k.slerp_arc, "slerp_arcs"),
-    "bezier_arcs": (bezier_k.arc_tables(q_bezier_arcs), "bezier_arcs"),
-    "bezier_arcs_full": (bezier_k.arc_tables(q_bezier_arcs_full), "bezier_arcs"),
+    "bezier_arcs": (arc_tables(q_bezier_arcs), "bezier_arcs"),
+    "bezier_arcs_full": (arc_tables(q_bezier_arcs_full), "bezier_arcs"),
 }
 #: the fitted Bezier's experiments (segment by segment only)
 FIT_EXPERIMENTS = {

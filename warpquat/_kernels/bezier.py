@@ -19,17 +19,13 @@ from .._math import (
     q_hemisphere,
     q_slerp,
 )
-from .bezier_curve import (  # noqa: F401 (re-exported: the Bezier's device functions, as bezier.X)
+from .bezier_curve import (
     TIME_RULE,
     TIME_RULE_POLY,
-    WINDOW_FRACTION,
     TimeRule,
     arc_tables,
     blended_velocity,
     control_points,
-    evaluate_window,
-    time_rule,
-    window_evaluation,
 )
 from .lookup import sampling_args, sampling_kernels
 from .overloads import declare
