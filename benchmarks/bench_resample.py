@@ -26,6 +26,7 @@ from pxr import Sdf, Usd, UsdSkel, Vt
 
 import usd_io
 from usd_io import cli
+from usd_io.resample import keys_for_resampling
 from warpquat import reference as R
 
 
@@ -57,7 +58,7 @@ def make_clip(path: Path, joints: int, keys: int, rng) -> None:
 def run_warpquat(src: Path, dst: Path, fps: float, device: str, method: str = "slerp") -> dict:
     t0 = time.perf_counter()
     usd_io.check_output(src, dst)
-    anim_file = usd_io.read_animations(src)
+    anim_file = usd_io.read_animations(src, keys=keys_for_resampling(fps=fps, method=method))  # as the command reads
     t1 = time.perf_counter()
     results = usd_io.resample_file(anim_file, fps=fps, method=method, device=device)
     t2 = time.perf_counter()

@@ -252,3 +252,75 @@ def test_blend_shape_weights_and_half_scales_are_resampled(tmp_path, rng):
     )
     keyed = usd_values(tmp_path / "b.usda", "/Face", "blendShapeWeights", [0.0, 4.0, 6.0, 12.0])
     np.testing.assert_allclose(keyed, weights, atol=1e-6)  # the cubic passes through the keys
+
+
+@pytest.mark.parametrize("method", ["slerp", "held", "lerp", "nlerp"])
+def test_retiming_down_reads_the_keys_its_samples_read_and_gives_the_full_reads_bits(method):
+    """`resample` reads only the keys its samples read (usd_io.keys_for_resampling): on the
+    bundled 120 fps clip and every shared file, retimed down and up, each track's samples
+    are those of a read of every key, bit for bit, and retiming 120 fps to 24 reads a
+    fifth of the keys."""
+    from pathlib import Path
+
+    from usd_io.resample import keys_for_resampling
+
+    example = Path(__file__).resolve().parent.parent / "examples" / "cmu_walk_120fps.usda"
+    for path in [example] + [shared_file("usd", n) for n in USD_FILES]:
+        full = usd_io.read_animations(path)
+        for fps in (7, 24, 30, 240):
+            some = usd_io.read_animations(path, keys=keys_for_resampling(fps=fps, method=method))
+            want = usd_io.resample_file(full, fps=fps, method=method, device="cpu")
+            got = usd_io.resample_file(some, fps=fps, method=method, device="cpu")
+            for w, g in zip(want, got, strict=True):
+                assert np.array_equal(g.sample_times, w.sample_times)
+                assert g.tracks.keys() == w.tracks.keys()
+                for name in w.tracks:
+                    assert np.array_equal(g.tracks[name].view(np.uint8), w.tracks[name].view(np.uint8)), \
+                        (path.name, fps, name)
+            if path == example and fps == 24:
+                track = some.animations[0].tracks["rotations"]  # keys at 0, 1, ..., 343
+                assert np.array_equal(track.times, np.append(np.arange(0.0, 341.0, 5.0), 343.0))  # 345 holds 343
+
+
+def test_a_key_no_sample_reads_is_not_read_and_one_that_is_names_its_time(tmp_path, rng):
+    """A NaN key between the samples of a retiming down cannot change them: the command
+    writes USD's own values at its times; a NaN key a sample reads is named, file and time."""
+    keys = random_unit_quats(rng, (41, 3), np.float32)
+    keys[3, 1] = np.nan  # 120 tcps keys to 24 fps: the samples lie on keys 0, 5, 10, ...
+    src = write_animation(tmp_path / "in.usda", keys, np.arange(41.0), tcps=120.0)
+    out = tmp_path / "out.usdc"
+    assert run_cli("resample", src, out, "--fps", 24, "--device", "cpu", "-q") == 0
+    times = np.arange(0.0, 41.0, 5.0)
+    got = usd_values(out, "/Root/Skel/Anim", "rotations", times)
+    assert np.array_equal(got, usd_values(src, "/Root/Skel/Anim", "rotations", times))
+    keys[3, 1] = keys[5, 1]
+    keys[5, 1] = np.nan
+    src = write_animation(tmp_path / "read.usda", keys, np.arange(41.0), tcps=120.0)
+    with pytest.raises(usd_io.InputError, match=r"read\.usda: /Root/Skel/Anim\.rotations at time code 5, joint 1 .*"
+                       r"not finite"):
+        from usd_io.resample import keys_for_resampling
+
+        usd_io.read_animations(src, keys=keys_for_resampling(fps=24, method="slerp"))
+
+
+def test_samples_on_keys_are_written_as_the_inputs_own_arrays_but_normalised_keys_are_not(tmp_path, rng):
+    """The writer writes a sample equal to the input's at its time as USD's own array of
+    it (usd_io.writer.stored_arrays): what USD shows for the output there is the input's
+    bits; a key off unit length, which the reader normalises, is written unit."""
+    keys = random_unit_quats(rng, (21, 4), np.float32)
+    keys[10] *= np.float32(1.25)  # off unit length at a time a 24 fps sample lands on
+    trans = rng.normal(size=(21, 4, 3)).astype(np.float32)
+    src = write_animation(tmp_path / "in.usda", keys, np.arange(21.0), translations=trans,
+                          translation_times=np.arange(21.0), tcps=48.0)
+    out = tmp_path / "out.usdc"
+    for fps in (24, 96):  # every sample on a key, and every second one
+        assert run_cli("resample", src, out, "--fps", fps, "--device", "cpu", "-q") == 0
+        times = np.arange(0.0, 21.0, 2.0)
+        for name in ("rotations", "translations"):
+            got = usd_values(out, "/Root/Skel/Anim", name, times).astype(np.float32)
+            want = usd_values(src, "/Root/Skel/Anim", name, times).astype(np.float32)
+            if name == "rotations":
+                assert np.linalg.norm(got[5], axis=-1) == pytest.approx(1.0, abs=1e-6)  # key 10, normalised
+                np.testing.assert_allclose(got[5], want[5] / 1.25, atol=2e-7)
+                got, want = np.delete(got, 5, axis=0), np.delete(want, 5, axis=0)
+            assert np.array_equal(got.view(np.uint32), want.view(np.uint32)), (fps, name)

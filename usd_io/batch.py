@@ -224,7 +224,12 @@ def resample_one(src: str, dst: str, options: dict) -> dict:
         result.device = device
         Path(dst).parent.mkdir(parents=True, exist_ok=True)
         check_output(src, dst)
-        anim_file = read_animations(src, prim=options.get("prim"))
+        keys = None
+        if options.get("command") != "reduce":  # a resampling reads only the keys its samples read
+            from .resample import keys_for_resampling
+
+            keys = keys_for_resampling(fps=options["fps"], method=options.get("method", "slerp"))
+        anim_file = read_animations(src, prim=options.get("prim"), keys=keys)
         if options.get("command") == "reduce":
             from .reduce import parse_distance, reduce_and_write
 

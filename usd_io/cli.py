@@ -312,6 +312,7 @@ def cmd_resample(args) -> int:
     from . import check_output, read_animations
     from .clips import parse_clip_frames
     from .pipeline import resample_and_write
+    from .resample import keys_for_resampling
     from .stamp import prefetch_digest
 
     started = time.perf_counter()
@@ -319,7 +320,8 @@ def cmd_resample(args) -> int:
     clip_frames = parse_clip_frames(args.clip_frames)  # bad usage fails before the read
     device = resolve_device(args.device)  # so does an unknown device
     prefetch_digest(args.input)  # the stamp's, beside the read
-    anim_file = read_animations(args.input, prim=args.prim)
+    keys = keys_for_resampling(fps=args.fps, method=args.method)  # those its samples read
+    anim_file = read_animations(args.input, prim=args.prim, keys=keys)
     _warn_rest_pose(anim_file, args.quiet)
     read_s = time.perf_counter()
     summary = resample_and_write(anim_file, args.output, fps=args.fps, method=args.method, device=device,

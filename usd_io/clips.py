@@ -24,6 +24,7 @@ import math
 import os
 import shutil
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -171,7 +172,8 @@ def _chunks(anim, times, names, *, clip_frames: int, method: str, device, take):
 
 
 def write_clipped(anim_file: AnimationFile, output_path, *, fps: float, method: str = "slerp", device=None,
-                  clip_frames: int, jobs: int = 1, progress=None, stamp: dict | None = None) -> ClipSummary:
+                  clip_frames: int, jobs: int = 1, progress=None,
+                  stamp: dict | Callable[[], dict] | None = None) -> ClipSummary:
     """Resample `anim_file` to `fps` and write `output_path` with its samples in value clips.
 
     Parameters
@@ -183,8 +185,9 @@ def write_clipped(anim_file: AnimationFile, output_path, *, fps: float, method: 
         calling process writes each in turn); the output is the same bits either way.
     progress : callable, optional
         progress(clips_written, clips_total) after each clip.
-    stamp : dict, optional
-        What made the output (usd_io.stamp), for the root layer's customLayerData.
+    stamp : dict or callable, optional
+        What made the output (usd_io.stamp), for the root layer's customLayerData; a function
+        returning it (usd_io.stamp.begin_stamp) is called where the root layer is written.
     """
     dst = Path(output_path)
     ext = dst.suffix.lower().lstrip(".")

@@ -12,7 +12,7 @@ from .clips import auto_clip_frames, clip_count, frame_plan, frame_plan_bytes, p
 from .errors import OutputError
 from .reader import AnimationFile
 from .resample import resample_file
-from .stamp import make_stamp
+from .stamp import begin_stamp
 from .writer import output_format, write_resampled
 
 #: bytes of memory a one-layer write holds per byte of samples: the kernels' output and
@@ -149,7 +149,7 @@ def resample_and_write(anim_file: AnimationFile, output_path, *, fps: float, met
     write = plan_write(anim_file, output_path, fps=fps, clip_frames=clip_frames, jobs=jobs)
     check_fits(write, output_path)
     options = {"fps": fps, "method": method, "prim": anim_file.prim, "clip_frames": parse_clip_frames(clip_frames)}
-    record = make_stamp(anim_file.path, options) if stamp else None
+    record = begin_stamp(anim_file.path, options) if stamp else None  # its digest waited for at the write
     if write.clip_frames:
         s = write_clipped(anim_file, output_path, fps=fps, method=method, device=device,
                           clip_frames=write.clip_frames, jobs=write.writers, progress=progress, stamp=record)

@@ -6,6 +6,7 @@ import collections
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 from pxr import Sdf, Tf, Usd, UsdSkel
@@ -27,6 +28,8 @@ class Track:
 
     values is (K, N, C): rotations (K, J, 4) xyzw float32, translations (K, J, 3) float32,
     scales (K, J, 3) float32 (read from half3), blendShapeWeights (K, B, 1) float32.
+    samples holds USD's own array of each time sample as read (a Vt array), or None where
+    values[k] does not hold its bits (a rotation key normalised here); empty where not kept.
     """
 
     name: str
@@ -34,6 +37,7 @@ class Track:
     times: np.ndarray
     values: np.ndarray
     non_unit: int = 0
+    samples: tuple = ()
 
     @property
     def key_count(self) -> int:
@@ -89,6 +93,22 @@ class AnimationFile:
     end_time_code: float
     animations: list[Animation]
     prim: str | None = None  # the one SkelAnimation asked for, None for every one
+
+    def __del__(self):
+        # the tracks' arrays of USD's own (Track.samples) go before the stage: a crate file's
+        # arrays share its memory map, which USD copies out for every array still held when
+        # the file closes (75 ms for 5,000 arrays of 200 quaternions)
+        self.animations = []
+
+
+class KeySelection(Protocol):
+    """Which keys of a track to read: called with the track's own key times (K,), its
+    animation's key range (first, last over every track) and the stage's time codes per
+    second; returns the indices to read (sorted, unique) or None for every key. The first
+    and last keys must be among them, so that the animation's key range stays the file's."""
+
+    def __call__(self, key_times: np.ndarray, span: tuple[float, float], time_codes_per_second: float
+                 ) -> np.ndarray | None: ...
 
 
 def _check_crate(data_head: bytes, size: int, file, what: str = "file") -> None:
@@ -240,13 +260,19 @@ def _stack_samples(raw: list, shape: tuple) -> np.ndarray:
     return values
 
 
-def _read_track(attr: Usd.Attribute, name: str, elements: int, element_names: list[str], file) -> Track | None:
-    prim = attr.GetPrim().GetPath()
+def _time_samples(attr: Usd.Attribute, name: str, file) -> np.ndarray:
+    """The attribute's time sample times (float64), as USD lists them."""
     try:
-        times = np.asarray(attr.GetTimeSamples(), dtype=np.float64)
+        return np.asarray(attr.GetTimeSamples(), dtype=np.float64)
     except Tf.ErrorException as exc:
-        raise InputError(f"its time samples cannot be read (corrupt file?): {tf_reason(exc)}", file=file, prim=prim,
-                         attribute=name) from None
+        raise InputError(f"its time samples cannot be read (corrupt file?): {tf_reason(exc)}",
+                         file=file, prim=attr.GetPrim().GetPath(), attribute=name) from None
+
+
+def _read_track(attr: Usd.Attribute, name: str, elements: int, element_names: list[str], file,
+                times: np.ndarray) -> Track | None:
+    """The track of `attr`'s samples at `times` (its own sample times, all or some)."""
+    prim = attr.GetPrim().GetPath()
     if times.size == 0:
         return None
     channels = TRACKS[name]
@@ -268,7 +294,7 @@ def _read_track(attr: Usd.Attribute, name: str, elements: int, element_names: li
         k, j = (int(i) for i in np.argwhere(~np.isfinite(values).all(axis=-1))[0])
         raise InputError(f"value {tuple(float(x) for x in values[k, j])} is not finite (NaN or inf)", file=file,
                          prim=prim, attribute=name, time=times[k], joint=j, joint_name=element_names[j])
-    track = Track(name=name, type_name=attr.GetTypeName(), times=times, values=values)
+    track = Track(name=name, type_name=attr.GetTypeName(), times=times, values=values, samples=tuple(raw))
     if name == "rotations":
         # a float32 screen first: |n2 - 1| <= UNIT_SCREEN in float32 (rounding under 5e-7)
         # leaves |norm - 1| under 8e-7 < NON_UNIT_TOLERANCE, so those keys are unit; the rest
@@ -290,10 +316,18 @@ def _read_track(attr: Usd.Attribute, name: str, elements: int, element_names: li
             # only keys off unit length are rewritten, so unit keys read back bit for bit
             where = tuple(i[off] for i in np.nonzero(suspect))
             values[where] = (wide[off] / norms[off][:, None]).astype(np.float32)
+            if where[0].size:  # those keys' arrays are no longer what values hold
+                samples = list(track.samples)
+                for k in np.unique(where[0]).tolist():
+                    samples[k] = None
+                track.samples = tuple(samples)
     return track
 
 
-def read_animation(prim: Usd.Prim, file) -> Animation:
+def read_animation(prim: Usd.Prim, file, keys: KeySelection | None = None, time_codes_per_second: float = 24.0
+                   ) -> Animation:
+    """The SkelAnimation at `prim`, its tracks validated; with `keys`, each track holds only
+    the keys `keys` selects of its own (see :class:`KeySelection`)."""
     anim = UsdSkel.Animation(prim)
     try:
         joints = [str(j) for j in (anim.GetJointsAttr().Get() or [])]
@@ -302,12 +336,20 @@ def read_animation(prim: Usd.Prim, file) -> Animation:
         raise InputError(f"its joints cannot be read (corrupt file?): {tf_reason(exc)}", file=file,
                          prim=prim.GetPath()) from None
     result = Animation(path=prim.GetPath(), joints=joints, blend_shapes=shapes)
+    sampled = {}
     for name in TRACKS:
         attr = prim.GetAttribute(name)
-        if not attr:
-            continue
+        if attr:
+            sampled[name] = (attr, _time_samples(attr, name, file))
+    spans = [times for _, times in sampled.values() if times.size]
+    span = (float(min(t[0] for t in spans)), float(max(t[-1] for t in spans))) if spans else None
+    for name, (attr, times) in sampled.items():
         names = shapes if name == "blendShapeWeights" else joints
-        track = _read_track(attr, name, len(names), names, file)
+        if keys is not None and span is not None and times.size:
+            rows = keys(times, span, time_codes_per_second)
+            if rows is not None:
+                times = times[rows]
+        track = _read_track(attr, name, len(names), names, file, times)
         if track is not None:
             result.tracks[name] = track
     attrs = (prim.GetAttribute(n) for n in POSE_COMPONENTS)
@@ -329,8 +371,13 @@ def rest_pose_warning(anim: Animation) -> str | None:
             "translations, rotations and scales together, so it shows the skeletons bound to it in their rest pose")
 
 
-def read_animations(path, *, prim: str | None = None, stage: Usd.Stage | None = None) -> AnimationFile:
+def read_animations(path, *, prim: str | None = None, stage: Usd.Stage | None = None,
+                    keys: KeySelection | None = None) -> AnimationFile:
     """Every SkelAnimation of the file (or the one at `prim`), validated.
+
+    With `keys` (a :class:`KeySelection`, as usd_io.resample.keys_for_resampling makes),
+    each track holds, and the reader reads and checks, only the keys it selects: a
+    resampling's samples read no other.
 
     Raises
     ------
@@ -341,14 +388,15 @@ def read_animations(path, *, prim: str | None = None, stage: Usd.Stage | None = 
     """
     path = Path(path)
     stage = stage or open_stage(path)
+    tcps = stage.GetTimeCodesPerSecond()
     try:
-        animations = [read_animation(p, path) for p in find_animations(stage, path, prim)]
+        animations = [read_animation(p, path, keys, tcps) for p in find_animations(stage, path, prim)]
     except Tf.ErrorException as exc:  # a corrupt prim or spec that no step above names
         raise InputError(f"cannot be read (corrupt file?): {tf_reason(exc)}", file=path) from None
     return AnimationFile(
         path=path,
         stage=stage,
-        time_codes_per_second=stage.GetTimeCodesPerSecond(),
+        time_codes_per_second=tcps,
         frames_per_second=stage.GetFramesPerSecond(),
         start_time_code=stage.GetStartTimeCode(),
         end_time_code=stage.GetEndTimeCode(),

@@ -232,7 +232,7 @@ def write_reduced(anim_file: AnimationFile, results: list[ReducedAnimation], out
                 for name, kept in (res.result.kept.items() if res.result else ()):
                     track = res.animation.tracks[name]
                     set_time_samples(layer, res.animation.path.AppendProperty(name), str(track.type_name),
-                                     track.times[kept], track.values[kept])
+                                     track.times[kept], track.values[kept], source=track)
                 if res.result is not None:
                     drop_shadowed_clips(layer, anim_file, res.animation.path, res.result.kept)
             stamp_layer(layer, stamp)

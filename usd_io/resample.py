@@ -37,6 +37,28 @@ def output_sample_times(t0: float, t1: float, time_codes_per_second: float, fps:
     return t0 + (time_codes_per_second / fps) * np.arange(count, dtype=np.float64)
 
 
+def keys_for_resampling(*, fps: float, method: wq.sampling.Method = "slerp"):
+    """The reader's key selection (reader.KeySelection) for :func:`resample_file` at `fps`
+    with `method`: the keys its samples read (warpquat.keys_read), the same samples bit for
+    bit, so that retiming 120 fps keys to 24 reads and checks a fifth of them. None (every
+    key) for "bezier", whose hemisphere alignment over all keys sets its samples' signs."""
+    if method == "bezier":
+        return None
+
+    def select(key_times: np.ndarray, span: tuple[float, float], time_codes_per_second: float):
+        try:
+            frames = output_frame_count(span[0], span[1], time_codes_per_second, fps)
+        except (ValueError, OverflowError):
+            return None  # the resampling names the rate
+        if frames > key_times.size:  # denser than the keys: few or none left unread, and the times bounded by the keys'
+            return None
+        times = output_sample_times(span[0], span[1], time_codes_per_second, fps)
+        rows = wq.keys_read(key_times, times, method)
+        return None if rows.size == key_times.size else rows
+
+    return select
+
+
 @dataclass
 class ResampledAnimation:
     animation: Animation

@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import os
 import threading
+from collections.abc import Callable
 from concurrent.futures import Future
 from pathlib import Path
 
@@ -93,16 +94,28 @@ def stamped_options(options: dict) -> dict:
 
 def make_stamp(input_path, options: dict) -> dict:
     """The stamp for an output made from `input_path` with `options` (fps, method, ...)."""
+    return begin_stamp(input_path, options)()
+
+
+def begin_stamp(input_path, options: dict) -> Callable[[], dict]:
+    """make_stamp in two steps: the input's size and modification time now, and a function
+    that returns the stamp, waiting for the input's digest (prefetch_digest) where it is
+    called: at the write, so that the digest runs beside the read and the samples, not
+    ahead of them (its 56 MB take 0.05-0.09 s here, a retiming down's whole sampling)."""
     from warpquat import __version__
 
     stat = Path(input_path).stat()
-    return {
-        "version": __version__,
-        "input_sha256": _input_digest(input_path, stat),
-        "input_size": str(stat.st_size),  # strings: USD dictionaries hold ints of 32 bits or 64
-        "input_mtime_ns": str(stat.st_mtime_ns),
-        "options": stamped_options(options),
-    }
+
+    def finish() -> dict:
+        return {
+            "version": __version__,
+            "input_sha256": _input_digest(input_path, stat),
+            "input_size": str(stat.st_size),  # strings: USD dictionaries hold ints of 32 bits or 64
+            "input_mtime_ns": str(stat.st_mtime_ns),
+            "options": stamped_options(options),
+        }
+
+    return finish
 
 
 def read_stamp(output_path) -> dict | None:

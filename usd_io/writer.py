@@ -7,6 +7,7 @@ from __future__ import annotations
 import contextlib
 import os
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -88,19 +89,68 @@ def ensure_attribute_specs(layer: Sdf.Layer, prim_path: Sdf.Path, type_names: di
 
 
 def set_time_samples(layer: Sdf.Layer, attr_path: Sdf.Path, type_name: str, times: np.ndarray, values: np.ndarray,
-                     *, clear: bool = True) -> None:
+                     *, clear: bool = True, source=None) -> None:
     """Replace the attribute's time samples, or add to them with clear=False (call inside
-    an Sdf.ChangeBlock)."""
+    an Sdf.ChangeBlock). With `source` (the input's reader.Track of the attribute), a
+    sample equal bit for bit to the input's sample at the same time is written as USD's
+    own array of it, read from the input, instead of a new one made from NumPy."""
     if type_name not in _VT_ARRAY:
         raise OutputError(f"{attr_path}: cannot write values of type {type_name}")
     vt_array, dtype, element = _VT_ARRAY[type_name]
     # one conversion of the whole block, then one Vt array per time sample
     block = np.ascontiguousarray(values, dtype=dtype).reshape((len(times), -1) + element)
+    stored = stored_arrays(times, block, source, vt_array) if source is not None else {}
     if clear:
         layer.GetAttributeAtPath(attr_path).ClearInfo("timeSamples")  # one call, not one per sample
     set_sample, from_numpy = layer.SetTimeSample, vt_array.FromNumpy
-    for t, v in zip(np.asarray(times).tolist(), block):
-        set_sample(attr_path, t, from_numpy(v))
+    if not stored:
+        for t, v in zip(np.asarray(times).tolist(), block):
+            set_sample(attr_path, t, from_numpy(v))
+        return
+    get = stored.get
+    for i, (t, v) in enumerate(zip(np.asarray(times).tolist(), block)):
+        array = get(i)
+        set_sample(attr_path, t, from_numpy(v) if array is None else array)
+
+
+def stored_arrays(times: np.ndarray, block: np.ndarray, source, vt_array) -> dict:
+    """{sample index: USD's array of the input's sample} for the samples of `block` (the
+    output's values at `times`, in the written dtype) that are the input's sample at the
+    same time bit for bit, where `source` (a reader.Track) holds those bits exactly (float32
+    and half values; not doubles, which the reader rounds to float32). A Vt array from
+    NumPy costs 15-30 ns an element (5-7 us for 200 quaternions); one read from the input
+    costs nothing more: a retiming down to 24 or 30 fps copies every sample from a key."""
+    samples = source.samples
+    if not samples or block.dtype == np.float64 or not len(times):
+        return {}
+    key_times, times = source.times, np.asarray(times)
+    at = np.searchsorted(key_times, times).clip(max=key_times.size - 1)
+    hits = np.flatnonzero(key_times[at] == times)
+    if not hits.size:
+        return {}
+    keys = at[hits]
+    theirs = _rows(source.values, keys)
+    if theirs.dtype != block.dtype:
+        theirs = theirs.astype(block.dtype)
+    bits = np.dtype(f"u{block.dtype.itemsize}")
+    ours = _rows(block, hits)
+    same = (ours.view(bits) == theirs.reshape(ours.shape).view(bits)).reshape(hits.size, -1).all(axis=1)
+    found = {}
+    for i, k in zip(hits[same].tolist(), keys[same].tolist()):
+        array = samples[k]
+        if array is not None and type(array) is vt_array:
+            found[i] = array
+    return found
+
+
+def _rows(array: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """array[index], a view (no copy) where the sorted `index` steps evenly, as the samples
+    on key times of a resampling at a constant rate do."""
+    if index.size > 1:
+        step = int(index[1] - index[0])
+        if step > 0 and (np.diff(index) == step).all():
+            return array[int(index[0]):int(index[-1]) + 1:step]
+    return array[index]
 
 
 def pin_timing(layer: Sdf.Layer, anim_file: AnimationFile, fps: float, last_time: float | None) -> None:
@@ -122,8 +172,11 @@ def last_sample_time(results) -> float | None:
     return max(ends, default=None)
 
 
-def stamp_layer(layer: Sdf.Layer, stamp: dict | None) -> None:
-    """Record `stamp` (what made the output: usd_io.stamp) in the layer's customLayerData."""
+def stamp_layer(layer: Sdf.Layer, stamp: dict | Callable[[], dict] | None) -> None:
+    """Record `stamp` (what made the output: usd_io.stamp; a function that returns it, as
+    usd_io.stamp.begin_stamp makes, is called here) in the layer's customLayerData."""
+    if callable(stamp):
+        stamp = stamp()
     if stamp:
         from .stamp import STAMP_KEY
 
@@ -149,7 +202,7 @@ def drop_shadowed_clips(layer: Sdf.Layer, anim_file: AnimationFile, prim_path: S
 
 
 def edited_root_layer(anim_file: AnimationFile, results: list[ResampledAnimation], fps: float, fmt: str,
-                      stamp: dict | None = None) -> Sdf.Layer:
+                      stamp: dict | Callable[[], dict] | None = None) -> Sdf.Layer:
     """An anonymous copy of the root layer with the resampled time samples in place."""
     layer = copy_root_layer(anim_file, fmt)
     # specs first, then one change block
@@ -159,7 +212,8 @@ def edited_root_layer(anim_file: AnimationFile, results: list[ResampledAnimation
         for res in results:
             for name, values in res.tracks.items():
                 attr_path = res.animation.path.AppendProperty(name)
-                set_time_samples(layer, attr_path, str(res.animation.tracks[name].type_name), res.sample_times, values)
+                track = res.animation.tracks[name]
+                set_time_samples(layer, attr_path, str(track.type_name), res.sample_times, values, source=track)
             if res.tracks:
                 drop_shadowed_clips(layer, anim_file, res.animation.path, res.tracks)
         pin_timing(layer, anim_file, fps, last_sample_time(results))
@@ -247,11 +301,11 @@ def atomic_output(dst: Path):
 
 
 def write_resampled(anim_file: AnimationFile, results: list[ResampledAnimation], output_path, *, fps: float,
-                    stamp: dict | None = None) -> Path:
+                    stamp: dict | Callable[[], dict] | None = None) -> Path:
     """Write the resampled stage to `output_path` atomically (temporary file, then rename).
 
     The format follows the extension (.usda, .usdc, .usdz; .usd keeps the input's format).
-    `stamp` (usd_io.stamp.make_stamp) goes into the root layer's customLayerData.
+    `stamp` (usd_io.stamp.make_stamp, or begin_stamp's function) goes into the root layer's customLayerData.
     """
     dst = Path(output_path)
     fmt = output_format(anim_file, dst)

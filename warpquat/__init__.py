@@ -20,7 +20,7 @@ _DEFINED_IN = {
                      "lerp", "log", "multiply", "nlerp", "norm", "normalize", "power", "rotate_vectors", "slerp",
                      "to_axis_angle"), "algebra"),
     **dict.fromkeys(("Rig", "forward_kinematics", "make_rig"), "kinematics"),
-    **dict.fromkeys(("sample", "bezier_handles"), "oneshot"),
+    **dict.fromkeys(("sample", "bezier_handles", "keys_read"), "oneshot"),
     **dict.fromkeys(("SamplingPlan", "plan_sampling"), "plan"),
     **dict.fromkeys(("ReducedKeys", "measure_error", "reduce_keys"), "reduce"),
     **dict.fromkeys(("BEZIER_EVALUATIONS", "HANDLE_RULES", "METHODS", "SLERP_FORMS", "Sampler"),
@@ -69,7 +69,7 @@ if TYPE_CHECKING:  # the same names, for type checkers and editors
         to_axis_angle,
     )
     from .kinematics import Rig, forward_kinematics, make_rig
-    from .oneshot import bezier_handles, sample
+    from .oneshot import bezier_handles, keys_read, sample
     from .plan import SamplingPlan, plan_sampling
     from .reduce import ReducedKeys, measure_error, reduce_keys
     from .sampling import BEZIER_EVALUATIONS, HANDLE_RULES, METHODS, SLERP_FORMS, Sampler
@@ -98,6 +98,7 @@ __all__ = [
     "forward_kinematics",
     "from_axis_angle",
     "inverse",
+    "keys_read",
     "lerp",
     "log",
     "make_rig",

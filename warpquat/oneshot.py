@@ -232,14 +232,31 @@ def _sampled(sampler: Sampler, snapped: wp.array, plan=None) -> np.ndarray:
     return out.numpy().view(sampler.dtype).reshape(snapped.shape[0], sampler.joint_count, 4)
 
 
-def keys_read(key_times: np.ndarray, sample_times: np.ndarray, method: str) -> np.ndarray:
-    """The indices of the keys that sampling `method` at (snapped) `sample_times` reads, in
-    order: each sample's segment's two keys, only the key itself where the sample lies on a
-    key time or outside the key range (sample() copies that key), and for "bezier" the
-    neighbours a segment's handles are made from (the keys before and after it). A sampler
-    built on these keys alone gives the same samples: no sample lies between two of them
-    that are not neighbours."""
-    return _keys_read(key_times, *_segments(key_times, sample_times), method)
+def keys_read(key_times, sample_times, method: str) -> np.ndarray:
+    """The indices of the keys that sampling `method` at `sample_times` reads.
+
+    Each sample's segment's two keys; only the key itself where the sample lies on a key
+    time (after :func:`snap_times`) or outside the key range (a sample there is that key's
+    copy); and for "bezier" the neighbours a segment's handles are made from (the keys
+    before and after it). Sampling the keys at these indices alone, at their key times,
+    gives the same samples for "held", "lerp", "nlerp" and "slerp", bit for bit: no sample
+    lies between two of them that are not neighbours. (The Bezier's hemisphere alignment
+    along the keys may choose other signs over fewer keys: the same rotations.)
+
+    Parameters
+    ----------
+    key_times : array_like, shape (K,), strictly increasing
+    sample_times : array_like, shape (F,)
+    method : {"held", "lerp", "nlerp", "slerp", "bezier"}
+
+    Returns
+    -------
+    ndarray of int64, shape (R,), sorted: every key a sample reads, R <= K
+    """
+    check_choice(method, "method", METHODS)
+    kt = host_times(key_times, "key_times", strictly_increasing=True)
+    times = snapped_on_host(kt, host_times(sample_times, "sample_times", strictly_increasing=False))
+    return _keys_read(kt, *_segments(kt, times), method)
 
 
 def _segments(key_times: np.ndarray, sample_times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
