@@ -29,8 +29,8 @@ def test_kernel_modules_are_built_where_a_call_first_uses_them_and_help_loads_no
     together, the three two-key methods a slerp call does not use 0.11 s): importing
     warpquat builds none, a slerp call builds interpolate's slerp kernels alone (Warp's
     module of them), a one-call Bezier the window's kernels alone (none on the CPU's
-    vectorised window), not the tables' module, and `warpquat --help` imports neither Warp
-    nor USD."""
+    vectorised window), not the tables' module, a Bezier that builds tables its plan's one
+    sampling family, and `warpquat --help` imports neither Warp nor USD."""
     probe = """
 import json, sys
 import numpy as np
@@ -71,6 +71,27 @@ print(json.dumps({"plan": [plan.loop, plan.handles], "kernels": sorted(
 """
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
     assert json.loads(out.strip().splitlines()[-1]) == {"plan": ["gathered", "window"], "kernels": ["bezier_curve"]}
+    # a Bezier that builds tables defines the one sampling family its plan takes (a Warp
+    # module of its own), not the tables' six families' twelve kernels
+    probe = """
+import json
+import numpy as np
+import warpquat as wq
+from warp._src.context import user_modules
+rng = np.random.default_rng(0)
+keys = np.cumsum(rng.normal(size=(40, 3, 4)) * 0.01, axis=0) + rng.normal(size=(1, 3, 4))
+keys = (keys / np.linalg.norm(keys, axis=-1, keepdims=True)).astype(np.float32)
+sampler = wq.Sampler(keys, np.arange(40.0), method="bezier", device="cpu")
+times = np.linspace(0.0, 39.0, 400)
+plan = sampler.plan(times.size)
+sampler(times)
+print(json.dumps({"plan": [plan.handles, plan.inner], "families": sorted(
+    m.rsplit(".", 1)[1] for m in user_modules if m.startswith("warpquat._kernels.bezier."))}))
+"""
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
+    got = json.loads(out.strip().splitlines()[-1])
+    assert got["plan"][0] == "tables" and len(got["families"]) == 1, got
+    assert got["families"][0].startswith("sample_bezier"), got
     probe = """
 import json, sys
 from usd_io.cli import main

@@ -1,6 +1,8 @@
 """The Bezier of SLERPs: hemisphere alignment, the handles, its arc tables and its exact
-sampling kernels (de Casteljau's six SLERPs a sample; the fitted curve is in .fit)."""
+sampling kernels (de Casteljau's six SLERPs a sample; the fitted curve is in .fit), each
+sampling family defined where a call first asks for it (FAMILIES)."""
 
+import threading
 from typing import Any
 
 import warp as wp
@@ -291,25 +293,52 @@ def bezier_handles_shoemake(
 
 
 
-sample_bezier, sample_bezier_by_segment = sampling_kernels(control_points(q_bezier), "handles", module=__name__)
-sample_bezier_poly, sample_bezier_poly_by_segment = sampling_kernels(control_points(q_bezier_poly), "handles",
-                                                                     module=__name__)
-sample_bezier_poly_near, sample_bezier_poly_near_by_segment = sampling_kernels(
-    control_points(q_bezier_poly_near), "handles", module=__name__)
-sample_bezier_arcs, sample_bezier_arcs_by_segment = sampling_kernels(arc_tables(q_bezier_arcs), "bezier_arcs",
-                                                                     module=__name__)
-sample_bezier_arcs_full, sample_bezier_arcs_full_by_segment = sampling_kernels(
-    arc_tables(q_bezier_arcs_full), "bezier_arcs", module=__name__)
-sample_bezier_arcs_short, sample_bezier_arcs_short_by_segment = sampling_kernels(
-    arc_tables(q_bezier_arcs_short), "bezier_arcs", module=__name__)
+#: the tables' sampling families: each kernel pair's name -> (its evaluation, made on first
+#: use, the tables it reads, the key types it is declared for; the polynomial and arc forms
+#: are float32 algorithms). Each family is a Warp module of its own
+#: (warpquat._kernels.bezier.sample_bezier_arcs, ...), defined where a call first asks for
+#: it: a Bezier call defines one family's two kernels, not the six families' twelve (0.15-0.17
+#: s of a Bezier command's start).
+FAMILIES = {
+    "sample_bezier": (lambda: control_points(q_bezier), "handles", (wp.quatf, wp.quatd)),
+    "sample_bezier_poly": (lambda: control_points(q_bezier_poly), "handles", (wp.quatf,)),
+    "sample_bezier_poly_near": (lambda: control_points(q_bezier_poly_near), "handles", (wp.quatf,)),
+    "sample_bezier_arcs": (lambda: arc_tables(q_bezier_arcs), "bezier_arcs", (wp.quatf,)),
+    "sample_bezier_arcs_full": (lambda: arc_tables(q_bezier_arcs_full), "bezier_arcs", (wp.quatf,)),
+    "sample_bezier_arcs_short": (lambda: arc_tables(q_bezier_arcs_short), "bezier_arcs", (wp.quatf,)),
+}
+_DEFINED: dict = {}
+_DEFINING = threading.Lock()  # a call's launches may fetch their kernel from the thread pool
+
+
+def _define(family: str) -> dict:
+    """The family's frame and segment loops, with every overload, in its own Warp module."""
+    with _DEFINING:
+        if family not in _DEFINED:
+            evaluation, data, dtypes = FAMILIES[family]
+            frame_loop, segment_loop = sampling_kernels(evaluation(), data, module=f"{__name__}.{family}")
+            for q in dtypes:
+                for kernel in (frame_loop, segment_loop):
+                    declare(kernel, q, sampling_args(data, q))
+            _DEFINED[family] = {family: frame_loop, family + "_by_segment": segment_loop}
+        return _DEFINED[family]
+
+
+_FAMILY_OF = {name + loop: name for name in FAMILIES for loop in ("", "_by_segment")}
+
+
+def __getattr__(name: str):
+    """A sampling family's kernel by name (sample_bezier_arcs, sample_bezier_by_segment, ...),
+    defined with its other loop on first access."""
+    if name not in _FAMILY_OF:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return _define(_FAMILY_OF[name])[name]
 
 
 def _declare_overloads():
     f64 = wp.array(dtype=wp.float64)
     for q in (wp.quatf, wp.quatd):
         Q2 = wp.array2d(dtype=q)
-        for k in (sample_bezier, sample_bezier_by_segment):
-            declare(k, q, sampling_args("handles", q))
         declare(align_hemispheres, q, [Q2, Q2])
         declare(align_chunk_signs, q, [Q2, int, wp.array2d(dtype=wp.int32)])
         declare(align_from_signs, q, [Q2, int, wp.array2d(dtype=wp.int32), Q2])
@@ -319,12 +348,6 @@ def _declare_overloads():
     Q2f = wp.array2d(dtype=wp.quatf)
     declare(bezier_handles_time_poly, wp.quatf, [Q2f, f64, wp.float64, int, Q2f, Q2f])
     declare(bezier_arcs, wp.quatf, sampling_args("bezier_arcs", wp.quatf)[:5])
-    for k in (sample_bezier_arcs, sample_bezier_arcs_full, sample_bezier_arcs_short, sample_bezier_arcs_by_segment,
-              sample_bezier_arcs_full_by_segment, sample_bezier_arcs_short_by_segment):
-        declare(k, wp.quatf, sampling_args("bezier_arcs", wp.quatf))
-    for k in (sample_bezier_poly, sample_bezier_poly_by_segment, sample_bezier_poly_near,
-              sample_bezier_poly_near_by_segment):
-        declare(k, wp.quatf, sampling_args("handles", wp.quatf))
 
 
 _declare_overloads()
