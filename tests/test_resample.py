@@ -254,12 +254,13 @@ def test_blend_shape_weights_and_half_scales_are_resampled(tmp_path, rng):
     np.testing.assert_allclose(keyed, weights, atol=1e-6)  # the cubic passes through the keys
 
 
-@pytest.mark.parametrize("method", ["slerp", "held", "lerp", "nlerp"])
+@pytest.mark.parametrize("method", ["slerp", "held", "lerp", "nlerp", "bezier"])
 def test_retiming_down_reads_the_keys_its_samples_read_and_gives_the_full_reads_bits(method):
-    """`resample` reads only the keys its samples read (usd_io.keys_for_resampling): on the
-    bundled 120 fps clip and every shared file, retimed down and up, each track's samples
-    are those of a read of every key, bit for bit, and retiming 120 fps to 24 reads a
-    fifth of the keys."""
+    """`resample` reads only the keys its samples read (usd_io.keys_for_resampling; the
+    Bezier only where every sample lands on a key): on the bundled 120 fps clip and every
+    shared file, retimed down and up, each track's samples are those of a read of every
+    key, bit for bit, and retiming 120 fps to 24 reads a fifth of the keys; the Bezier's
+    samples there are the keys themselves."""
     from pathlib import Path
 
     from usd_io.resample import keys_for_resampling
@@ -280,6 +281,10 @@ def test_retiming_down_reads_the_keys_its_samples_read_and_gives_the_full_reads_
             if path == example and fps == 24:
                 track = some.animations[0].tracks["rotations"]  # keys at 0, 1, ..., 343
                 assert np.array_equal(track.times, np.append(np.arange(0.0, 341.0, 5.0), 343.0))  # 345 holds 343
+                rows = np.minimum(np.arange(70) * 5, 343)
+                for name, values in got[0].tracks.items() if method != "nlerp" else ():  # nlerp's rsqrt
+                    keys = full.animations[0].tracks[name].sampled_values[rows]
+                    assert np.array_equal(values.view(np.uint8), keys.view(np.uint8)), name
 
 
 def test_a_key_no_sample_reads_is_not_read_and_one_that_is_names_its_time(tmp_path, rng):
@@ -324,3 +329,18 @@ def test_samples_on_keys_are_written_as_the_inputs_own_arrays_but_normalised_key
                 np.testing.assert_allclose(got[5], want[5] / 1.25, atol=2e-7)
                 got, want = np.delete(got, 5, axis=0), np.delete(want, 5, axis=0)
             assert np.array_equal(got.view(np.uint32), want.view(np.uint32)), (fps, name)
+
+
+def test_a_bezier_whose_samples_all_land_on_keys_writes_the_keys_as_usd_shows_them(tmp_path, rng):
+    """Retimed so that every sample lands on a key, the Bezier (a curve through its keys)
+    writes the keys as stored, bit for bit what USD shows at those times, even where
+    consecutive keys lie in opposite hemispheres (which its alignment would flip)."""
+    keys = random_unit_quats(rng, (41, 3), np.float32)
+    keys[1::2] *= -1  # every other key in the other hemisphere
+    src = write_animation(tmp_path / "in.usda", keys, np.arange(41.0), tcps=120.0)
+    out = tmp_path / "out.usdc"
+    assert run_cli("resample", src, out, "--fps", 24, "--method", "bezier", "--device", "cpu", "-q") == 0
+    times = np.arange(0.0, 41.0, 5.0)
+    got = usd_values(out, "/Root/Skel/Anim", "rotations", times).astype(np.float32)
+    want = usd_values(src, "/Root/Skel/Anim", "rotations", times).astype(np.float32)
+    assert np.array_equal(got.view(np.uint32), want.view(np.uint32))

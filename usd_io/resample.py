@@ -40,23 +40,41 @@ def output_sample_times(t0: float, t1: float, time_codes_per_second: float, fps:
 def keys_for_resampling(*, fps: float, method: wq.sampling.Method = "slerp"):
     """The reader's key selection (reader.KeySelection) for :func:`resample_file` at `fps`
     with `method`: the keys its samples read (warpquat.keys_read), the same samples bit for
-    bit, so that retiming 120 fps keys to 24 reads and checks a fifth of them. None (every
-    key) for "bezier", whose hemisphere alignment over all keys sets its samples' signs."""
-    if method == "bezier":
-        return None
+    bit, so that retiming 120 fps keys to 24 reads and checks a fifth of them. For "bezier",
+    whose hemisphere alignment along all keys sets its samples' signs, only where every
+    sample lands on a key (its copy: :func:`copied_keys`), else every key."""
 
     def select(key_times: np.ndarray, span: tuple[float, float], time_codes_per_second: float):
         try:
             frames = output_frame_count(span[0], span[1], time_codes_per_second, fps)
         except (ValueError, OverflowError):
             return None  # the resampling names the rate
-        if frames > key_times.size:  # denser than the keys: few or none left unread, and the times bounded by the keys'
+        if frames > key_times.size:  # denser than the keys: few or none left unread
             return None
         times = output_sample_times(span[0], span[1], time_codes_per_second, fps)
-        rows = wq.keys_read(key_times, times, method)
-        return None if rows.size == key_times.size else rows
+        if method == "bezier":
+            copied = copied_keys(key_times, times)
+            rows = None if copied is None else np.unique(copied)
+        else:
+            rows = wq.keys_read(key_times, times, method)
+        return None if rows is None or rows.size == key_times.size else rows
 
     return select
+
+
+def copied_keys(key_times: np.ndarray, sample_times: np.ndarray) -> np.ndarray | None:
+    """Each sample's key, where every sample lands on a key time (after warpquat.snap_times)
+    or outside the key range (where the first or last key is held): the samples of a curve
+    through its keys (the Bezier's, the cubic's) are then those keys. None where a sample
+    lies between two keys."""
+    snapped = wq.snap_times(sample_times, key_times)
+    last = key_times.size - 1
+    at = np.clip(np.searchsorted(key_times, snapped), 0, last)
+    outside = (snapped <= key_times[0]) | (snapped >= key_times[-1])
+    if not (outside | (key_times[at] == snapped)).all():
+        return None
+    at[snapped <= key_times[0]] = 0
+    return at
 
 
 @dataclass
@@ -116,7 +134,10 @@ def resample_file(
         # signs are theirs, bit for bit (under 0.7 frames a key it makes its handles where it
         # samples, each segment aligned to its first key, no tables)
         times = members[0][0].sample_times
-        if method == "bezier":
+        copied = copied_keys(members[0][1], times) if method == "bezier" else None
+        if copied is not None:  # every sample on a key: the Bezier passes through them, its copies
+            out = keys[copied]
+        elif method == "bezier":
             out = wq.Sampler(keys, members[0][1], method=method, device=device, check_keys=False)(times,
                                                                                                  single_use=True)
         else:
@@ -129,8 +150,12 @@ def resample_file(
     value_method = wq.VALUE_METHOD_FOR[method]
     for members in value_groups.values():
         values = members[0][3] if len(members) == 1 else np.concatenate([m[3] for m in members], axis=1)
-        out = wq.sample_values(values, members[0][2], members[0][0].sample_times, method=value_method, device=device,
-                               check_finite=False)  # the reader has checked every value
+        copied = copied_keys(members[0][2], members[0][0].sample_times) if method == "bezier" else None
+        if copied is not None:  # as for its rotations
+            out = values[copied]
+        else:
+            out = wq.sample_values(values, members[0][2], members[0][0].sample_times, method=value_method,
+                                   device=device, check_finite=False)  # the reader has checked every value
         start = 0
         for res, name, _, values in members:
             res.tracks[name] = out[:, start : start + values.shape[1]]
