@@ -69,7 +69,7 @@ def run_warpquat(src: Path, dst: Path, fps: float, device: str, method: str = "s
 
 def run_command(src: Path, dst: Path, fps: float, device: str, method: str = "slerp") -> dict:
     """`warpquat resample` as a user runs it, in this process: the output checked, the
-    input read and validated, stamped (its SHA-256), sampled and written. One phase: the
+    input read and validated, stamped (its XXH3-128 digest), sampled and written. One phase: the
     command's own."""
     t0 = time.perf_counter()
     code = cli.main(["resample", str(src), str(dst), "--fps", f"{fps:g}", "--method", method, "--device", device,

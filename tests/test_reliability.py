@@ -669,22 +669,39 @@ def test_an_animation_usdskel_cannot_pose_is_named(tmp_path, capsys):
 
 
 def test_the_stamp_records_the_inputs_digest_taken_beside_the_read(tmp_path):
-    """resample and reduce begin the input's SHA-256 on a thread of their own before they
-    read it; the stamp holds the digest of the bytes on disk, and a file replaced since a
-    digest was begun (another size or mtime) is hashed again, not given the old digest."""
-    import hashlib
+    """resample and reduce begin the input's digest (XXH3-128) on a thread of their own
+    before they read it; the stamp holds the digest of the bytes on disk, and a file
+    replaced since a digest was begun (another size or mtime) is hashed again, not given the
+    old digest. A stamp of before the XXH3 digest (its SHA-256) still says whether the
+    input changed."""
+    import xxhash
 
     from usd_io import stamp
 
     src = tmp_path / "walk.usda"
     shutil.copy("examples/cmu_walk_120fps.usda", src)
-    want = hashlib.sha256(src.read_bytes()).hexdigest()
+    want = xxhash.xxh3_128(src.read_bytes()).hexdigest()
     for args in (["resample", str(src), str(tmp_path / "r.usdc"), "--fps", "30", "-q"],
                  ["reduce", str(src), str(tmp_path / "d.usdc"), "-q"]):
         assert cli.main(args) == 0
-        assert stamp.read_stamp(args[2])["input_sha256"] == want
+        assert stamp.read_stamp(args[2])["input_xxh3_128"] == want
     assert not stamp._PREFETCHED  # each begun digest taken by its stamp, or dropped by a command that failed
     stamp.prefetch_digest(src)
     src.write_text(src.read_text() + "\n")  # replaced before the stamp is made
-    assert stamp.make_stamp(src, {"fps": 30})["input_sha256"] == hashlib.sha256(src.read_bytes()).hexdigest()
+    assert stamp.make_stamp(src, {"fps": 30})["input_xxh3_128"] == xxhash.xxh3_128(src.read_bytes()).hexdigest()
+    # an output stamped with the input's SHA-256: current while the content is, whatever its mtime
+    old = tmp_path / "old.usdc"
+    assert cli.main(["resample", str(src), str(old), "--fps", "30", "-q"]) == 0
+    layer = Sdf.Layer.FindOrOpen(str(old))
+    data = dict(layer.customLayerData)
+    record = dict(data["warpquat"])
+    del record["input_xxh3_128"]
+    record["input_sha256"] = hashlib.sha256(src.read_bytes()).hexdigest()
+    data["warpquat"] = record
+    layer.customLayerData = data
+    layer.Save()
+    os.utime(src, ns=(1, 1))  # another mtime: the digest decides
+    assert stamp.why_not_current(src, old, {"fps": 30}) is None
+    src.write_text(src.read_text() + "\n")
+    assert stamp.why_not_current(src, old, {"fps": 30}) == "the input changed"
     stamp._PREFETCHED.clear()

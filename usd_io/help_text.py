@@ -25,7 +25,7 @@ is estimated first; a rate whose output cannot fit the free disk (or, in one lay
 memory) is refused with the estimate. Outputs of over 1 GiB of samples (huge rigs) are
 written as USD value clips in a folder beside OUTPUT, in bounded memory; see --clip-frames.
 The root layer's customLayerData records what made it (warpquat: version, options, the
-input's SHA-256), which batch reruns compare.
+input's XXH3-128 digest), which batch reruns compare.
 """
 
 BATCH_HELP = """\
@@ -45,7 +45,7 @@ batch: it is one line of the final table with its reason, and the exit code is 1
 130 (143).
 
 Reruns: an output is current when its stamp (customLayerData, written by resample and
-batch) says it was made from the same input content (SHA-256; the input's size and
+batch) says it was made from the same input content (XXH3-128; the input's size and
 modification time, when both match, stand in for it) with the same --fps, --method,
 --prim and --clip-frames by the same warpquat version. Current outputs are skipped, every
 other one is made again; --force redoes them all. An interrupted batch resumes there.

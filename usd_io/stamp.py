@@ -2,10 +2,12 @@
 
 The stamp sits in the root layer's customLayerData under ``warpquat``: the warpquat
 version, the options that change the result (fps, method, prim, clip frames) and the
-input file's SHA-256 digest, size and modification time. An output is up to date for an
-input and options when its stamp has the same version and options and the input has the
-same digest; where the input's size and modification time (in nanoseconds) both match the
-stamp's, the digest is taken as matching without reading the input again.
+input file's digest (XXH3-128, hex: about 60 ms less than a SHA-256 for a 56 MB input,
+most of a retiming down's own time), size and modification time. An output is up to date
+for an input and options when its stamp has the same version and options and the input
+has the same digest; where the input's size and modification time (in nanoseconds) both
+match the stamp's, the digest is taken as matching without reading the input again. A
+stamp written before the digest was XXH3 (its input_sha256) is checked by SHA-256.
 """
 
 from __future__ import annotations
@@ -24,9 +26,18 @@ STAMP_KEY = "warpquat"
 STAMPED_OPTIONS = ("fps", "method", "prim", "clip_frames")
 
 
-def file_digest(path) -> str:
-    """SHA-256 of the file's bytes, hex."""
-    digest = hashlib.sha256()
+#: the stamp's key for its input's digest, and the digest's algorithm
+DIGEST_KEY = "input_xxh3_128"
+
+
+def file_digest(path, algorithm: str = "xxh3_128") -> str:
+    """The file's digest, hex: XXH3-128 (the stamp's), or "sha256" (stamps written before)."""
+    if algorithm == "sha256":
+        digest = hashlib.sha256()
+    else:
+        import xxhash
+
+        digest = xxhash.xxh3_128()
     with open(path, "rb") as fh:
         for block in iter(lambda: fh.read(1 << 20), b""):
             digest.update(block)
@@ -44,7 +55,7 @@ def _digest_key(path, stat: os.stat_result | None = None) -> tuple:
 
 def prefetch_digest(path) -> None:
     """Begin file_digest(path) on a thread of its own, so that a stamp made later
-    (make_stamp) waits for it rather than reading the whole input again then: hashlib
+    (make_stamp) waits for it rather than reading the whole input again then: xxhash
     releases the GIL over large blocks, so on a machine with a core to spare the digest
     costs nothing beside the read (the command line begins it before it reads the input).
     A daemon thread: a command that fails first does not wait for it at exit."""
@@ -109,7 +120,7 @@ def begin_stamp(input_path, options: dict) -> Callable[[], dict]:
     def finish() -> dict:
         return {
             "version": __version__,
-            "input_sha256": _input_digest(input_path, stat),
+            DIGEST_KEY: _input_digest(input_path, stat),
             "input_size": str(stat.st_size),  # strings: USD dictionaries hold ints of 32 bits or 64
             "input_mtime_ns": str(stat.st_mtime_ns),
             "options": stamped_options(options),
@@ -148,6 +159,10 @@ def why_not_current(input_path, output_path, options: dict) -> str | None:
     stat = os.stat(input_path)
     if stamp.get("input_size") == str(stat.st_size) and stamp.get("input_mtime_ns") == str(stat.st_mtime_ns):
         return None
-    if stamp.get("input_sha256") != file_digest(input_path):
+    if DIGEST_KEY in stamp:
+        same = stamp[DIGEST_KEY] == file_digest(input_path)
+    else:  # a stamp of before the XXH3 digest
+        same = stamp.get("input_sha256") == file_digest(input_path, "sha256")
+    if not same:
         return "the input changed"
     return None
