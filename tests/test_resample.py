@@ -312,9 +312,10 @@ def test_samples_on_keys_are_written_as_the_inputs_own_arrays_but_normalised_key
     """The writer writes a sample equal to the input's at its time as USD's own array of
     it (usd_io.writer.stored_arrays): what USD shows for the output there is the input's
     bits; a key off unit length, which the reader normalises, is written unit."""
-    keys = random_unit_quats(rng, (21, 4), np.float32)
+    joints = 300  # blocks past writer.STORED_MIN_VALUES, where the input's arrays are looked for
+    keys = random_unit_quats(rng, (21, joints), np.float32)
     keys[10] *= np.float32(1.25)  # off unit length at a time a 24 fps sample lands on
-    trans = rng.normal(size=(21, 4, 3)).astype(np.float32)
+    trans = rng.normal(size=(21, joints, 3)).astype(np.float32)
     src = write_animation(tmp_path / "in.usda", keys, np.arange(21.0), translations=trans,
                           translation_times=np.arange(21.0), tcps=48.0)
     out = tmp_path / "out.usdc"
@@ -344,3 +345,27 @@ def test_a_bezier_whose_samples_all_land_on_keys_writes_the_keys_as_usd_shows_th
     got = usd_values(out, "/Root/Skel/Anim", "rotations", times).astype(np.float32)
     want = usd_values(src, "/Root/Skel/Anim", "rotations", times).astype(np.float32)
     assert np.array_equal(got.view(np.uint32), want.view(np.uint32))
+
+
+def test_stored_arrays_are_the_inputs_own_for_samples_equal_to_them_bit_for_bit(rng):
+    """writer.stored_arrays hands back the reader's own Vt array for a sample on a key time
+    whose bits are the key's, and none for one that differs by a bit, one on a key the
+    reader normalised (its sample None), one between keys, or a block too small to look."""
+    from pxr import Vt
+
+    from usd_io.reader import Track
+    from usd_io.writer import STORED_MIN_VALUES, stored_arrays
+
+    joints = STORED_MIN_VALUES // 4 // 3 + 1
+    keys = random_unit_quats(rng, (6, joints), np.float32)
+    samples = [Vt.QuatfArray.FromNumpy(k) for k in keys]
+    samples[4] = None
+    track = Track(name="rotations", type_name=Sdf.ValueTypeNames.QuatfArray, times=np.arange(6.0) * 2,
+                  values=keys, samples=tuple(samples))
+    times = np.array([0.0, 2.0, 3.0, 6.0, 8.0, 10.0])  # keys 0, 1, between, 3, 4 (normalised), 5
+    block = np.stack([keys[0], keys[1], keys[1], keys[3], keys[4], keys[5]])
+    block[3, 7, 2] = np.nextafter(block[3, 7, 2], np.float32(2))  # one bit off key 3
+    found = stored_arrays(times, block, track, Vt.QuatfArray)
+    assert sorted(found) == [0, 1, 5]
+    assert all(found[i] is samples[k] for i, k in ((0, 0), (1, 1), (5, 5)))
+    assert stored_arrays(times, block[:, :10], track, Vt.QuatfArray) == {}  # under STORED_MIN_VALUES

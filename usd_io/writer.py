@@ -113,6 +113,11 @@ def set_time_samples(layer: Sdf.Layer, attr_path: Sdf.Path, type_name: str, time
         set_sample(attr_path, t, from_numpy(v) if array is None else array)
 
 
+#: a block of fewer values than this is made from NumPy whole: the search for the input's
+#: samples costs about 0.1 ms, what 4,000 quaternions' arrays from NumPy cost
+STORED_MIN_VALUES = 16_384
+
+
 def stored_arrays(times: np.ndarray, block: np.ndarray, source, vt_array) -> dict:
     """{sample index: USD's array of the input's sample} for the samples of `block` (the
     output's values at `times`, in the written dtype) that are the input's sample at the
@@ -121,7 +126,7 @@ def stored_arrays(times: np.ndarray, block: np.ndarray, source, vt_array) -> dic
     NumPy costs 15-30 ns an element (5-7 us for 200 quaternions); one read from the input
     costs nothing more: a retiming down to 24 or 30 fps copies every sample from a key."""
     samples = source.samples
-    if not samples or block.dtype == np.float64 or not len(times):
+    if not samples or block.dtype == np.float64 or block.size < STORED_MIN_VALUES:
         return {}
     key_times, times = source.times, np.asarray(times)
     at = np.searchsorted(key_times, times).clip(max=key_times.size - 1)
