@@ -68,13 +68,10 @@ def copied_keys(key_times: np.ndarray, sample_times: np.ndarray) -> np.ndarray |
     through its keys (the Bezier's, the cubic's) are then those keys. None where a sample
     lies between two keys."""
     snapped = wq.snap_times(sample_times, key_times)
-    last = key_times.size - 1
-    at = np.clip(np.searchsorted(key_times, snapped), 0, last)
+    # before the range the first key, after it the last
+    at = np.clip(np.searchsorted(key_times, snapped), 0, key_times.size - 1)
     outside = (snapped <= key_times[0]) | (snapped >= key_times[-1])
-    if not (outside | (key_times[at] == snapped)).all():
-        return None
-    at[snapped <= key_times[0]] = 0
-    return at
+    return at if (outside | (key_times[at] == snapped)).all() else None
 
 
 @dataclass

@@ -26,7 +26,7 @@ STAMP_KEY = "warpquat"
 STAMPED_OPTIONS = ("fps", "method", "prim", "clip_frames")
 
 
-#: the stamp's key for its input's digest, and the digest's algorithm
+#: the stamp's key for its input's digest (XXH3-128, hex)
 DIGEST_KEY = "input_xxh3_128"
 
 
@@ -112,7 +112,7 @@ def begin_stamp(input_path, options: dict) -> Callable[[], dict]:
     """make_stamp in two steps: the input's size and modification time now, and a function
     that returns the stamp, waiting for the input's digest (prefetch_digest) where it is
     called: at the write, so that the digest runs beside the read and the samples, not
-    ahead of them (its 56 MB take 0.05-0.09 s here, a retiming down's whole sampling)."""
+    ahead of them."""
     from warpquat import __version__
 
     stat = Path(input_path).stat()
