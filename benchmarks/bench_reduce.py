@@ -43,7 +43,8 @@ from warpquat import kinematics
 from warpquat.reduce import ReducedKeys, evaluation_times, measure_error, reduce_keys
 
 ROOT = Path(__file__).resolve().parents[1]
-SHARED = ROOT.parent / "shared" / "data" / "usd"
+# the shared files, where the tests find them (WARPQUAT_SHARED_DATA, else beside the project)
+SHARED = Path(os.environ.get("WARPQUAT_SHARED_DATA", ROOT.parent / "shared" / "data")) / "usd"
 DEFAULT_FILES = [ROOT / "examples" / "cmu_walk_120fps.usda", SHARED / "CesiumMan.usdz", SHARED / "RiggedSimple.usdz",
                  SHARED / "bake_skinning_lbs.usda"]
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
+import os
 import statistics
 import sys
 import tempfile
@@ -112,7 +113,8 @@ def run_usd_loop(src: Path, dst: Path, fps: float) -> dict:
 
 
 ROOT = Path(__file__).resolve().parent.parent
-SHARED = ROOT.parent / "shared" / "data" / "usd"
+# the shared files, where the tests find them (WARPQUAT_SHARED_DATA, else beside the project)
+SHARED = Path(os.environ.get("WARPQUAT_SHARED_DATA", ROOT.parent / "shared" / "data")) / "usd"
 DEFAULT_FILES = [ROOT / "examples" / "cmu_walk_120fps.usda", *sorted(SHARED.glob("*.usd*"))]
 
 
