@@ -324,8 +324,7 @@ def _read_track(attr: Usd.Attribute, name: str, elements: int, element_names: li
     return track
 
 
-def read_animation(prim: Usd.Prim, file, keys: KeySelection | None = None, time_codes_per_second: float = 24.0
-                   ) -> Animation:
+def read_animation(prim: Usd.Prim, file, *, keys: KeySelection | None = None) -> Animation:
     """The SkelAnimation at `prim`, its tracks validated; with `keys`, each track holds only
     the keys `keys` selects of its own (see :class:`KeySelection`)."""
     anim = UsdSkel.Animation(prim)
@@ -346,7 +345,7 @@ def read_animation(prim: Usd.Prim, file, keys: KeySelection | None = None, time_
     for name, (attr, times) in sampled.items():
         names = shapes if name == "blendShapeWeights" else joints
         if keys is not None and span is not None and times.size:
-            rows = keys(times, span, time_codes_per_second)
+            rows = keys(times, span, prim.GetStage().GetTimeCodesPerSecond())
             if rows is not None:
                 times = times[rows]
         track = _read_track(attr, name, len(names), names, file, times)
@@ -388,15 +387,14 @@ def read_animations(path, *, prim: str | None = None, stage: Usd.Stage | None = 
     """
     path = Path(path)
     stage = stage or open_stage(path)
-    tcps = stage.GetTimeCodesPerSecond()
     try:
-        animations = [read_animation(p, path, keys, tcps) for p in find_animations(stage, path, prim)]
+        animations = [read_animation(p, path, keys=keys) for p in find_animations(stage, path, prim)]
     except Tf.ErrorException as exc:  # a corrupt prim or spec that no step above names
         raise InputError(f"cannot be read (corrupt file?): {tf_reason(exc)}", file=path) from None
     return AnimationFile(
         path=path,
         stage=stage,
-        time_codes_per_second=tcps,
+        time_codes_per_second=stage.GetTimeCodesPerSecond(),
         frames_per_second=stage.GetFramesPerSecond(),
         start_time_code=stage.GetStartTimeCode(),
         end_time_code=stage.GetEndTimeCode(),
