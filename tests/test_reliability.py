@@ -668,7 +668,7 @@ def test_an_animation_usdskel_cannot_pose_is_named(tmp_path, capsys):
     assert "warning" not in capsys.readouterr().err
 
 
-def test_the_stamp_records_the_inputs_digest_taken_beside_the_read(tmp_path):
+def test_the_stamp_records_the_inputs_digest_taken_beside_the_read(tmp_path, monkeypatch):
     """resample and reduce begin the input's digest (XXH3-128) on a thread of their own
     before they read it; the stamp holds the digest of the bytes on disk, and a file
     replaced since a digest was begun (another size or mtime) is hashed again, not given the
@@ -678,6 +678,7 @@ def test_the_stamp_records_the_inputs_digest_taken_beside_the_read(tmp_path):
 
     from usd_io import stamp
 
+    monkeypatch.setattr(stamp, "PREFETCH_MIN_BYTES", 0)  # the bundled file is under it: begin its digest too
     src = tmp_path / "walk.usda"
     shutil.copy("examples/cmu_walk_120fps.usda", src)
     want = xxhash.xxh3_128(src.read_bytes()).hexdigest()

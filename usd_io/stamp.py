@@ -44,6 +44,8 @@ def file_digest(path, algorithm: str = "xxh3_128") -> str:
     return digest.hexdigest()
 
 
+#: inputs smaller than this are not hashed ahead of their stamp (prefetch_digest)
+PREFETCH_MIN_BYTES = 1 << 20
 #: digests begun ahead of their stamp (prefetch_digest): (real path, size, mtime ns) -> Future
 _PREFETCHED: dict[tuple, Future] = {}
 
@@ -58,12 +60,14 @@ def prefetch_digest(path) -> None:
     (make_stamp) waits for it rather than reading the whole input again then: xxhash
     releases the GIL over large blocks, so on a machine with a core to spare the digest
     costs nothing beside the read (the command line begins it before it reads the input).
-    A daemon thread: a command that fails first does not wait for it at exit."""
+    A daemon thread: a command that fails first does not wait for it at exit. An input
+    under PREFETCH_MIN_BYTES is hashed where the stamp is made instead (0.1 ms a MiB; a
+    thread's start costs about 0.3 ms)."""
     try:
         key = _digest_key(path)
     except OSError:
         return  # the reader names what is wrong with the input
-    if key in _PREFETCHED:
+    if key in _PREFETCHED or key[1] < PREFETCH_MIN_BYTES:
         return
     future: Future = Future()
 
