@@ -369,3 +369,17 @@ def test_stored_arrays_are_the_inputs_own_for_samples_equal_to_them_bit_for_bit(
     assert sorted(found) == [0, 1, 5]
     assert all(found[i] is samples[k] for i, k in ((0, 0), (1, 1), (5, 5)))
     assert stored_arrays(times, block[:, :10], track, Vt.QuatfArray) == {}  # under STORED_MIN_VALUES
+
+
+def test_an_animation_file_lets_go_of_usds_arrays_before_its_stage(tmp_path, rng):
+    """The reader keeps USD's own arrays of each track (for the writer); a crate file's
+    arrays share its memory map, which USD copies out for every one still held when the
+    file closes, so the AnimationFile drops them first, even where a result still holds
+    its animations (reduce's and resample's results do)."""
+    keys = random_unit_quats(rng, (8, 3), np.float32)
+    src = write_animation(tmp_path / "in.usdc", keys, np.arange(8.0))
+    anim_file = usd_io.read_animations(src)
+    animation = anim_file.animations[0]
+    assert len(animation.tracks["rotations"].samples) == 8
+    del anim_file
+    assert animation.tracks["rotations"].samples == ()

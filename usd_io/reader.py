@@ -95,9 +95,13 @@ class AnimationFile:
     prim: str | None = None  # the one SkelAnimation asked for, None for every one
 
     def __del__(self):
-        # the tracks' arrays of USD's own (Track.samples) go before the stage: a crate file's
-        # arrays share its memory map, which USD copies out for every array still held when
-        # the file closes (75 ms for 5,000 arrays of 200 quaternions)
+        # the tracks' arrays of USD's own (Track.samples) go before the stage, even where a
+        # result still holds the animations: a crate file's arrays share its memory map,
+        # which USD copies out for every array still held when the file closes (75 ms for
+        # 5,000 arrays of 200 quaternions)
+        for anim in self.animations:
+            for track in anim.tracks.values():
+                track.samples = ()
         self.animations = []
 
 
