@@ -14,6 +14,9 @@ Rotations use --method. The default, slerp, is the value USD itself shows betwee
 quatf samples, so the bake matches what any USD viewer displays. Translations, scales
 and blend shape weights are linear for lerp/nlerp/slerp, held for held, and a C1 cubic
 for bezier. Attributes with a single sample or only a default are copied unchanged.
+Only the keys the samples read are read and checked (a sample's two keys, or the key it
+lands on: retiming 120 fps to 24 reads a fifth of them; the Bezier reads every key unless
+every sample lands on one); `warpquat info` checks every key.
 
 OUTPUT is INPUT with only those time samples and framesPerSecond changed; everything
 else (prims, attributes, relationships, metadata, variants, sublayers) is kept. The
