@@ -42,7 +42,7 @@ def keys_for_resampling(*, fps: float, method: wq.sampling.Method = "slerp"):
     with `method`: the keys its samples read (warpquat.keys_read), the same samples bit for
     bit, so that retiming 120 fps keys to 24 reads and checks a fifth of them. For "bezier",
     whose hemisphere alignment along all keys sets its samples' signs, only where every
-    sample lands on a key (its copy: :func:`copied_keys`), else every key."""
+    sample lands on a key (its copy: warpquat.oneshot.keys_copied), else every key."""
 
     def select(key_times: np.ndarray, span: tuple[float, float], time_codes_per_second: float):
         try:
@@ -53,25 +53,15 @@ def keys_for_resampling(*, fps: float, method: wq.sampling.Method = "slerp"):
             return None
         times = output_sample_times(span[0], span[1], time_codes_per_second, fps)
         if method == "bezier":
-            copied = copied_keys(key_times, times)
+            from warpquat.oneshot import keys_copied  # here: the module imports Warp
+
+            copied = keys_copied(key_times, times)
             rows = None if copied is None else np.unique(copied)
         else:
             rows = wq.keys_read(key_times, times, method)
         return None if rows is None or rows.size == key_times.size else rows
 
     return select
-
-
-def copied_keys(key_times: np.ndarray, sample_times: np.ndarray) -> np.ndarray | None:
-    """Each sample's key, where every sample lands on a key time (after warpquat.snap_times)
-    or outside the key range (where the first or last key is held): the samples of a curve
-    through its keys (the Bezier's, the cubic's) are then those keys. None where a sample
-    lies between two keys."""
-    snapped = wq.snap_times(sample_times, key_times)
-    # before the range the first key, after it the last
-    at = np.clip(np.searchsorted(key_times, snapped), 0, key_times.size - 1)
-    outside = (snapped <= key_times[0]) | (snapped >= key_times[-1])
-    return at if (outside | (key_times[at] == snapped)).all() else None
 
 
 @dataclass
@@ -100,6 +90,8 @@ def resample_file(
     keys are left as they are. Tracks that share key times and sample times (across
     joints and animations) go through the kernels in one launch.
     """
+    from warpquat.oneshot import keys_copied  # here: the module imports Warp
+
     results = []
     rotation_groups: dict[tuple[bytes, bytes], list[tuple[ResampledAnimation, np.ndarray, np.ndarray]]] = {}
     value_groups: dict[tuple[bytes, bytes], list[tuple[ResampledAnimation, str, np.ndarray, np.ndarray]]] = {}
@@ -131,7 +123,7 @@ def resample_file(
         # signs are theirs, bit for bit (under 0.7 frames a key it makes its handles where it
         # samples, each segment aligned to its first key, no tables)
         times = members[0][0].sample_times
-        copied = copied_keys(members[0][1], times) if method == "bezier" else None
+        copied = keys_copied(members[0][1], times) if method == "bezier" else None
         if copied is not None:  # every sample on a key: the Bezier passes through them, its copies
             out = keys[copied]
         elif method == "bezier":
@@ -147,7 +139,7 @@ def resample_file(
     value_method = wq.VALUE_METHOD_FOR[method]
     for members in value_groups.values():
         values = members[0][3] if len(members) == 1 else np.concatenate([m[3] for m in members], axis=1)
-        copied = copied_keys(members[0][2], members[0][0].sample_times) if method == "bezier" else None
+        copied = keys_copied(members[0][2], members[0][0].sample_times) if method == "bezier" else None
         if copied is not None:  # as for its rotations
             out = values[copied]
         else:

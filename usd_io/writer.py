@@ -102,12 +102,7 @@ def set_time_samples(layer: Sdf.Layer, attr_path: Sdf.Path, type_name: str, time
     stored = stored_arrays(times, block, source, vt_array) if source is not None else {}
     if clear:
         layer.GetAttributeAtPath(attr_path).ClearInfo("timeSamples")  # one call, not one per sample
-    set_sample, from_numpy = layer.SetTimeSample, vt_array.FromNumpy
-    if not stored:
-        for t, v in zip(np.asarray(times).tolist(), block):
-            set_sample(attr_path, t, from_numpy(v))
-        return
-    get = stored.get
+    set_sample, from_numpy, get = layer.SetTimeSample, vt_array.FromNumpy, stored.get
     for i, (t, v) in enumerate(zip(np.asarray(times).tolist(), block)):
         array = get(i)
         set_sample(attr_path, t, from_numpy(v) if array is None else array)

@@ -255,8 +255,24 @@ def keys_read(key_times, sample_times, method: str) -> np.ndarray:
     """
     check_choice(method, "method", METHODS)
     kt = host_times(key_times, "key_times", strictly_increasing=True)
-    times = snapped_on_host(kt, host_times(sample_times, "sample_times", strictly_increasing=False))
-    return _keys_read(kt, *_segments(kt, times), method)
+    return keys_read_snapped(kt, snapped_on_host(kt, host_times(sample_times, "sample_times",
+                                                                strictly_increasing=False)), method)
+
+
+def keys_read_snapped(key_times: np.ndarray, snapped: np.ndarray, method: str) -> np.ndarray:
+    """keys_read for float64 key times already checked and sample times already snapped to
+    them (snap_times)."""
+    return _keys_read(key_times, *_segments(key_times, snapped), method)
+
+
+def keys_copied(key_times, sample_times) -> np.ndarray | None:
+    """Each sample's key where every sample is a copy of one (on a key time after
+    :func:`snap_times`, or outside the key range, where the first or last key is held), as
+    keys_read counts copies; None where a sample lies between two keys."""
+    kt = host_times(key_times, "key_times", strictly_increasing=True)
+    at, on_key = _segments(kt, snapped_on_host(kt, host_times(sample_times, "sample_times",
+                                                                strictly_increasing=False)))
+    return at if on_key.all() else None
 
 
 def _segments(key_times: np.ndarray, sample_times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -241,10 +241,10 @@ def _values_on_device(arr: np.ndarray, kt: wp.array, st: wp.array, *, method: Va
     if method == "cubic" and st.shape[0] and arr.shape[0] > 2:
         # the tangents of the keys the samples read alone, where they are few (retiming down:
         # a key no sample reads cannot change a sample, and one sampled on its time is a copy)
-        from .oneshot import keys_read
+        from .oneshot import keys_read_snapped
 
         key_times_host = kt.numpy()
-        used = keys_read(key_times_host, st.numpy(), "bezier")  # a segment's keys and their neighbours
+        used = keys_read_snapped(key_times_host, st.numpy(), "bezier")  # a segment's keys and their neighbours
         if 2 * used.size < arr.shape[0]:
             arr, kt = arr[used], wp.array(key_times_host[used], dtype=wp.float64, device=dev)
     frames = st.shape[0]
