@@ -257,6 +257,27 @@ def test_values_linear_matches_numpy_interp_and_cubic_is_c1(rng):
         assert np.abs(left - right).max() < 1e-4 * max(1.0, np.abs(left).max())
 
 
+def test_float32_vectors_every_mode_as_the_float64_values_give(rng):
+    """Translations and scales (float32 and half 3-vectors, sampled on the CPU by their own
+    kernel) give what the same values in float64 give, to their rounding, in every mode:
+    on keys, between them and outside the range; held is the key itself."""
+    key_times = np.cumsum(rng.uniform(0.3, 3.0, size=40))
+    times = np.concatenate([rng.uniform(key_times[0] - 2, key_times[-1] + 2, size=900), key_times])
+    moves = (rng.normal(size=(40, 70, 3)) * np.logspace(-2, 3, 70)[None, :, None]).astype(np.float32)
+    scales = rng.uniform(0.2, 3.0, size=(40, 70, 3)).astype(np.float16)
+    idx = np.clip(np.searchsorted(key_times, times, side="right") - 1, 0, 39)
+    for values, rel in ((moves, 2e-6), (scales, 2e-3)):
+        for method in ("held", "linear", "cubic"):
+            got = wq.sample_values(values, key_times, times, method=method, device="cpu")
+            want = wq.sample_values(values.astype(np.float64), key_times, times, method=method, device="cpu")
+            assert got.dtype == values.dtype and got.shape == want.shape
+            scale = np.abs(values).max(axis=0)[None]
+            assert np.abs(got.astype(np.float64) - want).max(initial=0) <= rel * scale.max()
+            assert (np.abs(got.astype(np.float64) - want) <= rel * scale).all(), method
+            if method == "held":
+                np.testing.assert_array_equal(got, values[idx])
+
+
 def test_values_into_out_are_the_returned_bits_and_bad_out_is_named(rng):
     key_times = np.cumsum(rng.uniform(0.3, 2.0, size=7))
     values = rng.normal(size=(7, 5, 3)).astype(np.float32)

@@ -386,6 +386,47 @@ def test_a_root_translation_keeps_the_fewest_keys_brute_force_finds(seed, device
         assert result.max_error <= bound
 
 
+def _turns(angles) -> np.ndarray:
+    """(K, 1, 4) quaternions about z by `angles`."""
+    half = np.asarray(angles, dtype=np.float64) / 2
+    return np.stack([np.zeros_like(half), np.zeros_like(half), np.sin(half), np.cos(half)], -1)[:, None]
+
+
+@pytest.mark.parametrize("corners", [300, 240, 100])
+def test_a_long_track_keeps_its_corners_and_the_ends_of_its_steady_turn(corners):
+    """300 keys: a zigzag whose every key is a corner far over the bound, then a turn at
+    constant speed. The fewest keys are every corner and the turn's last key. This holds
+    where the corners are every key (the search then keeps them all without splitting),
+    most of them (it keeps them all and removes the turn's keys) and a third."""
+    keys = 300
+    zig = np.where(np.arange(corners) % 2 == 0, 0.0, math.radians(5.0))
+    turn = zig[-1] + math.radians(0.5) * np.arange(1, keys - corners + 1)
+    times = np.arange(keys, dtype=np.float64)
+    rotations = _turns(np.r_[zig, turn]).astype(np.float32)
+    result = reduce_keys({"rotations": (times, rotations)}, max_error=1.0, shell=1.0,
+                         max_angle=math.radians(0.01), device="cpu")
+    want = np.arange(corners) if corners == keys else np.r_[np.arange(corners), keys - 1]
+    np.testing.assert_array_equal(result.kept["rotations"], want)
+    assert result.max_error <= 1.0
+
+
+def test_the_density_test_on_a_sample_of_keys():
+    """The search's test of a long attribute on a sample of its keys: a zigzag needs most of
+    its keys, a steady turn does not, nor a track shorter than the test's minimum."""
+    from warpquat.reduce import DENSE_TEST_KEYS, _dense_by_sample, _prepare
+
+    def dense(angles):
+        times = np.arange(len(angles), dtype=np.float64)
+        tracks = {"rotations": (times, _turns(angles).astype(np.float32))}
+        ev = _prepare(tracks, (), max_error=1.0, shell=1.0, max_angle=math.radians(0.01), device="cpu")
+        return _dense_by_sample(ev, {}, ev.tracks["rotations"], ev.frame_times, 1.0)
+
+    zigzag = np.where(np.arange(400) % 2 == 0, 0.0, math.radians(5.0))
+    assert dense(zigzag)
+    assert not dense(math.radians(0.5) * np.arange(400))
+    assert not dense(zigzag[: DENSE_TEST_KEYS - 1])
+
+
 def test_reduce_keys_validates_its_parameters():
     q = np.tile([0, 0, 0, 1.0], (3, 2, 1))
     with pytest.raises(ValueError, match="max_error must be a positive finite number"):

@@ -264,6 +264,34 @@ def q_slerp_as_usd(q0: wp.quatf, q1: wp.quatf, alpha: wp.float64):
 
 
 @wp.func
+def vec3_lerp_as_usd(p0: wp.vec3f, p1: wp.vec3f, a: wp.float64, b: wp.float64):
+    """GfLerp(a, p0, p1) of GfVec3f as USD computes it, b = 1 - a: each product in double
+    rounded to float, then their float sum."""
+    return wp.vec3f(
+        wp.float32(wp.float64(p0[0]) * b) + wp.float32(wp.float64(p1[0]) * a),
+        wp.float32(wp.float64(p0[1]) * b) + wp.float32(wp.float64(p1[1]) * a),
+        wp.float32(wp.float64(p0[2]) * b) + wp.float32(wp.float64(p1[2]) * a),
+    )
+
+
+@wp.func
+def half_round(x: wp.float32):
+    """x rounded to the nearest half, as a float32."""
+    return wp.float32(wp.float16(x))
+
+
+@wp.func
+def half3_lerp_as_usd(p0: wp.vec3f, p1: wp.vec3f, a: wp.float32, b: wp.float32):
+    """GfLerp(a, p0, p1) of GfVec3h (halves held in float32), b = 1 - a rounded to
+    float: each product in float rounded to a half, and their sum too."""
+    return wp.vec3f(
+        half_round(half_round(p0[0] * b) + half_round(p1[0] * a)),
+        half_round(half_round(p0[1] * b) + half_round(p1[1] * a)),
+        half_round(half_round(p0[2] * b) + half_round(p1[2] * a)),
+    )
+
+
+@wp.func
 def q_lerp(q0: Any, q1: Any, t: Any):
     """(1 - t) q0 + t q1 after the hemisphere choice; NOT unit length in between."""
     q1s = q_hemisphere(q0, q1)

@@ -52,6 +52,16 @@ def _interpolate(name: str, times: np.ndarray, values: np.ndarray, at: np.ndarra
     return out.astype(np.float32, copy=False)  # float32 values come back without a copy
 
 
+def _bracketing(times: np.ndarray, kept: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """The entries of `kept` (sorted key indices into `times`) whose segments hold the
+    times `at`: each time's kept key at or before it and the next (the first or last kept
+    key outside their range), sorted and unique. Where most are needed, `kept` itself."""
+    if kept.size <= 2 or 4 * at.size >= kept.size:
+        return kept
+    right = np.searchsorted(times[kept], at, side="right")
+    return kept[np.unique(np.r_[np.maximum(right - 1, 0), np.minimum(right, kept.size - 1)])]
+
+
 def _fk_scratch(rows: int, joints: int, device) -> tuple[wp.array, wp.array]:
     """fk_k.fk_frames' scratch for `rows` rows of `joints` joints: world rotation-scales
     and translations, float64."""
@@ -182,9 +192,16 @@ class _Evaluator:
     def errors(self, frames: np.ndarray, kept: Mapping[str, np.ndarray]) -> np.ndarray:
         """(n, joints) errors as fractions of the bound at evaluation times `frames`, for
         each track's keys at indices kept[name] (the input's where kept has no entry)."""
-        # an attribute with every key kept is the input's own curve
-        return self.curve_errors(frames, {n: (self.tracks[n].times[k], self.tracks[n].values[k])
-                                          for n, k in kept.items() if k.size < self.tracks[n].times.size})
+        # an attribute with every key kept is the input's own curve; of the others, the keys
+        # either side of each frame are all its interpolation reads there
+        at = self.frame_times[frames]
+        curves = {}
+        for name, k in kept.items():
+            track = self.tracks[name]
+            if k.size < track.times.size:
+                k = _bracketing(track.times, k, at)
+                curves[name] = (track.times[k], track.values[k])
+        return self.curve_errors(frames, curves)
 
     def curve_errors(self, frames: np.ndarray, curves: Mapping[str, tuple]) -> np.ndarray:
         """The same for curves given as name -> (times, values)."""

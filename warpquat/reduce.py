@@ -110,6 +110,29 @@ def _needs_most_keys(track: _Track, kept, frame_times, frames, worst_value, boun
     return float(kept.size + np.maximum(pieces - 1, 0).sum()) > DENSE_SHARE * track.times.size
 
 
+#: an attribute of at least this many keys is first tested on a sample of them
+#: (_dense_by_sample): up to DENSE_SAMPLE keys evenly spread
+DENSE_TEST_KEYS, DENSE_SAMPLE = 256, 256
+
+
+def _dense_by_sample(ev: _Evaluator, state: dict, track: _Track, frame_times, bound) -> bool:
+    """Whether more than DENSE_SHARE of a sample of `track`'s interior keys (evenly spread,
+    no two neighbours) each go over `bound` removed alone, every other key kept and the
+    other attributes as in `state`: the attribute then needs most of its keys (a key that
+    cannot go alone stays). One evaluation, at the frames of the sample's spans."""
+    count = track.times.size
+    if count < DENSE_TEST_KEYS:
+        return False
+    sample = np.unique(np.linspace(1, count - 2, min(DENSE_SAMPLE, (count - 1) // 2)).astype(np.int64))
+    lo, hi = track.times[sample - 1], track.times[sample + 1]
+    frames = _interior_frames(frame_times, lo, hi)
+    # the keys either side of each: all the interpolation reads at those frames
+    worst = ev.errors(frames, {**state, track.name: np.union1d(sample - 1, sample + 1)}).max(axis=1)
+    cost = np.zeros(sample.size)
+    np.maximum.at(cost, np.searchsorted(lo, frame_times[frames], side="right") - 1, worst)
+    return float(np.mean(cost > bound)) > DENSE_SHARE
+
+
 def _split(track: _Track, kept: np.ndarray, frame_times, frames, worst_value, bound) -> tuple[np.ndarray, list]:
     """Split every segment of `kept` whose worst frame is over `bound`: at the key nearest
     that frame, and, as an interpolation's error grows with the square of its span, into
@@ -253,6 +276,8 @@ def reduce_keys(tracks: Mapping[str, tuple], *, rigs: Sequence[Rig] = (), max_er
         before = frame_error.copy()
         kept = np.array([0, track.times.size - 1])
         segments = [(0, track.times.size - 1)]
+        if _dense_by_sample(ev, finished, track, frame_times, bound):
+            kept, segments = np.arange(track.times.size), []
         while segments:
             lo = track.times[[s[0] for s in segments]]
             hi = track.times[[s[1] for s in segments]]
@@ -335,14 +360,19 @@ class _Costs:
 
     times: list = field(default_factory=list)
     stamps: list = field(default_factory=list)
-    cost: dict = field(default_factory=dict)  # (track name, key index) -> (cost, stamp)
+    cost: dict = field(default_factory=dict)  # track name -> (cost per key, NaN unknown; its stamp)
     stamp: int = 0
 
-    def cached(self, name: str, keys: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-        """Per key, its cost where nothing changed in [lo, hi] since it was measured, else NaN."""
-        known = [self.cost.get((name, int(k)), (np.nan, -1)) for k in keys]
-        cost = np.array([c for c, _ in known], dtype=np.float64)
-        stamp = np.array([t for _, t in known])
+    def _of(self, name: str, count: int) -> tuple[np.ndarray, np.ndarray]:
+        if name not in self.cost:
+            self.cost[name] = (np.full(count, np.nan), np.full(count, -1, dtype=np.int64))
+        return self.cost[name]
+
+    def cached(self, name: str, count: int, keys: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Per key (of the track's `count`), its cost where nothing changed in [lo, hi]
+        since it was measured, else NaN."""
+        known, stamped = self._of(name, count)
+        cost, stamp = known[keys], stamped[keys]
         if self.times:
             order = np.argsort(self.times, kind="stable")
             times, stamps = np.asarray(self.times)[order], np.asarray(self.stamps)[order]
@@ -355,9 +385,9 @@ class _Costs:
                 cost[changed] = np.nan
         return cost
 
-    def store(self, name: str, keys: np.ndarray, cost: np.ndarray) -> None:
-        for k, c in zip(keys.tolist(), cost.tolist()):
-            self.cost[(name, k)] = (c, self.stamp)
+    def store(self, name: str, count: int, keys: np.ndarray, cost: np.ndarray) -> None:
+        known, stamped = self._of(name, count)
+        known[keys], stamped[keys] = cost, self.stamp
 
     def removed(self, times: np.ndarray) -> None:
         self.stamp += 1
@@ -374,7 +404,7 @@ def _removal_costs(ev: _Evaluator, reducible, track: _Track, frame_times, costs:
         positions = np.arange(parity, kept.size, 2)
         lo = np.where(positions > 0, times[np.maximum(positions - 1, 0)], -np.inf)
         hi = np.where(positions < kept.size - 1, times[np.minimum(positions + 1, kept.size - 1)], np.inf)
-        cost = costs.cached(track.name, kept[positions], lo, hi)
+        cost = costs.cached(track.name, track.times.size, kept[positions], lo, hi)
         need = np.isnan(cost)
         if need.any():
             frames = _interior_frames(frame_times, lo[need], hi[need])
@@ -385,7 +415,7 @@ def _removal_costs(ev: _Evaluator, reducible, track: _Track, frame_times, costs:
             owner = np.searchsorted(lo[need], frame_times[frames], side="right") - 1
             np.maximum.at(measured, owner, worst)
             cost[need] = measured
-            costs.store(track.name, kept[positions[need]], measured)
+            costs.store(track.name, track.times.size, kept[positions[need]], measured)
         out[positions] = cost
     return out
 

@@ -263,10 +263,17 @@ def _values_on_device(arr: np.ndarray, kt: wp.array, st: wp.array, *, method: Va
         eper = 1 if dev.is_cuda else VALUE_ELEMENTS_PER_THREAD
         mode = {"held": values_k.VALUES_HELD, "linear": values_k.VALUES_LINEAR, "cubic": values_k.VALUES_CUBIC}[method]
 
+        vec3f = dev.is_cpu and channels == 3 and scalar == wp.float32 and dest.is_contiguous  # sample_vec3f
+        vectors = (_as_vec3f(vals), _as_vec3f(tangents)) if vec3f else ()  # views: vals and tangents own them
+
         def launch(times, block):
             seg = wp.empty(times.shape[0], dtype=wp.int32, device=dev)
             frac = wp.empty(times.shape[0], dtype=wp.float64, device=dev)
             wp.launch(values_k.segments, dim=times.shape[0], inputs=[kt, times, seg, frac], device=dev)
+            if vec3f:
+                wp.launch(values_k.sample_vec3f, dim=block.shape[0], device=dev,
+                          inputs=[mode, int(half), *vectors, kt, seg, frac, _as_vec3f(block)])
+                return
             wp.launch(overload(values_k.sample_values, scalar), dim=(block.shape[0], -(-block.shape[1] // eper)),
                       device=dev,
                       inputs=[mode, int(half), vals, tangents, kt, seg, frac, eper, block])
@@ -274,3 +281,11 @@ def _values_on_device(arr: np.ndarray, kt: wp.array, st: wp.array, *, method: Va
         _over_frame_ranges(launch, frames, elements * channels, 1 if dev.is_cuda else cpu_threads(), st, dest,
                            load=(values_k.segments, dev))
     return dest
+
+
+def _as_vec3f(channels: wp.array) -> wp.array:
+    """A C-contiguous (rows, elements, 3) float32 array as (rows, elements) vec3f, aliased:
+    the caller keeps `channels`, which owns the memory."""
+    return wp.array(ptr=channels.ptr, dtype=wp.vec3f, shape=channels.shape[:2], device=channels.device,
+                    copy=False) if channels.shape[0] else wp.empty(channels.shape[:2], dtype=wp.vec3f,
+                                                                  device=channels.device)
