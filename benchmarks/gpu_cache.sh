@@ -28,8 +28,15 @@ bench_cuda.main(["--joints", "8", "--keys", "50", "--fk-frames", "200", "--repea
 cuda_forms.main(["--joints", "4", "--frames", "2000", "--per-key", "10,20", "--repeats", "1"])
 cuda_profile.main(["--joints", "4", "--keys", "50000", "--parts", "oneshot"])
 bench_kernels.main(["--device", "cpu", "--repeats", "1", "--sizes", "8x200", "--lean", "--no-peers"])
+# every sampling family (a Warp module each, defined on first use), whichever the runs took
+from warpquat._kernels import bezier, interpolate
+for family in list(interpolate._FAMILY) + ["slerp_arcs"]:
+    interpolate._define(family)
+for family in bezier.FAMILIES:
+    bezier._define(family)
 import warp._src.context as context
-modules = [m for m in context.user_modules.values() if m.execs]
+modules = [m for m in context.user_modules.values()
+           if m.execs or m.name.startswith(("warpquat._kernels.interpolate.", "warpquat._kernels.bezier."))]
 for module in modules:
     wp.compile_aot_module(module, arch=90, use_ptx=False)
 print(f"warp {wp.config.version}: {len(modules)} modules' sm_90 builds in .gpu/cache")

@@ -26,9 +26,9 @@ print(json.dumps({"pxr": "pxr" in sys.modules, "usd_io": "usd_io" in sys.modules
 
 def test_kernel_modules_are_built_where_a_call_first_uses_them_and_help_loads_no_warp():
     """Defining kernels costs start-up time (the Bezier's and the fit's modules about 0.2 s
-    together, the three two-key methods a slerp call does not use 0.11 s): importing
-    warpquat builds none, a slerp call builds interpolate's slerp kernels alone (Warp's
-    module of them), a one-call Bezier the window's kernels alone (none on the CPU's
+    together, the two-key families a slerp call does not launch about 0.25 s): importing
+    warpquat builds none, a slerp call builds the one interpolate family it launches (a
+    Warp module of its own), a one-call Bezier the window's kernels alone (none on the CPU's
     vectorised window), not the tables' module, a Bezier that builds tables its plan's one
     sampling family, and `warpquat --help` imports neither Warp nor USD."""
     probe = """
@@ -51,8 +51,9 @@ print(json.dumps({"import": at_import, "slerp": after_slerp, "slerp methods": sl
 """
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
     assert json.loads(out.strip().splitlines()[-1]) == {
-        "import": [], "slerp": ["interpolate", "prepare"], "slerp methods": ["slerp"],
-        "bezier": ["bezier_curve", "bezier_window", "interpolate", "prepare"], "then held": ["held", "slerp"]}
+        "import": [], "slerp": ["interpolate", "prepare"], "slerp methods": ["sample_slerp_poly_near_checked"],
+        "bezier": ["bezier_curve", "bezier_window", "interpolate", "prepare"],
+        "then held": ["sample_held_checked", "sample_slerp_poly_near_checked"]}
     # a one-call Bezier on the CPU's vectorised window (plan loop "gathered") defines none of
     # the Bezier's kernels (.bezier's tables, about 0.25 s, nor .bezier_window's): its device
     # functions are in .bezier_curve
@@ -194,7 +195,7 @@ again = wq.sample(keys, np.arange(64.0), np.linspace(0.0, 63.0, 3001), threads=1
 print(json.dumps({"same": bool(np.array_equal(first, again)), "defined": sorted(interpolate._DEFINED)}))
 """
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
-    assert json.loads(out.strip().splitlines()[-1]) == {"same": True, "defined": ["slerp"]}
+    assert json.loads(out.strip().splitlines()[-1]) == {"same": True, "defined": ["sample_slerp_poly_near"]}
 
 
 def test_a_first_call_split_over_threads_compiles_its_module_once(tmp_path):
@@ -213,7 +214,8 @@ wq.sample(keys, np.arange(3000.0), np.arange(0.0, 2999.0, 2.4), threads=2, devic
     run = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, timeout=600)
     compiled = [line.split()[1] for line in (run.stdout + run.stderr).splitlines() if line.endswith("(compiled)")]
     assert run.returncode == 0, run.stderr
-    assert "warpquat._kernels.interpolate.slerp" in compiled and len(compiled) == len(set(compiled)), compiled
+    assert any(m.startswith("warpquat._kernels.interpolate.sample_slerp") for m in compiled), compiled
+    assert len(compiled) == len(set(compiled)), compiled
 
 
 def test_a_forked_child_runs_parallel_parts_on_workers_of_its_own():

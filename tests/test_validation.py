@@ -189,7 +189,7 @@ def test_a_one_shot_slerp_makes_its_keys_unit_in_its_arc_tables_pass_with_a_samp
     monkeypatch.setattr(wp, "launch", lambda kernel, *a, **k: launched.append(kernel.key) or launch(kernel, *a, **k))
     form = {"slerp_form": "arc"}  # CUDA's "auto" one-shot takes the polynomial form (CUDA_ONE_SHOT_WHERE_READ)
     got = wq.sample(*on_device, **form).numpy()
-    assert "_slerp_arcs_unit" in launched and "normalize_keys" not in launched, launched
+    assert any(k.endswith("_slerp_arcs_unit") for k in launched) and "normalize_keys" not in launched, launched
     monkeypatch.setattr(wp, "launch", launch)
     sampler = wq.Sampler(*on_device[:2], **form)
     assert sampler.plan(times.size, single_use=True).form == "arc"

@@ -1,9 +1,11 @@
 """The two-key interpolants as sampling kernels: held, lerp, nlerp and slerp (its sine,
 polynomial and arc-table forms), frame by frame and segment by segment.
 
-Each method's kernels are a Warp module of their own (warpquat._kernels.interpolate.slerp,
-...), defined where a call first asks for one of them, so that a call defines and compiles
-only its method's.
+Each sampling family (a method's evaluation over one data layout: sample_slerp,
+sample_slerp_poly_checked, ...) is a Warp module of its own
+(warpquat._kernels.interpolate.sample_slerp, ...), and slerp's arc tables' builders another
+(.slerp_arcs), each defined where a call first asks for one of its kernels, so that a call
+defines and compiles only the families it launches.
 """
 
 import functools
@@ -27,8 +29,8 @@ from .lookup import sampling_args, sampling_kernel, sampling_kernels
 from .overloads import declare
 
 
-def _module(method: str) -> str:
-    return f"{__name__}.{method}"
+def _module(family: str) -> str:
+    return f"{__name__}.{family}"
 
 
 # ---------------------------------------------------------------- sampling
@@ -71,42 +73,46 @@ def two_keys_keyed(interp):
     return evaluate_two_keys_keyed
 
 
-@wp.kernel(module=_module("slerp"), enable_backward=False)
-def _slerp_arcs(keys: wp.array2d(dtype=Any), perp: wp.array2d(dtype=Any), angle: wp.array2d(dtype=Any)):
-    """Per interval and joint, the constants of q_slerp_arc; the last key gets angle 0
-    (found as slerp_arcs, with its overload)."""
-    k, j = wp.tid()
-    q0 = keys[k, j]
-    k1 = wp.min(k + 1, keys.shape[0] - 1)
-    p, w = arc_perpendicular(q0, keys[k1, j])
-    perp[k, j] = p
-    angle[k, j] = w
-    if k1 == k:
-        angle[k, j] = w - w
+def _arc_kernels() -> dict:
+    """slerp's arc tables' builders (defined on first use, as the families are)."""
 
+    @wp.kernel(module=_module("slerp_arcs"), enable_backward=False)
+    def _slerp_arcs(keys: wp.array2d(dtype=Any), perp: wp.array2d(dtype=Any), angle: wp.array2d(dtype=Any)):
+        """Per interval and joint, the constants of q_slerp_arc; the last key gets angle 0
+        (found as slerp_arcs, with its overload)."""
+        k, j = wp.tid()
+        q0 = keys[k, j]
+        k1 = wp.min(k + 1, keys.shape[0] - 1)
+        p, w = arc_perpendicular(q0, keys[k1, j])
+        perp[k, j] = p
+        angle[k, j] = w
+        if k1 == k:
+            angle[k, j] = w - w
 
-@wp.kernel(module=_module("slerp"), enable_backward=False)
-def _slerp_arcs_unit(keys_in: wp.array2d(dtype=Any), keys: wp.array2d(dtype=Any), perp: wp.array2d(dtype=Any),
-                     angle: wp.array2d(dtype=Any), joint_base: int, joint_count: int,
-                     first_bad: wp.array(dtype=wp.int32)):
-    """_slerp_arcs of keys_in made unit as prepare.normalize_keys makes them (_math.unit_key),
-    into `keys` as well: one pass over the keys for both (found as slerp_arcs_unit). Each key
-    is made unit by its interval's thread, and again by the one before's (the same bits);
-    the smallest flat index k * joint_count + joint_base + j of a NaN, inf or (near) zero
-    key goes to first_bad[0] (the arrays hold joints joint_base.. of joint_count; the tables
-    are then garbage: the caller raises)."""
-    k, j = wp.tid()
-    q0, bad = unit_key(keys_in[k, j], unit_tolerance_of(keys_in[k, j]))
-    keys[k, j] = q0
-    if bad:
-        wp.atomic_min(first_bad, 0, k * joint_count + joint_base + j)
-    k1 = wp.min(k + 1, keys_in.shape[0] - 1)
-    q1, _ = unit_key(keys_in[k1, j], unit_tolerance_of(keys_in[k1, j]))  # its own thread reports it
-    p, w = arc_perpendicular(q0, q1)
-    perp[k, j] = p
-    angle[k, j] = w
-    if k1 == k:
-        angle[k, j] = w - w
+    @wp.kernel(module=_module("slerp_arcs"), enable_backward=False)
+    def _slerp_arcs_unit(keys_in: wp.array2d(dtype=Any), keys: wp.array2d(dtype=Any), perp: wp.array2d(dtype=Any),
+                         angle: wp.array2d(dtype=Any), joint_base: int, joint_count: int,
+                         first_bad: wp.array(dtype=wp.int32)):
+        """_slerp_arcs of keys_in made unit as prepare.normalize_keys makes them (_math.unit_key),
+        into `keys` as well: one pass over the keys for both (found as slerp_arcs_unit). Each key
+        is made unit by its interval's thread, and again by the one before's (the same bits);
+        the smallest flat index k * joint_count + joint_base + j of a NaN, inf or (near) zero
+        key goes to first_bad[0] (the arrays hold joints joint_base.. of joint_count; the tables
+        are then garbage: the caller raises)."""
+        k, j = wp.tid()
+        q0, bad = unit_key(keys_in[k, j], unit_tolerance_of(keys_in[k, j]))
+        keys[k, j] = q0
+        if bad:
+            wp.atomic_min(first_bad, 0, k * joint_count + joint_base + j)
+        k1 = wp.min(k + 1, keys_in.shape[0] - 1)
+        q1, _ = unit_key(keys_in[k1, j], unit_tolerance_of(keys_in[k1, j]))  # its own thread reports it
+        p, w = arc_perpendicular(q0, q1)
+        perp[k, j] = p
+        angle[k, j] = w
+        if k1 == k:
+            angle[k, j] = w - w
+
+    return {"slerp_arcs": _slerp_arcs, "slerp_arcs_unit": _slerp_arcs_unit}
 
 
 @wp.func
@@ -159,46 +165,49 @@ def _frame_loop_only(name: str, data: str) -> bool:
 
 _DEFINED: dict = {}
 _DEFINING = threading.Lock()  # a call's launches may fetch their kernel from the thread pool
+#: each family's (evaluation, layout, key types), by its kernel name
+_FAMILY = {name: (evaluate, data, dtypes) for families in FAMILIES.values()
+           for name, evaluate, data, dtypes in families}
 
 
-def _define(method: str) -> dict:
-    """Define `method`'s kernels (frame and segment loops of each family, and for slerp the
-    arc tables' builder) with every overload, all at once: its Warp module then holds the
-    same kernels whichever call comes first, and one cached binary serves them all. A
-    method no call uses costs nothing (the other three took 0.11 s of a slerp command's start)."""
+def _define(family: str) -> dict:
+    """Define a family's kernels (its frame loop, and but for keys checked where read its
+    segment loop) with every overload, in its own Warp module, or for "slerp_arcs" the arc
+    tables' builders' overloads: a module then holds the same kernels whichever call comes
+    first, and one cached binary serves them. A family no call launches costs nothing (a
+    slerp command's first call defined slerp's eight families: 25 overloads, about 0.2 s)."""
     with _DEFINING:
-        if method in _DEFINED:
-            return _DEFINED[method]
-        kernels = {}
-        for name, evaluate, data, dtypes in FAMILIES[method]:
-            if _frame_loop_only(name, data):
-                loops = {name: sampling_kernel(evaluate, data, by_segment=False, module=_module(method))}
-            else:
-                frame_loop, segment_loop = sampling_kernels(evaluate, data, module=_module(method))
-                loops = {name: frame_loop, name + "_by_segment": segment_loop}
-            kernels |= loops
-            for q in dtypes:
-                for kernel in loops.values():
-                    declare(kernel, q, sampling_args(data, q))
-        if method == "slerp":
-            declare(_slerp_arcs, wp.quatf, sampling_args("slerp_arcs", wp.quatf)[:3])
+        if family in _DEFINED:
+            return _DEFINED[family]
+        if family == "slerp_arcs":
+            kernels = _arc_kernels()
+            declare(kernels["slerp_arcs"], wp.quatf, sampling_args("slerp_arcs", wp.quatf)[:3])
             q2 = wp.array2d(dtype=wp.quatf)
-            declare(_slerp_arcs_unit, wp.quatf, [q2] + sampling_args("slerp_arcs", wp.quatf)[:3]
+            declare(kernels["slerp_arcs_unit"], wp.quatf, [q2] + sampling_args("slerp_arcs", wp.quatf)[:3]
                     + [int, int, wp.array(dtype=wp.int32)])
-            kernels |= {"slerp_arcs": _slerp_arcs, "slerp_arcs_unit": _slerp_arcs_unit}
-        _DEFINED[method] = kernels
+        else:
+            evaluate, data, dtypes = _FAMILY[family]
+            if _frame_loop_only(family, data):
+                kernels = {family: sampling_kernel(evaluate, data, by_segment=False, module=_module(family))}
+            else:
+                frame_loop, segment_loop = sampling_kernels(evaluate, data, module=_module(family))
+                kernels = {family: frame_loop, family + "_by_segment": segment_loop}
+            for q in dtypes:
+                for kernel in kernels.values():
+                    declare(kernel, q, sampling_args(data, q))
+        _DEFINED[family] = kernels
         return kernels
 
 
-#: each kernel's name (a family's frame and segment loops, the arc tables' builder) -> its method
-_METHOD_OF = {name + loop: method for method, families in FAMILIES.items() for name, _, data, _ in families
+#: each kernel's name (a family's frame and segment loops, the arc tables' builders) -> its family
+_FAMILY_OF = {name + loop: name for name, (_, data, _) in _FAMILY.items()
               for loop in ("",) + (() if _frame_loop_only(name, data) else ("_by_segment",))} | {
-                  "slerp_arcs": "slerp", "slerp_arcs_unit": "slerp"}
+                  "slerp_arcs": "slerp_arcs", "slerp_arcs_unit": "slerp_arcs"}
 
 
 def __getattr__(name: str):
-    """A method's kernel by name (sample_slerp, sample_lerp_by_segment, slerp_arcs, ...),
-    defined with its method's others on first access."""
-    if name not in _METHOD_OF:
+    """A family's kernel by name (sample_slerp, sample_lerp_by_segment, slerp_arcs, ...),
+    defined with its family's others on first access."""
+    if name not in _FAMILY_OF:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    return _define(_METHOD_OF[name])[name]
+    return _define(_FAMILY_OF[name])[name]
