@@ -427,6 +427,28 @@ def test_the_density_test_on_a_sample_of_keys():
     assert not dense(zigzag[: DENSE_TEST_KEYS - 1])
 
 
+def test_an_evaluation_at_a_few_frames_reads_the_keys_around_them_alone(rng):
+    """The search's evaluations hand the interpolation only the kept keys either side of
+    their frames: the errors are those of every kept key, bit for bit, at frames spread,
+    bunched, before the first kept key and after the last."""
+    from warpquat.reduce import _prepare
+
+    keys = 400
+    times = np.cumsum(rng.uniform(0.5, 1.5, keys))
+    rotations = R.normalize(np.cumsum(rng.normal(size=(keys, 5, 4)) * 0.05, axis=0)
+                            + rng.normal(size=(1, 5, 4))).astype(np.float32)
+    translations = np.cumsum(rng.normal(size=(keys, 5, 3)), axis=0).astype(np.float32)
+    tracks = {"rotations": (times, rotations), "translations": (times, translations)}
+    rig = make_rig(np.array([-1, 0, 1, 1, 3]), device="cpu")
+    ev = _prepare(tracks, [rig], max_error=0.1, shell=3.0, max_angle=1e-4, device="cpu")
+    kept = {"rotations": np.sort(rng.choice(np.arange(5, keys - 5), 120, replace=False)),
+            "translations": np.r_[0, np.sort(rng.choice(np.arange(1, keys - 1), 60, replace=False)), keys - 1]}
+    for frames in (np.sort(rng.choice(keys, 30, replace=False)), np.arange(200, 212), np.r_[0, 1, 2, keys - 1]):
+        got = ev.errors(frames, kept)
+        want = ev.curve_errors(frames, {n: (ev.tracks[n].times[k], ev.tracks[n].values[k]) for n, k in kept.items()})
+        np.testing.assert_array_equal(got, want)
+
+
 def test_reduce_keys_validates_its_parameters():
     q = np.tile([0, 0, 0, 1.0], (3, 2, 1))
     with pytest.raises(ValueError, match="max_error must be a positive finite number"):
