@@ -27,6 +27,7 @@ import argparse
 import datetime as _dt
 import math
 import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -259,22 +260,33 @@ def make_big_rig(path: Path, joints: int, keys: int, rng) -> None:
     stage.GetRootLayer().Save()
 
 
-def time_reduce_vs_resample(path: Path, tmp: Path, device, repeats: int = 3) -> list[str]:
+def time_reduce_vs_resample(path: Path, tmp: Path, device, repeats: int = 7) -> list[str]:
     """The CLI's reduce and resample (2x the key density) on the same file, end to end,
-    interleaved (resample, reduce, resample, ...) and the best of `repeats` of each."""
+    interleaved (resample, reduce, resample, ...), the best of `repeats` of each: called in
+    this process (set-up done once), and as a user runs them, each a fresh
+    `python -m warpquat` process (its imports and first kernel loads included)."""
     from usd_io import cli
 
     commands = (("resample --fps 240", ["resample", path, tmp / "r.usdc", "--fps", "240", "-q"]),
                 ("reduce", ["reduce", path, tmp / "d.usdc", "-q"]))
-    best = {label: math.inf for label, _ in commands}
-    for _ in range(repeats):
-        for label, args in commands:
-            t0 = time.perf_counter()
-            code = cli.main([str(a) for a in args] + ["--device", str(device)])
-            best[label] = min(best[label], time.perf_counter() - t0)
-            assert code == 0, label
-    ratio = best["reduce"] / best["resample --fps 240"]
-    return [f"| {label} | {s:.2f} s |" for label, s in best.items()] + [f"| reduce / resample | {ratio:.2f}x |"]
+    rows = []
+    for where in ("in this process", "a fresh process each"):
+        best = {label: math.inf for label, _ in commands}
+        for _ in range(repeats if where == "in this process" else 3):
+            for label, args in commands:
+                argv = [str(a) for a in args] + ["--device", str(device)]
+                t0 = time.perf_counter()
+                if where == "in this process":
+                    code = cli.main(argv)
+                else:
+                    code = subprocess.run([sys.executable, "-m", "warpquat", *argv], cwd=ROOT,
+                                          capture_output=True).returncode
+                best[label] = min(best[label], time.perf_counter() - t0)
+                assert code == 0, label
+        ratio = best["reduce"] / best["resample --fps 240"]
+        rows += [f"| {label}, {where} | {s:.2f} s |" for label, s in best.items()]
+        rows.append(f"| reduce / resample, {where} | {ratio:.2f}x |")
+    return rows
 
 
 # ---------------------------------------------------------------- FK
@@ -460,7 +472,7 @@ def main(argv=None) -> int:
                 for bound_cm in args.bounds_cm:
                     for row in bench_file(path, device, tmp, bound_cm):
                         print(row, flush=True)
-        print(f"\n| {big.name} ({args.big_joints} x {args.big_keys}), CLI end to end | best of 3, interleaved |\n"
+        print(f"\n| {big.name} ({args.big_joints} x {args.big_keys}), CLI end to end | best, interleaved |\n"
               "|---|---|")
         for row in time_reduce_vs_resample(big, tmp, device):
             print(row, flush=True)
