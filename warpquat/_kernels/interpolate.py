@@ -175,7 +175,7 @@ def _define(family: str) -> dict:
     segment loop) with every overload, in its own Warp module, or for "slerp_arcs" the arc
     tables' builders' overloads: a module then holds the same kernels whichever call comes
     first, and one cached binary serves them. A family no call launches costs nothing (a
-    slerp command's first call defined slerp's eight families: 25 overloads, about 0.2 s)."""
+    slerp command's first call defined slerp's eight families: 25 overloads, about 0.25 s)."""
     with _DEFINING:
         if family in _DEFINED:
             return _DEFINED[family]
