@@ -115,6 +115,26 @@ print(json.dumps({"code": code, "loaded": sorted(m for m in ("warp", "pxr", "num
     assert json.loads(out.strip().splitlines()[-1]) == {"code": 0, "loaded": []}
 
 
+def test_the_console_script_freezes_what_it_made_before_the_interpreter_exits():
+    """The installed command's entry (pyproject's console script, which `python -m warpquat`
+    finds too) runs main() and returns its exit code, then freezes the objects made out of
+    the garbage collector, so that the interpreter's exit does not walk Warp's tables."""
+    import tomllib
+
+    with open(Path(__file__).resolve().parents[1] / "pyproject.toml", "rb") as f:
+        assert tomllib.load(f)["project"]["scripts"]["warpquat"] == "usd_io.cli:run"
+    probe = """
+import gc, json, sys
+from usd_io.cli import run
+sys.argv = ["warpquat", "info", "no_such_file.usda"]
+before = gc.get_freeze_count()
+code = run()
+print(json.dumps({"code": code, "frozen_before": before, "frozen_after": gc.get_freeze_count() > 0}))
+"""
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
+    assert json.loads(out.strip().splitlines()[-1]) == {"code": 1, "frozen_before": 0, "frozen_after": True}
+
+
 def test_info_and_version_load_no_warp():
     """`warpquat info` reads USD alone, and `--version` reads the package's version: neither
     pays for Warp's import and initialisation (0.7 s of a 1 s command)."""

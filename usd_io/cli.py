@@ -606,6 +606,19 @@ def main(argv: list[str] | None = None) -> int:
             signal.signal(sig, handler)
 
 
+def run() -> int:
+    """The console script's entry (``warpquat``, and ``python -m warpquat``): main(), then
+    every object made so far frozen out of the garbage collector (gc.freeze), so that the
+    interpreter's last collection at exit does not walk them: over Warp's tables it took
+    0.25-0.45 s of every command. A call in a process that goes on (tests, benchmarks)
+    calls main() itself."""
+    import gc
+
+    code = main()
+    gc.freeze()
+    return code
+
+
 def _main(argv) -> int:
     parser = build_parser()
     try:
