@@ -124,13 +124,21 @@ def _dense_by_sample(ev: _Evaluator, state: dict, track: _Track, frame_times, bo
     if count < DENSE_TEST_KEYS:
         return False
     sample = np.unique(np.linspace(1, count - 2, min(DENSE_SAMPLE, (count - 1) // 2)).astype(np.int64))
-    lo, hi = track.times[sample - 1], track.times[sample + 1]
-    frames = _interior_frames(frame_times, lo, hi)
     # the keys either side of each: all the interpolation reads at those frames
-    worst = ev.errors(frames, {**state, track.name: np.union1d(sample - 1, sample + 1)}).max(axis=1)
-    cost = np.zeros(sample.size)
-    np.maximum.at(cost, np.searchsorted(lo, frame_times[frames], side="right") - 1, worst)
+    cost = _span_worst(ev, {**state, track.name: np.union1d(sample - 1, sample + 1)}, frame_times,
+                       track.times[sample - 1], track.times[sample + 1])
     return float(np.mean(cost > bound)) > DENSE_SHARE
+
+
+def _span_worst(ev: _Evaluator, state: dict, frame_times, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Per span i (sorted, disjoint), the largest error of the kept keys `state` over the
+    evaluation frames strictly between times lo[i] and hi[i] (0 where there are none): one
+    evaluation for all."""
+    frames = _interior_frames(frame_times, lo, hi)
+    worst = ev.errors(frames, state).max(axis=1) if frames.size else np.zeros(0, dtype=np.float32)
+    out = np.zeros(lo.size)
+    np.maximum.at(out, np.searchsorted(lo, frame_times[frames], side="right") - 1, worst)
+    return out
 
 
 def _split(track: _Track, kept: np.ndarray, frame_times, frames, worst_value, bound) -> tuple[np.ndarray, list]:
@@ -407,13 +415,9 @@ def _removal_costs(ev: _Evaluator, reducible, track: _Track, frame_times, costs:
         cost = costs.cached(track.name, track.times.size, kept[positions], lo, hi)
         need = np.isnan(cost)
         if need.any():
-            frames = _interior_frames(frame_times, lo[need], hi[need])
             state = {t.name: t.kept for t in reducible}
             state[track.name] = np.delete(kept, positions[need])
-            worst = ev.errors(frames, state).max(axis=1) if frames.size else np.zeros(0, dtype=np.float32)
-            measured = np.zeros(need.sum())
-            owner = np.searchsorted(lo[need], frame_times[frames], side="right") - 1
-            np.maximum.at(measured, owner, worst)
+            measured = _span_worst(ev, state, frame_times, lo[need], hi[need])
             cost[need] = measured
             costs.store(track.name, track.times.size, kept[positions[need]], measured)
         out[positions] = cost
